@@ -1,0 +1,21 @@
+"""cocontour: cooperative contour control of two planar 2-link robots.
+
+Modules, one concept each:
+  errors      the exception tree (the CLI turns these into `error: ...`)
+  cell        the two-robot cell (TOML) and its defaults
+  kinematics  forward and inverse kinematics (eqs. 4, 5, 12, 14)
+  contour     contours parameterised by arc length, and distance to them
+  profile     the trapezoidal cooperative speed profile (eqs. 1, 2)
+  planner     the paper's tree search (eqs. 9-15) and the mono baseline
+  sampling    the plan sampled at Ts
+  servo       the discrete servo model of eq. (8)
+  metrics     contour error, peaks, H
+  planio      plan and run files (CSV + JSON metadata), written atomically
+  report      figures and summaries (matplotlib, imported lazily)
+  proto       frame encoding and decoding from proto/cocontour.dbc
+  bus         the only module that talks to python-can
+  upload      streaming a plan to the nodes and collecting feedback
+  cli         the `cocontour` command
+"""
+
+__version__ = "0.1.0"

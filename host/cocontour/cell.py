@@ -1,0 +1,231 @@
+"""The two-robot cell: link lengths, base placement, start configuration,
+joint limits and servo parameters, read from a TOML file.
+
+The default cell is the paper's Section 3.1 (``data/paper.toml``); the values
+the paper does not give are filled in there and explained in the README.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .errors import InputError, UnreachableError
+
+DEFAULT_CELL_NAME = "paper.toml"
+
+_ROBOT_KEYS = {"l2_m", "l3_m", "accel_limit_rad_s2", "vel_limit_rad_s", "elbow"}
+_PLACEMENT_KEYS = {"x_b0_m", "meeting_point_m", "start_joints_rad"}
+_SERVO_KEYS = {"kp_1_s", "kv_1_s", "ts_s", "segment_factor"}
+_TOP_KEYS = {"robot_a", "robot_b", "placement", "servo"}
+
+
+@dataclass(frozen=True)
+class Arm:
+    """One planar 2-link arm: link lengths (m), joint limits, elbow branch."""
+
+    l2_m: float
+    l3_m: float
+    accel_limit_rad_s2: tuple[float, float]
+    vel_limit_rad_s: tuple[float, float] | None
+    elbow: int  # sign of beta at the start: +1 or -1
+
+    @property
+    def reach_m(self) -> float:
+        return self.l2_m + self.l3_m
+
+    @property
+    def inner_reach_m(self) -> float:
+        return abs(self.l2_m - self.l3_m)
+
+
+@dataclass(frozen=True)
+class Cell:
+    """The cooperative cell of the paper's Fig. 1.
+
+    Joint vector order everywhere: ``[alpha_A, beta_A, alpha_B, beta_B]`` (rad).
+    """
+
+    a: Arm
+    b: Arm
+    x_b0_m: float
+    start_q_rad: tuple[float, float, float, float]
+    kp_1_s: float
+    kv_1_s: float
+    ts_s: float
+    segment_factor: int
+    source: str = "built-in paper cell"
+    raw: dict[str, Any] = field(default_factory=dict, compare=False, repr=False)
+
+    @property
+    def segment_s(self) -> float:
+        """The paper's segmentation interval T = segment_factor * Ts (s)."""
+        return self.segment_factor * self.ts_s
+
+    @property
+    def accel_limits(self) -> np.ndarray:
+        """(4,) joint acceleration limits of eq. (3), rad/s^2."""
+        return np.array(self.a.accel_limit_rad_s2 + self.b.accel_limit_rad_s2)
+
+    @property
+    def vel_limits(self) -> np.ndarray | None:
+        """(4,) joint velocity limits, rad/s, or None where not set (inf)."""
+        if self.a.vel_limit_rad_s is None and self.b.vel_limit_rad_s is None:
+            return None
+        va = self.a.vel_limit_rad_s or (math.inf, math.inf)
+        vb = self.b.vel_limit_rad_s or (math.inf, math.inf)
+        return np.array(va + vb)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The cell as the TOML structure it came from (start resolved to joints)."""
+
+        def arm(x: Arm) -> dict[str, Any]:
+            d: dict[str, Any] = {
+                "l2_m": x.l2_m,
+                "l3_m": x.l3_m,
+                "accel_limit_rad_s2": list(x.accel_limit_rad_s2),
+                "elbow": x.elbow,
+            }
+            if x.vel_limit_rad_s is not None:
+                d["vel_limit_rad_s"] = list(x.vel_limit_rad_s)
+            return d
+
+        return {
+            "robot_a": arm(self.a),
+            "robot_b": arm(self.b),
+            "placement": {"x_b0_m": self.x_b0_m, "start_joints_rad": list(self.start_q_rad)},
+            "servo": {
+                "kp_1_s": self.kp_1_s,
+                "kv_1_s": self.kv_1_s,
+                "ts_s": self.ts_s,
+                "segment_factor": self.segment_factor,
+            },
+        }
+
+
+def _where(source: str, key: str) -> str:
+    return f"{source}: key '{key}'"
+
+
+def _number(d: dict, key: str, source: str, *, positive: bool = True) -> float:
+    if key not in d:
+        raise InputError(f"{_where(source, key)} is missing; add it (see the default cell, cocontour cell --show)")
+    v = d[key]
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise InputError(f"{_where(source, key)} must be a number, got {v!r}")
+    v = float(v)
+    if not math.isfinite(v):
+        raise InputError(f"{_where(source, key)} must be finite, got {v!r}")
+    if positive and v <= 0:
+        raise InputError(f"{_where(source, key)} must be > 0, got {v!r}")
+    return v
+
+
+def _pair(d: dict, key: str, source: str, n: int = 2, positive: bool = True) -> tuple[float, ...]:
+    if key not in d:
+        raise InputError(f"{_where(source, key)} is missing; add it as a list of {n} numbers")
+    v = d[key]
+    if not isinstance(v, list) or len(v) != n:
+        raise InputError(f"{_where(source, key)} must be a list of {n} numbers, got {v!r}")
+    return tuple(_number({key: x}, key, source, positive=positive) for x in v)
+
+
+def _check_keys(d: Any, allowed: set[str], source: str, table: str) -> None:
+    if not isinstance(d, dict):
+        raise InputError(f"{source}: '{table}' must be a table, got {d!r}")
+    unknown = sorted(set(d) - allowed)
+    if unknown:
+        raise InputError(
+            f"{source}: unknown key '{table}.{unknown[0]}'; allowed keys are {', '.join(sorted(allowed))}"
+        )
+
+
+def _arm(d: Any, source: str, name: str) -> Arm:
+    _check_keys(d, _ROBOT_KEYS, source, name)
+    where = f"{source} [{name}]"
+    elbow = d.get("elbow", 1)
+    if elbow not in (1, -1) or isinstance(elbow, bool):
+        raise InputError(f"{_where(where, 'elbow')} must be 1 or -1, got {elbow!r}")
+    vel = _pair(d, "vel_limit_rad_s", where) if "vel_limit_rad_s" in d else None
+    return Arm(
+        l2_m=_number(d, "l2_m", where),
+        l3_m=_number(d, "l3_m", where),
+        accel_limit_rad_s2=_pair(d, "accel_limit_rad_s2", where),  # type: ignore[arg-type]
+        vel_limit_rad_s=vel,  # type: ignore[arg-type]
+        elbow=int(elbow),
+    )
+
+
+def cell_from_dict(d: dict[str, Any], source: str) -> Cell:
+    """Build and validate a Cell from a parsed TOML structure."""
+    from .kinematics import ik_arm_local  # local import: kinematics imports Cell
+
+    _check_keys(d, _TOP_KEYS, source, "(top level)")
+    for t in _TOP_KEYS:
+        if t not in d:
+            raise InputError(f"{source}: table [{t}] is missing; see the default cell (cocontour cell --show)")
+    a = _arm(d["robot_a"], source, "robot_a")
+    b = _arm(d["robot_b"], source, "robot_b")
+    _check_keys(d["placement"], _PLACEMENT_KEYS, source, "placement")
+    _check_keys(d["servo"], _SERVO_KEYS, source, "servo")
+    pl, sv = d["placement"], d["servo"]
+    where_pl, where_sv = f"{source} [placement]", f"{source} [servo]"
+    x_b0 = _number(pl, "x_b0_m", where_pl, positive=False)
+
+    n = sv.get("segment_factor")
+    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+        raise InputError(f"{_where(where_sv, 'segment_factor')} must be a whole number >= 1, got {n!r}")
+
+    has_meet, has_joints = "meeting_point_m" in pl, "start_joints_rad" in pl
+    if has_meet == has_joints:
+        raise InputError(f"{where_pl}: give exactly one of 'meeting_point_m' or 'start_joints_rad'")
+    if has_joints:
+        q0 = _pair(pl, "start_joints_rad", where_pl, n=4, positive=False)
+    else:
+        X, Y = _pair(pl, "meeting_point_m", where_pl, positive=False)
+        try:
+            qa = ik_arm_local(a, np.array(X), np.array(Y), a.elbow)
+            qb = ik_arm_local(b, np.array(x_b0 - X), np.array(Y), b.elbow)
+        except UnreachableError as err:
+            raise InputError(
+                f"{_where(where_pl, 'meeting_point_m')}: ({X}, {Y}) m is outside a robot's reach: {err}"
+            ) from None
+        q0 = (float(qa[0]), float(qa[1]), float(qb[0]), float(qb[1]))
+    return Cell(
+        a=a,
+        b=b,
+        x_b0_m=x_b0,
+        start_q_rad=q0,  # type: ignore[arg-type]
+        kp_1_s=_number(sv, "kp_1_s", where_sv),
+        kv_1_s=_number(sv, "kv_1_s", where_sv),
+        ts_s=_number(sv, "ts_s", where_sv),
+        segment_factor=n,
+        source=source,
+        raw=d,
+    )
+
+
+def default_cell_text() -> str:
+    return resources.files("cocontour").joinpath("data", DEFAULT_CELL_NAME).read_text()
+
+
+def load_cell(path: str | Path | None = None) -> Cell:
+    """Load a cell TOML file, or the built-in paper cell when path is None."""
+    if path is None:
+        return cell_from_dict(tomllib.loads(default_cell_text()), "built-in paper cell")
+    p = Path(path)
+    try:
+        text = p.read_text()
+    except OSError as err:
+        raise InputError(f"{p}: cannot read the cell file: {err.strerror}") from err
+    try:
+        d = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise InputError(f"{p}: not valid TOML: {err}") from err
+    return cell_from_dict(d, str(p))

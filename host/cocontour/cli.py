@@ -1,0 +1,205 @@
+"""The `cocontour` command: one function per subcommand.
+
+  cocontour plan      plan the paper's case (or your cell and contour) -> PLAN.csv
+  cocontour simulate  run the reference servo model on a plan -> RUN.csv
+  cocontour upload    stream a plan to the two firmware nodes over CAN -> RUN.csv
+  cocontour report    figures and a summary of a run (and its plan)
+  cocontour cell      print the default cell file
+
+Errors print as `error: <what, where, what to do>` and exit 1.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__
+from . import contour as contours
+from .cell import default_cell_text, load_cell
+from .errors import CocontourError, InputError
+from .metrics import motion_metrics
+from .planio import meta_path, read_plan, write_plan, write_run
+from .profile import Trapezoid
+
+# The paper's "2 [rad/s]" and "2.0 [rad/s^2]" on its 1 cm S-curve, read as
+# angular rates along the arcs: v = 2 rad/s * 0.01 m, a = 2 rad/s^2 * 0.01 m.
+DEFAULT_SPEED_M_S = 0.02
+DEFAULT_ACCEL_M_S2 = 0.02
+DEFAULT_RADIUS_M = 0.01
+DEFAULT_LINE_M = 0.04
+
+
+def _progress_printer(label: str):
+    last = [0.0]
+
+    def show(depth: int, total: int, expansions: int) -> None:
+        now = time.monotonic()
+        if now - last[0] >= 1.0 or depth == total:
+            last[0] = now
+            print(f"{label}: segment {depth}/{total}, {expansions} nodes expanded", file=sys.stderr)
+
+    return show
+
+
+def cmd_plan(args: argparse.Namespace) -> int:
+    from .planner import PlannerOptions, plan_paper
+
+    cell = load_cell(args.cell)
+    contour = contours.make(args.contour, radius=args.radius, length=args.length, corner_tol_m=args.corner_tolerance)
+    profile = Trapezoid(contour.length, args.speed, args.accel)
+    if args.grid < 2:
+        raise InputError(f"--grid must be at least 2, got {args.grid}")
+    if args.budget < 1:
+        raise InputError(f"--budget must be at least 1, got {args.budget}")
+    opts = PlannerOptions(grid=args.grid, budget=args.budget, mono=args.mono, progress=_progress_printer("plan"))
+    plan = plan_paper(cell, contour, profile, opts)
+    metrics = motion_metrics(cell, contour, plan.qs)
+    meta = {
+        "format": "cocontour-plan/1",
+        "cell": cell.to_dict(),
+        "cell_source": cell.source,
+        "contour": contour.spec,
+        "profile": {
+            "speed_m_s": args.speed,
+            "accel_m_s2": args.accel,
+            "length_m": contour.length,
+            "duration_s": profile.duration_s,
+            "triangular": profile.triangular,
+        },
+        "method": plan.method,
+        "mono": plan.mono,
+        "planner": {k: (None if isinstance(v, float) and not np.isfinite(v) else v) for k, v in plan.stats.items()},
+        "H_search_max_rad_s": float(plan.hs.max()),
+        "H_search_mean_rad_s": float(plan.hs.mean()),
+        "metrics": metrics,
+        "knots": {"t": plan.knot_ts.tolist(), "qs": plan.knot_qs.tolist(), "ks": plan.ks.tolist(), "H": plan.hs.tolist()},
+    }
+    write_plan(args.output, plan.ts, plan.qs, meta)
+    _print_metrics(f"plan ({'mono' if plan.mono else 'cooperative'}, method {plan.method})", metrics, cell)
+    st = plan.stats
+    print(
+        f"  planner: {st['segments']} segments of T = {cell.segment_s * 1e3:g} ms, grid {st['grid']}x{st['grid']}, "
+        f"{st['nodes_expanded']} nodes expanded, {st['fold_backs']} fold-backs, {st['wall_s']:.3f} s"
+    )
+    print(f"  wrote {args.output} and {meta_path(args.output)}")
+    return 0
+
+
+def _print_metrics(title: str, m: dict, cell) -> None:
+    print(f"{title}: {m['samples']} samples at Ts = {cell.ts_s * 1e3:g} ms, {m['duration_s']:.3f} s")
+    print("  peak |joint velocity| rad/s:     " + "  ".join(f"{k} {v:.4f}" for k, v in m["peak_vel_rad_s"].items()))
+    print("  peak |joint acceleration| rad/s2: " + "  ".join(f"{k} {v:.4f}" for k, v in m["peak_acc_rad_s2"].items()))
+    print(f"  H (eq. 9) over segments: max {m['H_max_rad_s']:.4g} rad/s, mean {m['H_mean_rad_s']:.4g} rad/s")
+    print(
+        f"  contour error: max {m['contour_error_max_m'] * 1e6:.4g} um, rms {m['contour_error_rms_m'] * 1e6:.4g} um"
+    )
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    from .servo import simulate
+
+    plan = read_plan(args.plan)
+    cell = plan.cell
+    ys = simulate(plan.qs, cell.kp_1_s, cell.kv_1_s, cell.ts_s)
+    contour = contours.from_spec(plan.meta["contour"])
+    metrics = motion_metrics(cell, contour, ys, at_rest=False)
+    meta = {
+        "format": "cocontour-run/1",
+        "source": "simulate",
+        "plan": str(args.plan),
+        "complete": True,
+        "cycles": len(ys),
+        "metrics": metrics,
+    }
+    n = len(ys)
+    write_run(args.output, plan.ts, np.arange(n), ys, cell, np.zeros((n, 2), dtype=int), meta)
+    _print_metrics("simulated run (reference servo model, eq. 8)", metrics, cell)
+    print(f"  wrote {args.output} and {meta_path(args.output)}")
+    return 0
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from .report import write_report
+
+    written = write_report(args.run, plan_path=args.plan, compare_path=args.compare, out_dir=args.output)
+    for p in written:
+        print(f"  wrote {p}")
+    return 0
+
+
+def cmd_upload(args: argparse.Namespace) -> int:
+    from . import upload
+
+    return upload.run(args)
+
+
+def cmd_cell(args: argparse.Namespace) -> int:
+    sys.stdout.write(default_cell_text())
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="cocontour", description=__doc__.split("\n")[0])
+    ap.add_argument("--version", action="version", version=f"cocontour {__version__}")
+    sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    p = sub.add_parser("plan", help="plan a cooperative (or mono) contour motion")
+    p.add_argument("--cell", type=Path, help="cell TOML file (default: the paper's cell; see `cocontour cell`)")
+    p.add_argument("--contour", default="s-curve", help="s-curve, circle, line, or a CSV file with header x,y (m)")
+    p.add_argument("--radius", type=float, default=DEFAULT_RADIUS_M, help="arc radius of s-curve and circle, m (default 0.01)")
+    p.add_argument("--length", type=float, default=DEFAULT_LINE_M, help="length of the line contour, m (default 0.04)")
+    p.add_argument(
+        "--corner-tolerance", type=float, default=contours.DEFAULT_CORNER_TOL_M,
+        help="CSV polylines: how far (m) a rounded corner may pass from its vertex (default 1e-4)",
+    )
+    p.add_argument("--speed", type=float, default=DEFAULT_SPEED_M_S, help="cooperative speed limit v_lim^c, m/s (default 0.02)")
+    p.add_argument("--accel", type=float, default=DEFAULT_ACCEL_M_S2, help="cooperative acceleration limit a_lim^c, m/s^2 (default 0.02)")
+    p.add_argument("--method", choices=["paper"], default="paper", help="planning method (default: paper)")
+    p.add_argument("--mono", action="store_true", help="the paper's mono-robot baseline: robot B holds still")
+    p.add_argument("--grid", type=int, default=11, help="k1 x k2 grid points per axis in [-1, 1] (default 11)")
+    p.add_argument("--budget", type=int, default=50_000, help="node expansions before the search gives up (default 50000)")
+    p.add_argument("-o", "--output", type=Path, required=True, help="PLAN.csv to write (PLAN.json beside it)")
+    p.set_defaults(func=cmd_plan)
+
+    p = sub.add_parser("simulate", help="run the reference servo model (eq. 8) on a plan")
+    p.add_argument("plan", type=Path, help="PLAN.csv")
+    p.add_argument("-o", "--output", type=Path, required=True, help="RUN.csv to write (RUN.json beside it)")
+    p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser("upload", help="stream a plan to the two firmware nodes over SocketCAN")
+    from . import upload
+
+    upload.add_arguments(p)  # upload imports python-can only when it runs
+    p.set_defaults(func=cmd_upload)
+
+    p = sub.add_parser("report", help="figures and a summary of a run")
+    p.add_argument("run", type=Path, help="RUN.csv (from simulate or upload)")
+    p.add_argument("--plan", type=Path, help="the PLAN.csv the run followed (default: the one named in RUN.json)")
+    p.add_argument("--compare", type=Path, help="another RUN.csv to compare with (e.g. the mono run)")
+    p.add_argument("-o", "--output", type=Path, required=True, help="folder for the figures and summary")
+    p.set_defaults(func=cmd_report)
+
+    p = sub.add_parser("cell", help="print the default (paper's) cell file, to copy and edit")
+    p.set_defaults(func=cmd_cell)
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except CocontourError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("error: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,71 @@
+"""Metrics of a joint motion sampled at Ts: peaks, H, contour error.
+
+Velocities are first differences at Ts, accelerations second differences at
+Ts. A commanded stream (at_rest=True) is at rest before its first and after
+its last sample: the servos hold the first setpoint before a run and the
+last one after it, so those steps count. An achieved motion (at_rest=False)
+may still be moving when the run ends: only its own samples count.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .cell import Cell
+from .contour import Contour
+from .kinematics import relative
+from .planner import h_objective
+
+JOINTS = ("alpha_A", "beta_A", "alpha_B", "beta_B")
+
+
+def _extend(qs: np.ndarray, at_rest: bool) -> np.ndarray:
+    return np.vstack([qs[:1], qs, qs[-1:]]) if at_rest else qs
+
+
+def velocities(qs: np.ndarray, ts_s: float, at_rest: bool = True) -> np.ndarray:
+    """First differences at Ts: (n+1, 4) at rest, else (n-1, 4)."""
+    return np.diff(_extend(qs, at_rest), axis=0) / ts_s
+
+
+def accelerations(qs: np.ndarray, ts_s: float, at_rest: bool = True) -> np.ndarray:
+    """Second differences at Ts: (n, 4) centred on each sample at rest, else (n-2, 4)."""
+    return np.diff(_extend(qs, at_rest), 2, axis=0) / ts_s**2
+
+
+def h_per_segment(qs: np.ndarray, ts_s: float, segment_factor: int) -> np.ndarray:
+    """Eq. (9) for each segment, from the mean joint velocities over it."""
+    knots = qs[::segment_factor]
+    v = np.diff(knots, axis=0) / (segment_factor * ts_s)
+    return h_objective(v[:, 0:2], v[:, 2:4])
+
+
+def contour_errors(cell: Cell, contour: Contour, qs: np.ndarray) -> np.ndarray:
+    """(n,) normal distance (m) of the relative position (eq. 5) to the contour."""
+    c0 = np.array(relative(cell, np.array(cell.start_q_rad)))
+    X, Y = relative(cell, qs)
+    return contour.distance(np.stack([X, Y], axis=1) - c0)
+
+
+def motion_metrics(cell: Cell, contour: Contour, qs: np.ndarray, at_rest: bool = True) -> dict:
+    """Peaks per joint, H and contour error of one sampled motion (n, 4).
+
+    Rows with NaN (cycles whose feedback never came) are left out.
+    """
+    qs = qs[np.all(np.isfinite(qs), axis=1)]
+    vel = velocities(qs, cell.ts_s, at_rest)
+    acc = accelerations(qs, cell.ts_s, at_rest)
+    hs = h_per_segment(qs, cell.ts_s, cell.segment_factor)
+    err = contour_errors(cell, contour, qs)
+    peak_acc = np.max(np.abs(acc), axis=0)
+    return {
+        "samples": int(len(qs)),
+        "duration_s": float((len(qs) - 1) * cell.ts_s),
+        "peak_vel_rad_s": dict(zip(JOINTS, map(float, np.max(np.abs(vel), axis=0)))),
+        "peak_acc_rad_s2": dict(zip(JOINTS, map(float, peak_acc))),
+        "peak_acc_over_limit": float(np.max(peak_acc / cell.accel_limits)),
+        "H_max_rad_s": float(hs.max()) if hs.size else 0.0,
+        "H_mean_rad_s": float(hs.mean()) if hs.size else 0.0,
+        "contour_error_max_m": float(err.max()),
+        "contour_error_rms_m": float(np.sqrt(np.mean(np.square(err)))),
+    }

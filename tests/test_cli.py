@@ -1,0 +1,137 @@
+"""The command line on real files: outputs, metadata and clean errors."""
+
+import csv
+import json
+import math
+
+import numpy as np
+import pytest
+
+from cocontour import kinematics as K
+from cocontour.cell import default_cell_text, load_cell
+from cocontour.cli import main
+from cocontour.servo import simulate
+
+
+def read_csv(path):
+    with open(path, newline="") as f:
+        rows = list(csv.reader(f))
+    return rows[0], np.array(rows[1:], dtype=float)
+
+
+def test_plan_then_simulate_writes_the_documented_files(tmp_path, capsys):
+    plan, run = tmp_path / "plan.csv", tmp_path / "run.csv"
+    assert main(["plan", "-o", str(plan)]) == 0
+    out = capsys.readouterr().out
+    assert "peak |joint acceleration|" in out and "contour error" in out
+    header, data = read_csv(plan)
+    assert header == ["t", "alpha_A", "beta_A", "alpha_B", "beta_B"]
+    cell = load_cell()
+    np.testing.assert_allclose(data[:, 0], np.arange(len(data)) * cell.ts_s, atol=1e-12)
+    meta = json.loads((tmp_path / "plan.json").read_text())
+    assert meta["method"] == "paper" and meta["mono"] is False
+    assert meta["contour"] == {"kind": "s-curve", "radius_m": 0.01}
+    for key in ("duration_s", "peak_vel_rad_s", "peak_acc_rad_s2", "H_max_rad_s", "H_mean_rad_s",
+                "contour_error_max_m", "contour_error_rms_m"):
+        assert key in meta["metrics"]
+    for key in ("wall_s", "nodes_expanded", "fold_backs"):
+        assert key in meta["planner"]
+
+    assert main(["simulate", str(plan), "-o", str(run)]) == 0
+    header, rdata = read_csv(run)
+    assert header == ["t", "cycle", "alpha_A", "beta_A", "alpha_B", "beta_B", "X_in", "Y_in", "status_A", "status_B"]
+    np.testing.assert_array_equal(rdata[:, 1], np.arange(len(data)))
+    # the achieved joints are the servo model of the plan, the contour its FK (eq. 5)
+    np.testing.assert_allclose(rdata[:, 2:6], simulate(data[:, 1:5], 25.0, 150.0, 1e-3), atol=1e-15)
+    X, Y = K.relative(cell, rdata[:, 2:6])
+    np.testing.assert_allclose(rdata[:, 6], X, atol=1e-15)
+    np.testing.assert_allclose(rdata[:, 7], Y, atol=1e-15)
+
+
+def test_mono_plan_keeps_robot_b_still(tmp_path):
+    plan = tmp_path / "mono.csv"
+    assert main(["plan", "--mono", "-o", str(plan)]) == 0
+    _, data = read_csv(plan)
+    assert np.ptp(data[:, 3]) == 0 and np.ptp(data[:, 4]) == 0
+    assert json.loads((tmp_path / "mono.json").read_text())["mono"] is True
+
+
+@pytest.mark.parametrize("contour", ["circle", "line"])
+def test_other_built_in_contours(tmp_path, contour):
+    plan = tmp_path / "p.csv"
+    assert main(["plan", "--contour", contour, "-o", str(plan)]) == 0
+    _, data = read_csv(plan)
+    acc = np.diff(np.vstack([data[:1, 1:], data[:, 1:], data[-1:, 1:]]), 2, axis=0) / 1e-6
+    assert np.abs(acc).max() <= 0.63 * (1 + 1e-9)
+
+
+def test_csv_contour_plan(tmp_path):
+    c = tmp_path / "c.csv"
+    c.write_text("x,y\n" + "\n".join(f"{0.01 * math.sin(a):.6f},{0.01 * (1 - math.cos(a)):.6f}" for a in np.linspace(0, 2, 30)) + "\n")
+    plan = tmp_path / "p.csv"
+    assert main(["plan", "--contour", str(c), "-o", str(plan)]) == 0
+    meta = json.loads((tmp_path / "p.json").read_text())
+    assert meta["contour"]["kind"] == "polyline" and len(meta["contour"]["points_m"]) == 30
+
+
+def run_error(argv, capsys):
+    code = main(argv)
+    err = capsys.readouterr().err
+    assert code == 1
+    assert err.strip().splitlines()[-1].startswith("error: ") and "Traceback" not in err
+    return err
+
+
+def test_unreachable_contour_is_a_clean_error(tmp_path, capsys):
+    plan = tmp_path / "p.csv"
+    err = run_error(["plan", "--mono", "--contour", "line", "--length", "0.5", "-o", str(plan)], capsys)
+    assert "robot A cannot reach" in err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_infeasible_contour_names_segment_and_suggests(tmp_path, capsys):
+    plan = tmp_path / "p.csv"
+    err = run_error(["plan", "--speed", "0.5", "--accel", "5", "--budget", "500", "-o", str(plan)], capsys)
+    assert "segment" in err and "best H" in err and "--speed" in err
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize(
+    "edit, match",
+    [
+        (lambda t: t.replace("kp_1_s = 25.0", "kp_1_s = -25.0"), r"\[servo\]: key 'kp_1_s' must be > 0"),
+        (lambda t: t.replace("l2_m = 0.27", "l2_m = nan"), r"\[robot_a\]: key 'l2_m' must be finite"),
+        (lambda t: t.replace("segment_factor = 50", ""), r"'segment_factor' must be a whole number"),
+        (lambda t: t.replace("x_b0_m = 0.60", "x_b0_m = 0.60\ncolour = 1"), r"unknown key 'placement.colour'"),
+        (lambda t: t.replace("[servo]", "[servo"), r"not valid TOML"),
+        (lambda t: t.replace("meeting_point_m = [0.30, 0.30]", "meeting_point_m = [0.9, 0.30]"), r"outside a robot's reach"),
+    ],
+)
+def test_bad_cell_file_names_the_key(tmp_path, capsys, edit, match):
+    cell = tmp_path / "cell.toml"
+    cell.write_text(edit(default_cell_text()))
+    err = run_error(["plan", "--cell", str(cell), "-o", str(tmp_path / "p.csv")], capsys)
+    assert str(cell) in err
+    import re
+
+    assert re.search(match, err), err
+    assert not (tmp_path / "p.csv").exists()
+
+
+def test_bad_plan_file_names_the_line(tmp_path, capsys):
+    plan = tmp_path / "p.csv"
+    assert main(["plan", "-o", str(plan)]) == 0
+    lines = plan.read_text().splitlines()
+    lines[5] = lines[5].replace(lines[5].split(",")[0], "9.0", 1)
+    plan.write_text("\n".join(lines) + "\n")
+    err = run_error(["simulate", str(plan), "-o", str(tmp_path / "r.csv")], capsys)
+    assert "line 6" in err and "Ts" in err
+    assert not (tmp_path / "r.csv").exists()
+
+
+def test_cell_command_prints_a_loadable_default(tmp_path, capsys):
+    assert main(["cell"]) == 0
+    text = capsys.readouterr().out
+    f = tmp_path / "c.toml"
+    f.write_text(text)
+    assert load_cell(f).start_q_rad == load_cell().start_q_rad
