@@ -64,7 +64,7 @@ def test_firmware_servo_matches_reference_to_1e_9():
     for kp, kv in [(25.0, 150.0), (100.0, 50.0)]:
         out = subprocess.run(
             [str(exe), "--kp", str(kp), "--kv", str(kv), "--ts-us", "1000"],
-            input="\n".join(repr(u) for u in us) + "\n",
+            input="\n".join(repr(float(u)) for u in us) + "\n",
             capture_output=True, text=True, check=True,
         )
         ys_c = np.array([float(x) for x in out.stdout.split()])

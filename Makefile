@@ -1,0 +1,61 @@
+# cocontour: the two commands a user needs are `make demo` and `make test`;
+# both do their own set-up on a fresh machine.
+#
+#   make demo    plan the paper's case, bring up vcan, start both firmware
+#                nodes, upload, reconstruct, write the report (out/demo/)
+#   make test    every test: Python unit tests, C unit tests (plain and
+#                ASan+UBSan), and the end-to-end tests over a real vcan bus
+#   make sim     both firmware nodes on vcan0 (see the README)
+#   make bench   benchmarks (print figures; not part of make test)
+#
+# Where this kernel has no CAN, the bus parts run inside a small QEMU guest
+# (tools/vcan-run); elsewhere directly on the host.
+
+SHELL := bash
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+OUT := out
+
+include firmware/firmware.mk
+
+.PHONY: all venv demo test test-unit test-c test-e2e sim bench clean
+
+all: venv firmware
+
+# --- Python environment -------------------------------------------------------
+
+$(VENV)/.stamp: requirements.txt pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(VENV)/bin/pip install --quiet --disable-pip-version-check -r requirements.txt
+	$(VENV)/bin/pip install --quiet --disable-pip-version-check --no-deps -e .
+	touch $@
+
+venv: $(VENV)/.stamp
+
+# --- Tests --------------------------------------------------------------------
+
+test: test-c test-unit test-e2e
+
+test-c: firmware-test firmware-asan-test
+
+test-unit: venv firmware
+	$(PY) -m pytest -m "not vcan" tests
+
+# The end-to-end tests need a real SocketCAN bus: vcan-run gives one.
+test-e2e: venv firmware firmware-asan
+	tools/vcan-run --channels vcan0 -- $(PY) -m pytest -m vcan tests
+
+# --- The main job ---------------------------------------------------------------
+
+demo: venv firmware
+	tools/demo
+
+sim: venv firmware
+	tools/sim
+
+bench: venv firmware
+	$(PY) -m bench
+
+clean:
+	rm -rf build $(OUT) .pytest_cache .hypothesis

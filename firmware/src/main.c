@@ -1,0 +1,207 @@
+/*
+ * main.c - cocontour-node: wires the SocketCAN port to the node state
+ * machine. Owns the arguments, the signals, the clock (CLOCK_MONOTONIC) and
+ * all printing (a start line and an exit summary, both on stderr).
+ *
+ * Exit status: 0 after SIGINT/SIGTERM (nothing is sent after the signal),
+ * 1 on a bus or system error, 2 on bad arguments.
+ */
+#define _POSIX_C_SOURCE 200809L
+
+#include <errno.h>
+#include <signal.h>
+#include <stdio.h>
+#include <string.h>
+#include <time.h>
+
+#include "cli.h"
+#include "node.h"
+#include "port.h"
+
+#define PROG "cocontour-node"
+#define RECV_TIMEOUT_MAX_MS 100  /* bounds the wait when a signal races the poll */
+
+static volatile sig_atomic_t g_stop = 0;
+
+static void on_signal(int signo)
+{
+    (void)signo;
+    g_stop = 1;
+}
+
+static int install_signals(void)
+{
+    struct sigaction sa;
+    memset(&sa, 0, sizeof(sa));
+    sa.sa_handler = on_signal;
+    if (sigemptyset(&sa.sa_mask) != 0) {
+        perror(PROG ": sigemptyset");
+        return -1;
+    }
+    sa.sa_flags = 0;  /* no SA_RESTART: poll() returns EINTR at once */
+    if (sigaction(SIGINT, &sa, NULL) != 0 || sigaction(SIGTERM, &sa, NULL) != 0) {
+        perror(PROG ": sigaction");
+        return -1;
+    }
+    return 0;
+}
+
+static int monotonic_us(uint64_t *now_us)
+{
+    struct timespec ts;
+    if (clock_gettime(CLOCK_MONOTONIC, &ts) != 0) {
+        perror(PROG ": clock_gettime(CLOCK_MONOTONIC)");
+        return -1;
+    }
+    *now_us = (uint64_t)ts.tv_sec * 1000000u + (uint64_t)ts.tv_nsec / 1000u;
+    return 0;
+}
+
+/* Send what the node queued, unless a signal asked to stop. */
+static int drain(node_t *node, port_t *port, uint32_t *dropped)
+{
+    node_frame_t frame;
+    while (!g_stop && node_pop_tx(node, &frame)) {
+        const int rc = port_send(port, &frame);
+        if (rc < 0) {
+            fprintf(stderr, PROG ": error: %s\n", port->error);
+            return -1;
+        }
+        if (rc == PORT_DROPPED && *dropped < UINT32_MAX) {
+            (*dropped)++;
+        }
+    }
+    return 0;
+}
+
+/* Poll timeout: until the node's next timer, at most RECV_TIMEOUT_MAX_MS. */
+static int recv_timeout_ms(const node_t *node, uint64_t now_us)
+{
+    const uint64_t wait_us = node_next_timer_us(node, now_us);
+    const uint64_t wait_ms = wait_us / 1000u + (wait_us % 1000u != 0);
+    return wait_ms > RECV_TIMEOUT_MAX_MS ? RECV_TIMEOUT_MAX_MS : (int)wait_ms;
+}
+
+static const char *state_name(uint8_t state)
+{
+    switch (state) {
+    case PROTO_STATE_BOOT_UP:
+        return "boot-up";
+    case PROTO_STATE_STOPPED:
+        return "stopped";
+    case PROTO_STATE_OPERATIONAL:
+        return "operational";
+    case PROTO_STATE_PRE_OPERATIONAL:
+        return "pre-operational";
+    default:
+        return "?";
+    }
+}
+
+static void print_summary(const node_t *node, const char *channel, uint32_t tx_dropped)
+{
+    const node_counters_t *c = &node->counters;
+    fprintf(stderr,
+            PROG ": node %u on %s exiting (%s%s): syncs %u, missed %u, rejected %u\n"
+            PROG ":   setpoints accepted %u, crc %u, stale %u, repeat %u, unused %u, "
+            "ignored in fault %u\n"
+            PROG ":   rx %u: bad length %u, bad value %u, rtr %u, fd %u, error frames %u, "
+            "extended %u, foreign %u, own cob-id %u, unknown %u, unsupported %u, "
+            "not operational %u\n"
+            PROG ":   nmt %u, host heartbeats %u, host timeouts %u, emcy %u, sync gaps %u, "
+            "feedback saturated %u, tx %u, tx queue overflow %u, tx dropped %u\n",
+            (unsigned)node->config.node_id, channel, state_name(node_nmt_state(node)),
+            node_in_fault(node) ? ", FAULT" : "", (unsigned)c->syncs, (unsigned)c->missed,
+            (unsigned)c->rejected, (unsigned)c->setpoint_accepted, (unsigned)c->setpoint_crc,
+            (unsigned)c->setpoint_stale, (unsigned)c->setpoint_repeat,
+            (unsigned)c->setpoint_unused, (unsigned)c->rx_ignored_fault, (unsigned)c->rx_frames,
+            (unsigned)c->rx_bad_length, (unsigned)c->rx_bad_value, (unsigned)c->rx_rtr_frames,
+            (unsigned)c->rx_fd_frames, (unsigned)c->rx_error_frames, (unsigned)c->rx_extended,
+            (unsigned)c->rx_foreign, (unsigned)c->rx_own_cob_id, (unsigned)c->rx_unknown,
+            (unsigned)c->rx_unsupported, (unsigned)c->rx_not_operational,
+            (unsigned)c->nmt_commands, (unsigned)c->host_heartbeats, (unsigned)c->host_timeouts,
+            (unsigned)c->emcy_sent, (unsigned)c->sync_gaps, (unsigned)c->feedback_saturated,
+            (unsigned)c->tx_frames, (unsigned)c->tx_overflow, (unsigned)tx_dropped);
+}
+
+static int run(const cli_node_options_t *opt)
+{
+    static node_t node;  /* large (TX ring); static, not on the stack */
+    if (node_init(&node, &opt->node) != 0) {
+        fprintf(stderr, PROG ": error: invalid configuration\n");
+        return 2;
+    }
+    if (install_signals() != 0) {
+        return 1;
+    }
+    port_t port;
+    if (port_open(&port, opt->channel) != 0) {
+        fprintf(stderr, PROG ": error: %s\n", port.error);
+        return 1;
+    }
+    const node_config_t *c = &node.config;
+    fprintf(stderr,
+            PROG ": node %u on %s: Kp %g 1/s, Kv %g 1/s, Ts %u us, accel limits %g,%g rad/s^2, "
+            "heartbeat %u ms, host timeout %u ms%s\n",
+            (unsigned)c->node_id, port.ifname, c->kp_per_s, c->kv_per_s, (unsigned)c->ts_us,
+            c->accel_limit_rad_s2[0], c->accel_limit_rad_s2[1], (unsigned)c->heartbeat_period_ms,
+            (unsigned)c->host_timeout_ms, port.fd_frames ? "" : " (no CAN FD reception)");
+
+    uint32_t tx_dropped = 0;
+    int status = 0;
+    uint64_t now_us = 0;
+    if (drain(&node, &port, &tx_dropped) != 0) {  /* the boot-up message */
+        status = 1;
+    }
+    while (status == 0 && !g_stop) {
+        if (monotonic_us(&now_us) != 0) {
+            status = 1;
+            break;
+        }
+        node_process(&node, now_us);
+        if (drain(&node, &port, &tx_dropped) != 0) {
+            status = 1;
+            break;
+        }
+        node_frame_t frame;
+        const int rc = port_recv(&port, &frame, recv_timeout_ms(&node, now_us));
+        if (rc < 0) {
+            fprintf(stderr, PROG ": error: %s\n", port.error);
+            status = 1;
+            break;
+        }
+        if (rc > 0) {
+            if (monotonic_us(&now_us) != 0) {
+                status = 1;
+                break;
+            }
+            node_on_frame(&node, &frame, now_us);
+            if (drain(&node, &port, &tx_dropped) != 0) {
+                status = 1;
+                break;
+            }
+        }
+    }
+
+    print_summary(&node, port.ifname, tx_dropped);
+    if (port_close(&port) != 0) {
+        fprintf(stderr, PROG ": error: %s\n", port.error);
+        status = 1;
+    }
+    return status;
+}
+
+int main(int argc, char *argv[])
+{
+    cli_node_options_t opt;
+    char err[CLI_ERROR_MAX];
+    if (cli_parse_node(&opt, argc, (const char *const *)argv, err, sizeof(err)) != 0) {
+        fprintf(stderr, PROG ": error: %s\n%s", err, cli_node_usage);
+        return 2;
+    }
+    if (opt.help) {
+        fputs(cli_node_usage, stdout);
+        return 0;
+    }
+    return run(&opt);
+}

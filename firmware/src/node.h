@@ -1,0 +1,232 @@
+/*
+ * node.h - one robot's CANopen-style node: NMT, SYNC-driven servo cycle,
+ * setpoint protection, heartbeat producer and host-heartbeat consumer.
+ *
+ * Pure code (CANopenNode habit): no sockets, no clock reads, no printing.
+ * The caller passes frames and the monotonic time in, then drains the
+ * outgoing queue:
+ *
+ *     node_init(&n, &config);                  // queues the boot-up heartbeat
+ *     for (;;) {
+ *         node_process(&n, now_us);            // timers
+ *         if (frame received) node_on_frame(&n, &frame, now_us);
+ *         while (node_pop_tx(&n, &out)) send(out);
+ *     }
+ *
+ * No allocation; everything lives in node_t.
+ *
+ * Behaviour (proto/README.md is the reference):
+ *  - NMT (0x000, addressed to this node id or 0): start -> operational,
+ *    stop -> stopped, enter pre-operational, reset node (servo, counters and
+ *    communication re-initialised, boot-up again), reset communication
+ *    (counters and communication re-initialised, servo kept, boot-up again).
+ *    Every NMT start also restarts the "since NMT start" bookkeeping: the
+ *    setpoint counter rule, the TPDO2 counters and the 100-SYNC TPDO2 period.
+ *  - RPDO1 setpoint (operational only): CRC checked first (corrupted or sent
+ *    on another node's COB-ID), then the counter must be the next expected
+ *    SYNC counter (any 1..240 before the first SYNC since NMT start); a
+ *    second one for the same SYNC is a repeat. Rejected setpoints are counted
+ *    and set REJECTED in the next feedback; the first valid one is kept.
+ *  - SYNC (operational only): sample y_k, apply the setpoint latched for this
+ *    counter (the first one applied since the servo was reset seats the servo
+ *    at rest there, so y_0 = u_0), or hold the last applied one and flag
+ *    MISSED; send TPDO1 {y_k, counter mod 16, status}, then step the servo.
+ *    After every 100th SYNC since NMT start, TPDO2 follows TPDO1.
+ *  - Heartbeat producer every heartbeat_period_ms (0 = off), first one a
+ *    period after the boot-up message.
+ *  - Host heartbeat consumer (0x77F), armed by the first host heartbeat:
+ *    silence longer than host_timeout_ms (0 = off) -> FAULT, EMCY 0x8130
+ *    (register 0x11, joint 0xFF), setpoints ignored and the servo held at
+ *    the last applied setpoint. FAULT clears on NMT start once a host
+ *    heartbeat was received again (EMCY 0x0000 "error reset" is sent), or
+ *    on reset node / reset communication.
+ *    As CiA 301 requires, no EMCY is sent in the stopped state.
+ *  - Frames that are malformed (wrong length, RTR, CAN FD, error frames,
+ *    29-bit ids) or not for this node never change state; each is counted by
+ *    reason in node_counters_t. Malformed frames on an id this node consumes
+ *    also count as rejected (REJECTED bit, TPDO2); other nodes' traffic
+ *    does not.
+ */
+#ifndef COCONTOUR_NODE_H
+#define COCONTOUR_NODE_H
+
+#include <stdbool.h>
+#include <stdint.h>
+
+#include "compiler.h"
+#include "proto.h"
+#include "servo.h"
+
+#define NODE_JOINTS PROTO_JOINTS
+#define NODE_TX_QUEUE_LEN 16u
+#define NODE_STATUS_PERIOD_SYNCS 100u   /* TPDO2 after every 100th SYNC */
+#define NODE_ID_MAX 126u                /* 127 is the host's heartbeat id */
+#define NODE_TIME_MS_MAX 65535u         /* CiA 301 heartbeat times are u16 ms */
+
+/* ---- frames in and out -------------------------------------------------- */
+
+#define NODE_FRAME_RTR 0x01u   /* remote transmission request */
+#define NODE_FRAME_ERR 0x02u   /* error frame (id = error class bits) */
+#define NODE_FRAME_FD 0x04u    /* CAN FD frame */
+#define NODE_FRAME_EFF 0x08u   /* 29-bit identifier */
+
+/*
+ * A CAN frame as the node sees it. len is the payload length as received;
+ * it can exceed 8 only for CAN FD frames (flag NODE_FRAME_FD), of which data
+ * holds the first 8 bytes. Frames the node sends are classical, len <= 8.
+ */
+typedef struct {
+    uint32_t id;
+    uint8_t len;
+    uint8_t flags;
+    uint8_t data[PROTO_MAX_LEN];
+} node_frame_t;
+
+/* ---- configuration ------------------------------------------------------ */
+
+typedef struct {
+    uint8_t node_id;               /* 1..126 */
+    double kp_per_s;               /* position loop gain Kp, 1/s */
+    double kv_per_s;               /* velocity loop gain Kv, 1/s */
+    uint32_t ts_us;                /* servo sample time Ts */
+    /* Joint limits, stored for the setpoint limit rule of a later issue
+     * (not enforced yet). Acceleration > 0; velocity 0 = no limit. */
+    double accel_limit_rad_s2[NODE_JOINTS];
+    double vel_limit_rad_s[NODE_JOINTS];
+    uint32_t heartbeat_period_ms;  /* producer period, 0 = off, <= 65535 */
+    uint32_t host_timeout_ms;      /* consumer timeout, 0 = off, <= 65535 */
+} node_config_t;
+
+/* The defaults of cocontour-node: node 1, Kp 25, Kv 150, Ts 1000 us,
+ * acceleration limits 0.63 rad/s^2, no velocity limit, 100 ms, 500 ms. */
+void node_config_default(node_config_t *config);
+
+/* ---- diagnostics -------------------------------------------------------- */
+
+/*
+ * Counters since the last reset node / reset communication, saturating at
+ * UINT32_MAX. Every frame given to node_on_frame() counts in rx_frames and,
+ * unless it was acted on, in exactly one reason counter below; `rejected`
+ * sums the reasons that are rejections (see reject() in node.c). Kept here
+ * so a later SDO server can expose them.
+ */
+typedef struct {
+    uint32_t rx_frames;             /* all frames given to node_on_frame() */
+    /* ignored, never rejected */
+    uint32_t rx_error_frames;       /* CAN error frames */
+    uint32_t rx_extended;           /* 29-bit identifiers */
+    uint32_t rx_foreign;            /* another node's COB-IDs, NMT for another node */
+    uint32_t rx_own_cob_id;         /* this node's TX COB-IDs: duplicate node id on the bus? */
+    uint32_t rx_unknown;            /* ids outside the predefined connection set */
+    uint32_t rx_unsupported;        /* this node's RPDO2/SDO ids: reserved, not served yet */
+    uint32_t rx_not_operational;    /* SYNC/RPDO1 outside operational (CiA 301: ignored) */
+    uint32_t rx_ignored_fault;      /* setpoints ignored while FAULT */
+    /* malformed: rejected when on an id this node consumes */
+    uint32_t rx_fd_frames;          /* CAN FD frames */
+    uint32_t rx_rtr_frames;         /* remote requests */
+    uint32_t rx_bad_length;         /* DLC differs from the frame's */
+    uint32_t rx_bad_value;          /* NMT command, SYNC counter, heartbeat state out of range */
+    /* setpoints */
+    uint32_t setpoint_accepted;
+    uint32_t setpoint_crc;          /* corrupted, or sent on another node's COB-ID */
+    uint32_t setpoint_stale;        /* counter not the next expected SYNC counter */
+    uint32_t setpoint_repeat;       /* a second one for a SYNC that has one */
+    uint32_t setpoint_unused;       /* latched, but the SYNC had another counter */
+    /* cycle */
+    uint32_t nmt_commands;          /* NMT commands acted on */
+    uint32_t host_heartbeats;
+    uint32_t syncs;                 /* SYNCs processed in operational */
+    uint32_t sync_gaps;             /* SYNC counter not the successor of the last one */
+    uint32_t missed;                /* SYNCs without a valid setpoint */
+    uint32_t rejected;              /* all rejected frames */
+    uint32_t feedback_saturated;    /* actual positions clamped to the int24 range */
+    uint32_t host_timeouts;
+    uint32_t emcy_sent;
+    uint32_t tx_frames;             /* frames queued */
+    uint32_t tx_overflow;           /* frames dropped: queue full (or a pack error) */
+} node_counters_t;
+
+/* ---- the node ----------------------------------------------------------- */
+
+/* Reasons for FAULT (bits), room for a later CiA 402 quick stop. */
+#define NODE_FAULT_HOST_LOST 0x01u
+
+typedef enum {
+    NODE_HOST_INACTIVE = 0,   /* no host heartbeat seen since reset */
+    NODE_HOST_PRESENT,        /* heartbeats arriving */
+    NODE_HOST_LOST,           /* timed out; PRESENT again on the next one */
+} node_host_state_t;
+
+/* All fields are private to node.c except config and counters (read-only). */
+typedef struct {
+    node_config_t config;
+    node_counters_t counters;
+
+    uint8_t nmt_state;                   /* enum proto_nmt_state */
+
+    /* servo, one per joint */
+    servo_t servo[NODE_JOINTS];
+    bool servo_seated;                   /* a setpoint was applied since servo reset */
+    double applied_rad[NODE_JOINTS];     /* last applied setpoint */
+
+    /* SYNC and setpoint latch, since NMT start */
+    bool sync_seen;
+    uint8_t last_sync_counter;           /* 0 = none since reset */
+    bool latch_full;
+    uint8_t latch_counter;
+    double latch_rad[NODE_JOINTS];
+    uint8_t status_pending;              /* REJECTED/LIMIT since the previous feedback */
+    uint32_t syncs_to_status;            /* SYNCs left until the next TPDO2 */
+    uint32_t rejected_since_start;       /* TPDO2 */
+    uint32_t missed_since_start;         /* TPDO2 */
+
+    /* faults and EMCY */
+    uint8_t fault;                       /* NODE_FAULT_* bits; 0 = following setpoints */
+    uint8_t error_register;              /* object 0x1001 */
+    uint16_t last_emcy_code;
+
+    /* heartbeat producer */
+    bool heartbeat_armed;
+    uint64_t heartbeat_next_us;
+
+    /* host heartbeat consumer */
+    node_host_state_t host_state;
+    uint64_t host_last_us;
+
+    /* outgoing queue (ring) */
+    node_frame_t tx[NODE_TX_QUEUE_LEN];
+    uint32_t tx_head;
+    uint32_t tx_count;
+} node_t;
+
+/*
+ * Validate config, derive the servo, enter pre-operational with the boot-up
+ * heartbeat queued. Returns 0, or -EINVAL for a bad config (node unusable).
+ */
+COCO_NODISCARD int node_init(node_t *n, const node_config_t *config);
+
+/* Handle one received frame at time now_us (monotonic). */
+void node_on_frame(node_t *n, const node_frame_t *frame, uint64_t now_us);
+
+/* Cyclic step: heartbeat producer, host heartbeat consumer timeout. */
+void node_process(node_t *n, uint64_t now_us);
+
+/* Microseconds from now_us until node_process() has work (0 = now,
+ * UINT64_MAX = no timer running). */
+uint64_t node_next_timer_us(const node_t *n, uint64_t now_us);
+
+/* Take the oldest queued outgoing frame. Returns false if the queue is empty. */
+bool node_pop_tx(node_t *n, node_frame_t *out);
+
+/* Convenience accessors. */
+static inline uint8_t node_nmt_state(const node_t *n)
+{
+    return n->nmt_state;
+}
+
+static inline bool node_in_fault(const node_t *n)
+{
+    return n->fault != 0;
+}
+
+#endif /* COCONTOUR_NODE_H */

@@ -1,0 +1,245 @@
+/*
+ * port_socketcan.c - port.h on Linux SocketCAN (raw CAN socket), in the
+ * manner of can-utils' candump/cansend: every syscall checked, read/write
+ * lengths compared with the frame size, EINTR is "go on".
+ */
+#define _DEFAULT_SOURCE  /* if_nametoindex(), struct ifreq on glibc with -std=c11 */
+
+#include "port.h"
+
+#include <errno.h>
+#include <fcntl.h>
+#include <net/if.h>
+#include <poll.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <string.h>
+#include <sys/socket.h>
+#include <unistd.h>
+
+#include <linux/can.h>
+#include <linux/can/raw.h>
+
+_Static_assert(PORT_IFNAME_MAX == IFNAMSIZ, "interface name buffer is IFNAMSIZ");
+_Static_assert(sizeof(((node_frame_t *)0)->data) == CAN_MAX_DLEN,
+               "node frames carry a classical CAN payload");
+
+/* What to do when there is no CAN interface; takes the interface name twice. */
+#define HOW_TO_CREATE                                                                 \
+    "create it: sudo ip link add dev %s type vcan && sudo ip link set up %s "         \
+    "(or run through tools/vcan-run where the kernel has no CAN)"
+
+#if defined(__GNUC__) || defined(__clang__)
+__attribute__((format(printf, 2, 3)))
+#endif
+static void set_error(port_t *p, const char *fmt, ...)
+{
+    va_list ap;
+    va_start(ap, fmt);
+    (void)vsnprintf(p->error, sizeof(p->error), fmt, ap);
+    va_end(ap);
+}
+
+/* "what(ifname): strerror", the perror() form. */
+static void set_errno_error(port_t *p, const char *what, int err)
+{
+    set_error(p, "%s(%s): %s", what, p->ifname, strerror(err));
+}
+
+int port_open(port_t *p, const char *ifname)
+{
+    memset(p, 0, sizeof(*p));
+    p->fd = -1;
+    const size_t name_len = strlen(ifname);
+    if (name_len == 0 || name_len >= sizeof(p->ifname)) {
+        set_error(p, "interface name '%s': must be 1 to %d characters", ifname,
+                  PORT_IFNAME_MAX - 1);
+        return -1;
+    }
+    memcpy(p->ifname, ifname, name_len + 1);
+
+    const int fd = socket(PF_CAN, SOCK_RAW, CAN_RAW);
+    if (fd < 0) {
+        const int err = errno;
+        if (err == EAFNOSUPPORT || err == EPROTONOSUPPORT) {
+            set_error(p,
+                      "socket(PF_CAN, SOCK_RAW, CAN_RAW) for %s: %s: this kernel has no "
+                      "SocketCAN (AF_CAN): sudo modprobe vcan, then " HOW_TO_CREATE,
+                      p->ifname, strerror(err), p->ifname, p->ifname);
+        } else {
+            set_errno_error(p, "socket", err);
+        }
+        return -1;
+    }
+    p->fd = fd;
+
+    const unsigned int ifindex = if_nametoindex(p->ifname);
+    if (ifindex == 0) {
+        const int err = errno;
+        if (err == ENODEV || err == ENXIO) {
+            set_error(p, "%s: no such CAN interface: " HOW_TO_CREATE, p->ifname, p->ifname,
+                      p->ifname);
+        } else {
+            set_errno_error(p, "if_nametoindex", err);
+        }
+        goto fail;
+    }
+
+    /* Error frames of every class, so that the node can count them. */
+    const can_err_mask_t err_mask = CAN_ERR_MASK;
+    if (setsockopt(fd, SOL_CAN_RAW, CAN_RAW_ERR_FILTER, &err_mask, sizeof(err_mask)) != 0) {
+        set_errno_error(p, "setsockopt CAN_RAW_ERR_FILTER", errno);
+        goto fail;
+    }
+    /* CAN FD frames too (to count and ignore them); older kernels lack it. */
+    const int enable = 1;
+    if (setsockopt(fd, SOL_CAN_RAW, CAN_RAW_FD_FRAMES, &enable, sizeof(enable)) == 0) {
+        p->fd_frames = true;
+    } else if (errno != ENOPROTOOPT) {
+        set_errno_error(p, "setsockopt CAN_RAW_FD_FRAMES", errno);
+        goto fail;
+    }
+
+    /* Non-blocking: a full transmit queue must not stall the servo cycle. */
+    const int fl = fcntl(fd, F_GETFL);
+    if (fl < 0 || fcntl(fd, F_SETFL, fl | O_NONBLOCK) != 0) {
+        set_errno_error(p, "fcntl O_NONBLOCK", errno);
+        goto fail;
+    }
+
+    struct sockaddr_can addr;
+    memset(&addr, 0, sizeof(addr));
+    addr.can_family = AF_CAN;
+    addr.can_ifindex = (int)ifindex;
+    if (bind(fd, (struct sockaddr *)&addr, sizeof(addr)) != 0) {
+        const int err = errno;
+        if (err == ENODEV) {
+            set_error(p, "bind(%s): %s: is it a CAN interface? " HOW_TO_CREATE, p->ifname,
+                      strerror(err), p->ifname, p->ifname);
+        } else {
+            set_errno_error(p, "bind", err);
+        }
+        goto fail;
+    }
+    return 0;
+
+fail:
+    (void)close(fd);  /* the first error is the one reported */
+    p->fd = -1;
+    return -1;
+}
+
+int port_recv(port_t *p, node_frame_t *frame, int timeout_ms)
+{
+    struct pollfd pfd = {.fd = p->fd, .events = POLLIN, .revents = 0};
+    const int ready = poll(&pfd, 1, timeout_ms < 0 ? 0 : timeout_ms);
+    if (ready < 0) {
+        if (errno == EINTR) {
+            return 0;
+        }
+        set_errno_error(p, "poll", errno);
+        return -1;
+    }
+    if (ready == 0) {
+        return 0;
+    }
+    if (pfd.revents & (POLLERR | POLLNVAL)) {
+        set_error(p, "poll(%s): socket error (revents 0x%x)", p->ifname, (unsigned)pfd.revents);
+        return -1;
+    }
+
+    /* Classical frames are CAN_MTU bytes and share their layout with the
+     * head of struct canfd_frame; FD frames are CANFD_MTU bytes. */
+    struct canfd_frame cf;
+    memset(&cf, 0, sizeof(cf));
+    const ssize_t nbytes = read(p->fd, &cf, sizeof(cf));
+    if (nbytes < 0) {
+        if (errno == EINTR || errno == EAGAIN || errno == EWOULDBLOCK) {
+            return 0;
+        }
+        if (errno == ENETDOWN) {
+            set_error(p, "read(%s): %s: bring it up: sudo ip link set up %s", p->ifname,
+                      strerror(errno), p->ifname);
+            return -1;
+        }
+        set_errno_error(p, "read", errno);
+        return -1;
+    }
+
+    memset(frame, 0, sizeof(*frame));
+    if ((size_t)nbytes == CANFD_MTU) {
+        frame->flags |= NODE_FRAME_FD;
+    } else if ((size_t)nbytes != CAN_MTU) {
+        set_error(p, "read(%s): incomplete CAN frame (%zd bytes)", p->ifname, nbytes);
+        return -1;
+    }
+    if (cf.can_id & CAN_ERR_FLAG) {
+        frame->flags |= NODE_FRAME_ERR;
+        frame->id = cf.can_id & CAN_ERR_MASK;
+    } else if (cf.can_id & CAN_EFF_FLAG) {
+        frame->flags |= NODE_FRAME_EFF;
+        frame->id = cf.can_id & CAN_EFF_MASK;
+    } else {
+        frame->id = cf.can_id & CAN_SFF_MASK;
+    }
+    if (cf.can_id & CAN_RTR_FLAG) {
+        frame->flags |= NODE_FRAME_RTR;
+    }
+    frame->len = cf.len;
+    const size_t copy = cf.len < sizeof(frame->data) ? cf.len : sizeof(frame->data);
+    memcpy(frame->data, cf.data, copy);
+    return 1;
+}
+
+int port_send(port_t *p, const node_frame_t *frame)
+{
+    if (frame->len > CAN_MAX_DLEN || frame->id > CAN_SFF_MASK) {
+        set_error(p, "send(%s): frame 0x%x with length %u is not a classical 11-bit frame",
+                  p->ifname, (unsigned)frame->id, (unsigned)frame->len);
+        return -1;
+    }
+    struct canfd_frame cf;
+    memset(&cf, 0, sizeof(cf));
+    cf.can_id = frame->id;
+    cf.len = frame->len;
+    memcpy(cf.data, frame->data, frame->len);
+
+    for (;;) {
+        const ssize_t nbytes = write(p->fd, &cf, CAN_MTU);
+        if (nbytes == (ssize_t)CAN_MTU) {
+            return 0;
+        }
+        if (nbytes >= 0) {
+            set_error(p, "write(%s): incomplete CAN frame (%zd of %zu bytes)", p->ifname, nbytes,
+                      (size_t)CAN_MTU);
+            return -1;
+        }
+        if (errno == EINTR) {
+            continue;
+        }
+        if (errno == EAGAIN || errno == EWOULDBLOCK || errno == ENOBUFS) {
+            return PORT_DROPPED;
+        }
+        if (errno == ENETDOWN) {
+            set_error(p, "write(%s): %s: bring it up: sudo ip link set up %s", p->ifname,
+                      strerror(errno), p->ifname);
+            return -1;
+        }
+        set_errno_error(p, "write", errno);
+        return -1;
+    }
+}
+
+int port_close(port_t *p)
+{
+    if (p->fd < 0) {
+        return 0;
+    }
+    const int fd = p->fd;
+    p->fd = -1;
+    if (close(fd) != 0) {
+        set_errno_error(p, "close", errno);
+        return -1;
+    }
+    return 0;
+}

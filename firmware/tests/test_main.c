@@ -1,0 +1,27 @@
+/*
+ * test_main.c - runs every firmware unit test suite; needs no CAN bus.
+ *
+ *   firmware-tests [VECTORS]    VECTORS defaults to proto/vectors.txt
+ *
+ * Prints failures on stderr as they happen and, at the end, exactly one
+ * line "N passed, N failed" on stdout. Exit 0 only if nothing failed.
+ */
+#include <stdio.h>
+
+#include "check.h"
+
+unsigned long checks_passed = 0;
+unsigned long checks_failed = 0;
+
+int main(int argc, char *argv[])
+{
+    const char *vectors = argc > 1 ? argv[1] : "proto/vectors.txt";
+    test_servo();
+    test_proto();
+    test_vectors(vectors);
+    test_node();
+    test_cli();
+    test_port();
+    printf("%lu passed, %lu failed\n", checks_passed, checks_failed);
+    return checks_failed == 0 ? 0 : 1;
+}
