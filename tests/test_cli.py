@@ -135,3 +135,16 @@ def test_cell_command_prints_a_loadable_default(tmp_path, capsys):
     f = tmp_path / "c.toml"
     f.write_text(text)
     assert load_cell(f).start_q_rad == load_cell().start_q_rad
+
+
+def test_metrics_never_difference_across_lost_cycles(cell, s_curve):
+    from cocontour.metrics import motion_metrics
+
+    qs = np.tile(np.array(cell.start_q_rad), (200, 1))
+    qs[:, 0] += 1e-3 * np.arange(200) * cell.ts_s  # 1e-3 rad/s, no acceleration
+    lossy = qs.copy()
+    lossy[50:60] = np.nan  # ten lost cycles: a 10-sample jump if differenced across
+    m = motion_metrics(cell, s_curve, lossy, at_rest=False)
+    assert m["peak_vel_rad_s"]["alpha_A"] == pytest.approx(1e-3, rel=1e-6)
+    assert m["peak_acc_rad_s2"]["alpha_A"] < 1e-6
+    assert m["duration_s"] == pytest.approx(199 * cell.ts_s)

@@ -50,18 +50,19 @@ def contour_errors(cell: Cell, contour: Contour, qs: np.ndarray) -> np.ndarray:
 def motion_metrics(cell: Cell, contour: Contour, qs: np.ndarray, at_rest: bool = True) -> dict:
     """Peaks per joint, H and contour error of one sampled motion (n, 4).
 
-    Rows with NaN (cycles whose feedback never came) are left out.
+    Rows with NaN (cycles whose feedback never came) stay in place, so no
+    difference spans a gap: every difference that touches one is left out.
     """
-    qs = qs[np.all(np.isfinite(qs), axis=1)]
     vel = velocities(qs, cell.ts_s, at_rest)
     acc = accelerations(qs, cell.ts_s, at_rest)
     hs = h_per_segment(qs, cell.ts_s, cell.segment_factor)
-    err = contour_errors(cell, contour, qs)
-    peak_acc = np.max(np.abs(acc), axis=0)
+    hs = hs[np.isfinite(hs)]
+    err = contour_errors(cell, contour, qs[np.all(np.isfinite(qs), axis=1)])
+    peak_acc = _nanmax_abs(acc)
     return {
         "samples": int(len(qs)),
         "duration_s": float((len(qs) - 1) * cell.ts_s),
-        "peak_vel_rad_s": dict(zip(JOINTS, map(float, np.max(np.abs(vel), axis=0)))),
+        "peak_vel_rad_s": dict(zip(JOINTS, map(float, _nanmax_abs(vel)))),
         "peak_acc_rad_s2": dict(zip(JOINTS, map(float, peak_acc))),
         "peak_acc_over_limit": float(np.max(peak_acc / cell.accel_limits)),
         "H_max_rad_s": float(hs.max()) if hs.size else 0.0,
@@ -69,3 +70,9 @@ def motion_metrics(cell: Cell, contour: Contour, qs: np.ndarray, at_rest: bool =
         "contour_error_max_m": float(err.max()),
         "contour_error_rms_m": float(np.sqrt(np.mean(np.square(err)))),
     }
+
+
+def _nanmax_abs(x: np.ndarray) -> np.ndarray:
+    """Per-column max of |x| over the finite entries (0 where there are none)."""
+    a = np.abs(x)
+    return np.max(np.where(np.isfinite(a), a, -np.inf), axis=0, initial=0.0)

@@ -47,6 +47,7 @@ def atomic_files(*paths: str | Path) -> Iterator[list[io.TextIOBase]]:
             if p.parent and not p.parent.exists():
                 raise InputError(f"{p}: the folder {p.parent} does not exist; create it first")
             fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent or ".")
+            os.fchmod(fd, 0o666 & ~_umask())  # mkstemp makes 0600; outputs are ordinary files
             temps.append((p, tmp))
             handles.append(os.fdopen(fd, "w", newline=""))
         yield handles
@@ -64,6 +65,12 @@ def atomic_files(*paths: str | Path) -> Iterator[list[io.TextIOBase]]:
         for _, tmp in temps:
             with contextlib.suppress(OSError):
                 os.unlink(tmp)
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
 
 
 def _fmt(x: float) -> str:

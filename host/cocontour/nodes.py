@@ -1,0 +1,132 @@
+"""Starting and stopping the two firmware nodes (robot A node 1, robot B node 2).
+
+`node_command` turns a cell into the node's command line (the node needs the
+joint limits, Kp, Kv and Ts; not the link lengths). `Nodes` runs both as child
+processes and stops them with SIGTERM, checking that each exits cleanly.
+
+    python -m cocontour.nodes [--plan PLAN.csv | --cell CELL.toml] [--channel vcan0] -- COMMAND ...
+
+runs COMMAND with both nodes up (what `make sim` and `make demo` use).
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from .cell import Cell, load_cell
+from .errors import BusError, CocontourError
+
+ROOT = Path(__file__).resolve().parents[2]
+DEFAULT_BINARY = ROOT / "build" / "cocontour-node"
+
+
+def node_command(cell: Cell, node_id: int, channel: str, binary: Path = DEFAULT_BINARY, extra: list[str] | None = None) -> list[str]:
+    """The firmware command line for robot A (node 1) or B (node 2) of a cell."""
+    arm = cell.a if node_id == 1 else cell.b
+    cmd = [
+        str(binary),
+        "--node-id", str(node_id),
+        "--channel", channel,
+        "--kp", repr(cell.kp_1_s),
+        "--kv", repr(cell.kv_1_s),
+        "--ts-us", str(round(cell.ts_s * 1e6)),
+        "--accel-limit", ",".join(map(repr, arm.accel_limit_rad_s2)),
+    ]
+    if arm.vel_limit_rad_s is not None:
+        cmd += ["--vel-limit", ",".join(map(repr, arm.vel_limit_rad_s))]
+    return cmd + list(extra or [])
+
+
+class Nodes:
+    """Both firmware nodes as child processes; a context manager."""
+
+    def __init__(self, cell: Cell, channel: str = "vcan0", binary: Path = DEFAULT_BINARY,
+                 ids: tuple[int, int] = (1, 2), extra: list[str] | None = None, log_dir: Path | None = None):
+        if not Path(binary).exists():
+            raise BusError(f"{binary}: the firmware is not built; run `make firmware`")
+        self.cmds = {i: node_command(cell, i, channel, binary, extra) for i in ids}
+        self.procs: dict[int, subprocess.Popen] = {}
+        self.log_dir = log_dir
+        self.stderr: dict[int, str] = {}
+
+    def __enter__(self) -> "Nodes":
+        for i, cmd in self.cmds.items():
+            err = open(self.log_dir / f"node{i}.log", "w") if self.log_dir else subprocess.PIPE
+            self.procs[i] = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err, text=True)
+        time.sleep(0.05)
+        for i, p in self.procs.items():
+            if p.poll() is not None:
+                self.stop()
+                raise BusError(f"firmware node {i} exited at start (status {p.returncode}): {self.stderr.get(i, '').strip()}")
+        return self
+
+    def kill(self, node_id: int, sig: int = signal.SIGKILL) -> None:
+        self.procs[node_id].send_signal(sig)
+
+    def stop(self, timeout_s: float = 10.0) -> dict[int, int]:
+        """SIGTERM both, wait, return their exit statuses (SIGKILL after the timeout)."""
+        for p in self.procs.values():
+            if p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+        codes = {}
+        for i, p in self.procs.items():
+            try:
+                out, err = p.communicate(timeout=timeout_s)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                out, err = p.communicate()
+            self.stderr[i] = err or ""
+            codes[i] = p.returncode
+        return codes
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m cocontour.nodes", description="run COMMAND with both firmware nodes up")
+    src = ap.add_mutually_exclusive_group()
+    src.add_argument("--plan", type=Path, help="take the cell from this plan's metadata")
+    src.add_argument("--cell", type=Path, help="cell TOML (default: the paper's cell)")
+    ap.add_argument("--channel", default="vcan0")
+    ap.add_argument("--binary", type=Path, default=DEFAULT_BINARY)
+    ap.add_argument("command", nargs=argparse.REMAINDER, help="-- COMMAND ... (default: wait for Ctrl-C)")
+    args = ap.parse_args(argv)
+    cmd = args.command[1:] if args.command[:1] == ["--"] else args.command
+    try:
+        if args.plan:
+            from .planio import read_plan
+
+            cell = read_plan(args.plan).cell
+        else:
+            cell = load_cell(args.cell)
+        nodes = Nodes(cell, args.channel, args.binary)
+        with nodes:
+            print(f"nodes: robot A (node 1) and robot B (node 2) running on {args.channel}", file=sys.stderr)
+            if cmd:
+                status = subprocess.call(cmd)
+            else:
+                print("nodes: stop them with Ctrl-C", file=sys.stderr)
+                try:
+                    signal.pause()
+                except KeyboardInterrupt:
+                    pass
+                status = 0
+            codes = nodes.stop()
+        for i, c in codes.items():
+            if c != 0:
+                print(f"error: firmware node {i} exited with status {c}: {nodes.stderr[i].strip()}", file=sys.stderr)
+                status = status or 1
+        return status
+    except CocontourError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,386 @@
+"""Tests of cocontour.report on real plans and runs made by the real CLI.
+
+The oracle for summary.json is motion_metrics applied to the CSV files read
+here with the csv module (not planio), so a report that mislabels, mixes up
+or re-derives its numbers differently fails. Figures are checked as files
+(PNG signature, IHDR size and CRC, IEND); what they show was checked by eye.
+
+Rendering is what costs time, so three reports are made once per module:
+a plain one, one with --compare whose run is an upload-like copy of the
+simulated run (feedback lost, statuses set, stopped early, a "bus" dict),
+and the error cases render nothing.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import shutil
+import struct
+import zlib
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cocontour import cli, report
+from cocontour.cell import cell_from_dict
+from cocontour.contour import from_spec
+from cocontour.errors import InputError
+from cocontour.metrics import motion_metrics
+
+SINGLE_FILES = {
+    "fig5_plan_joints.png",
+    "fig6_run_joints.png",
+    "fig8_contours.png",
+    "contour_error.png",
+    "summary.md",
+    "summary.json",
+}
+COMPARE_FILES = SINGLE_FILES | {"fig7_compare_joints.png"}
+
+LOST_A = range(1000, 1010)  # rows where node A's feedback is lost in the upload-like run
+LOST_B = range(2000, 2003)
+FAULT_B = range(2500, 2520)  # rows where node B reports status 4
+UPLOAD_ROWS = 3000  # the upload-like run stops here ("complete": false)
+BUS = {"channel": "vcan0", "frames_sent": 12000, "frames_received": 5987, "late_frames": 3, "nested": {"x": [1, 2]}}
+
+
+# --------------------------------------------------------------------------- independent readers
+
+
+def read_table(path: Path) -> tuple[list[str], np.ndarray]:
+    with path.open(newline="") as f:
+        rows = list(csv.reader(f))
+    return rows[0], np.array([[float(x) for x in r] for r in rows[1:]])
+
+
+def plan_oracle(plan_csv: Path) -> tuple[dict, dict]:
+    """motion_metrics of a plan (commanded, at rest) and its cell/contour, from its files."""
+    meta = json.loads(plan_csv.with_suffix(".json").read_text())
+    header, data = read_table(plan_csv)
+    assert header == ["t", "alpha_A", "beta_A", "alpha_B", "beta_B"]
+    cell = cell_from_dict(meta["cell"], "test")
+    contour = from_spec(meta["contour"])
+    return motion_metrics(cell, contour, data[:, 1:5], at_rest=True), {"cell": cell, "contour": contour, "meta": meta}
+
+
+def run_oracle(run_csv: Path, plan_csv: Path) -> dict:
+    """motion_metrics of a run (achieved, not at rest), its joints read from RUN.csv."""
+    _, ctx = plan_oracle(plan_csv)
+    header, data = read_table(run_csv)
+    cols = [header.index(j) for j in ("alpha_A", "beta_A", "alpha_B", "beta_B")]
+    return motion_metrics(ctx["cell"], ctx["contour"], data[:, cols], at_rest=False)
+
+
+def flat(d: dict, prefix: str = "") -> dict[str, float]:
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(flat(v, f"{prefix}{k}."))
+        else:
+            out[prefix + k] = v
+    return out
+
+
+def assert_metrics_equal(got: dict, want: dict) -> None:
+    g, w = flat(got), flat(want)
+    assert g.keys() == w.keys()
+    for k in w:
+        assert g[k] == pytest.approx(w[k], rel=1e-12, abs=1e-300), k
+
+
+def png_size(path: Path) -> tuple[int, int]:
+    """(width, height) from a PNG's IHDR, after checking the signature, the IHDR CRC and the IEND."""
+    data = path.read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n", f"{path.name}: not a PNG"
+    length, kind = struct.unpack(">I4s", data[8:16])
+    assert kind == b"IHDR" and length == 13
+    ihdr = data[16:29]
+    (crc,) = struct.unpack(">I", data[29:33])
+    assert zlib.crc32(kind + ihdr) == crc, f"{path.name}: IHDR CRC"
+    assert data[-12:] == b"\x00\x00\x00\x00IEND\xaeB`\x82", f"{path.name}: truncated (no IEND at the end)"
+    width, height = struct.unpack(">II", ihdr[:8])
+    return width, height
+
+
+# --------------------------------------------------------------------------- fixtures
+
+
+@pytest.fixture(scope="module")
+def inputs(tmp_path_factory) -> Path:
+    """The brief's four CLI steps, run inside the folder so RUN.json names its plan relatively."""
+    d = tmp_path_factory.mktemp("inputs")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.chdir(d)
+        for argv in (
+            ["plan", "-o", "plan.csv"],
+            ["simulate", "plan.csv", "-o", "run.csv"],
+            ["plan", "--mono", "-o", "mono.csv"],
+            ["simulate", "mono.csv", "-o", "monorun.csv"],
+        ):
+            assert cli.main(argv) == 0, argv
+    assert json.loads((d / "run.json").read_text())["plan"] == "plan.csv"
+    return d
+
+
+@pytest.fixture(scope="module")
+def elsewhere(tmp_path_factory) -> Path:
+    """A cwd other than the inputs' folder: relative plan names must resolve against the run's folder."""
+    return tmp_path_factory.mktemp("elsewhere")
+
+
+@pytest.fixture(scope="module")
+def single(inputs, elsewhere, tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("single") / "report"  # does not exist yet: the report creates it
+    with pytest.MonkeyPatch.context() as mp:
+        mp.chdir(elsewhere)
+        assert cli.main(["report", str(inputs / "run.csv"), "-o", str(out)]) == 0
+    return out
+
+
+@pytest.fixture(scope="module")
+def upload_run(inputs) -> Path:
+    """An upload-like copy of the simulated run, edited with the csv module: lost feedback
+    (joints NaN, status -1), a node status, stopped early ("complete": false), a "bus" dict."""
+    header, data = read_table(inputs / "run.csv")
+    rows = data[:UPLOAD_ROWS].tolist()
+    col = {h: i for i, h in enumerate(header)}
+    for i in LOST_A:
+        rows[i][col["alpha_A"]] = rows[i][col["beta_A"]] = math.nan
+        rows[i][col["status_A"]] = -1
+    for i in LOST_B:
+        rows[i][col["alpha_B"]] = rows[i][col["beta_B"]] = math.nan
+        rows[i][col["status_B"]] = -1
+    for i in FAULT_B:
+        rows[i][col["status_B"]] = 4
+    ints = {"cycle", "status_A", "status_B"}
+    path = inputs / "upload.csv"
+    with path.open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(header)
+        for r in rows:
+            w.writerow([str(int(v)) if h in ints else repr(v) for h, v in zip(header, r)])
+    meta = json.loads((inputs / "run.json").read_text())
+    meta.update(source="upload", complete=False, cycles=UPLOAD_ROWS, bus=BUS)
+    path.with_suffix(".json").write_text(json.dumps(meta))
+    return path
+
+
+@pytest.fixture(scope="module")
+def compared(inputs, upload_run, elsewhere, tmp_path_factory) -> tuple[Path, list[Path]]:
+    """write_report called directly: the upload-like run, compared with the mono run."""
+    out = tmp_path_factory.mktemp("compared")  # exists already (and is empty)
+    with pytest.MonkeyPatch.context() as mp:
+        mp.chdir(elsewhere)
+        written = report.write_report(upload_run, compare_path=inputs / "monorun.csv", out_dir=out)
+    return out, written
+
+
+# --------------------------------------------------------------------------- files and figures
+
+
+def test_report_writes_exactly_the_expected_files(single):
+    assert {p.name for p in single.iterdir()} == SINGLE_FILES  # also: no temporaries left
+
+
+def test_compare_adds_fig7_and_returns_what_it_wrote(compared):
+    out, written = compared
+    assert {p.name for p in out.iterdir()} == COMPARE_FILES
+    assert sorted(written) == sorted(out.iterdir())
+
+
+@pytest.mark.parametrize("which", ["single", "compared"])
+def test_every_png_is_valid_and_of_plausible_size(which, single, compared):
+    out = single if which == "single" else compared[0]
+    pngs = sorted(out.glob("*.png"))
+    assert pngs
+    for p in pngs:
+        w, h = png_size(p)
+        assert 800 <= w <= 2500 and 400 <= h <= 2500, (p.name, w, h)
+        assert p.stat().st_size > 20_000, p.name  # an empty canvas compresses to a few kB
+
+
+# --------------------------------------------------------------------------- summary numbers
+
+
+def test_summary_json_equals_metrics_computed_from_the_csv_files(single, inputs):
+    s = json.loads((single / "summary.json").read_text())
+    plan_metrics, ctx = plan_oracle(inputs / "plan.csv")
+    assert_metrics_equal(s["plan"]["metrics"], plan_metrics)
+    assert_metrics_equal(s["run"]["metrics"], run_oracle(inputs / "run.csv", inputs / "plan.csv"))
+    assert s["plan"]["planner"] == ctx["meta"]["planner"]
+    assert Path(s["plan"]["path"]) == inputs / "plan.csv"  # found beside the run, not in the cwd
+    assert s["compare"] is None
+    run = s["run"]
+    assert (run["source"], run["complete"], run["cycles"], run["rows"]) == ("simulate", True, 4151, 4151)
+    assert run["nonzero_status_cycles"] == run["lost_cycles"] == {"A": 0, "B": 0}
+    assert "bus" not in run
+
+
+def test_summary_md_has_the_table_side_by_side(single):
+    md = (single / "summary.md").read_text()
+    s = json.loads((single / "summary.json").read_text())
+    assert "| quantity | plan (commanded) | run (achieved) |" in md
+    assert "compare" not in md.split("## Metrics")[1].split("\n\n")[2]  # the table has no compare columns
+    for row in ("duration (s)", "peak \\|vel\\| beta_B (rad/s)", "peak \\|acc\\| alpha_A (rad/s²)",
+                "peak \\|acc\\| / limit", "H max", "H mean", "contour error max (µm)", "contour error RMS (µm)",
+                "planner nodes expanded", "planner fold-backs", "planner wall time (s)"):
+        assert f"| {row}" in md, row
+    rms_um = s["run"]["metrics"]["contour_error_rms_m"] * 1e6
+    assert f"| {rms_um:.4g} |" in md
+    assert f"| {s['plan']['planner']['nodes_expanded']} | — |" in md
+
+
+def test_compare_columns_hold_the_compare_run_and_its_plan(compared, inputs):
+    out, _ = compared
+    s = json.loads((out / "summary.json").read_text())
+    c = s["compare"]
+    assert Path(c["plan"]["path"]) == inputs / "mono.csv"  # RUN.json's "plan", resolved against its folder
+    assert c["plan"]["mono"] is True
+    assert_metrics_equal(c["plan"]["metrics"], plan_oracle(inputs / "mono.csv")[0])
+    assert_metrics_equal(c["run"]["metrics"], run_oracle(inputs / "monorun.csv", inputs / "mono.csv"))
+    md = (out / "summary.md").read_text()
+    assert "| quantity | plan (commanded) | run (achieved) | compare plan (commanded) | compare run (achieved) |" in md
+    assert "## Compare run" in md
+
+
+def test_upload_run_statuses_lost_cycles_and_bus_are_reported(compared, upload_run, inputs):
+    out, _ = compared
+    run = json.loads((out / "summary.json").read_text())["run"]
+    assert (run["source"], run["complete"], run["cycles"], run["rows"]) == ("upload", False, UPLOAD_ROWS, UPLOAD_ROWS)
+    assert run["plan_samples"] == 4151
+    assert run["lost_cycles"] == {"A": len(LOST_A), "B": len(LOST_B)}
+    assert run["nonzero_status_cycles"] == {"A": len(LOST_A), "B": len(LOST_B) + len(FAULT_B)}
+    assert run["cycles_without_joints"] == len(LOST_A) + len(LOST_B)
+    assert run["bus"] == BUS  # as-is
+    # NaN rows stay in place in motion_metrics; the oracle reads the same NaNs from the CSV
+    want = run_oracle(upload_run, inputs / "plan.csv")
+    assert want["samples"] == UPLOAD_ROWS
+    assert_metrics_equal(run["metrics"], want)
+    notes = json.loads((out / "summary.json").read_text())["notes"]
+    assert any("13 cycles without feedback" in n for n in notes)  # the gaps are named
+    md = (out / "summary.md").read_text()
+    assert "- source: upload" in md and "- complete: no" in md
+    assert "node A 10, node B 3" in md and "frames_received: 5987" in md
+
+
+# --------------------------------------------------------------------------- errors
+
+
+def _copy_run(inputs: Path, dest: Path, plan_key) -> Path:
+    dest.mkdir(exist_ok=True)
+    shutil.copy(inputs / "run.csv", dest / "run.csv")
+    meta = json.loads((inputs / "run.json").read_text())
+    if plan_key is None:
+        meta.pop("plan")
+    else:
+        meta["plan"] = plan_key
+    (dest / "run.json").write_text(json.dumps(meta))
+    return dest / "run.csv"
+
+
+@pytest.mark.parametrize("out_exists", [False, True])
+def test_missing_plan_is_a_clean_error_and_leaves_nothing(inputs, tmp_path, monkeypatch, capsys, out_exists):
+    run = _copy_run(inputs, tmp_path / "moved", "gone/plan.csv")
+    monkeypatch.chdir(tmp_path)
+    out = tmp_path / "report"
+    if out_exists:
+        out.mkdir()
+    assert cli.main(["report", str(run), "-o", str(out)]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and "Traceback" not in err
+    assert "gone/plan.csv" in err and str(tmp_path / "moved" / "gone" / "plan.csv") in err  # both paths tried
+    assert "--plan" in err
+    assert (not out.exists()) if not out_exists else list(out.iterdir()) == []
+
+
+def test_run_json_without_plan_key_asks_for_plan(inputs, tmp_path, capsys):
+    run = _copy_run(inputs, tmp_path / "moved", None)
+    assert cli.main(["report", str(run), "-o", str(tmp_path / "report")]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and "names no plan" in err and "--plan" in err
+    assert not (tmp_path / "report").exists()
+
+
+def test_explicit_plan_that_does_not_exist(inputs, tmp_path, capsys):
+    assert cli.main(["report", str(inputs / "run.csv"), "--plan", str(tmp_path / "nope.csv"),
+                     "-o", str(tmp_path / "report")]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith("error: --plan ") and "nope.csv" in err
+
+
+def test_compare_run_whose_plan_is_missing(inputs, tmp_path, capsys):
+    other = _copy_run(inputs, tmp_path / "other", "gone.csv")
+    assert cli.main(["report", str(inputs / "run.csv"), "--compare", str(other),
+                     "-o", str(tmp_path / "report")]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and "gone.csv" in err and str(other.with_suffix(".json")) in err
+    assert not (tmp_path / "report").exists()
+
+
+def _write_plan_copy(inputs: Path, dest: Path, rows: int | None = None, ts_factor: float = 1.0) -> Path:
+    """A copy of plan.csv, cut to `rows` samples and/or with its Ts scaled (t column and cell alike)."""
+    header, data = read_table(inputs / "plan.csv")
+    data = data[:rows] if rows else data
+    meta = json.loads((inputs / "plan.json").read_text())
+    meta["cell"]["servo"]["ts_s"] *= ts_factor
+    data[:, 0] = np.arange(len(data)) * meta["cell"]["servo"]["ts_s"]
+    with dest.open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(header)
+        w.writerows([repr(float(x)) for x in r] for r in data)
+    dest.with_suffix(".json").write_text(json.dumps(meta))
+    return dest
+
+
+def test_plan_with_other_sample_count_is_rejected(inputs, tmp_path, capsys):
+    plan = _write_plan_copy(inputs, tmp_path / "short.csv", rows=2000)
+    assert cli.main(["report", str(inputs / "run.csv"), "--plan", str(plan), "-o", str(tmp_path / "r")]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and "4151 samples" in err and "2000" in err
+    assert not (tmp_path / "r").exists()
+
+
+def test_plan_with_other_ts_is_rejected(inputs, tmp_path):
+    plan = _write_plan_copy(inputs, tmp_path / "slow.csv", ts_factor=2.0)
+    with pytest.raises(InputError, match=r"Ts 0\.001 s, plan Ts 0\.002 s"):
+        report.write_report(inputs / "run.csv", plan_path=plan, out_dir=tmp_path / "r")
+    assert not (tmp_path / "r").exists()
+
+
+def test_output_parent_must_exist(inputs, tmp_path):
+    with pytest.raises(InputError, match="does not exist"):
+        report.write_report(inputs / "run.csv", out_dir=tmp_path / "no" / "such")
+
+
+def test_failure_while_rendering_leaves_no_file(inputs, tmp_path, monkeypatch):
+    """Figures are rendered in memory before any file is written: a failure leaves the folder as it was."""
+    out = tmp_path / "r"
+    out.mkdir()
+    (out / "fig5_plan_joints.png").write_bytes(b"old")
+    monkeypatch.setattr(report, "_joint_figure", lambda *a, **k: b"png")
+
+    def boom(*a, **k):
+        raise InputError("rendering failed")
+
+    monkeypatch.setattr(report, "_contour_figure", boom)
+    with pytest.raises(InputError, match="rendering failed"):
+        report.write_report(inputs / "run.csv", out_dir=out)
+    assert [p.name for p in out.iterdir()] == ["fig5_plan_joints.png"]
+    assert (out / "fig5_plan_joints.png").read_bytes() == b"old"
+    with pytest.raises(InputError, match="rendering failed"):
+        report.write_report(inputs / "run.csv", out_dir=tmp_path / "new")
+    assert not (tmp_path / "new").exists()
+
+
+def test_a_fig7_from_an_earlier_compare_report_is_removed(inputs, tmp_path, monkeypatch):
+    """Without --compare, a fig7 left by an earlier report would contradict summary.md: it goes."""
+    out = tmp_path / "r"
+    out.mkdir()
+    (out / "fig7_compare_joints.png").write_bytes(b"old")
+    for name in ("_joint_figure", "_contour_figure", "_error_figure"):
+        monkeypatch.setattr(report, name, lambda *a, **k: b"png")  # the figures are tested above
+    written = report.write_report(inputs / "run.csv", out_dir=out)
+    assert {p.name for p in out.iterdir()} == SINGLE_FILES == {p.name for p in written}
