@@ -1,0 +1,536 @@
+"""bus.py's errors, its candump log, and upload's streaming logic.
+
+The streaming tests run upload's functions against FakeNodes, a mock bus
+object defined here that plays both nodes (apply the setpoint at SYNC, answer
+with feedback). It is a unit-test double only: no python-can interface
+(virtual, udp_multicast) stands in for a real bus anywhere. End-to-end tests
+over vcan run the real firmware through tools/vcan-run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import errno
+import json
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cocontour import bus as busmod
+from cocontour import proto, upload
+from cocontour.errors import BusError, InputError
+
+CREATE = "sudo modprobe vcan; sudo ip link add dev {ch} type vcan; sudo ip link set up {ch}"
+
+
+# --- bus.py: opening a channel that is not there -------------------------------------
+
+def test_missing_channel_gives_the_commands_that_create_it():
+    # This machine's kernel has no CAN (errno 97); elsewhere the interface is absent (19).
+    ch = "cctest-none0"
+    with pytest.raises(BusError) as info:
+        busmod.CanBus(ch)
+    msg = str(info.value)
+    assert f"cannot open CAN channel {ch}" in msg
+    assert CREATE.format(ch=ch) in msg
+    assert "tools/vcan-run --" in msg
+    assert isinstance(info.value.__cause__, OSError)
+    assert info.value.__cause__.errno in (errno.EAFNOSUPPORT, errno.ENODEV)
+
+
+def test_vcan0_on_a_kernel_without_can():
+    try:
+        b = busmod.CanBus("vcan0")
+    except BusError as err:
+        if err.__cause__.errno != errno.EAFNOSUPPORT:
+            pytest.skip("this kernel has CAN; vcan0 is just absent")
+        assert "this kernel has no SocketCAN" in str(err)
+        assert "Address family not supported" in str(err)
+        assert CREATE.format(ch="vcan0") in str(err)
+    else:
+        b.close()
+        pytest.skip("vcan0 exists here")
+
+
+@pytest.mark.parametrize("code,words,fix", [
+    (errno.EAFNOSUPPORT, "this kernel has no SocketCAN", CREATE.format(ch="vcan7")),
+    (errno.ENODEV, "no such network interface", CREATE.format(ch="vcan7")),
+    (errno.EPROTONOSUPPORT, "lacks CAN raw/BCM sockets", "sudo modprobe -a can-raw can-bcm"),
+    (errno.EPERM, "ip link show vcan7", CREATE.format(ch="vcan7")),
+])
+def test_open_error_messages(code, words, fix):
+    err = busmod._open_error("vcan7", OSError(code, "boom"))
+    assert isinstance(err, BusError)
+    assert words in str(err) and fix in str(err)
+
+
+def test_log_path_in_a_missing_folder_is_an_input_error(tmp_path):
+    with pytest.raises(InputError, match="cannot write the CAN log"):
+        busmod.CandumpLog(tmp_path / "no" / "run.log", "vcan0")
+
+
+# --- bus.py: the candump log and cantools decode -----------------------------------------
+
+def test_candump_log_is_what_cantools_decode_reads(tmp_path):
+    path = tmp_path / "run.log"
+    log = busmod.CandumpLog(path, "vcan0")
+    sent = [proto.Sync(1), proto.Setpoint(1, 246913, -246913, 1), proto.Setpoint(2, 0, 0, 1)]
+    got = [proto.Feedback(1, 246913, -246913, 1, 0), proto.Feedback(2, 0, 0, 1, 5),
+           proto.Status(2, 5, 1, 2, 3, 0x8130), proto.Heartbeat(1, 5)]
+    t = 1700000000.0
+    for i, f in enumerate(sent + got):
+        log.write_frame(t + i * 1e-3, *proto.encode(f), transmitted=f in sent)
+    log.close()
+    lines = path.read_text().splitlines()
+    assert lines[0] == "(1700000000.000000) vcan0 080#01 T"
+    assert lines[3].startswith("(1700000000.003000) vcan0 181#81C4037F3BFC01 R")
+    with path.open() as f:
+        out = subprocess.run([sys.executable, "-m", "cantools", "decode", "--single-line",
+                              str(proto.DBC_PATH)], stdin=f, capture_output=True, text=True,
+                             check=True).stdout.splitlines()
+    assert len(out) == len(lines)
+    assert "SYNC(Counter: 1)" in out[0]
+    assert "SETPOINT_1(Joint1TargetPosition: 0.1234565 rad, Joint2TargetPosition: -0.1234565 rad" in out[1]
+    assert "FEEDBACK_2(" in out[4] and "Missed: 1, Rejected: 0, Limit: 1, Fault: 0" in out[4]
+    assert "STATUS_2(NmtState: OPERATIONAL" in out[5]
+    assert "HEARTBEAT_1(NmtState: OPERATIONAL)" in out[6]
+
+
+# --- a mock bus playing both nodes (unit tests only) ----------------------------------------
+
+class FakeClock:
+    def __init__(self) -> None:
+        self.now = 100.0
+
+    def __call__(self) -> float:
+        return self.now
+
+
+@dataclass
+class Rx:
+    cob_id: int
+    data: bytes
+
+
+class FakeNodes:
+    """Two nodes behind a mock bus object: apply the setpoint at SYNC, answer with feedback.
+
+    y_k = u_k (an ideal servo), so the achieved run must equal the quantised plan.
+    latency_cycles delays each feedback by that many SYNCs; drop(node, k) and
+    silent_from[node] make a node lose feedback.
+    """
+
+    def __init__(self, clock: FakeClock | None = None, nodes=(1, 2), boot_states=(0, 127),
+                 latency_s: float = 0.0, drop=lambda node, k: False, silent_from=None,
+                 ts_s: float = 0.001) -> None:
+        self.clock = clock or FakeClock()
+        self.nodes = nodes
+        self.latency_s = latency_s
+        self.drop = drop
+        self.silent_from = silent_from or {}
+        self.sent: list[tuple[float, int, bytes]] = []
+        self.queue: list[tuple[float, int, bytes]] = []
+        self.state = {n: boot_states[0] for n in nodes}
+        self.pending: dict[int, proto.Setpoint] = {}
+        self.k = 0
+        self.closed = False
+        self.heartbeat_started = False
+        for n in nodes:
+            for state in boot_states:
+                self._push(0.0, *proto.encode(proto.Heartbeat(n, state)))
+
+    def _push(self, delay: float, cob: int, data: bytes) -> None:
+        self.queue.append((self.clock.now + delay, cob, data))
+        self.queue.sort(key=lambda e: e[0])
+
+    # the bus interface upload uses
+    def send(self, cob_id: int, data: bytes) -> None:
+        assert not self.closed
+        self.sent.append((self.clock.now, cob_id, data))
+        self.queue.append((self.clock.now, cob_id, data))    # own echo, as with receive_own
+        frame = proto.decode(cob_id, data)
+        if isinstance(frame, proto.Nmt):
+            for n in self.nodes:
+                if frame.node in (0, n):
+                    self.state[n] = {proto.NmtCommand.START: 5, proto.NmtCommand.STOP: 4,
+                                     proto.NmtCommand.ENTER_PRE_OPERATIONAL: 127}.get(frame.command, 127)
+                    if frame.command == proto.NmtCommand.RESET_NODE:  # boot-up, then pre-operational
+                        self._push(self.latency_s, *proto.encode(proto.Heartbeat(n, 0)))
+        elif isinstance(frame, proto.Setpoint):
+            assert frame.crc_ok
+            self.pending[frame.node] = frame
+        elif isinstance(frame, proto.Sync):
+            for n in self.nodes:
+                sp = self.pending.pop(n, None)
+                if self.state[n] != 5 or self.drop(n, self.k) or self.k >= self.silent_from.get(n, 1 << 60):
+                    continue
+                status = 0 if sp is not None and sp.counter == frame.counter else proto.StatusBit.MISSED
+                if sp is None:
+                    sp = proto.Setpoint(n, 0, 0, frame.counter)
+                fb = proto.Feedback(n, sp.joint1_raw, sp.joint2_raw, proto.feedback_cycle(frame.counter), status)
+                self._push(self.latency_s, *proto.encode(fb))
+                if (self.k + 1) % 100 == 0:
+                    self._push(self.latency_s, *proto.encode(proto.Status(n, 5, status, 0, 0, 0)))
+            self.k += 1
+
+    def recv(self, timeout_s: float):
+        if self.queue and self.queue[0][0] <= self.clock.now + timeout_s:
+            t, cob, data = self.queue.pop(0)
+            self.clock.now = max(self.clock.now, t)
+            return Rx(cob, data)
+        self.clock.now += max(timeout_s, 0.0)
+        return None
+
+    def start_heartbeat(self) -> None:
+        self.heartbeat_started = True
+
+    def stop_heartbeat(self) -> None:
+        self.heartbeat_started = False
+
+    def drain(self, *a) -> int:
+        n = len(self.queue)
+        self.queue.clear()
+        return n
+
+    def close(self) -> None:
+        self.stop_heartbeat()
+        self.closed = True
+
+    # helpers for the tests
+    def sent_frames(self):
+        return [proto.decode(cob, data) for _, cob, data in self.sent]
+
+
+def plan_raws(n: int) -> np.ndarray:
+    k = np.arange(n)[:, None]
+    qs = np.array([0.27, 1.12, 0.39, 0.84]) + 1e-3 * np.sin(k * np.array([1.0, 2.0, 3.0, 4.0]) / 50)
+    return proto.quantise_array(qs)
+
+
+def streamed(fake: FakeNodes, n: int, realtime: bool = False, timeout_s: float = 1.0, ts_s: float = 0.001):
+    codec = proto.codec()
+    raws = plan_raws(n)
+    col = upload.Collector(n, (1, 2), codec)
+    states = upload.wait_for_nodes(fake, col, 5.0, "vcan0", clock=fake.clock)
+    upload.start_nodes(fake, col, states)
+    sps = upload.build_setpoints(codec, raws, (1, 2))
+    late = 0
+    if realtime:
+        late = upload.stream_realtime(fake, col, sps, ts_s, timeout_s, clock=fake.clock)
+    else:
+        upload.stream_lockstep(fake, col, sps, timeout_s, "vcan0", clock=fake.clock)
+    return col, raws, late
+
+
+# --- upload: lockstep ------------------------------------------------------------------
+
+def test_lockstep_streams_every_cycle_in_order_across_the_counter_wrap():
+    fake = FakeNodes()
+    col, raws, _ = streamed(fake, 500)
+    assert col.sent == 500 and col.lost() == 0 and col.received == [500, 500]
+    np.testing.assert_array_equal(np.rint(col.qs / 5e-7).astype(int), raws)   # y_k = u_k
+    assert np.all(col.statuses == 0)
+    frames = [f for f in fake.sent_frames() if not isinstance(f, proto.Nmt)]
+    assert len(frames) == 3 * 500
+    for k in range(500):
+        a, b, sync = frames[3 * k: 3 * k + 3]
+        c = k % 240 + 1
+        assert (a.node, b.node, a.counter, b.counter, sync.counter) == (1, 2, c, c, c)
+        assert (a.joint1_raw, a.joint2_raw, b.joint1_raw, b.joint2_raw) == tuple(raws[k])
+    assert [f.counter for f in frames[2::3]][238:242] == [239, 240, 1, 2]
+
+
+def test_lockstep_sends_the_next_sync_only_after_both_feedbacks():
+    fake = FakeNodes(latency_s=0.2)      # each feedback 200 ms late
+    col, _, _ = streamed(fake, 5)
+    sync_times = [t for t, cob, _ in fake.sent if cob == proto.SYNC_COB_ID]
+    assert np.all(np.diff(sync_times) >= 0.2 - 1e-9)
+    assert col.lost() == 0
+
+
+def test_lockstep_timeout_names_the_node_and_cycle():
+    fake = FakeNodes(silent_from={2: 300})
+    with pytest.raises(BusError, match=r"no feedback from node 2 \(robot B\) for cycle 300 "
+                                       r"\(SYNC counter 61, cycle nibble 13\) within 0.5 s on vcan0"):
+        streamed(fake, 1000, timeout_s=0.5)
+
+
+def test_lockstep_partial_run_keeps_what_came():
+    fake = FakeNodes(silent_from={1: 30})
+    codec = proto.codec()
+    col = upload.Collector(100, (1, 2), codec)
+    upload.start_nodes(fake, col, upload.wait_for_nodes(fake, col, 1.0, "vcan0", clock=fake.clock))
+    with pytest.raises(BusError, match="node 1 \\(robot A\\) for cycle 30"):
+        upload.stream_lockstep(fake, col, upload.build_setpoints(codec, plan_raws(100), (1, 2)),
+                               0.1, "vcan0", clock=fake.clock)
+    assert col.sent == 31 and col.received == [30, 31] and col.lost() == 1
+    assert np.all(col.statuses[30] == [-1, 0])
+
+
+def test_late_and_repeated_feedback_is_not_taken_for_the_current_cycle():
+    fake = FakeNodes()
+    col, raws, _ = streamed(fake, 20)
+    # A stale frame carrying cycle 5's nibble again must not overwrite cycle 4.
+    before = col.qs.copy()
+    col.on_frame(*proto.encode(proto.Feedback(1, 0, 0, proto.feedback_cycle(proto.sync_counter(4)), 15)))
+    assert col.duplicates == [1, 0]
+    np.testing.assert_array_equal(col.qs, before)
+
+
+def test_feedback_before_any_sync_is_a_stray():
+    col = upload.Collector(3, (1, 2), proto.codec())
+    col.on_frame(*proto.encode(proto.Feedback(1, 0, 0, 1, 0)))
+    assert col.strays == 1 and col.received == [0, 0]
+
+
+def test_status_bits_are_counted_per_node():
+    col = upload.Collector(16, (1, 2), proto.codec())
+    col.sent = 16
+    for k in range(16):
+        c = proto.feedback_cycle(proto.sync_counter(k))
+        col.on_frame(*proto.encode(proto.Feedback(1, 0, 0, c, k)))        # every nibble 0..15
+        col.on_frame(*proto.encode(proto.Feedback(2, 0, 0, c, 0)))
+    assert col.flag_counts.tolist() == [[8, 8, 8, 8], [0, 0, 0, 0]]
+    s = upload.summary(col, 0.001, False, 0, None)
+    assert s["status_flags"]["node_1"] == {"MISSED": 8, "REJECTED": 8, "LIMIT": 8, "FAULT": 8}
+
+
+def test_missed_setpoint_is_flagged():
+    fake = FakeNodes()
+    codec = proto.codec()
+    col = upload.Collector(3, (1, 2), codec)
+    upload.start_nodes(fake, col, upload.wait_for_nodes(fake, col, 1.0, "vcan0", clock=fake.clock))
+    sps = upload.build_setpoints(codec, plan_raws(3), (1, 2))
+    sps[1] = (sps[1][0], sps[1][1][:7] + bytes([sps[1][1][7] ^ 0xFF]))   # corrupt B's CRC...
+    orig_send = fake.send
+
+    def send(cob, data):            # ...and let the fake node drop it, as the firmware would
+        if cob == 0x202 and not proto.decode(cob, data).crc_ok:
+            fake.sent.append((fake.clock.now, cob, data))
+            return
+        orig_send(cob, data)
+
+    fake.send = send
+    upload.stream_lockstep(fake, col, sps, 1.0, "vcan0", clock=fake.clock)
+    assert col.statuses.tolist() == [[0, 0], [0, 1], [0, 0]]
+    assert upload.summary(col, 0.001, False, 0, None)["status_flags"]["node_2"]["MISSED"] == 1
+
+
+# --- upload: waiting for the nodes, starting them -------------------------------------------
+
+def test_boot_up_and_pre_operational_count_as_present():
+    fake = FakeNodes(boot_states=(0,))
+    col = upload.Collector(1, (1, 2), proto.codec())
+    assert upload.wait_for_nodes(fake, col, 1.0, "vcan0", clock=fake.clock) == {1: 0, 2: 0}
+
+
+def test_a_node_that_never_appears_is_named():
+    fake = FakeNodes(nodes=(1,))
+    col = upload.Collector(1, (1, 2), proto.codec())
+    with pytest.raises(BusError, match=r"node 2 \(robot B\) sent no heartbeat \(0x702\) on vcan0 within 2 s"):
+        upload.wait_for_nodes(fake, col, 2.0, "vcan0", clock=fake.clock)
+
+
+def test_nodes_are_reset_and_booted_before_start():
+    # a node keeps its servo state across stop and start: every upload resets it first
+    fake = FakeNodes(boot_states=(5,))
+    col = upload.Collector(1, (1, 2), proto.codec())
+    upload.start_nodes(fake, col, upload.wait_for_nodes(fake, col, 1.0, "vcan0", clock=fake.clock), clock=fake.clock)
+    cmds = [(f.command, f.node) for f in fake.sent_frames()]
+    assert cmds == [(0x81, 1), (0x81, 2), (1, 1), (1, 2)]
+    assert col.boot_ups == {1, 2}
+
+
+def test_a_node_that_never_boots_after_reset_is_named():
+    fake = FakeNodes(boot_states=(0x7F,), nodes=(1,))
+    col = upload.Collector(1, (1, 2), proto.codec())
+    col.heartbeats.update({1: 0x7F, 2: 0x7F})
+    with pytest.raises(upload.BusError, match=r"node 2 \(robot B\) sent no boot-up heartbeat"):
+        upload.start_nodes(fake, col, {1: 0x7F, 2: 0x7F}, timeout_s=1.0, clock=fake.clock)
+
+
+# --- upload: real time ---------------------------------------------------------------------
+
+def test_realtime_paces_syncs_at_absolute_deadlines():
+    fake = FakeNodes(latency_s=0.0035)           # feedback 3.5 cycles late: still matched right
+    col, raws, late = streamed(fake, 600, realtime=True, ts_s=0.001)
+    syncs = np.array([t for t, cob, _ in fake.sent if cob == proto.SYNC_COB_ID])
+    np.testing.assert_allclose(syncs - syncs[0], np.arange(600) * 0.001, atol=1e-9)
+    assert late == 0 and col.lost() == 0
+    np.testing.assert_array_equal(np.rint(col.qs / 5e-7).astype(int), raws)
+
+
+def test_realtime_counts_lost_cycles():
+    fake = FakeNodes(drop=lambda node, k: node == 2 and k % 10 == 3)
+    col, _, _ = streamed(fake, 100, realtime=True)
+    assert col.lost() == 10 and col.received == [100, 90]
+    assert np.all(col.statuses[3::10, 1] == -1)
+    assert np.all(np.isnan(col.qs[3::10, 2:]))
+
+
+# --- upload: bus load, progress -------------------------------------------------------------
+
+def test_bus_load_counts_the_cycle_frames_and_what_else_was_seen():
+    col = upload.Collector(1000, (1, 2), proto.codec())
+    col.sent = 1000
+    assert upload.bus_load(col, 0.001) == pytest.approx((5.0, 0.585))
+    col.streaming = True
+    for _ in range(10):                       # 10 TPDO2s per node, 3 heartbeats per 100 ms
+        for n in (1, 2):
+            col.on_frame(*proto.encode(proto.Status(n, 5, 0, 0, 0, 0)))
+            col.on_frame(*proto.encode(proto.Heartbeat(n, 5)))
+        col.on_frame(*proto.encode(proto.HostHeartbeat()))
+    frames, load = upload.bus_load(col, 0.001)
+    assert frames == pytest.approx(5.05)
+    assert round(100 * load, 1) == 59.0       # proto/README.md's figure
+
+
+def test_progress_prints_about_ten_lines(capsys):
+    clock = FakeClock()
+    col = upload.Collector(1000, (1, 2), proto.codec())
+    prog = upload.Progress(1000, stream=sys.stderr, clock=clock)
+    for k in range(1, 1001):
+        clock.now += 1e-4
+        prog(k, col)
+    lines = capsys.readouterr().err.splitlines()
+    assert len(lines) == 10 and lines[-1].startswith("upload: cycle 1000/1000 (100 %)")
+
+
+def test_progress_prints_every_two_seconds_when_slow(capsys):
+    clock = FakeClock()
+    col = upload.Collector(100, (1, 2), proto.codec())
+    prog = upload.Progress(100, stream=sys.stderr, clock=clock)
+    for k in range(1, 6):
+        clock.now += 1.0
+        prog(k, col)
+    assert len(capsys.readouterr().err.splitlines()) == 2
+
+
+# --- upload.run with the mock bus in place of CanBus -----------------------------------------
+
+@pytest.fixture
+def plan_file(tmp_path, cell):
+    from cocontour import contour
+    from cocontour.planio import write_plan
+
+    n = 300
+    ts = np.arange(n) * cell.ts_s
+    qs = np.array(cell.start_q_rad) + 1e-3 * np.sin(np.arange(n)[:, None] / 40.0 * np.array([1, 2, 3, 4]))
+    path = tmp_path / "plan.csv"
+    write_plan(path, ts, qs, {"cell": cell.to_dict(), "contour": contour.s_curve(0.01).spec})
+    return path
+
+
+def upload_args(plan: Path, out: Path, **kw) -> argparse.Namespace:
+    p = argparse.ArgumentParser()
+    upload.add_arguments(p)
+    argv = [str(plan), "-o", str(out)]
+    for k, v in kw.items():
+        argv += [f"--{k.replace('_', '-')}"] + ([] if v is True else [str(v)])
+    return p.parse_args(argv)
+
+
+def use_fake(monkeypatch, fake: FakeNodes) -> None:
+    monkeypatch.setattr(busmod, "CanBus", lambda channel, log_path=None: fake)
+    monkeypatch.setattr(upload.time, "monotonic", fake.clock)
+
+
+def test_run_writes_a_complete_run_and_stops_the_nodes(tmp_path, plan_file, monkeypatch, capsys):
+    fake = FakeNodes()
+    use_fake(monkeypatch, fake)
+    out = tmp_path / "run.csv"
+    assert upload.run(upload_args(plan_file, out)) == 0
+    meta = json.loads(out.with_suffix(".json").read_text())
+    assert meta["source"] == "upload" and meta["complete"] is True and meta["cycles"] == 300
+    assert meta["summary"]["cycles_lost"] == 0
+    assert meta["metrics"]["contour_error_max_m"] >= 0
+    rows = out.read_text().splitlines()
+    assert rows[0] == "t,cycle,alpha_A,beta_A,alpha_B,beta_B,X_in,Y_in,status_A,status_B"
+    assert len(rows) == 301
+    last = [f for f in fake.sent_frames() if isinstance(f, proto.Nmt)][-2:]
+    assert [(f.command, f.node) for f in last] == [(2, 1), (2, 2)]
+    assert fake.closed
+    stdout = capsys.readouterr().out
+    assert "cycles lost: 0" in stdout and "bus load at 1 Mbit/s" in stdout and "contour error" in stdout
+
+
+def test_run_timeout_writes_the_partial_run_marked_incomplete(tmp_path, plan_file, monkeypatch):
+    fake = FakeNodes(silent_from={2: 120})
+    use_fake(monkeypatch, fake)
+    out = tmp_path / "run.csv"
+    with pytest.raises(BusError, match="node 2 \\(robot B\\) for cycle 120"):
+        upload.run(upload_args(plan_file, out, timeout=0.2))
+    meta = json.loads(out.with_suffix(".json").read_text())
+    assert meta["complete"] is False and meta["cycles"] == 121
+    assert "cycle 120" in meta["error"]
+    assert out.read_text().splitlines()[-1].endswith(",0,-1")
+    assert fake.closed and [f.command for f in fake.sent_frames()[-2:]] == [2, 2]
+
+
+def test_run_cleans_up_on_ctrl_c(tmp_path, plan_file, monkeypatch):
+    fake = FakeNodes()
+    use_fake(monkeypatch, fake)
+    real_recv = fake.recv
+
+    def recv(timeout_s):
+        if fake.k == 50:
+            raise KeyboardInterrupt
+        return real_recv(timeout_s)
+
+    fake.recv = recv
+    out = tmp_path / "run.csv"
+    with pytest.raises(KeyboardInterrupt):
+        upload.run(upload_args(plan_file, out))
+    assert fake.closed and [f.command for f in fake.sent_frames()[-2:]] == [2, 2]
+    assert json.loads(out.with_suffix(".json").read_text())["complete"] is False
+
+
+def test_run_refuses_an_out_of_range_plan_before_opening_the_bus(tmp_path, cell, monkeypatch):
+    from cocontour.planio import write_plan
+
+    path = tmp_path / "plan.csv"
+    qs = np.tile(cell.start_q_rad, (5, 1))
+    qs[3, 1] = 4.5
+    write_plan(path, np.arange(5) * cell.ts_s, qs, {"cell": cell.to_dict()})
+    monkeypatch.setattr(busmod, "CanBus", lambda *a, **k: pytest.fail("bus opened"))
+    with pytest.raises(InputError, match="beta_A at sample 3 = 4.5 rad is outside"):
+        upload.run(upload_args(path, tmp_path / "run.csv"))
+
+
+def test_run_on_a_missing_channel_gives_the_bus_error(tmp_path, plan_file):
+    with pytest.raises(BusError, match="sudo modprobe vcan"):
+        upload.run(upload_args(plan_file, tmp_path / "run.csv", channel="cctest-none0"))
+    assert not (tmp_path / "run.csv").exists()
+
+
+@pytest.mark.parametrize("kw,words", [
+    ({"node_a": 2}, "both 2"), ({"node_b": 127}, "127 is the host"), ({"timeout": 0}, "--timeout"),
+])
+def test_run_checks_its_options(tmp_path, plan_file, kw, words):
+    with pytest.raises(InputError, match=words):
+        upload.run(upload_args(plan_file, tmp_path / "run.csv", **kw))
+
+
+def test_run_output_folder_must_exist(tmp_path, plan_file):
+    with pytest.raises(InputError, match="does not exist"):
+        upload.run(upload_args(plan_file, tmp_path / "nope" / "run.csv"))
+
+
+def test_a_node_leaving_operational_mid_run_is_reported(capsys):
+    col = upload.Collector(10, (1, 2), proto.codec())
+    col.heartbeats = {1: 127, 2: 127}
+    col.streaming, col.sent = True, 1
+    col.on_frame(*proto.encode(proto.Heartbeat(1, 5)))          # the start taking effect
+    col.sent = 7
+    col.on_frame(*proto.encode(proto.Heartbeat(1, 0)))          # a reset: boot-up
+    s = upload.summary(col, 0.001, False, 0, None)
+    assert s["nmt_states_seen"] == [{"node": 1, "state": 5, "after_cycles": 1},
+                                    {"node": 1, "state": 0, "after_cycles": 7}]
+    upload.print_summary(s, col, 0.001)
+    out = capsys.readouterr().out
+    assert "node 1 reported NMT state boot-up after 7 cycles" in out
+    assert "state operational" not in out

@@ -1,0 +1,125 @@
+"""End to end over a real SocketCAN vcan bus, with both firmware binaries.
+
+Run through tools/vcan-run (make test-e2e does): where the kernel has no CAN
+that is a QEMU guest with a stock Debian kernel. Never python-can's virtual
+or UDP buses: these tests open vcan0 through the socketcan interface or fail.
+"""
+
+import csv
+import json
+import re
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cocontour.cli import main
+from cocontour.nodes import DEFAULT_BINARY, Nodes
+from cocontour.cell import load_cell
+from cocontour.servo import simulate
+
+pytestmark = pytest.mark.vcan
+
+ROOT = Path(__file__).resolve().parents[1]
+DBC = ROOT / "proto" / "cocontour.dbc"
+QUANTUM_RAD = 5e-7
+ASAN_BINARY = ROOT / "build" / "asan" / "cocontour-node"
+
+
+def test_the_bus_is_real_socketcan():
+    import socket
+
+    s = socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW)
+    s.bind(("vcan0",))  # fails unless vcan0 is a real SocketCAN interface
+    s.close()
+
+
+@pytest.fixture(scope="module")
+def plans(tmp_path_factory):
+    d = tmp_path_factory.mktemp("plans")
+    assert main(["plan", "-o", str(d / "coop.csv")]) == 0
+    assert main(["plan", "--mono", "-o", str(d / "mono.csv")]) == 0
+    return d
+
+
+def read_rows(path):
+    with open(path, newline="") as f:
+        r = csv.DictReader(f)
+        return r.fieldnames, list(r)
+
+
+def decode_log(log: Path) -> dict[int, dict[int, tuple[float, float]]]:
+    """Feedback positions per node, in log order, decoded by the cantools CLI with proto's DBC."""
+    out = subprocess.run(
+        [sys.executable, "-m", "cantools", "decode", "--single-line", str(DBC)],
+        stdin=log.open(), capture_output=True, text=True, check=True,
+    ).stdout
+    fb: dict[int, list[tuple[float, float]]] = {1: [], 2: []}
+    pat = re.compile(r"FEEDBACK_(\d)\(Joint1ActualPosition: ([-0-9.e]+) rad, Joint2ActualPosition: ([-0-9.e]+) rad")
+    for line in out.splitlines():
+        m = pat.search(line)
+        if m:
+            fb[int(m.group(1))].append((float(m.group(2)), float(m.group(3))))
+    return fb
+
+
+def upload(plan: Path, tmp: Path, binary: Path, name: str):
+    cell = load_cell(None)
+    run, log = tmp / f"{name}.csv", tmp / f"{name}.log"
+    with Nodes(cell, "vcan0", binary) as nodes:
+        code = main(["upload", str(plan), "--channel", "vcan0", "-o", str(run), "--log", str(log)])
+        statuses = nodes.stop()
+    assert code == 0
+    assert statuses == {1: 0, 2: 0}, nodes.stderr  # both nodes shut down cleanly on SIGTERM
+    return run, log
+
+
+@pytest.mark.parametrize(
+    "which, binary",
+    [("coop", DEFAULT_BINARY), ("mono", DEFAULT_BINARY), ("coop", ASAN_BINARY)],
+    ids=["cooperative", "mono", "cooperative-asan-ubsan"],
+)
+def test_lockstep_upload_reproduces_the_reference_servo_model(plans, tmp_path, which, binary):
+    plan = plans / f"{which}.csv"
+    run, log = upload(plan, tmp_path, binary, which)
+
+    _, prow = read_rows(plan)
+    header, rows = read_rows(run)
+    assert header == ["t", "cycle", "alpha_A", "beta_A", "alpha_B", "beta_B", "X_in", "Y_in", "status_A", "status_B"]
+    # every cycle of the plan exactly once, in order, with no status bit set
+    assert [int(r["cycle"]) for r in rows] == list(range(len(prow)))
+    assert all(r["status_A"] == "0" and r["status_B"] == "0" for r in rows)
+    assert json.loads(run.with_suffix(".json").read_text())["complete"] is True
+
+    # achieved joints = the reference servo model of the plan, within one quantum
+    qs_plan = np.array([[float(r[k]) for k in ("alpha_A", "beta_A", "alpha_B", "beta_B")] for r in prow])
+    qs_run = np.array([[float(r[k]) for k in ("alpha_A", "beta_A", "alpha_B", "beta_B")] for r in rows])
+    ref = simulate(qs_plan, 25.0, 150.0, 1e-3)
+    assert np.max(np.abs(qs_run - ref)) <= QUANTUM_RAD
+
+    # the candump log decodes with cantools and proto's DBC, and agrees with RUN.csv
+    fb = decode_log(log)
+    assert len(fb[1]) == len(fb[2]) == len(rows)
+    np.testing.assert_allclose(np.array(fb[1]), qs_run[:, 0:2], atol=1e-9)
+    np.testing.assert_allclose(np.array(fb[2]), qs_run[:, 2:4], atol=1e-9)
+
+
+def test_can_utils_talk_to_the_running_nodes(tmp_path):
+    cell = load_cell(None)
+    # a long host-heartbeat timeout: no host heartbeat is sent in this test
+    with Nodes(cell, "vcan0", DEFAULT_BINARY, extra=["--host-timeout-ms", "60000"]):
+        time.sleep(0.3)
+        dump = subprocess.Popen(["candump", "-L", "-n", "4", "vcan0,701:7FF"], stdout=subprocess.PIPE, text=True)
+        time.sleep(0.3)
+        subprocess.run(["cansend", "vcan0", "000#0101"], check=True)  # NMT start, node 1
+        try:
+            out, _ = dump.communicate(timeout=20)
+        except subprocess.TimeoutExpired:
+            dump.kill()
+            out, _ = dump.communicate()
+    states = [line.split("#")[1].strip()[:2] for line in out.splitlines() if "#" in line]
+    assert "7F" in states  # pre-operational before the NMT start
+    assert states[-1] == "05"  # operational after it
