@@ -148,3 +148,18 @@ def test_metrics_never_difference_across_lost_cycles(cell, s_curve):
     assert m["peak_vel_rad_s"]["alpha_A"] == pytest.approx(1e-3, rel=1e-6)
     assert m["peak_acc_rad_s2"]["alpha_A"] < 1e-6
     assert m["duration_s"] == pytest.approx(199 * cell.ts_s)
+
+
+def test_strided_accelerations_see_through_quantisation(cell):
+    from cocontour.metrics import accelerations, quantised_stride
+
+    ts, q = cell.ts_s, 5e-7
+    t = np.arange(3000) * ts
+    true = 0.5 * 0.3 * t**2  # constant 0.3 rad/s^2
+    quantised = np.round(true / q) * q
+    at_ts = accelerations(quantised[:, None], ts, at_rest=False)
+    assert np.abs(at_ts).max() > 0.9  # quantisation noise dominates at Ts
+    m = quantised_stride(q, ts)
+    strided = accelerations(quantised[:, None], ts, at_rest=False, stride=m)
+    assert np.abs(strided - 0.3).max() <= 4 * q / (m * ts) ** 2 + 1e-12
+    assert 4 * q / (m * ts) ** 2 <= 0.01

@@ -28,9 +28,21 @@ def velocities(qs: np.ndarray, ts_s: float, at_rest: bool = True) -> np.ndarray:
     return np.diff(_extend(qs, at_rest), axis=0) / ts_s
 
 
-def accelerations(qs: np.ndarray, ts_s: float, at_rest: bool = True) -> np.ndarray:
-    """Second differences at Ts: (n, 4) centred on each sample at rest, else (n-2, 4)."""
-    return np.diff(_extend(qs, at_rest), 2, axis=0) / ts_s**2
+def accelerations(qs: np.ndarray, ts_s: float, at_rest: bool = True, stride: int = 1) -> np.ndarray:
+    """Second differences at Ts: (n, 4) centred on each sample at rest, else (n-2, 4).
+
+    With stride m > 1 (an achieved motion only): (q[k+m] - 2 q[k] + q[k-m]) / (m Ts)^2,
+    which divides the effect of position quantisation q by m^2 (it is at most
+    4 q / (m Ts)^2 at Ts) and averages the acceleration over 2 m samples.
+    """
+    if stride == 1:
+        return np.diff(_extend(qs, at_rest), 2, axis=0) / ts_s**2
+    return (qs[2 * stride :] - 2 * qs[stride:-stride] + qs[: -2 * stride]) / (stride * ts_s) ** 2
+
+
+def quantised_stride(quantum_rad: float, ts_s: float, resolution_rad_s2: float = 0.01) -> int:
+    """The smallest stride whose quantisation effect 4 q / (m Ts)^2 is within the resolution."""
+    return max(1, int(np.ceil(np.sqrt(4 * quantum_rad / resolution_rad_s2) / ts_s)))
 
 
 def h_per_segment(qs: np.ndarray, ts_s: float, segment_factor: int) -> np.ndarray:
@@ -47,14 +59,14 @@ def contour_errors(cell: Cell, contour: Contour, qs: np.ndarray) -> np.ndarray:
     return contour.distance(np.stack([X, Y], axis=1) - c0)
 
 
-def motion_metrics(cell: Cell, contour: Contour, qs: np.ndarray, at_rest: bool = True) -> dict:
+def motion_metrics(cell: Cell, contour: Contour, qs: np.ndarray, at_rest: bool = True, accel_stride: int = 1) -> dict:
     """Peaks per joint, H and contour error of one sampled motion (n, 4).
 
     Rows with NaN (cycles whose feedback never came) stay in place, so no
     difference spans a gap: every difference that touches one is left out.
     """
     vel = velocities(qs, cell.ts_s, at_rest)
-    acc = accelerations(qs, cell.ts_s, at_rest)
+    acc = accelerations(qs, cell.ts_s, at_rest, accel_stride)
     hs = h_per_segment(qs, cell.ts_s, cell.segment_factor)
     hs = hs[np.isfinite(hs)]
     err = contour_errors(cell, contour, qs[np.all(np.isfinite(qs), axis=1)])
@@ -65,6 +77,7 @@ def motion_metrics(cell: Cell, contour: Contour, qs: np.ndarray, at_rest: bool =
         "peak_vel_rad_s": dict(zip(JOINTS, map(float, _nanmax_abs(vel)))),
         "peak_acc_rad_s2": dict(zip(JOINTS, map(float, peak_acc))),
         "peak_acc_over_limit": float(np.max(peak_acc / cell.accel_limits)),
+        "accel_stride": int(accel_stride),
         "H_max_rad_s": float(hs.max()) if hs.size else 0.0,
         "H_mean_rad_s": float(hs.mean()) if hs.size else 0.0,
         "contour_error_max_m": float(err.max()),
