@@ -13,7 +13,7 @@
 const char cli_node_usage[] =
     "usage: cocontour-node [--node-id N] [--channel IFACE] [--kp KP] [--kv KV]\n"
     "                      [--ts-us TS] [--accel-limit A1,A2] [--vel-limit V1,V2]\n"
-    "                      [--heartbeat-ms MS] [--host-timeout-ms MS]\n"
+    "                      [--heartbeat-ms MS] [--host-timeout-ms MS] [--max-missed N]\n"
     "\n"
     "One robot's servo node on SocketCAN: NMT slave, SYNC-driven discrete servo\n"
     "of both joints, feedback per SYNC (proto/README.md).\n"
@@ -23,10 +23,14 @@ const char cli_node_usage[] =
     "  --kp KP               position loop gain, 1/s (default 25)\n"
     "  --kv KV               velocity loop gain, 1/s (default 150)\n"
     "  --ts-us TS            servo sample time, us, 1..1000000 (default 1000)\n"
-    "  --accel-limit A1,A2   joint acceleration limits, rad/s^2 (default 0.63,0.63)\n"
-    "  --vel-limit V1,V2     joint velocity limits, rad/s (default none)\n"
+    "  --accel-limit A1,A2   joint acceleration limits, rad/s^2 (default 0.63,0.63);\n"
+    "                        a setpoint needing more is refused (LIMIT, EMCY 0xFF01)\n"
+    "  --vel-limit V1,V2     joint velocity limits, rad/s (default none); a setpoint\n"
+    "                        needing more is refused (LIMIT, EMCY 0xFF02)\n"
     "  --heartbeat-ms MS     heartbeat period, 0 = off, <= 65535 (default 100)\n"
     "  --host-timeout-ms MS  host heartbeat timeout, 0 = off, <= 65535 (default 500)\n"
+    "  --max-missed N        quick stop after N consecutive SYNCs without a valid\n"
+    "                        setpoint (EMCY 0x8250), 0 = off, <= 65535 (default 20)\n"
     "  -h, --help            show this help\n";
 
 const char cli_replay_usage[] =
@@ -241,6 +245,12 @@ static int node_host_timeout(void *o, const char *name, const char *value, char 
                           &((cli_node_options_t *)o)->node.host_timeout_ms, err, n);
 }
 
+static int node_max_missed(void *o, const char *name, const char *value, char *err, size_t n)
+{
+    return cli_parse_uint(name, value, 0, NODE_MAX_MISSED_MAX,
+                          &((cli_node_options_t *)o)->node.max_missed, err, n);
+}
+
 int cli_parse_node(cli_node_options_t *opt, int argc, const char *const argv[], char *err,
                    size_t err_size)
 {
@@ -255,6 +265,7 @@ int cli_parse_node(cli_node_options_t *opt, int argc, const char *const argv[], 
         {"--vel-limit", true, node_vel},
         {"--heartbeat-ms", true, node_heartbeat},
         {"--host-timeout-ms", true, node_host_timeout},
+        {"--max-missed", true, node_max_missed},
     };
     memset(opt, 0, sizeof(*opt));
     node_config_default(&opt->node);

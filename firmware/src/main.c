@@ -98,23 +98,39 @@ static const char *state_name(uint8_t state)
     }
 }
 
+/* ", FAULT (host heartbeat lost, setpoint timeout)" or "". */
+static void describe_fault(const node_t *node, char *buf, size_t size)
+{
+    buf[0] = '\0';
+    if (!node_in_fault(node)) {
+        return;
+    }
+    const bool host = (node->fault & NODE_FAULT_HOST_LOST) != 0;
+    const bool setpoint = (node->fault & NODE_FAULT_SETPOINT_TIMEOUT) != 0;
+    (void)snprintf(buf, size, ", FAULT (quick stop: %s%s%s)", host ? "host heartbeat lost" : "",
+                   host && setpoint ? ", " : "", setpoint ? "setpoint timeout" : "");
+}
+
 static void print_summary(const node_t *node, const char *channel, uint32_t tx_dropped)
 {
     const node_counters_t *c = &node->counters;
+    char fault[96];
+    describe_fault(node, fault, sizeof(fault));
     fprintf(stderr,
-            PROG ": node %u on %s exiting (%s%s): syncs %u, missed %u, rejected %u\n"
-            PROG ":   setpoints accepted %u, crc %u, stale %u, repeat %u, unused %u, "
-            "ignored in fault %u\n"
+            PROG ": node %u on %s exiting (%s%s): syncs %u, missed %u, rejected %u, "
+            "setpoint timeouts %u\n"
+            PROG ":   setpoints accepted %u, crc %u, stale %u, repeat %u, beyond limits %u, "
+            "unused %u, ignored in fault %u\n"
             PROG ":   rx %u: bad length %u, bad value %u, rtr %u, fd %u, error frames %u, "
             "extended %u, foreign %u, own cob-id %u, unknown %u, unsupported %u, "
             "not operational %u\n"
             PROG ":   nmt %u, host heartbeats %u, host timeouts %u, emcy %u, sync gaps %u, "
             "feedback saturated %u, tx %u, tx queue overflow %u, tx dropped %u\n",
-            (unsigned)node->config.node_id, channel, state_name(node_nmt_state(node)),
-            node_in_fault(node) ? ", FAULT" : "", (unsigned)c->syncs, (unsigned)c->missed,
-            (unsigned)c->rejected, (unsigned)c->setpoint_accepted, (unsigned)c->setpoint_crc,
-            (unsigned)c->setpoint_stale, (unsigned)c->setpoint_repeat,
-            (unsigned)c->setpoint_unused, (unsigned)c->rx_ignored_fault, (unsigned)c->rx_frames,
+            (unsigned)node->config.node_id, channel, state_name(node_nmt_state(node)), fault,
+            (unsigned)c->syncs, (unsigned)c->missed, (unsigned)c->rejected,
+            (unsigned)c->setpoint_timeouts, (unsigned)c->setpoint_accepted,
+            (unsigned)c->setpoint_crc, (unsigned)c->setpoint_stale, (unsigned)c->setpoint_repeat,
+            (unsigned)c->setpoint_limit, (unsigned)c->setpoint_unused, (unsigned)c->rx_ignored_fault, (unsigned)c->rx_frames,
             (unsigned)c->rx_bad_length, (unsigned)c->rx_bad_value, (unsigned)c->rx_rtr_frames,
             (unsigned)c->rx_fd_frames, (unsigned)c->rx_error_frames, (unsigned)c->rx_extended,
             (unsigned)c->rx_foreign, (unsigned)c->rx_own_cob_id, (unsigned)c->rx_unknown,
@@ -142,10 +158,12 @@ static int run(const cli_node_options_t *opt)
     const node_config_t *c = &node.config;
     fprintf(stderr,
             PROG ": node %u on %s: Kp %g 1/s, Kv %g 1/s, Ts %u us, accel limits %g,%g rad/s^2, "
-            "heartbeat %u ms, host timeout %u ms%s\n",
+            "vel limits %g,%g rad/s (0 = none), heartbeat %u ms, host timeout %u ms, "
+            "max missed %u%s\n",
             (unsigned)c->node_id, port.ifname, c->kp_per_s, c->kv_per_s, (unsigned)c->ts_us,
-            c->accel_limit_rad_s2[0], c->accel_limit_rad_s2[1], (unsigned)c->heartbeat_period_ms,
-            (unsigned)c->host_timeout_ms, port.fd_frames ? "" : " (no CAN FD reception)");
+            c->accel_limit_rad_s2[0], c->accel_limit_rad_s2[1], c->vel_limit_rad_s[0],
+            c->vel_limit_rad_s[1], (unsigned)c->heartbeat_period_ms, (unsigned)c->host_timeout_ms,
+            (unsigned)c->max_missed, port.fd_frames ? "" : " (no CAN FD reception)");
 
     uint32_t tx_dropped = 0;
     int status = 0;

@@ -86,6 +86,27 @@ static void queue_emcy(node_t *n, uint16_t code, uint8_t joint)
     count(&n->counters.emcy_sent);
 }
 
+/*
+ * Recompute the error register (object 0x1001) from the errors present:
+ * FAULT -> generic + communication, LIMIT -> generic + manufacturer-specific.
+ * When the last error goes, send EMCY 0x0000 "error reset" (CiA 301).
+ */
+static void errors_changed(node_t *n)
+{
+    const uint8_t before = n->error_register;
+    uint8_t reg = 0;
+    if (n->fault != 0) {
+        reg |= PROTO_ERREG_GENERIC | PROTO_ERREG_COMMUNICATION;
+    }
+    if (n->limit_active) {
+        reg |= PROTO_ERREG_GENERIC | PROTO_ERREG_MANUFACTURER;
+    }
+    n->error_register = reg;
+    if (before != 0 && reg == 0) {
+        queue_emcy(n, PROTO_EMCY_ERROR_RESET, PROTO_EMCY_JOINT_NODE);
+    }
+}
+
 /* ---- resets ------------------------------------------------------------- */
 
 /* The application: both servos at rest at 0 rad, no setpoint applied yet. */
@@ -102,7 +123,12 @@ static void reset_application(node_t *n)
 static void restart_cycle_bookkeeping(node_t *n)
 {
     n->sync_seen = false;
+    n->sync_index = 0;
     n->latch_full = false;
+    n->missed_run = 0;
+    n->history_head = 0;
+    n->history_count = 0;
+    n->limit_active = false;
     n->status_pending = 0;
     n->syncs_to_status = NODE_STATUS_PERIOD_SYNCS;
     n->rejected_since_start = 0;
@@ -142,6 +168,7 @@ void node_config_default(node_config_t *config)
     }
     config->heartbeat_period_ms = 100;
     config->host_timeout_ms = 500;
+    config->max_missed = 20;
 }
 
 static bool config_valid(const node_config_t *c)
@@ -150,7 +177,7 @@ static bool config_valid(const node_config_t *c)
         return false;
     }
     if (c->ts_us == 0 || c->heartbeat_period_ms > NODE_TIME_MS_MAX ||
-        c->host_timeout_ms > NODE_TIME_MS_MAX) {
+        c->host_timeout_ms > NODE_TIME_MS_MAX || c->max_missed > NODE_MAX_MISSED_MAX) {
         return false;
     }
     for (int j = 0; j < NODE_JOINTS; j++) {
@@ -176,6 +203,8 @@ int node_init(node_t *n, const node_config_t *config)
         if (servo_init(&n->servo[j], config->kp_per_s, config->kv_per_s, ts_s) != 0) {
             return -EINVAL;
         }
+        n->accel_quanta[j] = config->accel_limit_rad_s2[j] * ts_s * ts_s / PROTO_POSITION_RAD_PER_LSB;
+        n->vel_quanta[j] = config->vel_limit_rad_s[j] * ts_s / PROTO_POSITION_RAD_PER_LSB;
     }
     reset_application(n);
     reset_communication(n);
@@ -241,17 +270,16 @@ static void classify_other(node_t *n, uint32_t id)
 
 /* ---- NMT ---------------------------------------------------------------- */
 
+/* NMT start: a new plan may begin; faults whose cause is gone clear. */
 static void enter_operational(node_t *n)
 {
     n->nmt_state = PROTO_STATE_OPERATIONAL;
-    restart_cycle_bookkeeping(n);
-    if ((n->fault & NODE_FAULT_HOST_LOST) && n->host_state == NODE_HOST_PRESENT) {
+    restart_cycle_bookkeeping(n);  /* also ends a LIMIT run */
+    n->fault &= (uint8_t)~NODE_FAULT_SETPOINT_TIMEOUT;
+    if (n->host_state == NODE_HOST_PRESENT) {
         n->fault &= (uint8_t)~NODE_FAULT_HOST_LOST;
-        if (n->fault == 0) {
-            n->error_register = 0;
-            queue_emcy(n, PROTO_EMCY_ERROR_RESET, PROTO_EMCY_JOINT_NODE);
-        }
     }
+    errors_changed(n);
 }
 
 static void on_nmt(node_t *n, const node_frame_t *f)
@@ -332,9 +360,83 @@ static void check_host_timeout(node_t *n, uint64_t now_us)
     n->host_state = NODE_HOST_LOST;
     count(&n->counters.host_timeouts);
     n->fault |= NODE_FAULT_HOST_LOST;
-    n->error_register |= PROTO_ERREG_GENERIC | PROTO_ERREG_COMMUNICATION;
+    errors_changed(n);
     n->latch_full = false;  /* hold position: the pending setpoint is not applied */
     queue_emcy(n, PROTO_EMCY_HEARTBEAT, PROTO_EMCY_JOINT_NODE);
+}
+
+/* ---- joint limit rule (node.h) ------------------------------------------ */
+
+/* The s-th newest applied setpoint, s = 0 .. history_count - 1. */
+static const node_sample_t *history_at(const node_t *n, uint32_t s)
+{
+    return &n->history[(n->history_head + NODE_LIMIT_HISTORY - s) % NODE_LIMIT_HISTORY];
+}
+
+static void history_push(node_t *n, uint64_t sync_index, const int32_t raw[NODE_JOINTS])
+{
+    n->history_head = (n->history_head + 1u) % NODE_LIMIT_HISTORY;
+    node_sample_t *h = &n->history[n->history_head];
+    h->sync_index = sync_index;
+    for (int j = 0; j < NODE_JOINTS; j++) {
+        h->raw[j] = raw[j];
+    }
+    if (n->history_count < NODE_LIMIT_HISTORY) {
+        n->history_count++;
+    }
+}
+
+/* Acceleration over u (index k), h_s and h_2s (node.h), in quanta. */
+static bool accel_beyond(const node_t *n, int j, uint64_t k, int32_t u, const node_sample_t *mid,
+                         const node_sample_t *old)
+{
+    const uint64_t a = k - mid->sync_index;
+    const uint64_t b = mid->sync_index - old->sync_index;
+    if (a + b > NODE_LIMIT_SPAN_MAX) {
+        return false;
+    }
+    /* a, b <= 2^20 and raw differences < 2^24: |lhs| < 2^45, exact in double. */
+    const int64_t lhs = (int64_t)b * ((int64_t)u - mid->raw[j]) -
+                        (int64_t)a * ((int64_t)mid->raw[j] - old->raw[j]);
+    const double da = (double)a, db = (double)b;
+    const double bound =
+        (n->accel_quanta[j] * da * db * (da + db) / 2.0 + (da + db)) * (1.0 + NODE_LIMIT_SLACK);
+    return fabs((double)lhs) > bound;
+}
+
+/* Velocity between u (index k) and an applied setpoint, in quanta. */
+static bool vel_beyond(const node_t *n, int j, uint64_t k, int32_t u, const node_sample_t *h)
+{
+    const uint64_t a = k - h->sync_index;
+    if (n->vel_quanta[j] <= 0.0 || a > NODE_LIMIT_SPAN_MAX) {
+        return false;
+    }
+    const double bound = (n->vel_quanta[j] * (double)a + 1.0) * (1.0 + NODE_LIMIT_SLACK);
+    return fabs((double)((int64_t)u - h->raw[j])) > bound;
+}
+
+/*
+ * The EMCY code of the first limit raw (for the next SYNC) breaks, with
+ * its joint in *joint; 0 if it is within the limits.
+ */
+static uint16_t limit_violation(const node_t *n, const int32_t raw[NODE_JOINTS], uint8_t *joint)
+{
+    const uint64_t k = n->sync_index + 1u;  /* history is empty before the first SYNC */
+    for (int j = 0; j < NODE_JOINTS; j++) {
+        *joint = (uint8_t)j;
+        for (uint32_t s = 1; s <= NODE_LIMIT_STRIDE_MAX && 2u * s <= n->history_count; s++) {
+            if (accel_beyond(n, j, k, raw[j], history_at(n, s - 1u), history_at(n, 2u * s - 1u))) {
+                return PROTO_EMCY_SETPOINT_ACCEL;
+            }
+        }
+        for (uint32_t s = 0; s < n->history_count; s++) {
+            if (vel_beyond(n, j, k, raw[j], history_at(n, s))) {
+                return PROTO_EMCY_SETPOINT_VEL;
+            }
+        }
+    }
+    *joint = PROTO_EMCY_JOINT_NODE;
+    return 0;
 }
 
 /* ---- setpoints ---------------------------------------------------------- */
@@ -372,14 +474,28 @@ static void on_setpoint(node_t *n, const node_frame_t *f)
         reject(n, &n->counters.setpoint_stale);
         return;
     }
-    /* Joint limits (LIMIT bit, not finite / beyond accel_limit_rad_s2):
-     * the rule of a later issue goes here. */
+    uint8_t joint = 0;
+    const uint16_t code = limit_violation(n, sp.position_raw, &joint);
+    if (code != 0) {
+        reject(n, &n->counters.setpoint_limit);
+        n->status_pending |= PROTO_STATUS_LIMIT;
+        if (!n->limit_active) {  /* one EMCY per run of refusals */
+            n->limit_active = true;
+            errors_changed(n);
+            queue_emcy(n, code, joint);
+        }
+        return;
+    }
     n->latch_full = true;
     n->latch_counter = sp.counter;
     for (int j = 0; j < NODE_JOINTS; j++) {
-        n->latch_rad[j] = proto_position_decode(sp.position_raw[j]);
+        n->latch_raw[j] = sp.position_raw[j];
     }
     count(&n->counters.setpoint_accepted);
+    if (n->limit_active) {
+        n->limit_active = false;
+        errors_changed(n);
+    }
 }
 
 /* ---- SYNC: one servo cycle ---------------------------------------------- */
@@ -434,8 +550,18 @@ static void on_sync(node_t *n, const node_frame_t *f)
         reject(n, &n->counters.rx_bad_value);
         return;
     }
-    if (n->sync_seen && counter != proto_sync_next(n->last_sync_counter)) {
-        count(&n->counters.sync_gaps);
+    if (n->sync_seen) {
+        if (counter != proto_sync_next(n->last_sync_counter)) {
+            count(&n->counters.sync_gaps);
+        }
+        /* SYNCs since the last one: the counter distance, 1..240 (240 for
+         * the same counter again; lost runs of 240 or more look shorter). */
+        const unsigned distance =
+            ((unsigned)counter + PROTO_SYNC_COUNTER_MAX - n->last_sync_counter - 1u) %
+                PROTO_SYNC_COUNTER_MAX + 1u;
+        n->sync_index += distance;
+    } else {
+        n->sync_index = 0;
     }
     n->sync_seen = true;
     n->last_sync_counter = counter;
@@ -460,19 +586,30 @@ static void on_sync(node_t *n, const node_frame_t *f)
         }
     } else if (have_setpoint) {
         for (int j = 0; j < NODE_JOINTS; j++) {
-            u_rad[j] = n->latch_rad[j];
+            u_rad[j] = proto_position_decode(n->latch_raw[j]);
             if (!n->servo_seated) {
                 servo_reset(&n->servo[j], u_rad[j]);  /* y_0 = u_0 */
             }
             n->applied_rad[j] = u_rad[j];
         }
         n->servo_seated = true;
+        n->missed_run = 0;
+        history_push(n, n->sync_index, n->latch_raw);
     } else {
         status |= PROTO_STATUS_MISSED;
         count(&n->counters.missed);
         count(&n->missed_since_start);
+        count(&n->missed_run);
         for (int j = 0; j < NODE_JOINTS; j++) {
             u_rad[j] = hold_rad(n, j);
+        }
+        if (n->config.max_missed != 0 && n->missed_run >= n->config.max_missed) {
+            /* Setpoint timeout: quick stop, holding where it is told to. */
+            n->fault |= NODE_FAULT_SETPOINT_TIMEOUT;
+            count(&n->counters.setpoint_timeouts);
+            errors_changed(n);
+            queue_emcy(n, PROTO_EMCY_RPDO_TIMEOUT, PROTO_EMCY_JOINT_NODE);
+            status |= PROTO_STATUS_FAULT;
         }
     }
 

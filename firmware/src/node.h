@@ -25,13 +25,20 @@
  *  - RPDO1 setpoint (operational only): CRC checked first (corrupted or sent
  *    on another node's COB-ID), then the counter must be the next expected
  *    SYNC counter (any 1..240 before the first SYNC since NMT start); a
- *    second one for the same SYNC is a repeat. Rejected setpoints are counted
- *    and set REJECTED in the next feedback; the first valid one is kept.
+ *    second one for the same SYNC is a repeat. Then the joint limit rule
+ *    below. Rejected setpoints are counted and set REJECTED in the next
+ *    feedback; the first valid one is kept.
  *  - SYNC (operational only): sample y_k, apply the setpoint latched for this
  *    counter (the first one applied since the servo was reset seats the servo
  *    at rest there, so y_0 = u_0), or hold the last applied one and flag
  *    MISSED; send TPDO1 {y_k, counter mod 16, status}, then step the servo.
  *    After every 100th SYNC since NMT start, TPDO2 follows TPDO1.
+ *  - Setpoint timeout: max_missed consecutive SYNCs (0 = off) without a valid
+ *    setpoint, whatever the reason (none came, it was rejected, its SYNC was
+ *    lost), put the node in quick stop: FAULT (reason
+ *    NODE_FAULT_SETPOINT_TIMEOUT), EMCY 0x8250 "RPDO timeout" (register
+ *    0x11, joint 0xFF) queued before that SYNC's TPDO1, which carries
+ *    MISSED | FAULT. Cleared by NMT start, reset node, reset communication.
  *  - Heartbeat producer every heartbeat_period_ms (0 = off), first one a
  *    period after the boot-up message.
  *  - Host heartbeat consumer (0x77F), armed by the first host heartbeat:
@@ -40,12 +47,64 @@
  *    the last applied setpoint. FAULT clears on NMT start once a host
  *    heartbeat was received again (EMCY 0x0000 "error reset" is sent), or
  *    on reset node / reset communication.
- *    As CiA 301 requires, no EMCY is sent in the stopped state.
+ *  - FAULT for any reason is "quick stop active" (node_motion_state()):
+ *    setpoints ignored, each SYNC holds the last applied one. When the last
+ *    error clears (FAULT and LIMIT), EMCY 0x0000 "error reset" is sent with
+ *    register 0. As CiA 301 requires, no EMCY is sent in the stopped state.
  *  - Frames that are malformed (wrong length, RTR, CAN FD, error frames,
  *    29-bit ids) or not for this node never change state; each is counted by
  *    reason in node_counters_t. Malformed frames on an id this node consumes
  *    also count as rejected (REJECTED bit, TPDO2); other nodes' traffic
  *    does not.
+ *
+ * Joint limit rule (RPDO1, after the CRC and counter checks; LIMIT bit):
+ * a setpoint that would need a joint acceleration or velocity beyond
+ * accel_limit_rad_s2 / vel_limit_rad_s is refused: not latched (the SYNC
+ * holds the last valid setpoint, MISSED), counted in setpoint_limit and as
+ * rejected, LIMIT and REJECTED in the next feedback. The first refusal of a
+ * run sends EMCY 0xFF01 (acceleration) or 0xFF02 (velocity), register 0x81
+ * (generic + manufacturer-specific), joint 0 or 1 (the first that broke a
+ * limit, acceleration checked before velocity); the next accepted setpoint
+ * or NMT start ends the run (and error reset follows if nothing else is
+ * wrong).
+ *
+ *   Notation: q = 5e-7 rad (one quantum), A_j = accel_limit_rad_s2[j] Ts^2,
+ *   V_j = vel_limit_rad_s[j] Ts, u_k the setpoint for the SYNC with index k
+ *   (SYNCs since NMT start, advanced by the SYNC counter distance so lost
+ *   SYNCs count). The node keeps the last NODE_LIMIT_HISTORY = 20 setpoints
+ *   it applied since NMT start, h_1 (newest) .. h_20, at indices
+ *   i_1 > i_2 > ...; a new setpoint is for index k = last SYNC + 1.
+ *
+ *   Acceleration: for s = 1 .. NODE_LIMIT_STRIDE_MAX = 10 with h_s and
+ *   h_2s applied, a = k - i_s, b = i_s - i_2s (a = b = s without gaps):
+ *       |b (u_k - h_s) - a (h_s - h_2s)|  >  (A_j a b (a + b) / 2 + q (a + b)) (1 + 1e-6)
+ *   refuses u_k. Without gaps this is |u_k - 2 u_{k-s} + u_{k-2s}| >
+ *   (s^2 A_j + 2 q)(1 + 1e-6): the second difference at stride s.
+ *   Velocity (vel_limit_rad_s[j] > 0): for every h_s, a = k - i_s:
+ *       |u_k - h_s|  >  (V_j a + q) (1 + 1e-6)
+ *   refuses u_k. Pairs spanning more than NODE_LIMIT_SPAN_MAX SYNCs are
+ *   not compared.
+ *
+ *   Guaranteed: a valid plan is never refused. If the unrounded plan p has
+ *   |p_k - 2 p_{k-1} + p_{k-2}| <= A_j and |p_k - p_{k-1}| <= V_j at every
+ *   k, and each u_k is p_k rounded to the nearest quantum (|u_k - p_k| <=
+ *   q / 2), every bound above holds, whatever setpoints or SYNCs were lost
+ *   in between: a second divided difference of p over any three samples is
+ *   a weighted mean of its second differences (|.| <= A_j (a + b) / 2 after
+ *   scaling), and rounding adds at most q (1/a + 1/b); 1e-6 covers
+ *   floating-point rounding (the host's planner is within 1e-9).
+ *   Caught (stride 1, the last two applied at k-1, k-2): a setpoint more
+ *   than (A_j + 2 q)(1 + 1e-6) off the straight line through the last two
+ *   (1.63 urad at the defaults), so any step of more than 2 A_j + 5 q
+ *   (3.8 urad) away from a valid plan; (stride 10) a constant acceleration above about
+ *   a_lim + 4 q / (10 Ts)^2 (0.65 rad/s^2 at the defaults) held over 21
+ *   samples. Not caught: the first setpoint since NMT start has nothing to
+ *   be compared with (not even where the servo is: a new plan may start
+ *   anywhere), the second only the velocity limit; more than 239 SYNCs lost
+ *   in a row look like fewer (the counter wraps at 240), which can only
+ *   make the rule stricter.
+ *   Positions beyond the int24 range cannot be sent, and an int24 is
+ *   always finite: there is no "not finite" check.
  */
 #ifndef COCONTOUR_NODE_H
 #define COCONTOUR_NODE_H
@@ -62,6 +121,11 @@
 #define NODE_STATUS_PERIOD_SYNCS 100u   /* TPDO2 after every 100th SYNC */
 #define NODE_ID_MAX 126u                /* 127 is the host's heartbeat id */
 #define NODE_TIME_MS_MAX 65535u         /* CiA 301 heartbeat times are u16 ms */
+#define NODE_MAX_MISSED_MAX 65535u
+#define NODE_LIMIT_STRIDE_MAX 10u       /* longest stride of the acceleration check */
+#define NODE_LIMIT_HISTORY (2u * NODE_LIMIT_STRIDE_MAX)  /* setpoints kept for it */
+#define NODE_LIMIT_SPAN_MAX (1u << 20)  /* SYNCs; older pairs are not compared */
+#define NODE_LIMIT_SLACK 1e-6           /* relative, for floating-point rounding */
 
 /* ---- frames in and out -------------------------------------------------- */
 
@@ -89,16 +153,18 @@ typedef struct {
     double kp_per_s;               /* position loop gain Kp, 1/s */
     double kv_per_s;               /* velocity loop gain Kv, 1/s */
     uint32_t ts_us;                /* servo sample time Ts */
-    /* Joint limits, stored for the setpoint limit rule of a later issue
-     * (not enforced yet). Acceleration > 0; velocity 0 = no limit. */
+    /* Joint limits of the setpoint limit rule (above). Acceleration > 0;
+     * velocity 0 = no limit. */
     double accel_limit_rad_s2[NODE_JOINTS];
     double vel_limit_rad_s[NODE_JOINTS];
     uint32_t heartbeat_period_ms;  /* producer period, 0 = off, <= 65535 */
     uint32_t host_timeout_ms;      /* consumer timeout, 0 = off, <= 65535 */
+    uint32_t max_missed;           /* setpoint timeout in SYNCs, 0 = off, <= 65535 */
 } node_config_t;
 
 /* The defaults of cocontour-node: node 1, Kp 25, Kv 150, Ts 1000 us,
- * acceleration limits 0.63 rad/s^2, no velocity limit, 100 ms, 500 ms. */
+ * acceleration limits 0.63 rad/s^2, no velocity limit, 100 ms, 500 ms,
+ * 20 missed setpoints (as Franka's 1 kHz interface). */
 void node_config_default(node_config_t *config);
 
 /* ---- diagnostics -------------------------------------------------------- */
@@ -131,6 +197,7 @@ typedef struct {
     uint32_t setpoint_crc;          /* corrupted, or sent on another node's COB-ID */
     uint32_t setpoint_stale;        /* counter not the next expected SYNC counter */
     uint32_t setpoint_repeat;       /* a second one for a SYNC that has one */
+    uint32_t setpoint_limit;        /* beyond the joint limits (LIMIT) */
     uint32_t setpoint_unused;       /* latched, but the SYNC had another counter */
     /* cycle */
     uint32_t nmt_commands;          /* NMT commands acted on */
@@ -141,6 +208,7 @@ typedef struct {
     uint32_t rejected;              /* all rejected frames */
     uint32_t feedback_saturated;    /* actual positions clamped to the int24 range */
     uint32_t host_timeouts;
+    uint32_t setpoint_timeouts;     /* quick stops after max_missed missed SYNCs */
     uint32_t emcy_sent;
     uint32_t tx_frames;             /* frames queued */
     uint32_t tx_overflow;           /* frames dropped: queue full (or a pack error) */
@@ -148,8 +216,26 @@ typedef struct {
 
 /* ---- the node ----------------------------------------------------------- */
 
-/* Reasons for FAULT (bits), room for a later CiA 402 quick stop. */
-#define NODE_FAULT_HOST_LOST 0x01u
+/* Reasons for FAULT (bits). */
+#define NODE_FAULT_HOST_LOST 0x01u         /* host heartbeat timed out */
+#define NODE_FAULT_SETPOINT_TIMEOUT 0x02u  /* max_missed SYNCs without a setpoint */
+#define NODE_FAULT_ALL (NODE_FAULT_HOST_LOST | NODE_FAULT_SETPOINT_TIMEOUT)
+
+/*
+ * What the joints do. Derived from the FAULT reasons, so it cannot disagree
+ * with them; a later CiA 402 state machine maps QUICK_STOP onto "quick stop
+ * active" (and FOLLOWING onto "operation enabled").
+ */
+typedef enum {
+    NODE_MOTION_FOLLOWING = 0,  /* setpoints are applied */
+    NODE_MOTION_QUICK_STOP,     /* setpoints ignored, the last applied one held */
+} node_motion_t;
+
+/* One applied setpoint, for the limit rule. */
+typedef struct {
+    uint64_t sync_index;                 /* SYNC index since NMT start */
+    int32_t raw[NODE_JOINTS];            /* quanta */
+} node_sample_t;
 
 typedef enum {
     NODE_HOST_INACTIVE = 0,   /* no host heartbeat seen since reset */
@@ -172,9 +258,19 @@ typedef struct {
     /* SYNC and setpoint latch, since NMT start */
     bool sync_seen;
     uint8_t last_sync_counter;           /* 0 = none since reset */
+    uint64_t sync_index;                 /* of the last SYNC, since NMT start */
     bool latch_full;
     uint8_t latch_counter;
-    double latch_rad[NODE_JOINTS];
+    int32_t latch_raw[NODE_JOINTS];
+    uint32_t missed_run;                 /* consecutive SYNCs without a setpoint */
+
+    /* joint limit rule: applied setpoints since NMT start, thresholds */
+    node_sample_t history[NODE_LIMIT_HISTORY];  /* ring, newest at history_head */
+    uint32_t history_head;
+    uint32_t history_count;
+    double accel_quanta[NODE_JOINTS];    /* accel_limit Ts^2 / q */
+    double vel_quanta[NODE_JOINTS];      /* vel_limit Ts / q, 0 = no limit */
+    bool limit_active;                   /* the last setpoint was refused (LIMIT) */
     uint8_t status_pending;              /* REJECTED/LIMIT since the previous feedback */
     uint32_t syncs_to_status;            /* SYNCs left until the next TPDO2 */
     uint32_t rejected_since_start;       /* TPDO2 */
@@ -227,6 +323,11 @@ static inline uint8_t node_nmt_state(const node_t *n)
 static inline bool node_in_fault(const node_t *n)
 {
     return n->fault != 0;
+}
+
+static inline node_motion_t node_motion_state(const node_t *n)
+{
+    return n->fault != 0 ? NODE_MOTION_QUICK_STOP : NODE_MOTION_FOLLOWING;
 }
 
 #endif /* COCONTOUR_NODE_H */

@@ -100,8 +100,13 @@ enum proto_nmt_state {
 #define PROTO_EMCY_HEARTBEAT 0x8130u
 #define PROTO_EMCY_PDO_LENGTH 0x8210u
 #define PROTO_EMCY_RPDO_TIMEOUT 0x8250u
+/* Device-specific range 0xFF00..0xFFFF of CiA 301 (0x8611 "following
+ * error" of CiA 402 stays free for the following-error check). */
+#define PROTO_EMCY_SETPOINT_ACCEL 0xFF01u  /* setpoint acceleration beyond limit */
+#define PROTO_EMCY_SETPOINT_VEL 0xFF02u    /* setpoint velocity beyond limit */
 #define PROTO_ERREG_GENERIC 0x01u
 #define PROTO_ERREG_COMMUNICATION 0x10u
+#define PROTO_ERREG_MANUFACTURER 0x80u
 #define PROTO_EMCY_JOINT_NODE 0xFFu    /* EMCY joint field: the node as a whole */
 
 /* SYNC counter (CiA 301 counter, overflow value 240). 0 = "no SYNC yet" in EMCY. */

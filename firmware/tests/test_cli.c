@@ -37,6 +37,7 @@ static void test_node_defaults(void)
     CHECK(opt.node.vel_limit_rad_s[0] == 0.0 && opt.node.vel_limit_rad_s[1] == 0.0);
     CHECK_EQ(opt.node.heartbeat_period_ms, 100);
     CHECK_EQ(opt.node.host_timeout_ms, 500);
+    CHECK_EQ(opt.node.max_missed, 20);
     CHECK(!opt.help);
 }
 
@@ -44,7 +45,8 @@ static void test_node_options(void)
 {
     const char *argv[] = {"cocontour-node", "--node-id", "2", "--channel=can1", "--kp", "30.5",
                     "--kv=120", "--ts-us", "500", "--accel-limit", "0.5,0.75",
-                    "--vel-limit=1,2.5", "--heartbeat-ms", "0", "--host-timeout-ms", "1000"};
+                    "--vel-limit=1,2.5", "--heartbeat-ms", "0", "--host-timeout-ms", "1000",
+                    "--max-missed", "5"};
     cli_node_options_t opt;
     CHECK_EQ(parse_node(&opt, ARGC(argv), argv), 0);
     CHECK_EQ(opt.node.node_id, 2);
@@ -55,6 +57,7 @@ static void test_node_options(void)
     CHECK(opt.node.vel_limit_rad_s[0] == 1.0 && opt.node.vel_limit_rad_s[1] == 2.5);
     CHECK_EQ(opt.node.heartbeat_period_ms, 0);
     CHECK_EQ(opt.node.host_timeout_ms, 1000);
+    CHECK_EQ(opt.node.max_missed, 5);
     /* the result is a valid node configuration */
     static node_t node;
     CHECK_EQ(node_init(&node, &opt.node), 0);
@@ -62,6 +65,16 @@ static void test_node_options(void)
     const char *help[] = {"cocontour-node", "--kp", "3", "-h"};
     CHECK_EQ(parse_node(&opt, ARGC(help), help), 0);
     CHECK(opt.help);
+
+    /* --max-missed 0 = off and 65535 are valid node configurations */
+    const char *off[] = {"cocontour-node", "--max-missed=0"};
+    CHECK_EQ(parse_node(&opt, ARGC(off), off), 0);
+    CHECK_EQ(opt.node.max_missed, 0);
+    CHECK_EQ(node_init(&node, &opt.node), 0);
+    const char *most[] = {"cocontour-node", "--max-missed", "65535"};
+    CHECK_EQ(parse_node(&opt, ARGC(most), most), 0);
+    CHECK_EQ(node_init(&node, &opt.node), 0);
+    CHECK(strstr(cli_node_usage, "--max-missed N") != NULL);
 }
 
 static void test_node_errors(void)
@@ -104,6 +117,14 @@ static void test_node_errors(void)
     check_node_error(ARGC(a18), a18, "--kp");
     const char *a19[] = {"x", "--node-id", "99999999999999999999"};
     check_node_error(ARGC(a19), a19, "--node-id");
+    const char *a20[] = {"x", "--max-missed", "65536"};
+    check_node_error(ARGC(a20), a20, "--max-missed");
+    const char *a21[] = {"x", "--max-missed", "-1"};
+    check_node_error(ARGC(a21), a21, "--max-missed");
+    const char *a22[] = {"x", "--max-missed", "20x"};
+    check_node_error(ARGC(a22), a22, "--max-missed");
+    const char *a23[] = {"x", "--max-missed"};
+    check_node_error(ARGC(a23), a23, "--max-missed");
 }
 
 static void test_replay(void)

@@ -20,6 +20,8 @@ int main(int argc, char *argv[])
     test_proto();
     test_vectors(vectors);
     test_node();
+    test_limits();
+    test_faults();
     test_cli();
     test_port();
     printf("%lu passed, %lu failed\n", checks_passed, checks_failed);

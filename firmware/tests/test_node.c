@@ -3,164 +3,14 @@
  * boot-up and heartbeats, NMT transitions and resets, the SYNC cycle against
  * a reference servo, missed/stale/repeated/corrupted/foreign setpoints,
  * malformed frames, the host heartbeat consumer, and a random-frame soak.
+ * The limit rule and the setpoint timeout are in test_limits.c and
+ * test_faults.c; the harness is node_harness.h.
  */
 #include <errno.h>
 #include <string.h>
 
 #include "check.h"
-#include "node.h"
-#include "proto.h"
-#include "servo.h"
-
-#define MS 1000u /* us */
-#define OUT_MAX 64
-
-static node_t n;                  /* static: node_t holds the TX ring */
-static uint64_t now_us;
-static node_frame_t out[OUT_MAX]; /* frames from the last drain() */
-static int n_out;
-
-/* ---- harness ------------------------------------------------------------ */
-
-static void drain(void)
-{
-    n_out = 0;
-    node_frame_t f;
-    while (node_pop_tx(&n, &f)) {
-        if (n_out < OUT_MAX) {
-            out[n_out++] = f;
-        }
-    }
-}
-
-static void rx_raw(uint32_t id, uint8_t len, const uint8_t *data, uint8_t flags)
-{
-    node_frame_t f;
-    memset(&f, 0, sizeof(f));
-    f.id = id;
-    f.len = len;
-    f.flags = flags;
-    if (data != NULL) {
-        memcpy(f.data, data, len < PROTO_MAX_LEN ? len : PROTO_MAX_LEN);
-    }
-    node_on_frame(&n, &f, now_us);
-}
-
-static void rx_nmt(uint8_t command, uint8_t node_id)
-{
-    const uint8_t d[2] = {command, node_id};
-    rx_raw(PROTO_COB_NMT, 2, d, 0);
-}
-
-static void rx_sync(uint8_t counter)
-{
-    rx_raw(PROTO_COB_SYNC, 1, &counter, 0);
-}
-
-static void rx_host_heartbeat(void)
-{
-    const uint8_t d = PROTO_STATE_OPERATIONAL;
-    rx_raw(PROTO_COB_HOST_HEARTBEAT, 1, &d, 0);
-}
-
-/* A setpoint sent on cob, with the CRC computed for crc_cob. */
-static void pack_setpoint(uint8_t d[8], double j1_rad, double j2_rad, uint8_t counter,
-                          uint16_t crc_cob)
-{
-    proto_setpoint_t sp = {.counter = counter};
-    CHECK_EQ(proto_position_encode(j1_rad, &sp.position_raw[0]), 0);
-    CHECK_EQ(proto_position_encode(j2_rad, &sp.position_raw[1]), 0);
-    CHECK_EQ(proto_setpoint_pack(d, &sp, 8, crc_cob), 8);
-}
-
-static void rx_setpoint(double j1_rad, double j2_rad, uint8_t counter)
-{
-    uint8_t d[8];
-    pack_setpoint(d, j1_rad, j2_rad, counter, 0x201);
-    rx_raw(0x201, 8, d, 0);
-}
-
-/* Quantised as it travels: what the node will apply. */
-static double quantised(double rad)
-{
-    int32_t raw = 0;
-    if (proto_position_encode(rad, &raw) < 0) {
-        CHECK_MSG(false, "cannot encode %g", rad);
-    }
-    return proto_position_decode(raw);
-}
-
-static int32_t raw_of(double rad)
-{
-    int32_t raw = 0;
-    if (proto_position_encode(rad, &raw) < 0) {
-        CHECK_MSG(false, "cannot encode %g", rad);
-    }
-    return raw;
-}
-
-/* Find the first drained frame with this id; NULL if none. */
-static const node_frame_t *find(uint32_t id)
-{
-    for (int i = 0; i < n_out; i++) {
-        if (out[i].id == id) {
-            return &out[i];
-        }
-    }
-    return NULL;
-}
-
-/* The single TPDO1 of the last drain. */
-static bool feedback(proto_feedback_t *fb)
-{
-    const node_frame_t *f = find(0x181);
-    return f != NULL && proto_feedback_unpack(fb, f->data, f->len) == 0;
-}
-
-static void boot(const node_config_t *config)
-{
-    now_us = 1000 * MS;
-    CHECK_EQ(node_init(&n, config), 0);
-    drain();
-    CHECK_EQ(n_out, 1);
-    CHECK(n_out == 1 && out[0].id == 0x701 && out[0].len == 1 && out[0].data[0] == 0x00);
-    CHECK_EQ(node_nmt_state(&n), PROTO_STATE_PRE_OPERATIONAL);
-    node_process(&n, now_us);  /* starts the heartbeat period */
-}
-
-static void boot_default(void)
-{
-    node_config_t c;
-    node_config_default(&c);
-    boot(&c);
-}
-
-/* Two reference servos with the node's gains, in the node's timing. */
-typedef struct {
-    servo_t s[2];
-    bool seated;
-} reference_t;
-
-static void ref_init(reference_t *r)
-{
-    for (int j = 0; j < 2; j++) {
-        CHECK_EQ(servo_init(&r->s[j], 25.0, 150.0, 1e-3), 0);
-    }
-    r->seated = false;
-}
-
-/* y_k for this SYNC, then step with u (quantised as on the bus). */
-static void ref_cycle(reference_t *r, const double u_rad[2], int32_t y_raw[2])
-{
-    for (int j = 0; j < 2; j++) {
-        if (!r->seated) {
-            servo_reset(&r->s[j], u_rad[j]);
-        }
-        y_raw[j] = raw_of(servo_position_rad(&r->s[j]));
-        (void)servo_step(&r->s[j], u_rad[j]);
-    }
-    r->seated = true;
-}
+#include "node_harness.h"
 
 /* ---- tests -------------------------------------------------------------- */
 
@@ -189,6 +39,11 @@ static void test_config(void)
     c.heartbeat_period_ms = 65536;
     CHECK_EQ(node_init(&n, &c), -EINVAL);
     node_config_default(&c);
+    c.max_missed = 65536;
+    CHECK_EQ(node_init(&n, &c), -EINVAL);
+    c.max_missed = 0;  /* off */
+    CHECK_EQ(node_init(&n, &c), 0);
+    node_config_default(&c);
     c.node_id = 2;
     c.vel_limit_rad_s[0] = 1.5;
     CHECK_EQ(node_init(&n, &c), 0);
@@ -199,7 +54,7 @@ static void test_config(void)
 
 static void test_heartbeat_producer(void)
 {
-    boot_default();
+    boot_unlimited();
     CHECK_EQ(node_next_timer_us(&n, now_us), 100 * MS);
     node_process(&n, now_us + 100 * MS - 1);
     drain();
@@ -245,7 +100,7 @@ static uint8_t heartbeat_state(void)
 
 static void test_nmt(void)
 {
-    boot_default();
+    boot_unlimited();
     rx_nmt(PROTO_NMT_START, 2);  /* another node */
     drain();
     CHECK_EQ(n_out, 0);
@@ -307,7 +162,7 @@ static void test_nmt(void)
 /* Lockstep: setpoints then SYNC for cycles k = 0 .. 299, across the wrap. */
 static void test_cycle(void)
 {
-    boot_default();
+    boot_unlimited();
     rx_nmt(PROTO_NMT_START, 1);
     drain();
     reference_t ref;
@@ -364,7 +219,7 @@ static void test_cycle(void)
 
 static void test_missed(void)
 {
-    boot_default();
+    boot_unlimited();
     rx_nmt(PROTO_NMT_START, 1);
     /* SYNC before any setpoint: MISSED, the servo holds where it is (0) */
     rx_sync(1);
@@ -421,7 +276,7 @@ static void test_missed(void)
 
 static void test_setpoint_protection(void)
 {
-    boot_default();
+    boot_unlimited();
     rx_nmt(PROTO_NMT_START, 1);
     reference_t ref;
     ref_init(&ref);
@@ -552,7 +407,7 @@ static bool same(const snapshot_t *a, const snapshot_t *b)
 
 static void test_malformed(void)
 {
-    boot_default();
+    boot_unlimited();
     rx_nmt(PROTO_NMT_START, 1);
     rx_setpoint(0.1, 0.1, 1);
     rx_sync(1);
@@ -626,7 +481,7 @@ static void test_malformed(void)
 
 static void test_host_heartbeat(void)
 {
-    boot_default();
+    boot_unlimited();
     rx_nmt(PROTO_NMT_START, 1);
     reference_t ref;
     ref_init(&ref);
@@ -738,7 +593,7 @@ static void test_host_heartbeat(void)
 
 static void test_resets_and_servo(void)
 {
-    boot_default();
+    boot_unlimited();
     rx_nmt(PROTO_NMT_START, 1);
     for (int k = 0; k < 50; k++) {  /* seated at 0, then a step to 1 */
         rx_setpoint(k == 0 ? 0.0 : 1.0, -1.0, (uint8_t)(k + 1));
@@ -770,7 +625,7 @@ static void test_resets_and_servo(void)
 /* Random frames: never crash, never overflow, the state stays a valid one. */
 static void test_random_frames(void)
 {
-    boot_default();
+    boot_unlimited();
     rx_host_heartbeat();
     uint32_t lcg = 12345u;
     bool valid = true;

@@ -1,0 +1,614 @@
+/*
+ * fuzz_node.c - libFuzzer harness for the node's frame handling: a fuzz
+ * input (format in fuzz_input.h) is a node configuration and a sequence of
+ * frames, plans, SYNCs and clock advances, fed the way cocontour-node's
+ * main loop does (node_process, drain, node_on_frame, drain). After every
+ * step the invariants below are checked; a broken one prints what and
+ * calls abort(), which libFuzzer reports as a crash with the input saved.
+ *
+ *   clang -fsanitize=fuzzer,address,undefined   (make fuzz / fuzz-smoke)
+ *   replay_main.c gives the same harness a main() for any compiler.
+ *
+ * Invariants:
+ *  - the node never queues more than its ring holds between two drains
+ *    (tx_overflow stays 0), and every frame it sends is a classical frame
+ *    on one of its own COB-IDs with that frame's length and valid fields:
+ *    EMCY codes of proto.h with a matching error register and joint,
+ *    TPDO1 cycle = SYNC counter mod 16, TPDO2 only in operational,
+ *    boot-up only after a reset, no EMCY in stopped;
+ *  - NMT state stopped, operational or pre-operational; servo state
+ *    finite, and within the int24 range with the overdamped gains;
+ *  - counters never go back except at a reset (then they restart from the
+ *    reset command); rx_frames counts every frame once; a frame moves at
+ *    most one reason counter and rejected by at most one;
+ *  - FAULT reasons known, the error register follows FAULT and LIMIT,
+ *    a latched setpoint only when operational, not in FAULT, for the next
+ *    SYNC; the limit history is in order and empty before the first SYNC;
+ *    the missed run never exceeds max_missed; node_process() leaves no
+ *    timer due (the main loop cannot spin);
+ *  - soundness of the limit rule: while everything the node applied since
+ *    NMT start came from a plan whose unrounded second differences are
+ *    within the acceleration limit and whose first differences are within
+ *    the velocity limit (PLAN and CYCLE records, with lost SYNCs and
+ *    setpoints allowed), no setpoint is refused for LIMIT.
+ */
+#include <math.h>
+#include <stddef.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "fuzz_input.h"
+#include "node.h"
+#include "proto.h"
+
+int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size);
+
+#define INVARIANT(cond)                                                                 \
+    do {                                                                                \
+        if (!(cond)) {                                                                  \
+            fprintf(stderr, "fuzz_node: invariant failed: %s (%s:%d)\n", #cond, __FILE__, \
+                    __LINE__);                                                          \
+            abort();                                                                    \
+        }                                                                               \
+    } while (0)
+
+#define N_COUNTERS (sizeof(node_counters_t) / sizeof(uint32_t))
+_Static_assert(sizeof(node_counters_t) % sizeof(uint32_t) == 0, "counters are uint32_t");
+
+/* ---- input -------------------------------------------------------------- */
+
+typedef struct {
+    const uint8_t *p;
+    size_t left;
+} input_t;
+
+static bool take(input_t *in, uint8_t *out, size_t len)
+{
+    if (in->left < len) {
+        in->left = 0;
+        return false;
+    }
+    memcpy(out, in->p, len);
+    in->p += len;
+    in->left -= len;
+    return true;
+}
+
+/* ---- the run ------------------------------------------------------------ */
+
+typedef struct {
+    node_t node;
+    node_config_t config;
+    uint64_t now_us;
+    uint8_t host_counter;   /* last SYNC counter the host sent, 0 = none */
+    uint64_t host_index;    /* SYNCs the host counted (as the node counts them) */
+    bool tight_bound;       /* overdamped or critically damped gains */
+    /* the plan, per joint (rad, rad per sample) */
+    double plan_pos[NODE_JOINTS];
+    double plan_vel[NODE_JOINTS];
+    uint64_t plan_index;    /* host_index of its last sample */
+    bool plan_valid;        /* all the node applied since NMT start is within the limits */
+} run_t;
+
+static run_t r;
+
+static const double gains[4][2] = {{25.0, 150.0}, {100.0, 10.0}, {25.0, 100.0}, {100.0, 1000.0}};
+
+static void configure(const uint8_t c[FUZZ_CONFIG_LEN])
+{
+    static const uint32_t heartbeat_ms[4] = {100, 0, 1, 65535};
+    static const uint32_t host_ms[4] = {500, 0, 1, 65535};
+    static const uint32_t ts_us[4] = {1000, 250, 1, 1000000};
+    static const double accel[4] = {0.63, 1e-3, 100.0, 1e9};
+    static const double vel[4] = {0.0, 0.5, 0.01, 10.0};
+    node_config_t *k = &r.config;
+    node_config_default(k);
+    k->node_id = (uint8_t)(1u + c[0] % 3u);
+    k->max_missed = (uint32_t)(c[1] + 20u) % 25u;
+    k->heartbeat_period_ms = heartbeat_ms[c[2] & 3u];
+    k->host_timeout_ms = host_ms[(c[2] >> 2) & 3u];
+    k->ts_us = ts_us[(c[2] >> 4) & 3u];
+    const unsigned g = (c[2] >> 6) & 3u;
+    k->kp_per_s = gains[g][0];
+    k->kv_per_s = gains[g][1];
+    r.tight_bound = g != 1;
+    for (int j = 0; j < NODE_JOINTS; j++) {
+        k->accel_limit_rad_s2[j] = accel[c[3] & 3u];
+        k->vel_limit_rad_s[j] = vel[(c[3] >> 2) & 3u];
+    }
+}
+
+static uint32_t own(uint32_t base)
+{
+    return base + r.config.node_id;
+}
+
+static uint8_t other_node(void)
+{
+    return (uint8_t)(r.config.node_id % 3u + 1u);
+}
+
+/* ---- invariants --------------------------------------------------------- */
+
+typedef struct {
+    node_counters_t counters;
+    uint8_t nmt_state;
+} before_t;
+
+static void counters_as_array(const node_counters_t *c, uint32_t out[N_COUNTERS])
+{
+    memcpy(out, c, sizeof(*c));
+}
+
+static bool is_state(uint8_t s)
+{
+    return s == PROTO_STATE_STOPPED || s == PROTO_STATE_OPERATIONAL ||
+           s == PROTO_STATE_PRE_OPERATIONAL;
+}
+
+static void check_sent(const node_frame_t *f, const before_t *b, bool reset)
+{
+    const node_t *n = &r.node;
+    INVARIANT(f->flags == 0 && f->len <= PROTO_MAX_LEN);
+    if (f->id == own(PROTO_COB_EMCY_BASE)) {
+        proto_emcy_t e;
+        INVARIANT(proto_emcy_unpack(&e, f->data, f->len) == 0);
+        INVARIANT(b->nmt_state != PROTO_STATE_STOPPED || n->nmt_state != PROTO_STATE_STOPPED);
+        INVARIANT(e.sync_counter <= PROTO_SYNC_COUNTER_MAX);
+        INVARIANT(f->data[5] == 0 && f->data[6] == 0 && f->data[7] == 0);
+        switch (e.code) {
+        case PROTO_EMCY_ERROR_RESET:
+            INVARIANT(e.error_register == 0 && e.joint == PROTO_EMCY_JOINT_NODE);
+            break;
+        case PROTO_EMCY_HEARTBEAT:
+        case PROTO_EMCY_RPDO_TIMEOUT:
+            INVARIANT((e.error_register & 0x11u) == 0x11u && e.joint == PROTO_EMCY_JOINT_NODE);
+            break;
+        case PROTO_EMCY_SETPOINT_ACCEL:
+        case PROTO_EMCY_SETPOINT_VEL:
+            INVARIANT((e.error_register & 0x81u) == 0x81u && e.joint < NODE_JOINTS);
+            break;
+        default:
+            INVARIANT(e.code == 0 && "an EMCY code of proto.h");
+        }
+    } else if (f->id == own(PROTO_COB_TPDO1_BASE)) {
+        proto_feedback_t fb;
+        INVARIANT(proto_feedback_unpack(&fb, f->data, f->len) == 0);
+        INVARIANT(fb.cycle == n->last_sync_counter % PROTO_CYCLE_MODULUS);
+        INVARIANT(fb.status <= PROTO_STATUS_MASK);
+        INVARIANT(n->nmt_state == PROTO_STATE_OPERATIONAL);
+    } else if (f->id == own(PROTO_COB_TPDO2_BASE)) {
+        proto_status_t st;
+        INVARIANT(proto_status_unpack(&st, f->data, f->len) == 0);
+        INVARIANT(st.nmt_state == PROTO_STATE_OPERATIONAL && st.flags <= PROTO_STATUS_MASK);
+    } else if (f->id == own(PROTO_COB_HEARTBEAT_BASE)) {
+        INVARIANT(f->len == PROTO_HEARTBEAT_LEN);
+        INVARIANT(f->data[0] == PROTO_STATE_BOOT_UP ? reset : is_state(f->data[0]));
+    } else {
+        INVARIANT(f->id == 0 && "a frame on one of this node's COB-IDs");
+    }
+}
+
+/* frame: the frame handed over in this step, NULL for a node_process() step. */
+static void check_step(const before_t *b, const node_frame_t *frame, bool reset)
+{
+    node_t *n = &r.node;
+
+    /* what was sent */
+    INVARIANT(n->tx_count <= NODE_TX_QUEUE_LEN);
+    INVARIANT(n->counters.tx_overflow == 0);
+    node_frame_t f;
+    while (node_pop_tx(n, &f)) {
+        check_sent(&f, b, reset);
+    }
+    INVARIANT(n->tx_count == 0);
+
+    /* states */
+    INVARIANT(is_state(n->nmt_state));
+    for (int j = 0; j < NODE_JOINTS; j++) {
+        const double p = n->servo[j].position_rad, v = n->servo[j].velocity_rad_s;
+        INVARIANT(isfinite(p) && isfinite(v));
+        INVARIANT(fabs(p) <= (r.tight_bound ? 4.194304 * (1.0 + 1e-9) : 1e3));
+        INVARIANT(isfinite(n->applied_rad[j]) && fabs(n->applied_rad[j]) <= 4.194304);
+    }
+    INVARIANT((n->fault & ~NODE_FAULT_ALL) == 0);
+    INVARIANT((node_motion_state(n) == NODE_MOTION_QUICK_STOP) == (n->fault != 0));
+    const uint8_t reg = (uint8_t)((n->fault ? 0x11u : 0u) | (n->limit_active ? 0x81u : 0u));
+    INVARIANT(n->error_register == reg);
+    if (n->latch_full) {
+        INVARIANT(n->nmt_state == PROTO_STATE_OPERATIONAL && n->fault == 0);
+        INVARIANT(n->latch_counter >= PROTO_SYNC_COUNTER_MIN &&
+                  n->latch_counter <= PROTO_SYNC_COUNTER_MAX);
+        INVARIANT(!n->sync_seen || n->latch_counter == proto_sync_next(n->last_sync_counter));
+    }
+    INVARIANT(n->history_count <= NODE_LIMIT_HISTORY);
+    INVARIANT(n->sync_seen || (n->history_count == 0 && n->sync_index == 0));
+    for (uint32_t s = 0; s < n->history_count; s++) {
+        const node_sample_t *h =
+            &n->history[(n->history_head + NODE_LIMIT_HISTORY - s) % NODE_LIMIT_HISTORY];
+        INVARIANT(h->sync_index <= n->sync_index);
+        if (s > 0) {
+            const node_sample_t *newer =
+                &n->history[(n->history_head + NODE_LIMIT_HISTORY - s + 1) % NODE_LIMIT_HISTORY];
+            INVARIANT(h->sync_index < newer->sync_index);
+        }
+    }
+    INVARIANT(n->config.max_missed == 0 || n->missed_run <= n->config.max_missed);
+    INVARIANT(n->missed_run <= n->missed_since_start);
+    INVARIANT(n->missed_since_start <= n->counters.missed);
+    INVARIANT(n->rejected_since_start <= n->counters.rejected);
+    INVARIANT(n->syncs_to_status >= 1 && n->syncs_to_status <= NODE_STATUS_PERIOD_SYNCS);
+
+    /* counters */
+    uint32_t now_c[N_COUNTERS], was_c[N_COUNTERS];
+    counters_as_array(&n->counters, now_c);
+    counters_as_array(&b->counters, was_c);
+    const node_counters_t *c = &n->counters;
+    if (reset) {
+        if (frame != NULL) {  /* counting starts again from the reset command */
+            INVARIANT(c->rx_frames == 0 && c->nmt_commands == 1 && c->tx_frames == 1);
+        }
+    } else {
+        for (size_t i = 0; i < N_COUNTERS; i++) {
+            INVARIANT(now_c[i] >= was_c[i]);
+        }
+        INVARIANT(c->rx_frames == b->counters.rx_frames + (frame != NULL ? 1u : 0u));
+        if (frame == NULL) {  /* timers only */
+            INVARIANT(c->host_timeouts <= b->counters.host_timeouts + 1u);
+        } else {
+            /* at most one reason: the ignored and malformed ones, and the setpoint ones */
+            const uint32_t moved =
+                (c->rx_error_frames - b->counters.rx_error_frames) +
+                (c->rx_extended - b->counters.rx_extended) +
+                (c->rx_foreign - b->counters.rx_foreign) +
+                (c->rx_own_cob_id - b->counters.rx_own_cob_id) +
+                (c->rx_unknown - b->counters.rx_unknown) +
+                (c->rx_unsupported - b->counters.rx_unsupported) +
+                (c->rx_not_operational - b->counters.rx_not_operational) +
+                (c->rx_ignored_fault - b->counters.rx_ignored_fault) +
+                (c->rx_fd_frames - b->counters.rx_fd_frames) +
+                (c->rx_rtr_frames - b->counters.rx_rtr_frames) +
+                (c->rx_bad_length - b->counters.rx_bad_length) +
+                (c->rx_bad_value - b->counters.rx_bad_value) +
+                (c->setpoint_accepted - b->counters.setpoint_accepted) +
+                (c->setpoint_crc - b->counters.setpoint_crc) +
+                (c->setpoint_stale - b->counters.setpoint_stale) +
+                (c->setpoint_repeat - b->counters.setpoint_repeat) +
+                (c->setpoint_limit - b->counters.setpoint_limit);
+            INVARIANT(moved <= 1u);
+            INVARIANT(c->rejected - b->counters.rejected <= 1u);
+            INVARIANT(c->syncs - b->counters.syncs <= 1u);
+        }
+    }
+}
+
+static void step_process(void)
+{
+    before_t b = {.counters = r.node.counters, .nmt_state = r.node.nmt_state};
+    node_process(&r.node, r.now_us);
+    check_step(&b, NULL, false);
+    /* nothing left due: the main loop's poll() would not spin */
+    INVARIANT(node_next_timer_us(&r.node, r.now_us) > 0);
+}
+
+/* Would this frame reset the node's communication? */
+static bool is_reset(const node_frame_t *f)
+{
+    return f->id == PROTO_COB_NMT && f->flags == 0 && f->len == PROTO_NMT_LEN &&
+           (f->data[0] == PROTO_NMT_RESET_NODE || f->data[0] == PROTO_NMT_RESET_COMMUNICATION) &&
+           (f->data[1] == 0 || f->data[1] == r.config.node_id);
+}
+
+/* One frame as main.c does it. from_plan: a PLAN setpoint; sync_op: a SYNC the host counted. */
+static void deliver(const node_frame_t *f, bool from_plan, bool sync_op)
+{
+    step_process();
+    node_t *n = &r.node;
+    before_t b = {.counters = n->counters, .nmt_state = n->nmt_state};
+    const bool reset = is_reset(f);
+    node_on_frame(n, f, r.now_us);
+    check_step(&b, f, reset);
+
+    /* the limit rule's soundness, while the plan is valid */
+    if (!reset) {
+        if (n->counters.setpoint_accepted != b.counters.setpoint_accepted && !from_plan) {
+            r.plan_valid = false;  /* something else was accepted: not the plan */
+        }
+        if (n->counters.syncs != b.counters.syncs && !sync_op) {
+            r.plan_valid = false;  /* a SYNC the host did not count */
+        }
+        if (r.plan_valid && from_plan) {
+            INVARIANT(n->counters.setpoint_limit == b.counters.setpoint_limit);
+        }
+    }
+    if (!n->sync_seen && n->history_count == 0 && !n->latch_full) {
+        r.plan_valid = true;  /* NMT start or reset: the node compares nothing older */
+        r.plan_index = r.host_index;
+    }
+}
+
+static void send_frame(uint32_t id, uint8_t len, uint8_t flags, const uint8_t *data)
+{
+    node_frame_t f;
+    memset(&f, 0, sizeof(f));
+    f.id = id;
+    f.len = len;
+    f.flags = flags;
+    memcpy(f.data, data, len < PROTO_MAX_LEN ? len : PROTO_MAX_LEN);
+    deliver(&f, false, false);
+}
+
+static void send_setpoint(const int32_t raw[NODE_JOINTS], uint8_t counter, bool corrupt,
+                          bool foreign_crc, bool from_plan)
+{
+    node_frame_t f;
+    memset(&f, 0, sizeof(f));
+    f.id = own(PROTO_COB_RPDO1_BASE);
+    f.len = PROTO_SETPOINT_LEN;
+    /* by hand, not proto_setpoint_pack(): any counter byte goes */
+    for (int j = 0; j < NODE_JOINTS; j++) {
+        uint32_t u;
+        memcpy(&u, &raw[j], sizeof(u));
+        f.data[3 * j] = (uint8_t)(u & 0xFFu);
+        f.data[3 * j + 1] = (uint8_t)((u >> 8) & 0xFFu);
+        f.data[3 * j + 2] = (uint8_t)((u >> 16) & 0xFFu);
+    }
+    f.data[6] = counter;
+    const uint16_t crc_cob = (uint16_t)(foreign_crc ? PROTO_COB_RPDO1_BASE + other_node() : f.id);
+    f.data[7] = proto_setpoint_crc(crc_cob, f.data);
+    if (corrupt) {
+        f.data[7] ^= 0x5Au;
+    }
+    deliver(&f, from_plan, false);
+}
+
+static uint8_t next_counter(void)
+{
+    return proto_sync_next(r.host_counter == 0 ? PROTO_SYNC_COUNTER_MAX : r.host_counter);
+}
+
+static void send_sync(unsigned skip)
+{
+    for (unsigned i = 0; i <= skip; i++) {
+        r.host_counter = next_counter();
+        r.host_index++;
+    }
+    const uint8_t c = r.host_counter;
+    node_frame_t f;
+    memset(&f, 0, sizeof(f));
+    f.id = PROTO_COB_SYNC;
+    f.len = PROTO_SYNC_LEN;
+    f.data[0] = c;
+    deliver(&f, false, true);
+}
+
+static void advance(uint64_t dt_us)
+{
+    r.now_us += dt_us;
+    step_process();
+}
+
+/*
+ * One plan sample for the next SYNC: second differences d[j] (p + 1) / 127
+ * of the acceleration limit, velocity kept within the velocity limit,
+ * rounded to quanta. Samples for SYNCs the plan missed move on at constant
+ * velocity. Valid while every |d| (p + 1) <= 127 and nothing saturates.
+ */
+static void plan_step(const int8_t d[NODE_JOINTS], unsigned p)
+{
+    const double ts_s = (double)r.config.ts_us * 1e-6;
+    const uint64_t target = r.host_index + 1u;
+    int32_t raw[NODE_JOINTS];
+    bool saturated = false;
+    const bool repeat = r.plan_index >= target;  /* this SYNC has its sample already */
+    for (int j = 0; j < NODE_JOINTS; j++) {
+        const double a_max = r.config.accel_limit_rad_s2[j] * ts_s * ts_s;
+        const double v_max = r.config.vel_limit_rad_s[j] * ts_s;
+        if (!repeat) {
+            for (uint64_t i = r.plan_index + 1u; i < target && i < r.plan_index + 300u; i++) {
+                r.plan_pos[j] += r.plan_vel[j];
+            }
+            if (target - r.plan_index >= 300u) {
+                r.plan_valid = false;
+            }
+            if (abs(d[j]) * (int)(p + 1u) > 127) {
+                r.plan_valid = false;
+            }
+            double v = r.plan_vel[j] + (double)d[j] * (double)(p + 1u) / 127.0 * a_max;
+            if (v_max > 0.0) {
+                v = v > v_max ? v_max : v < -v_max ? -v_max : v;
+            }
+            r.plan_vel[j] = v;
+            r.plan_pos[j] += v;
+        }
+        if (!isfinite(r.plan_pos[j]) || fabs(r.plan_pos[j]) > 4.19) {
+            r.plan_pos[j] = 0.0;  /* back in range: a jump */
+            r.plan_vel[j] = 0.0;
+            r.plan_valid = false;
+        }
+        saturated = proto_position_encode(r.plan_pos[j], &raw[j]) != 0 || saturated;
+    }
+    r.plan_index = target;
+    if (saturated) {
+        r.plan_valid = false;
+    }
+    send_setpoint(raw, next_counter(), false, false, true);
+}
+
+/* ---- records ------------------------------------------------------------ */
+
+static int32_t int24_le(const uint8_t b[3])
+{
+    uint32_t v = (uint32_t)b[0] | (uint32_t)b[1] << 8 | (uint32_t)b[2] << 16;
+    if (v & 0x800000u) {
+        v |= 0xFF000000u;
+    }
+    int32_t s;
+    memcpy(&s, &v, sizeof(s));
+    return s;
+}
+
+static void record(input_t *in, uint8_t op_byte)
+{
+    const unsigned op = (op_byte & 0x0Fu) % FUZZ_OP_COUNT;
+    const unsigned p = op_byte >> 4;
+    uint8_t b[8];
+    switch (op) {
+    case FUZZ_OP_RAW: {
+        uint8_t hdr[3];
+        if (!take(in, hdr, 3)) {
+            return;
+        }
+        const uint8_t len = (uint8_t)(hdr[2] % 65u);
+        uint8_t payload[8] = {0};
+        if (!take(in, payload, len < 8 ? len : 8)) {
+            return;
+        }
+        send_frame((uint32_t)hdr[0] | (uint32_t)hdr[1] << 8, len, (uint8_t)p, payload);
+        break;
+    }
+    case FUZZ_OP_NMT: {
+        if (!take(in, b, 2)) {
+            return;
+        }
+        static const uint8_t cmds[5] = {PROTO_NMT_START, PROTO_NMT_STOP,
+                                        PROTO_NMT_ENTER_PRE_OPERATIONAL, PROTO_NMT_RESET_NODE,
+                                        PROTO_NMT_RESET_COMMUNICATION};
+        const uint8_t nodes[4] = {0, r.config.node_id, r.config.node_id, b[1]};
+        const uint8_t d[2] = {(p & 8u) ? b[0] : cmds[b[0] % 5u], nodes[p & 3u]};
+        send_frame(PROTO_COB_NMT, PROTO_NMT_LEN, 0, d);
+        break;
+    }
+    case FUZZ_OP_SYNC:
+        if (p == 15u) {
+            if (!take(in, b, 1)) {
+                return;
+            }
+            r.plan_valid = false;  /* the host's count no longer holds */
+            r.host_counter = b[0];
+            node_frame_t f;
+            memset(&f, 0, sizeof(f));
+            f.id = PROTO_COB_SYNC;
+            f.len = PROTO_SYNC_LEN;
+            f.data[0] = b[0];
+            deliver(&f, false, true);
+            if (b[0] < PROTO_SYNC_COUNTER_MIN || b[0] > PROTO_SYNC_COUNTER_MAX) {
+                r.host_counter = 0;
+            }
+        } else {
+            send_sync(p);
+        }
+        break;
+    case FUZZ_OP_SETPOINT: {
+        if (!take(in, b, 6)) {
+            return;
+        }
+        const int32_t raw[2] = {int24_le(&b[0]), int24_le(&b[3])};
+        uint8_t counter = next_counter();
+        if ((p & 1u) && !take(in, &counter, 1)) {
+            return;
+        }
+        for (int j = 0; j < NODE_JOINTS; j++) {  /* the plan goes on from here: a jump */
+            r.plan_pos[j] = proto_position_decode(raw[j]);
+            r.plan_vel[j] = 0.0;
+        }
+        r.plan_valid = false;
+        send_setpoint(raw, counter, (p & 2u) != 0, (p & 4u) != 0, false);
+        break;
+    }
+    case FUZZ_OP_PLAN: {
+        if (!take(in, b, 2)) {
+            return;
+        }
+        const int8_t d[2] = {(int8_t)b[0], (int8_t)b[1]};
+        plan_step(d, p);
+        break;
+    }
+    case FUZZ_OP_HOST_HB: {
+        uint8_t state = PROTO_STATE_OPERATIONAL;
+        if (p != 0 && !take(in, &state, 1)) {
+            return;
+        }
+        send_frame(PROTO_COB_HOST_HEARTBEAT, PROTO_HEARTBEAT_LEN, 0, &state);
+        break;
+    }
+    case FUZZ_OP_TIME:
+        if (!take(in, b, 2)) {
+            return;
+        }
+        advance(((uint64_t)b[0] | (uint64_t)b[1] << 8) << (p % 12u));
+        break;
+    case FUZZ_OP_CYCLE: {
+        if (!take(in, b, 2)) {
+            return;
+        }
+        const int8_t d[2] = {(int8_t)b[0], (int8_t)b[1]};
+        for (unsigned i = 0; i <= p; i++) {
+            plan_step(d, 0);
+            send_sync(0);
+            advance(r.config.ts_us);
+        }
+        break;
+    }
+    case FUZZ_OP_SILENT:
+        for (unsigned i = 0; i <= p; i++) {
+            send_sync(0);
+            advance(r.config.ts_us);
+        }
+        break;
+    case FUZZ_OP_ID_RAW: {
+        uint8_t hdr[2];
+        if (!take(in, hdr, 2)) {
+            return;
+        }
+        const uint32_t ids[16] = {
+            PROTO_COB_NMT, PROTO_COB_SYNC, own(PROTO_COB_RPDO1_BASE), PROTO_COB_HOST_HEARTBEAT,
+            own(PROTO_COB_EMCY_BASE), own(PROTO_COB_TPDO1_BASE), own(PROTO_COB_TPDO2_BASE),
+            own(PROTO_COB_HEARTBEAT_BASE), PROTO_COB_RPDO1_BASE + other_node(),
+            own(PROTO_COB_RPDO2_BASE), own(PROTO_COB_SDO_RX_BASE), own(PROTO_COB_SDO_TX_BASE),
+            PROTO_COB_HEARTBEAT_BASE + other_node(), 0x100u, 0x7E5u, PROTO_COB_ID_MAX};
+        const uint8_t len = (uint8_t)(hdr[0] % 65u);
+        uint8_t payload[8] = {0};
+        if (!take(in, payload, len < 8 ? len : 8)) {
+            return;
+        }
+        send_frame(ids[p], len, (uint8_t)(hdr[1] & 0x0Fu), payload);
+        break;
+    }
+    case FUZZ_OP_PROCESS:
+    default:
+        step_process();
+        break;
+    }
+}
+
+int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
+{
+    input_t in = {.p = data, .left = size};
+    uint8_t c[FUZZ_CONFIG_LEN] = {0};
+    (void)take(&in, c, sizeof(c));  /* a short input runs the defaults */
+    memset(&r, 0, sizeof(r));
+    configure(c);
+    r.now_us = 1000000u;
+    INVARIANT(node_init(&r.node, &r.config) == 0);
+    before_t b = {.counters = r.node.counters, .nmt_state = PROTO_STATE_BOOT_UP};
+    check_step(&b, NULL, true);  /* the boot-up message */
+    r.plan_valid = true;
+    step_process();
+    uint8_t op;
+    while (take(&in, &op, 1)) {
+        record(&in, op);
+    }
+#ifdef FUZZ_STATS  /* what an input did (replay_main.c built with -DFUZZ_STATS) */
+    const node_counters_t *k = &r.node.counters;
+    fprintf(stderr,
+            "fuzz_node: state 0x%02x fault %u, plan valid %d: syncs %u, accepted %u, limit %u, "
+            "missed %u, setpoint timeouts %u, host timeouts %u, rejected %u, emcy %u, tx %u\n",
+            r.node.nmt_state, r.node.fault, r.plan_valid, k->syncs, k->setpoint_accepted,
+            k->setpoint_limit, k->missed, k->setpoint_timeouts, k->host_timeouts, k->rejected,
+            k->emcy_sent, k->tx_frames);
+#endif
+    return 0;
+}
