@@ -4,7 +4,8 @@
 #   make demo    plan the paper's case, bring up vcan, start both firmware
 #                nodes, upload, reconstruct, write the report (out/demo/)
 #   make test    every test: Python unit tests, C unit tests (plain and
-#                ASan+UBSan), and the end-to-end tests over a real vcan bus
+#                ASan+UBSan, a short libFuzzer run), and the end-to-end tests
+#                over a real vcan bus
 #   make sim     both firmware nodes on vcan0 (see the README)
 #   make bench   benchmarks (print figures; not part of make test)
 #
@@ -37,7 +38,7 @@ venv: $(VENV)/.stamp
 
 test: test-c test-unit test-e2e
 
-test-c: firmware-test firmware-asan-test
+test-c: firmware-test firmware-asan-test fuzz-smoke
 
 test-unit: venv firmware
 	$(PY) -m pytest -m "not vcan" tests
