@@ -35,6 +35,7 @@ SINGLE_FILES = {
     "fig6_run_joints.png",
     "fig8_contours.png",
     "contour_error.png",
+    "clearance.png",
     "summary.md",
     "summary.json",
 }
@@ -384,3 +385,66 @@ def test_a_fig7_from_an_earlier_compare_report_is_removed(inputs, tmp_path, monk
         monkeypatch.setattr(report, name, lambda *a, **k: b"png")  # the figures are tested above
     written = report.write_report(inputs / "run.csv", out_dir=out)
     assert {p.name for p in out.iterdir()} == SINGLE_FILES == {p.name for p in written}
+
+
+# --------------------------------------------------------------------------- three methods side by side
+
+
+@pytest.fixture(scope="module")
+def three_way(inputs, elsewhere, tmp_path_factory) -> Path:
+    """`--compare` twice: the paper method's run, with the balanced method's and the mono run."""
+    out = tmp_path_factory.mktemp("three") / "report"
+    with pytest.MonkeyPatch.context() as mp:
+        mp.chdir(inputs)
+        for argv in (["plan", "--method", "balanced", "-o", "bal.csv"], ["simulate", "bal.csv", "-o", "balrun.csv"]):
+            assert cli.main(argv) == 0, argv
+    with pytest.MonkeyPatch.context() as mp:
+        mp.chdir(elsewhere)
+        assert cli.main(["report", str(inputs / "run.csv"), "--compare", str(inputs / "balrun.csv"),
+                         "--compare", str(inputs / "monorun.csv"), "-o", str(out)]) == 0
+    return out
+
+
+def test_three_runs_give_a_column_pair_each_and_a_fig7_each(three_way, inputs):
+    assert {p.name for p in three_way.iterdir()} == COMPARE_FILES | {"fig7_compare2_joints.png"}
+    for p in three_way.glob("*.png"):
+        png_size(p)
+    s = json.loads((three_way / "summary.json").read_text())
+    assert len(s["compares"]) == 2 and s["compare"] == s["compares"][0]
+    for comp, name, method, mono in zip(s["compares"], ("bal", "mono"), ("balanced", "paper"), (False, True)):
+        assert Path(comp["plan"]["path"]) == inputs / f"{name}.csv"
+        assert (comp["plan"]["method"], comp["plan"]["mono"]) == (method, mono)
+        assert_metrics_equal(comp["plan"]["metrics"], plan_oracle(inputs / f"{name}.csv")[0])
+        assert_metrics_equal(comp["run"]["metrics"], run_oracle(inputs / f"{name}run.csv", inputs / f"{name}.csv"))
+    md = (three_way / "summary.md").read_text()
+    assert ("| quantity | plan (commanded) | run (achieved) | compare 1 plan (commanded) | compare 1 run (achieved) "
+            "| compare 2 plan (commanded) | compare 2 run (achieved) |") in md
+    assert "| method | paper | paper | balanced | balanced | paper, mono | paper, mono |" in md
+    assert "## Compare run 1" in md and "## Compare run 2" in md and "fig7_compare2_joints.png" in md
+
+
+def test_summary_jerk_and_clearance_of_each_plan(three_way, inputs):
+    s = json.loads((three_way / "summary.json").read_text())
+    for case, name in ((s, "plan"), (s["compares"][0], "bal"), (s["compares"][1], "mono")):
+        _, data = read_table(inputs / f"{name}.csv")
+        qs = data[:, 1:5]
+        ext = np.vstack([qs[:1], qs[:1], qs, qs[-1:], qs[-1:]])
+        jerk = np.abs(np.diff(ext, 3, axis=0)).max(axis=0) / 1e-9  # third differences at Ts = 1 ms
+        np.testing.assert_allclose(list(case["plan"]["peak_jerk_rad_s3"].values()), jerk, rtol=1e-9)
+        recorded = json.loads((inputs / f"{name}.json").read_text())["clearance"]  # what `plan` wrote
+        assert case["plan"]["clearance"]["min_m"] == pytest.approx(recorded["min_m"], rel=1e-12)
+        assert case["plan"]["clearance"]["t_s"] == recorded["t_s"]
+        assert "peak_jerk_rad_s3" not in case["run"]  # a run's third differences are not reported
+        assert case["run"]["clearance"]["min_m"] > 0.005
+    assert max(s["compares"][0]["plan"]["peak_jerk_rad_s3"].values()) <= 20.0  # the balanced bound
+    md = (three_way / "summary.md").read_text()
+    assert "| min clearance (mm) |" in md and "| peak \\|jerk\\|, largest joint (rad/s³) |" in md
+
+
+def test_fewer_compare_runs_remove_the_extra_fig7(three_way, inputs, tmp_path, monkeypatch):
+    out = tmp_path / "r"
+    shutil.copytree(three_way, out)
+    for name in ("_joint_figure", "_contour_figure", "_error_figure", "_clearance_figure"):
+        monkeypatch.setattr(report, name, lambda *a, **k: b"png")
+    report.write_report(inputs / "run.csv", compare_path=[inputs / "monorun.csv"], out_dir=out)
+    assert {p.name for p in out.iterdir()} == COMPARE_FILES

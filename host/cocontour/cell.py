@@ -3,6 +3,13 @@ joint limits and servo parameters, read from a TOML file.
 
 The default cell is the paper's Section 3.1 (``data/paper.toml``); the values
 the paper does not give are filled in there and explained in the README.
+
+The collision model (see ``collision``) is optional in a cell file: each arm's
+``link_radius_m`` (its links are capsules of that radius) and
+``tool_length_m`` (the end of link 3 that is the tool or the workpiece holder,
+left out of the check because the two tools meet at the contour), and
+``[collision] min_clearance_m``. Where a file leaves them out, the defaults
+below (the paper cell's values) hold.
 """
 
 from __future__ import annotations
@@ -20,10 +27,22 @@ from .errors import InputError, UnreachableError
 
 DEFAULT_CELL_NAME = "paper.toml"
 
-_ROBOT_KEYS = {"l2_m", "l3_m", "accel_limit_rad_s2", "vel_limit_rad_s", "elbow"}
+_ROBOT_KEYS = {"l2_m", "l3_m", "accel_limit_rad_s2", "vel_limit_rad_s", "elbow", "link_radius_m", "tool_length_m"}
 _PLACEMENT_KEYS = {"x_b0_m", "meeting_point_m", "start_joints_rad"}
 _SERVO_KEYS = {"kp_1_s", "kv_1_s", "ts_s", "segment_factor"}
+_COLLISION_KEYS = {"min_clearance_m"}
 _TOP_KEYS = {"robot_a", "robot_b", "placement", "servo"}
+_OPTIONAL_TOP_KEYS = {"collision"}
+
+# The collision model's defaults, for cell files that leave it out (data/paper.toml documents them).
+DEFAULT_LINK_RADIUS_M = 0.02  # a 40 mm wide link
+DEFAULT_TOOL_LENGTH_M = 0.05  # the last 50 mm of link 3 is the tool / the workpiece holder
+DEFAULT_MIN_CLEARANCE_M = 0.005
+
+# Ts as the firmware takes it (--ts-us 1..1000000), and the start joints within
+# the CAN protocol's position range (signed 24 bits of 5e-7 rad).
+TS_MIN_S, TS_MAX_S = 1e-6, 1.0
+MAX_START_JOINT_RAD = 4.194304
 
 
 @dataclass(frozen=True)
@@ -35,6 +54,8 @@ class Arm:
     accel_limit_rad_s2: tuple[float, float]
     vel_limit_rad_s: tuple[float, float] | None
     elbow: int  # sign of beta at the start: +1 or -1
+    link_radius_m: float = DEFAULT_LINK_RADIUS_M  # the links are capsules of this radius
+    tool_length_m: float = DEFAULT_TOOL_LENGTH_M  # end of link 3 left out of the collision check
 
     @property
     def reach_m(self) -> float:
@@ -60,6 +81,7 @@ class Cell:
     kv_1_s: float
     ts_s: float
     segment_factor: int
+    min_clearance_m: float = DEFAULT_MIN_CLEARANCE_M  # between the two arms' link capsules
     source: str = "built-in paper cell"
     raw: dict[str, Any] = field(default_factory=dict, compare=False, repr=False)
 
@@ -91,6 +113,8 @@ class Cell:
                 "l3_m": x.l3_m,
                 "accel_limit_rad_s2": list(x.accel_limit_rad_s2),
                 "elbow": x.elbow,
+                "link_radius_m": x.link_radius_m,
+                "tool_length_m": x.tool_length_m,
             }
             if x.vel_limit_rad_s is not None:
                 d["vel_limit_rad_s"] = list(x.vel_limit_rad_s)
@@ -106,6 +130,7 @@ class Cell:
                 "ts_s": self.ts_s,
                 "segment_factor": self.segment_factor,
             },
+            "collision": {"min_clearance_m": self.min_clearance_m},
         }
 
 
@@ -113,9 +138,28 @@ def _where(source: str, key: str) -> str:
     return f"{source}: key '{key}'"
 
 
-def _number(d: dict, key: str, source: str, *, positive: bool = True) -> float:
+# Upper bounds of |value| per key: far beyond any cell of two such arms, they
+# catch a unit mistake (mm for m) and keep the planner and the servo model
+# away from overflow.
+MAX_LENGTH_M = 10.0
+_LIMITS: dict[str, tuple[float, str]] = {
+    **{k: (MAX_LENGTH_M, "m") for k in ("l2_m", "l3_m", "x_b0_m", "meeting_point_m", "link_radius_m",
+                                        "tool_length_m", "min_clearance_m")},
+    "kp_1_s": (1e5, "1/s"), "kv_1_s": (1e5, "1/s"),
+    "accel_limit_rad_s2": (1e4, "rad/s^2"), "vel_limit_rad_s": (1e3, "rad/s"),
+}
+MAX_SEGMENT_FACTOR = 100_000
+
+
+def _printable(key: Any) -> str:
+    """A key as it can be shown on one line (control characters escaped)."""
+    text = str(key)
+    return text if text.isprintable() else text.encode("unicode_escape").decode("ascii")
+
+
+def _number(d: dict, key: str, source: str, *, positive: bool = True, nonnegative: bool = False) -> float:
     if key not in d:
-        raise InputError(f"{_where(source, key)} is missing; add it (see the default cell, cocontour cell --show)")
+        raise InputError(f"{_where(source, key)} is missing; add it (see the default cell: `cocontour cell`)")
     v = d[key]
     if isinstance(v, bool) or not isinstance(v, (int, float)):
         raise InputError(f"{_where(source, key)} must be a number, got {v!r}")
@@ -124,6 +168,12 @@ def _number(d: dict, key: str, source: str, *, positive: bool = True) -> float:
         raise InputError(f"{_where(source, key)} must be finite, got {v!r}")
     if positive and v <= 0:
         raise InputError(f"{_where(source, key)} must be > 0, got {v!r}")
+    if nonnegative and v < 0:
+        raise InputError(f"{_where(source, key)} must be >= 0, got {v!r}")
+    if key in _LIMITS and abs(v) > _LIMITS[key][0]:
+        bound, unit = _LIMITS[key]
+        raise InputError(f"{_where(source, key)} must be within +-{bound:g} {unit}, got {v!r}: "
+                         f"check the unit ({unit})")
     return v
 
 
@@ -142,7 +192,7 @@ def _check_keys(d: Any, allowed: set[str], source: str, table: str) -> None:
     unknown = sorted(set(d) - allowed)
     if unknown:
         raise InputError(
-            f"{source}: unknown key '{table}.{unknown[0]}'; allowed keys are {', '.join(sorted(allowed))}"
+            f"{source}: unknown key '{table}.{_printable(unknown[0])}'; allowed keys are {', '.join(sorted(allowed))}"
         )
 
 
@@ -153,23 +203,39 @@ def _arm(d: Any, source: str, name: str) -> Arm:
     if elbow not in (1, -1) or isinstance(elbow, bool):
         raise InputError(f"{_where(where, 'elbow')} must be 1 or -1, got {elbow!r}")
     vel = _pair(d, "vel_limit_rad_s", where) if "vel_limit_rad_s" in d else None
+    l3 = _number(d, "l3_m", where)
+    radius = _optional_length(d, "link_radius_m", where, DEFAULT_LINK_RADIUS_M)
+    tool = _optional_length(d, "tool_length_m", where, DEFAULT_TOOL_LENGTH_M)
+    if tool >= l3:
+        raise InputError(
+            f"{_where(where, 'tool_length_m')} is {tool:g} m{'' if 'tool_length_m' in d else ' (the default)'}, "
+            f"but must be shorter than link 3 (l3_m = {l3:g} m): it is the end of link 3 left out of the "
+            "collision check; set it below l3_m"
+        )
     return Arm(
         l2_m=_number(d, "l2_m", where),
-        l3_m=_number(d, "l3_m", where),
+        l3_m=l3,
         accel_limit_rad_s2=_pair(d, "accel_limit_rad_s2", where),  # type: ignore[arg-type]
         vel_limit_rad_s=vel,  # type: ignore[arg-type]
         elbow=int(elbow),
+        link_radius_m=radius,
+        tool_length_m=tool,
     )
+
+
+def _optional_length(d: dict, key: str, where: str, default: float) -> float:
+    """An optional length >= 0 (m), or the default where the key is absent."""
+    return _number(d, key, where, positive=False, nonnegative=True) if key in d else default
 
 
 def cell_from_dict(d: dict[str, Any], source: str) -> Cell:
     """Build and validate a Cell from a parsed TOML structure."""
     from .kinematics import ik_arm_local  # local import: kinematics imports Cell
 
-    _check_keys(d, _TOP_KEYS, source, "(top level)")
-    for t in _TOP_KEYS:
+    _check_keys(d, _TOP_KEYS | _OPTIONAL_TOP_KEYS, source, "(top level)")
+    for t in ("robot_a", "robot_b", "placement", "servo"):      # _TOP_KEYS, in the file's order
         if t not in d:
-            raise InputError(f"{source}: table [{t}] is missing; see the default cell (cocontour cell --show)")
+            raise InputError(f"{source}: table [{t}] is missing; see the default cell (`cocontour cell`)")
     a = _arm(d["robot_a"], source, "robot_a")
     b = _arm(d["robot_b"], source, "robot_b")
     _check_keys(d["placement"], _PLACEMENT_KEYS, source, "placement")
@@ -177,16 +243,25 @@ def cell_from_dict(d: dict[str, Any], source: str) -> Cell:
     pl, sv = d["placement"], d["servo"]
     where_pl, where_sv = f"{source} [placement]", f"{source} [servo]"
     x_b0 = _number(pl, "x_b0_m", where_pl, positive=False)
+    col = d.get("collision", {})
+    _check_keys(col, _COLLISION_KEYS, source, "collision")
+    min_clearance = _optional_length(col, "min_clearance_m", f"{source} [collision]", DEFAULT_MIN_CLEARANCE_M)
 
     n = sv.get("segment_factor")
-    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
-        raise InputError(f"{_where(where_sv, 'segment_factor')} must be a whole number >= 1, got {n!r}")
+    if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= MAX_SEGMENT_FACTOR:
+        got = "nothing (the key is missing)" if "segment_factor" not in sv else repr(n)
+        raise InputError(f"{_where(where_sv, 'segment_factor')} must be a whole number >= 1 "
+                         f"(at most {MAX_SEGMENT_FACTOR}), got {got}")
 
     has_meet, has_joints = "meeting_point_m" in pl, "start_joints_rad" in pl
     if has_meet == has_joints:
         raise InputError(f"{where_pl}: give exactly one of 'meeting_point_m' or 'start_joints_rad'")
     if has_joints:
         q0 = _pair(pl, "start_joints_rad", where_pl, n=4, positive=False)
+        if max(map(abs, q0)) > MAX_START_JOINT_RAD:
+            raise InputError(
+                f"{_where(where_pl, 'start_joints_rad')} must be within +-{MAX_START_JOINT_RAD} rad (the CAN "
+                f"protocol's position range), got {list(q0)!r}: angles are in rad; wrap them by 2*pi")
     else:
         X, Y = _pair(pl, "meeting_point_m", where_pl, positive=False)
         try:
@@ -204,11 +279,24 @@ def cell_from_dict(d: dict[str, Any], source: str) -> Cell:
         start_q_rad=q0,  # type: ignore[arg-type]
         kp_1_s=_number(sv, "kp_1_s", where_sv),
         kv_1_s=_number(sv, "kv_1_s", where_sv),
-        ts_s=_number(sv, "ts_s", where_sv),
+        ts_s=_sample_time(sv, where_sv),
         segment_factor=n,
+        min_clearance_m=min_clearance,
         source=source,
         raw=d,
     )
+
+
+def _sample_time(sv: dict, where: str) -> float:
+    """Ts: a whole number of microseconds within 1 us .. 1 s (the firmware's --ts-us takes microseconds)."""
+    ts = _number(sv, "ts_s", where)
+    us = ts * 1e6
+    if not TS_MIN_S <= ts <= TS_MAX_S:
+        raise InputError(f"{_where(where, 'ts_s')} must be within {TS_MIN_S:g} .. {TS_MAX_S:g} s, got {ts!r}")
+    if abs(us - round(us)) > 1e-6 * us:
+        raise InputError(f"{_where(where, 'ts_s')} must be a whole number of microseconds (the nodes run at "
+                         f"--ts-us), got {ts!r} s = {us:.6g} us")
+    return ts
 
 
 def default_cell_text() -> str:
@@ -221,7 +309,10 @@ def load_cell(path: str | Path | None = None) -> Cell:
         return cell_from_dict(tomllib.loads(default_cell_text()), "built-in paper cell")
     p = Path(path)
     try:
-        text = p.read_text()
+        text = p.read_text(encoding="utf-8")
+    except UnicodeDecodeError as err:
+        raise InputError(f"{p}: not UTF-8 text (byte 0x{err.object[err.start]:02X}): a cell is a TOML file; "
+                         "see `cocontour cell`") from None
     except OSError as err:
         raise InputError(f"{p}: cannot read the cell file: {err.strerror}") from err
     try:

@@ -20,6 +20,7 @@ import numpy as np
 
 from . import __version__
 from . import contour as contours
+from .balanced import DEFAULT_JERK_RAD_S3
 from .cell import default_cell_text, load_cell
 from .errors import CocontourError, InputError
 from .metrics import motion_metrics
@@ -47,6 +48,9 @@ def _progress_printer(label: str):
 
 
 def cmd_plan(args: argparse.Namespace) -> int:
+    from . import collision
+    from .balanced import BalancedOptions, peak_jerks, plan_balanced
+    from .metrics import JOINTS
     from .planner import PlannerOptions, plan_paper
 
     cell = load_cell(args.cell)
@@ -56,20 +60,35 @@ def cmd_plan(args: argparse.Namespace) -> int:
         raise InputError(f"--grid must be at least 2, got {args.grid}")
     if args.budget < 1:
         raise InputError(f"--budget must be at least 1, got {args.budget}")
-    opts = PlannerOptions(grid=args.grid, budget=args.budget, mono=args.mono, progress=_progress_printer("plan"))
-    plan = plan_paper(cell, contour, profile, opts)
+    if args.method == "balanced":
+        if args.mono:
+            raise InputError("--mono is the paper's mono-robot baseline: use it with --method paper")
+        bopts = BalancedOptions(jerk_rad_s3=args.jerk, profile=args.profile or "s-curve",
+                                progress=lambda msg: print(f"plan: {msg}", file=sys.stderr))
+        plan = plan_balanced(cell, contour, profile, bopts)
+    else:
+        if args.profile not in (None, "trapezoid"):
+            raise InputError("--profile s-curve is for --method balanced; the paper's method uses the trapezoid")
+        opts = PlannerOptions(grid=args.grid, budget=args.budget, mono=args.mono, progress=_progress_printer("plan"))
+        plan = plan_paper(cell, contour, profile, opts)
+    label = f"{'mono' if plan.mono else 'cooperative'} plan (method {plan.method})"
+    clearance = collision.check(cell, plan.qs, f"the {label}")  # raises before anything is written
     metrics = motion_metrics(cell, contour, plan.qs)
+    jerk = peak_jerks(plan.qs, cell.ts_s)
+    bound = plan.stats.get("jerk_bound_rad_s3")
     meta = {
         "format": "cocontour-plan/1",
         "cell": cell.to_dict(),
         "cell_source": cell.source,
         "contour": contour.spec,
         "profile": {
+            "kind": "trapezoid" if isinstance(plan.profile, Trapezoid) else "s-curve",
             "speed_m_s": args.speed,
             "accel_m_s2": args.accel,
             "length_m": contour.length,
-            "duration_s": profile.duration_s,
-            "triangular": profile.triangular,
+            "duration_s": plan.profile.duration_s,
+            "triangular": plan.profile.triangular,
+            **({} if isinstance(plan.profile, Trapezoid) else {"path_jerk_m_s3": plan.profile.j_lim_m_s3}),
         },
         "method": plan.method,
         "mono": plan.mono,
@@ -77,15 +96,30 @@ def cmd_plan(args: argparse.Namespace) -> int:
         "H_search_max_rad_s": float(plan.hs.max()),
         "H_search_mean_rad_s": float(plan.hs.mean()),
         "metrics": metrics,
+        "jerk": {"peak_rad_s3": dict(zip(JOINTS, map(float, jerk))), "bound_rad_s3": bound},
+        "clearance": clearance.to_dict(),
         "knots": {"t": plan.knot_ts.tolist(), "qs": plan.knot_qs.tolist(), "ks": plan.ks.tolist(), "H": plan.hs.tolist()},
     }
     write_plan(args.output, plan.ts, plan.qs, meta)
     _print_metrics(f"plan ({'mono' if plan.mono else 'cooperative'}, method {plan.method})", metrics, cell)
+    print("  peak |joint jerk| rad/s3:        " + "  ".join(f"{k} {v:.4g}" for k, v in zip(JOINTS, jerk))
+          + (f"  (bound {bound:g})" if bound is not None else "  (no bound)"))
+    print(f"  clearance between the arms: min {clearance.min_m * 1e3:.4g} mm at t = {clearance.t_s:.3f} s "
+          f"({clearance.links}; minimum {clearance.required_m * 1e3:g} mm)")
     st = plan.stats
-    print(
-        f"  planner: {st['segments']} segments of T = {cell.segment_s * 1e3:g} ms, grid {st['grid']}x{st['grid']}, "
-        f"{st['nodes_expanded']} nodes expanded, {st['fold_backs']} fold-backs, {st['wall_s']:.3f} s"
-    )
+    if plan.method == "balanced":
+        lam = np.array(st["split_matrix"])
+        slowed = f" (slowed {st['slowdown']:.3g} x to hold the limits)" if st["slowdown"] > 1 else ""
+        print(
+            f"  planner: split P_A = P_A0 + L dC, P_B = P_B0 + (L - I) dC with L = [[{lam[0, 0]:.4f}, {lam[0, 1]:.4f}], "
+            f"[{lam[1, 0]:.4f}, {lam[1, 1]:.4f}]], {st['profile']['kind']} profile {plan.profile.duration_s:.3f} s"
+            f"{slowed}, {st['split_evaluations']} split evaluations, {st['wall_s']:.3f} s"
+        )
+    else:
+        print(
+            f"  planner: {st['segments']} segments of T = {cell.segment_s * 1e3:g} ms, grid {st['grid']}x{st['grid']}, "
+            f"{st['nodes_expanded']} nodes expanded, {st['fold_backs']} fold-backs, {st['wall_s']:.3f} s"
+        )
     print(f"  wrote {args.output} and {meta_path(args.output)}")
     return 0
 
@@ -159,7 +193,20 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--speed", type=float, default=DEFAULT_SPEED_M_S, help="cooperative speed limit v_lim^c, m/s (default 0.02)")
     p.add_argument("--accel", type=float, default=DEFAULT_ACCEL_M_S2, help="cooperative acceleration limit a_lim^c, m/s^2 (default 0.02)")
-    p.add_argument("--method", choices=["paper"], default="paper", help="planning method (default: paper)")
+    p.add_argument(
+        "--method", choices=["paper", "balanced"], default="paper",
+        help="paper: the paper's tree search (default); balanced: a linear split that minimises the larger "
+             "peak joint acceleration, on a jerk-limited profile",
+    )
+    p.add_argument(
+        "--jerk", type=float, default=DEFAULT_JERK_RAD_S3,
+        help=f"balanced: bound on every joint's jerk (third difference at Ts), rad/s^3 (default {DEFAULT_JERK_RAD_S3:g})",
+    )
+    p.add_argument(
+        "--profile", choices=["s-curve", "trapezoid"], default=None,
+        help="speed profile: the paper uses the trapezoid; balanced uses the jerk-limited s-curve by default "
+             "(trapezoid: no jerk bound, for comparison)",
+    )
     p.add_argument("--mono", action="store_true", help="the paper's mono-robot baseline: robot B holds still")
     p.add_argument("--grid", type=int, default=11, help="k1 x k2 grid points per axis in [-1, 1] (default 11)")
     p.add_argument("--budget", type=int, default=50_000, help="node expansions before the search gives up (default 50000)")
@@ -180,7 +227,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("report", help="figures and a summary of a run")
     p.add_argument("run", type=Path, help="RUN.csv (from simulate or upload)")
     p.add_argument("--plan", type=Path, help="the PLAN.csv the run followed (default: the one named in RUN.json)")
-    p.add_argument("--compare", type=Path, help="another RUN.csv to compare with (e.g. the mono run)")
+    p.add_argument("--compare", type=Path, action="append",
+                   help="another RUN.csv to compare with (e.g. the mono run); give it again for more runs")
     p.add_argument("-o", "--output", type=Path, required=True, help="folder for the figures and summary")
     p.set_defaults(func=cmd_report)
 

@@ -21,3 +21,7 @@ class InfeasibleError(CocontourError):
 
 class BusError(CocontourError):
     """The CAN bus or a node misbehaved (names the channel or node)."""
+
+
+class CollisionError(InfeasibleError):
+    """A plan brings the two arms' link capsules closer than the minimum clearance."""

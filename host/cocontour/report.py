@@ -2,6 +2,11 @@
 
     write_report(RUN.csv, plan_path=None, compare_path=None, out_dir=OUT) -> [written paths]
 
+compare_path is one RUN.csv or a list of them (`--compare` given more than
+once): e.g. the paper method's run, compared with the balanced method's and
+the mono run. Each compare run adds its columns to the summary and its
+traces to the figures.
+
 writes into OUT:
 
   fig5_plan_joints.png     commanded joints of the plan (Fig. 5): positions,
@@ -9,11 +14,15 @@ writes into OUT:
                            the acceleration limits of eq. (3)
   fig6_run_joints.png      the same for the achieved motion of the run (Fig. 6)
   fig7_compare_joints.png  with a compare run only: the compare run's plan
-                           (Fig. 7, the mono plan in the paper)
+                           (Fig. 7, the mono plan in the paper); a second
+                           compare run's is fig7_compare2_joints.png, etc.
   fig8_contours.png        desired, achieved and compare relative contours
                            (Fig. 8), with the normal error magnified, and the
                            signed normal error along the contour
   contour_error.png        normal contour error over time
+  clearance.png            the clearance between the two arms' link capsules
+                           (`collision`) over time, commanded and achieved,
+                           each minimum marked, and the cell's minimum
   summary.md, summary.json metrics side by side, planner statistics, run status
 
 Velocities and accelerations are those of `metrics` (differences at Ts): a
@@ -28,8 +37,8 @@ This is the only module that imports matplotlib, inside functions, with the
 Agg canvas and no pyplot (no global backend state). Every figure is rendered
 in memory first; the files are then written to temporaries in OUT and
 renamed, so an error leaves no half-written figure. OUT is created if its
-parent exists; a fig7 left in OUT by an earlier report with a compare run is
-removed when this report has none, so the folder never mixes two reports.
+parent exists; a fig7 left in OUT by an earlier report with more compare
+runs is removed, so the folder never mixes two reports.
 """
 
 from __future__ import annotations
@@ -46,7 +55,9 @@ from typing import Any
 
 import numpy as np
 
+from . import collision
 from . import contour as contours
+from .balanced import peak_jerks
 from .cell import Cell
 from .contour import Contour
 from .errors import InputError
@@ -57,6 +68,7 @@ from .planio import PlanFile, RunFile, meta_path, read_plan, read_run
 FIG5 = "fig5_plan_joints.png"
 FIG6 = "fig6_run_joints.png"
 FIG7 = "fig7_compare_joints.png"
+CLEARANCE = "clearance.png"
 FIG8 = "fig8_contours.png"
 ERR = "contour_error.png"
 SUMMARY_MD = "summary.md"
@@ -67,6 +79,7 @@ FILE_NOTES = {
     FIG7: "commanded joint motion of the compare run's plan (cf. Fig. 7)",
     FIG8: "desired and achieved relative contours, the normal error magnified and along the contour (cf. Fig. 8)",
     ERR: "normal contour error over time",
+    CLEARANCE: "clearance between the two arms' link capsules over time, the minimum marked",
     SUMMARY_MD: "this summary",
     SUMMARY_JSON: "the same numbers, machine-readable",
 }
@@ -78,6 +91,22 @@ DESIRED_COLOUR = "black"
 RUN_COLOUR = "tab:blue"
 COMPARE_COLOUR = "tab:red"
 PLAN_COLOUR = "tab:green"
+# the second, third, ... compare run
+MORE_COMPARE_COLOURS = ("tab:purple", "tab:brown", "tab:olive", "tab:cyan")
+MORE_COMPARE_STYLES = ("-.", ":", (0, (5, 1)), (0, (3, 1, 1, 1, 1, 1)))
+
+
+def _fig7_name(i: int) -> str:
+    """fig7 of the i-th compare run (0-based)."""
+    return FIG7 if i == 0 else f"fig7_compare{i + 1}_joints.png"
+
+
+def _compare_style(i: int) -> tuple[str, Any]:
+    return (COMPARE_COLOUR, "--") if i == 0 else (MORE_COMPARE_COLOURS[(i - 1) % 4], MORE_COMPARE_STYLES[(i - 1) % 4])
+
+
+def _compare_label(i: int, n: int) -> str:
+    return "compare run" if n == 1 else f"compare run {i + 1}"
 
 
 @dataclass
@@ -106,6 +135,12 @@ class _Case:
     def holds_still(self) -> str:
         """The robot the plan keeps still: "B" in the mono case (the planner's convention), else ""."""
         return "B" if self.mono else ""
+
+    @property
+    def name(self) -> str:
+        """What planned it: "paper", "balanced", "mono (paper)"."""
+        method = str(self.plan.meta.get("method", "?"))
+        return f"mono ({method})" if self.mono else method
 
 
 # --------------------------------------------------------------------------- inputs
@@ -373,12 +408,12 @@ def _joint_tex(name: str) -> str:
     return f"$\\{joint}_{robot}$"
 
 
-def _contour_figure(main: _Case, compare: _Case | None) -> bytes:
+def _contour_figure(main: _Case, compares: list[_Case]) -> bytes:
     """Fig. 8: the relative contours in mm, errors magnified along the normal; the error along the contour."""
     contour = main.contour
-    cases = [(main, RUN_COLOUR, "-", f"run ({main.mode})")]
-    if compare is not None:
-        cases.append((compare, COMPARE_COLOUR, "--", f"compare run ({compare.mode})"))
+    cases = [(main, RUN_COLOUR, "-", f"run ({main.name})")]
+    for i, c in enumerate(compares):
+        cases.append((c, *_compare_style(i), f"{_compare_label(i, len(compares))} ({c.name})"))
     traces = []
     for case, colour, ls, label in cases:
         pts = case.run.rel - _start_rel(case.cell)
@@ -433,19 +468,19 @@ def _contour_figure(main: _Case, compare: _Case | None) -> bytes:
     return _png(fig)
 
 
-def _error_figure(main: _Case, compare: _Case | None) -> bytes:
-    """Normal contour error (µm) over time of the commanded stream, the run and the compare run."""
+def _error_figure(main: _Case, compares: list[_Case]) -> bytes:
+    """Normal contour error (µm) over time of the commanded stream, the run and the compare runs."""
     fig = _new_figure(11.0, 5.5)
     ax = fig.subplots()
     fig.suptitle("Normal contour error over time", fontsize=12)
     series = [
         (main.plan.ts, contour_errors(main.cell, main.contour, main.plan.qs), PLAN_COLOUR, "-",
-         f"commanded ({main.mode} plan)"),
-        (main.run.ts, contour_errors(main.cell, main.contour, main.run.qs), RUN_COLOUR, "-", f"run ({main.mode})"),
+         f"commanded ({main.name} plan)"),
+        (main.run.ts, contour_errors(main.cell, main.contour, main.run.qs), RUN_COLOUR, "-", f"run ({main.name})"),
     ]
-    if compare is not None:
-        series.append((compare.run.ts, contour_errors(compare.cell, compare.contour, compare.run.qs),
-                       COMPARE_COLOUR, "--", f"compare run ({compare.mode})"))
+    for i, c in enumerate(compares):
+        series.append((c.run.ts, contour_errors(c.cell, c.contour, c.run.qs), *_compare_style(i),
+                       f"{_compare_label(i, len(compares))} ({c.name})"))
     for ts, errs, colour, ls, label in series:
         e_max = float(np.nanmax(errs)) * 1e6 if np.any(np.isfinite(errs)) else float("nan")
         ax.plot(ts, errs * 1e6, color=colour, ls=ls, lw=1.3, label=f"{label}: max {e_max:.3g} µm")
@@ -454,7 +489,38 @@ def _error_figure(main: _Case, compare: _Case | None) -> bytes:
     top = ax.get_ylim()[1]
     ax.set_ylim(-0.02 * top, top)  # a commanded error of ~0 stays visible above the axis
     ax.grid(True, alpha=0.3)
-    fig.legend(loc="outside lower center", ncols=len(series), fontsize=9, frameon=False)
+    fig.legend(loc="outside lower center", ncols=min(len(series), 3), fontsize=9, frameon=False)
+    return _png(fig)
+
+
+def _clearance_figure(main: _Case, compares: list[_Case]) -> bytes:
+    """Clearance (mm) between the arms' link capsules over time: each plan (commanded) and run (achieved),
+    the minimum of each marked and named, and the cell's minimum clearance."""
+    fig = _new_figure(11.0, 5.5)
+    ax = fig.subplots()
+    fig.suptitle("Clearance between the two arms' link capsules (tool ends left out)", fontsize=12)
+    cases = [(main, RUN_COLOUR, "-", main.name)]
+    for i, c in enumerate(compares):
+        cases.append((c, _compare_style(i)[0], "-", f"{_compare_label(i, len(compares))}: {c.name}"))
+    required = set()
+    for case, colour, _, label in cases:
+        required.add(case.cell.min_clearance_m)
+        for qs, ls, what in ((case.plan.qs, "-", "commanded"), (case.run.qs, ":", "achieved")):
+            ts = np.arange(len(qs)) * case.cell.ts_s
+            c = collision.min_clearance(case.cell, qs)
+            ax.plot(ts, c.series_m * 1e3, color=colour, ls=ls, lw=1.3 if ls == "-" else 1.6,
+                    label=f"{label}, {what}: min {c.min_m * 1e3:.3g} mm at {c.t_s:.2f} s (A{c.link_a}-B{c.link_b})")
+            if what == "commanded":
+                ax.plot([c.t_s], [c.min_m * 1e3], marker="o", color=colour, ms=6, ls="none")
+                ax.annotate(f"{c.min_m * 1e3:.3g} mm", (c.t_s, c.min_m * 1e3), textcoords="offset points",
+                            xytext=(6, -12), fontsize=8, color=colour)
+    for r in sorted(required):
+        ax.axhline(r * 1e3, color="0.2", ls="--", lw=1.0, label=f"minimum clearance {r * 1e3:g} mm (cell)")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("clearance (mm)")
+    ax.set_ylim(bottom=min(0.0, ax.get_ylim()[0]))
+    ax.grid(True, alpha=0.3)
+    fig.legend(loc="outside lower center", ncols=2, fontsize=8, frameon=False)
     return _png(fig)
 
 
@@ -491,19 +557,35 @@ def _plan_info(plan: PlanFile) -> dict[str, Any]:
     }
 
 
-def _summary(main: _Case, compare: _Case | None, files: list[str]) -> dict[str, Any]:
+def _extras(cell: Cell, qs: np.ndarray, at_rest: bool) -> dict[str, Any]:
+    """What motion_metrics does not hold: the clearance, and for a commanded stream the peak jerk."""
+    c = collision.min_clearance(cell, qs)
+    out: dict[str, Any] = {"clearance": {k: v for k, v in c.to_dict().items()}}
+    if at_rest:
+        out["peak_jerk_rad_s3"] = dict(zip(JOINTS, map(float, peak_jerks(qs, cell.ts_s))))
+    return out
+
+
+def _summary(main: _Case, compares: list[_Case], files: list[str]) -> dict[str, Any]:
     def case(c: _Case) -> dict[str, Any]:
         return {
-            "run": {**_run_info(c.run, c.plan), "metrics": c.run_metrics},
-            "plan": {**_plan_info(c.plan), "metrics": c.plan_metrics},
+            "run": {**_run_info(c.run, c.plan), "metrics": c.run_metrics, **_extras(c.cell, c.run.qs, False)},
+            "plan": {**_plan_info(c.plan), "metrics": c.plan_metrics, **_extras(c.cell, c.plan.qs, True)},
         }
 
-    out: dict[str, Any] = {"format": "cocontour-report/1", **case(main), "compare": case(compare) if compare else None}
+    out: dict[str, Any] = {
+        "format": "cocontour-report/1",
+        **case(main),
+        "compare": case(compares[0]) if compares else None,  # the first, as before several were allowed
+        "compares": [case(c) for c in compares],
+    }
     notes = []
-    if compare is not None and compare.plan.meta.get("contour") != main.plan.meta.get("contour"):
-        notes.append("the compare run's plan follows a different contour than the run's plan")
-    for name, c in (("run", main), ("compare run", compare)):
-        gaps = 0 if c is None else int(np.sum(~np.all(np.isfinite(c.run.qs), axis=1)))
+    for i, c in enumerate(compares):
+        if c.plan.meta.get("contour") != main.plan.meta.get("contour"):
+            notes.append(f"the {_compare_label(i, len(compares))}'s plan follows a different contour than the run's plan")
+    named = [("run", main)] + [(_compare_label(i, len(compares)), c) for i, c in enumerate(compares)]
+    for name, c in named:
+        gaps = int(np.sum(~np.all(np.isfinite(c.run.qs), axis=1)))
         if gaps:
             notes.append(
                 f"the {name} has {gaps} cycles without feedback; its peaks and H leave out every "
@@ -539,15 +621,20 @@ def _fmt(x: Any, scale: float = 1.0, digits: int = 4) -> str:
 
 def _markdown(summary: dict[str, Any]) -> str:
     cols = [("plan (commanded)", summary["plan"]), ("run (achieved)", summary["run"])]
-    if summary["compare"]:
-        cols += [
-            ("compare plan (commanded)", summary["compare"]["plan"]),
-            ("compare run (achieved)", summary["compare"]["run"]),
-        ]
+    n = len(summary["compares"])
+    for i, comp in enumerate(summary["compares"]):
+        tag = "compare" if n == 1 else f"compare {i + 1}"
+        cols += [(f"{tag} plan (commanded)", comp["plan"]), (f"{tag} run (achieved)", comp["run"])]
+    plans = [summary["plan"]] + [c["plan"] for c in summary["compares"]]
     rows: list[tuple[str, list[str]]] = []
 
     def metric(label: str, get, scale: float = 1.0) -> None:
         rows.append((label, [_fmt(get(c["metrics"]), scale) for _, c in cols]))
+
+    def method(p: dict[str, Any]) -> str:
+        return f"{p['method']}, mono" if p["mono"] else str(p["method"])
+
+    rows.append(("method", [method(p) for p in plans for _ in (0, 1)]))
 
     metric("samples", lambda m: m["samples"])
     metric("duration (s)", lambda m: m["duration_s"])
@@ -560,6 +647,10 @@ def _markdown(summary: dict[str, Any]) -> str:
     metric("H mean, eq. 9 (rad/s)", lambda m: m["H_mean_rad_s"])
     metric("contour error max (µm)", lambda m: m["contour_error_max_m"], 1e6)
     metric("contour error RMS (µm)", lambda m: m["contour_error_rms_m"], 1e6)
+    rows.append(("peak \\|jerk\\|, largest joint (rad/s³)",
+                 [_fmt(max(c["peak_jerk_rad_s3"].values())) if "peak_jerk_rad_s3" in c else "—" for _, c in cols]))
+    rows.append(("min clearance (mm)", [_fmt(c["clearance"]["min_m"], 1e3) for _, c in cols]))
+    rows.append(("min clearance at t (s)", [_fmt(c["clearance"]["t_s"], 1.0, 4) for _, c in cols]))
     for label, key in (("planner nodes expanded", "nodes_expanded"), ("planner fold-backs", "fold_backs"),
                        ("planner wall time (s)", "wall_s")):
         rows.append((label, [_fmt((c.get("planner") or {}).get(key)) if "planner" in c else "—" for _, c in cols]))
@@ -568,8 +659,7 @@ def _markdown(summary: dict[str, Any]) -> str:
     lines.append(f"Run `{summary['run']['path']}` following plan `{summary['plan']['path']}` "
                  f"({'mono' if summary['plan']['mono'] else 'cooperative'}, method {summary['plan']['method']}, "
                  f"contour {_contour_text(summary['plan']['contour'])}).")
-    if summary["compare"]:
-        c = summary["compare"]
+    for c in summary["compares"]:
         lines.append(f"Compared with run `{c['run']['path']}` following plan `{c['plan']['path']}` "
                      f"({'mono' if c['plan']['mono'] else 'cooperative'}, method {c['plan']['method']}).")
     for note in summary.get("notes", []):
@@ -582,8 +672,8 @@ def _markdown(summary: dict[str, Any]) -> str:
     for label, vals in rows:
         lines.append(f"| {label} | " + " | ".join(vals) + " |")
     sections = [("Run", summary["run"])]
-    if summary["compare"]:
-        sections.append(("Compare run", summary["compare"]["run"]))
+    for i, c in enumerate(summary["compares"]):
+        sections.append(("Compare run" if n == 1 else f"Compare run {i + 1}", c["run"]))
     for title, info in sections:
         lines += ["", f"## {title}", ""]
         lines.append(f"- file: `{info['path']}`")
@@ -604,8 +694,14 @@ def _markdown(summary: dict[str, Any]) -> str:
                     lines.append(f"  - {k}: {json.dumps(v, ensure_ascii=False)}")
             else:
                 lines.append(f"- bus: {json.dumps(bus, ensure_ascii=False)}")
-    lines += ["", "## Files", ""] + [f"- `{f}`: {FILE_NOTES[f]}" for f in summary["files"]] + [""]
+    lines += ["", "## Files", ""] + [f"- `{f}`: {_file_note(f)}" for f in summary["files"]] + [""]
     return "\n".join(lines)
+
+
+def _file_note(name: str) -> str:
+    if name in FILE_NOTES:
+        return FILE_NOTES[name]
+    return FILE_NOTES[FIG7].replace("the compare run's", f"compare run {name[len('fig7_compare'):].split('_')[0]}'s")
 
 
 def _contour_text(spec: Any) -> str:
@@ -660,7 +756,7 @@ def _write_all(out_dir: Path, contents: dict[str, bytes]) -> list[Path]:
 def write_report(
     run_path: str | Path,
     plan_path: str | Path | None = None,
-    compare_path: str | Path | None = None,
+    compare_path: str | Path | list[str | Path] | tuple[str | Path, ...] | None = None,
     *,
     out_dir: str | Path,
 ) -> list[Path]:
@@ -668,23 +764,30 @@ def write_report(
 
     plan_path: the PLAN.csv the run followed (default: RUN.json's "plan", as
     written or relative to the run's folder). compare_path: another RUN.csv,
-    whose plan is found the same way. Raises InputError for a plan that
+    or a list of them, each of whose plans is found the same way. Raises InputError for a plan that
     cannot be found, or one the run did not follow (other Ts or sample count).
     """
     out = Path(out_dir)
     create = _prepare_out_dir(out)
     main = _load(Path(run_path), None if plan_path is None else Path(plan_path),
                  "pass the PLAN.csv the run followed with --plan")
-    compare = None
-    if compare_path is not None:
-        cmeta = meta_path(compare_path)
-        compare = _load(Path(compare_path), None,
-                        f"the compare run's plan is found only through the key 'plan' in {cmeta}: make it name "
-                        f"the PLAN.csv that run followed")
+    if compare_path is None:
+        compare_paths: list = []
+    elif isinstance(compare_path, (list, tuple)):
+        compare_paths = list(compare_path)
+    else:
+        compare_paths = [compare_path]
+    compares = []
+    for cp in compare_paths:
+        cmeta = meta_path(cp)
+        compares.append(_load(Path(cp), None,
+                              f"the compare run's plan is found only through the key 'plan' in {cmeta}: make it "
+                              f"name the PLAN.csv that run followed"))
 
     figs: dict[str, bytes] = {}
     figs[FIG5] = _joint_figure(
-        f"Commanded joint motion of the plan ({main.mode}), cf. the paper's Fig. 5",
+        f"Commanded joint motion of the plan ({main.mode}, method {main.plan.meta.get('method', '?')}), "
+        "cf. the paper's Fig. 5",
         main.plan.ts, main.plan.qs, main.cell, at_rest=True, holds_still=main.holds_still, note=str(main.plan.path),
     )
     lost = int(np.sum(~np.all(np.isfinite(main.run.qs), axis=1)))
@@ -695,16 +798,18 @@ def write_report(
         note=str(main.run.path) + (f"; {lost} cycles without feedback show as gaps" if lost else ""),
         statuses=main.run.statuses,
     )
-    if compare is not None:
-        figs[FIG7] = _joint_figure(
-            f"Commanded joint motion of the compare run's plan ({compare.mode}), cf. the paper's Fig. 7",
+    for i, compare in enumerate(compares):
+        figs[_fig7_name(i)] = _joint_figure(
+            f"Commanded joint motion of the {_compare_label(i, len(compares))}'s plan ({compare.mode}, method "
+            f"{compare.plan.meta.get('method', '?')}), cf. the paper's Fig. 7",
             compare.plan.ts, compare.plan.qs, compare.cell, at_rest=True, holds_still=compare.holds_still,
             note=str(compare.plan.path),
         )
-    figs[FIG8] = _contour_figure(main, compare)
-    figs[ERR] = _error_figure(main, compare)
+    figs[FIG8] = _contour_figure(main, compares)
+    figs[ERR] = _error_figure(main, compares)
+    figs[CLEARANCE] = _clearance_figure(main, compares)
     names = list(figs) + [SUMMARY_MD, SUMMARY_JSON]
-    summary = _finite_or_none(_summary(main, compare, names))
+    summary = _finite_or_none(_summary(main, compares, names))
     contents = dict(figs)
     contents[SUMMARY_MD] = _markdown(summary).encode()
     contents[SUMMARY_JSON] = (json.dumps(summary, indent=2, allow_nan=False, ensure_ascii=False) + "\n").encode()
@@ -721,7 +826,8 @@ def write_report(
             with contextlib.suppress(OSError):
                 out.rmdir()
         raise
-    if compare is None:
-        with contextlib.suppress(FileNotFoundError):
-            (out / FIG7).unlink()  # from an earlier report with a compare run
+    for stale in out.glob("fig7_compare*_joints.png"):  # from an earlier report with more compare runs
+        if stale.name not in contents:
+            with contextlib.suppress(FileNotFoundError):
+                stale.unlink()
     return written
