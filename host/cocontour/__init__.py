@@ -7,7 +7,8 @@ Modules, one concept each:
   contour     contours parameterised by arc length, and distance to them
   profile     the trapezoidal cooperative speed profile (eqs. 1, 2)
   planner     the paper's tree search (eqs. 9-15) and the mono baseline
-  sampling    the plan sampled at Ts
+  balanced    a split of the relative motion that minimises peak accelerations
+  collision   capsule clearance between the two arms
   servo       the discrete servo model of eq. (8)
   metrics     contour error, peaks, H
   planio      plan and run files (CSV + JSON metadata), written atomically
@@ -15,6 +16,7 @@ Modules, one concept each:
   proto       frame encoding and decoding from proto/cocontour.dbc
   bus         the only module that talks to python-can
   upload      streaming a plan to the nodes and collecting feedback
+  nodes       starting and stopping the two firmware nodes
   cli         the `cocontour` command
 """
 
