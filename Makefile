@@ -20,7 +20,7 @@ OUT := out
 
 include firmware/firmware.mk
 
-.PHONY: all venv demo test test-unit test-c test-e2e sim bench clean
+.PHONY: all venv demo test test-unit test-c test-e2e test-bench sim bench clean
 
 all: venv firmware
 
@@ -34,9 +34,18 @@ $(VENV)/.stamp: requirements.txt pyproject.toml
 
 venv: $(VENV)/.stamp
 
+# Benchmark-only dependencies (TOPP-RA, the single-robot reference).
+$(VENV)/.bench-stamp: bench/requirements.txt $(VENV)/.stamp
+	$(VENV)/bin/pip install --quiet --disable-pip-version-check -r bench/requirements.txt
+	touch $@
+
 # --- Tests --------------------------------------------------------------------
 
-test: test-c test-unit test-e2e
+test: test-c test-unit test-e2e test-bench
+
+# The benchmarks at their smallest size, so that they cannot rot (figures only).
+test-bench: $(VENV)/.bench-stamp firmware
+	$(PY) -m bench --quick
 
 test-c: firmware-test firmware-asan-test fuzz-smoke
 
@@ -55,7 +64,7 @@ demo: venv firmware
 sim: venv firmware
 	tools/sim
 
-bench: venv firmware
+bench: $(VENV)/.bench-stamp firmware
 	$(PY) -m bench
 
 clean:

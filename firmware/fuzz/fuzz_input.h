@@ -33,6 +33,16 @@
  *   ID_RAW    len (mod 65), flags, data[min(len, 8)]; id = a list of ids
  *             that matter to this node, indexed by p
  *   PROCESS   node_process() now
+ *   SDO       sel, sub, d0..d3: an SDO request to this node: command byte
+ *             from a list by p (p = 15: sel itself), index from a list of
+ *             the dictionary's (and a few missing) by sel % 32, sub = sub % 8
+ *             unless that is 7 (then sub as is), data d0..d3
+ *   CONTROLWORD c lo, c hi: p bit 0 axis, bit 1 by RPDO2 (the other axis
+ *             keeps its controlword) else by SDO, bit 2 a state command
+ *             from a list by c lo, else the raw value
+ *
+ * Configuration c3 bit 4: --cia402; bit 5: following error window 20
+ * increments, time out 0 ms (reaches the following error fault).
  */
 #ifndef COCONTOUR_FUZZ_INPUT_H
 #define COCONTOUR_FUZZ_INPUT_H
@@ -51,6 +61,8 @@ enum fuzz_op {
     FUZZ_OP_SILENT,
     FUZZ_OP_ID_RAW,
     FUZZ_OP_PROCESS,
+    FUZZ_OP_SDO,
+    FUZZ_OP_CONTROLWORD,
     FUZZ_OP_COUNT
 };
 

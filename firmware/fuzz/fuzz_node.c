@@ -26,6 +26,13 @@
  *    SYNC; the limit history is in order and empty before the first SYNC;
  *    the missed run never exceeds max_missed; node_process() leaves no
  *    timer due (the main loop cannot spin);
+ *  - SDO: every answer is 8 bytes on 0x580 + node id, a known server
+ *    command (expedited or segmented upload, download response, segment)
+ *    or an abort with one of od.h's codes; at most one answer per request;
+ *  - CiA 402: axis states valid; without --cia402 they never leave switch
+ *    on disabled (the shown state is derived); with it, a setpoint is only
+ *    accepted while both axes are operation enabled, and EMCY 0x8611 only
+ *    with register bits 0x21 and a joint;
  *  - soundness of the limit rule: while everything the node applied since
  *    NMT start came from a plan whose unrounded second differences are
  *    within the acceleration limit and whose first differences are within
@@ -41,6 +48,7 @@
 
 #include "fuzz_input.h"
 #include "node.h"
+#include "od.h"
 #include "proto.h"
 
 int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size);
@@ -90,6 +98,7 @@ typedef struct {
     double plan_vel[NODE_JOINTS];
     uint64_t plan_index;    /* host_index of its last sample */
     bool plan_valid;        /* all the node applied since NMT start is within the limits */
+    uint32_t sdo_answers;   /* SDO answers in the current drain */
 } run_t;
 
 static run_t r;
@@ -117,6 +126,11 @@ static void configure(const uint8_t c[FUZZ_CONFIG_LEN])
     for (int j = 0; j < NODE_JOINTS; j++) {
         k->accel_limit_rad_s2[j] = accel[c[3] & 3u];
         k->vel_limit_rad_s[j] = vel[(c[3] >> 2) & 3u];
+    }
+    k->cia402 = (c[3] & 0x10u) != 0;
+    if (c[3] & 0x20u) {  /* a tight following error check, to reach its fault */
+        k->following_error_window = 20u;
+        k->following_error_timeout_ms = 0u;
     }
 }
 
@@ -170,6 +184,10 @@ static void check_sent(const node_frame_t *f, const before_t *b, bool reset)
         case PROTO_EMCY_SETPOINT_VEL:
             INVARIANT((e.error_register & 0x81u) == 0x81u && e.joint < NODE_JOINTS);
             break;
+        case PROTO_EMCY_FOLLOWING_ERROR:
+            INVARIANT(r.config.cia402);
+            INVARIANT((e.error_register & 0x21u) == 0x21u && e.joint < NODE_JOINTS);
+            break;
         default:
             INVARIANT(e.code == 0 && "an EMCY code of proto.h");
         }
@@ -183,6 +201,28 @@ static void check_sent(const node_frame_t *f, const before_t *b, bool reset)
         proto_status_t st;
         INVARIANT(proto_status_unpack(&st, f->data, f->len) == 0);
         INVARIANT(st.nmt_state == PROTO_STATE_OPERATIONAL && st.flags <= PROTO_STATUS_MASK);
+    } else if (f->id == own(PROTO_COB_SDO_TX_BASE)) {
+        INVARIANT(f->len == PROTO_SDO_LEN);
+        const uint8_t cmd = f->data[0];
+        if (cmd == 0x80u) {
+            const uint32_t code = (uint32_t)f->data[4] | (uint32_t)f->data[5] << 8 |
+                                  (uint32_t)f->data[6] << 16 | (uint32_t)f->data[7] << 24;
+            static const uint32_t known[] = {
+                OD_ABORT_TOGGLE,      OD_ABORT_COMMAND,     OD_ABORT_READ_ONLY,
+                OD_ABORT_NO_OBJECT,   OD_ABORT_LENGTH,      OD_ABORT_LENGTH_HIGH,
+                OD_ABORT_LENGTH_LOW,  OD_ABORT_NO_SUB,      OD_ABORT_VALUE,
+                OD_ABORT_VALUE_HIGH,  OD_ABORT_VALUE_LOW,   OD_ABORT_STORE};
+            bool ok = false;
+            for (size_t i = 0; i < sizeof(known) / sizeof(known[0]); i++) {
+                ok = ok || code == known[i];
+            }
+            INVARIANT(ok && "an SDO abort code of od.h");
+        } else {
+            INVARIANT(cmd == 0x60u || cmd == 0x41u || (cmd & 0xF3u) == 0x43u ||
+                      (cmd & 0xE0u) == 0x00u);
+        }
+        INVARIANT(n->nmt_state != PROTO_STATE_STOPPED);
+        INVARIANT(++r.sdo_answers <= 1u);
     } else if (f->id == own(PROTO_COB_HEARTBEAT_BASE)) {
         INVARIANT(f->len == PROTO_HEARTBEAT_LEN);
         INVARIANT(f->data[0] == PROTO_STATE_BOOT_UP ? reset : is_state(f->data[0]));
@@ -199,6 +239,7 @@ static void check_step(const before_t *b, const node_frame_t *frame, bool reset)
     /* what was sent */
     INVARIANT(n->tx_count <= NODE_TX_QUEUE_LEN);
     INVARIANT(n->counters.tx_overflow == 0);
+    r.sdo_answers = 0;
     node_frame_t f;
     while (node_pop_tx(n, &f)) {
         check_sent(&f, b, reset);
@@ -215,8 +256,23 @@ static void check_step(const before_t *b, const node_frame_t *frame, bool reset)
     }
     INVARIANT((n->fault & ~NODE_FAULT_ALL) == 0);
     INVARIANT((node_motion_state(n) == NODE_MOTION_QUICK_STOP) == (n->fault != 0));
-    const uint8_t reg = (uint8_t)((n->fault ? 0x11u : 0u) | (n->limit_active ? 0x81u : 0u));
+    uint8_t reg = (uint8_t)((n->fault ? 0x11u : 0u) | (n->limit_active ? 0x81u : 0u));
+    bool all_enabled = true;
+    for (int j = 0; j < NODE_JOINTS; j++) {
+        const cia402_state_t st = n->axis[j].state;
+        INVARIANT(st <= CIA402_FAULT);
+        INVARIANT(r.config.cia402 || st == CIA402_SWITCH_ON_DISABLED);
+        INVARIANT(n->axis[j].mode == CIA402_MODE_CSP);
+        if (st == CIA402_FAULT_REACTION_ACTIVE || st == CIA402_FAULT) {
+            reg |= 0x21u;
+        }
+        all_enabled = all_enabled && st == CIA402_OPERATION_ENABLED;
+    }
     INVARIANT(n->error_register == reg);
+    if (frame != NULL && !reset && r.config.cia402 &&
+        n->counters.setpoint_accepted > b->counters.setpoint_accepted) {
+        INVARIANT(all_enabled);
+    }
     if (n->latch_full) {
         INVARIANT(n->nmt_state == PROTO_STATE_OPERATIONAL && n->fault == 0);
         INVARIANT(n->latch_counter >= PROTO_SYNC_COUNTER_MIN &&
@@ -268,6 +324,7 @@ static void check_step(const before_t *b, const node_frame_t *frame, bool reset)
                 (c->rx_unsupported - b->counters.rx_unsupported) +
                 (c->rx_not_operational - b->counters.rx_not_operational) +
                 (c->rx_ignored_fault - b->counters.rx_ignored_fault) +
+                (c->rx_ignored_disabled - b->counters.rx_ignored_disabled) +
                 (c->rx_fd_frames - b->counters.rx_fd_frames) +
                 (c->rx_rtr_frames - b->counters.rx_rtr_frames) +
                 (c->rx_bad_length - b->counters.rx_bad_length) +
@@ -362,6 +419,61 @@ static void send_setpoint(const int32_t raw[NODE_JOINTS], uint8_t counter, bool 
         f.data[7] ^= 0x5Au;
     }
     deliver(&f, from_plan, false);
+}
+
+/* Indices worth asking for: every object of od.c, axis 2, and a few that are not. */
+static const uint16_t sdo_indices[32] = {
+    0x1000, 0x1001, 0x1005, 0x1006, 0x1008, 0x1014, 0x1016, 0x1017, 0x1018, 0x1400, 0x1401,
+    0x1600, 0x1A01, 0x2000, 0x2010, 0x2011, 0x2020, 0x6040, 0x6041, 0x6060, 0x6065, 0x6066,
+    0x607A, 0x60C2, 0x60F4, 0x6840, 0x6841, 0x6860, 0x6865, 0x6866, 0x7041, 0x1234};
+
+/* An SDO request: command by p, then index selector, sub, 4 data bytes. */
+static void send_sdo(unsigned p, const uint8_t b[6])
+{
+    static const uint8_t commands[16] = {0x40, 0x2F, 0x2B, 0x27, 0x23, 0x22, 0x21, 0x60,
+                                         0x70, 0x80, 0xA0, 0xC0, 0x00, 0xE0, 0x40, 0xFF};
+    node_frame_t f;
+    memset(&f, 0, sizeof(f));
+    f.id = own(PROTO_COB_SDO_RX_BASE);
+    f.len = PROTO_SDO_LEN;
+    const uint16_t index = sdo_indices[b[0] % 32u];
+    f.data[0] = p == 15u ? b[0] : commands[p];
+    f.data[1] = (uint8_t)(index & 0xFFu);
+    f.data[2] = (uint8_t)(index >> 8);
+    f.data[3] = (uint8_t)(b[1] % 8u == 7u ? b[1] : b[1] % 8u);
+    memcpy(&f.data[4], &b[2], 4);
+    deliver(&f, false, false);
+}
+
+/* A controlword: p bit 0 axis, bit 1 by RPDO2 (else SDO), bit 2 a command
+ * from the list (cw[0] selects) rather than the raw value. */
+static void send_controlword(unsigned p, const uint8_t cw[2])
+{
+    static const uint16_t commands[8] = {0x06, 0x07, 0x0F, 0x02, 0x00, 0x80, 0x0B, 0x8F};
+    const uint16_t value =
+        (p & 4u) ? commands[cw[0] % 8u] : (uint16_t)((unsigned)cw[0] | (unsigned)cw[1] << 8);
+    const unsigned axis = p & 1u;
+    node_frame_t f;
+    memset(&f, 0, sizeof(f));
+    if (p & 2u) {
+        f.id = own(PROTO_COB_RPDO2_BASE);
+        f.len = PROTO_CONTROLWORDS_LEN;
+        for (unsigned j = 0; j < NODE_JOINTS; j++) {  /* the other axis keeps its own */
+            const uint16_t v = j == axis ? value : r.node.axis[j].controlword;
+            f.data[2 * j] = (uint8_t)(v & 0xFFu);
+            f.data[2 * j + 1] = (uint8_t)(v >> 8);
+        }
+    } else {
+        const uint16_t index = (uint16_t)(0x6040u + axis * OD_AXIS_OFFSET);
+        f.id = own(PROTO_COB_SDO_RX_BASE);
+        f.len = PROTO_SDO_LEN;
+        f.data[0] = 0x2B;
+        f.data[1] = (uint8_t)(index & 0xFFu);
+        f.data[2] = (uint8_t)(index >> 8);
+        f.data[4] = (uint8_t)(value & 0xFFu);
+        f.data[5] = (uint8_t)(value >> 8);
+    }
+    deliver(&f, false, false);
 }
 
 static uint8_t next_counter(void)
@@ -577,6 +689,22 @@ static void record(input_t *in, uint8_t op_byte)
         send_frame(ids[p], len, (uint8_t)(hdr[1] & 0x0Fu), payload);
         break;
     }
+    case FUZZ_OP_SDO: {
+        uint8_t b6[6];
+        if (!take(in, b6, sizeof(b6))) {
+            return;
+        }
+        send_sdo(p, b6);
+        break;
+    }
+    case FUZZ_OP_CONTROLWORD: {
+        uint8_t cw[2];
+        if (!take(in, cw, sizeof(cw))) {
+            return;
+        }
+        send_controlword(p, cw);
+        break;
+    }
     case FUZZ_OP_PROCESS:
     default:
         step_process();
@@ -605,10 +733,12 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     const node_counters_t *k = &r.node.counters;
     fprintf(stderr,
             "fuzz_node: state 0x%02x fault %u, plan valid %d: syncs %u, accepted %u, limit %u, "
-            "missed %u, setpoint timeouts %u, host timeouts %u, rejected %u, emcy %u, tx %u\n",
+            "missed %u, setpoint timeouts %u, host timeouts %u, rejected %u, emcy %u, tx %u, "
+            "sdo %u (aborts %u), controlwords %u, following errors %u, axes %d %d\n",
             r.node.nmt_state, r.node.fault, r.plan_valid, k->syncs, k->setpoint_accepted,
             k->setpoint_limit, k->missed, k->setpoint_timeouts, k->host_timeouts, k->rejected,
-            k->emcy_sent, k->tx_frames);
+            k->emcy_sent, k->tx_frames, k->sdo_requests, k->sdo_aborts, k->controlwords,
+            k->following_errors, (int)r.node.axis[0].state, (int)r.node.axis[1].state);
 #endif
     return 0;
 }

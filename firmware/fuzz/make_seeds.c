@@ -15,7 +15,14 @@
  *   vel-limit  0.5 rad/s limit, a plan that cruises at it and lost frames
  *   config-a   node 2, Ts 250 us, underdamped gains, max_missed off, 1 ms heartbeat
  *   config-b   node 3, stiff gains, 100 rad/s^2
+ *   sdo        reads of every index in the harness's list, writes, bad
+ *              requests, a segmented upload (the device name), aborts
+ *   cia402     --cia402: both axes to operation enabled by SDO and RPDO2,
+ *              a plan, quick stop, a timeout, re-enable, disable
+ *   following  --cia402 with a tight following error window: a plan trips
+ *              the fault (EMCY 0x8611), fault reset, enable again
  */
+#include <stdbool.h>
 #include <stdio.h>
 #include <string.h>
 
@@ -100,6 +107,33 @@ static void raw(seed_t *s, unsigned id, unsigned char len, unsigned flags,
     put(s, len);
     for (unsigned i = 0; i < len && i < 8; i++) {
         put(s, data[i]);
+    }
+}
+
+static void sdo(seed_t *s, unsigned p, unsigned char sel, unsigned char sub, unsigned value)
+{
+    rec(s, FUZZ_OP_SDO, p);
+    put(s, sel);
+    put(s, sub);
+    for (int i = 0; i < 4; i++) {
+        put(s, (unsigned char)(value >> (8 * i)));
+    }
+}
+
+/* command list of the harness: 0 shutdown, 1 switch on, 2 enable, 3 quick
+ * stop, 4 disable voltage, 5 fault reset; p bit 1: by RPDO2 */
+static void controlword(seed_t *s, unsigned axis, bool rpdo, unsigned char command)
+{
+    rec(s, FUZZ_OP_CONTROLWORD, axis | (rpdo ? 2u : 0u) | 4u);
+    put(s, command);
+    put(s, 0);
+}
+
+static void enable_both(seed_t *s, bool rpdo)
+{
+    for (unsigned char c = 0; c < 3; c++) {
+        controlword(s, 0, rpdo, c);
+        controlword(s, 1, rpdo, c);
     }
 }
 
@@ -248,6 +282,64 @@ int main(int argc, char *argv[])
     move(&s, 127, 30, 30);
     rec(&s, FUZZ_OP_SILENT, 15);
     rc |= write_seed(dir, "config-b", &s);
+
+    config(&s, 0, 0, 0, 0);
+    for (unsigned char sel = 0; sel < 32; sel++) {
+        sdo(&s, 0, sel, 0, 0);            /* read sub 0 */
+        sdo(&s, 0, sel, 1, 0);            /* read sub 1 */
+    }
+    sdo(&s, 0, 4, 0, 0);                  /* device name: segmented */
+    sdo(&s, 7, 0, 0, 0);
+    sdo(&s, 8, 0, 0, 0);
+    sdo(&s, 7, 0, 0, 0);                  /* toggle error */
+    sdo(&s, 2, 7, 0, 250);                /* heartbeat 250 ms */
+    sdo(&s, 2, 7, 0, 5);                  /* too low */
+    sdo(&s, 1, 19, 0, 1);                 /* mode 1: value */
+    sdo(&s, 4, 20, 0, 0x01000000u);       /* window too high */
+    sdo(&s, 4, 14, 1, 0);                 /* RPDO-only object */
+    sdo(&s, 1, 17, 0, 6);                 /* controlword, 1 byte */
+    sdo(&s, 6, 17, 0, 2);                 /* segmented download */
+    sdo(&s, 10, 4, 0, 0);                 /* block upload */
+    sdo(&s, 13, 0, 0, 0);                 /* ccs 7 */
+    host_hb(&s);
+    nmt(&s, 0);
+    cycles(&s, 20, 0, 0);
+    nmt(&s, 1);                           /* stopped: no SDO */
+    sdo(&s, 0, 0, 0, 0);
+    nmt(&s, 2);
+    sdo(&s, 0, 0, 0, 0);
+    rc |= write_seed(dir, "sdo", &s);
+
+    config(&s, 0, 0, 0, 0x10);            /* --cia402 */
+    host_hb(&s);
+    nmt(&s, 0);
+    cycles(&s, 5, 0, 0);                  /* not enabled: held */
+    controlword(&s, 0, false, 0);
+    controlword(&s, 0, false, 1);
+    controlword(&s, 0, false, 2);
+    enable_both(&s, true);
+    move(&s, 127, 30, 30);
+    controlword(&s, 1, false, 3);         /* quick stop axis 2 */
+    cycles(&s, 5, 0, 0);
+    controlword(&s, 1, false, 2);
+    rec(&s, FUZZ_OP_SILENT, 15);
+    rec(&s, FUZZ_OP_SILENT, 15);          /* setpoint timeout: quick stop */
+    nmt(&s, 0);
+    enable_both(&s, false);
+    move(&s, 127, 30, 30);
+    controlword(&s, 0, true, 4);          /* disable voltage */
+    rc |= write_seed(dir, "cia402", &s);
+
+    config(&s, 0, 0, 0, 0x30);            /* --cia402, tight following error */
+    host_hb(&s);
+    nmt(&s, 0);
+    enable_both(&s, false);
+    move(&s, 127, 30, 30);
+    controlword(&s, 0, false, 5);         /* fault reset */
+    controlword(&s, 1, false, 5);
+    enable_both(&s, false);
+    cycles(&s, 10, 0, 0);
+    rc |= write_seed(dir, "following", &s);
 
     return rc == 0 ? 0 : 1;
 }

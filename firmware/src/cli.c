@@ -14,6 +14,7 @@ const char cli_node_usage[] =
     "usage: cocontour-node [--node-id N] [--channel IFACE] [--kp KP] [--kv KV]\n"
     "                      [--ts-us TS] [--accel-limit A1,A2] [--vel-limit V1,V2]\n"
     "                      [--heartbeat-ms MS] [--host-timeout-ms MS] [--max-missed N]\n"
+    "                      [--cia402]\n"
     "\n"
     "One robot's servo node on SocketCAN: NMT slave, SYNC-driven discrete servo\n"
     "of both joints, feedback per SYNC (proto/README.md).\n"
@@ -31,6 +32,10 @@ const char cli_node_usage[] =
     "  --host-timeout-ms MS  host heartbeat timeout, 0 = off, <= 65535 (default 500)\n"
     "  --max-missed N        quick stop after N consecutive SYNCs without a valid\n"
     "                        setpoint (EMCY 0x8250), 0 = off, <= 65535 (default 20)\n"
+    "  --cia402              follow setpoints only while both CiA 402 axes are in\n"
+    "                        \"operation enabled\" (controlwords 0x6040/0x6840 by SDO\n"
+    "                        or RPDO2; following error fault, EMCY 0x8611); without\n"
+    "                        it the axes show \"operation enabled\" while operational\n"
     "  -h, --help            show this help\n";
 
 const char cli_replay_usage[] =
@@ -251,6 +256,16 @@ static int node_max_missed(void *o, const char *name, const char *value, char *e
                           &((cli_node_options_t *)o)->node.max_missed, err, n);
 }
 
+static int node_cia402(void *o, const char *name, const char *value, char *err, size_t n)
+{
+    (void)name;
+    (void)value;
+    (void)err;
+    (void)n;
+    ((cli_node_options_t *)o)->node.cia402 = true;
+    return 0;
+}
+
 int cli_parse_node(cli_node_options_t *opt, int argc, const char *const argv[], char *err,
                    size_t err_size)
 {
@@ -266,6 +281,7 @@ int cli_parse_node(cli_node_options_t *opt, int argc, const char *const argv[], 
         {"--heartbeat-ms", true, node_heartbeat},
         {"--host-timeout-ms", true, node_host_timeout},
         {"--max-missed", true, node_max_missed},
+        {"--cia402", false, node_cia402},
     };
     memset(opt, 0, sizeof(*opt));
     node_config_default(&opt->node);

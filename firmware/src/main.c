@@ -19,6 +19,7 @@
 #include "port.h"
 
 #define PROG "cocontour-node"
+#define PENDING_BATCH_MAX 64     /* frames handled before the timers run */
 #define RECV_TIMEOUT_MAX_MS 100  /* bounds the wait when a signal races the poll */
 
 static volatile sig_atomic_t g_stop = 0;
@@ -125,7 +126,9 @@ static void print_summary(const node_t *node, const char *channel, uint32_t tx_d
             "extended %u, foreign %u, own cob-id %u, unknown %u, unsupported %u, "
             "not operational %u\n"
             PROG ":   nmt %u, host heartbeats %u, host timeouts %u, emcy %u, sync gaps %u, "
-            "feedback saturated %u, tx %u, tx queue overflow %u, tx dropped %u\n",
+            "feedback saturated %u, tx %u, tx queue overflow %u, tx dropped %u\n"
+            PROG ":   sdo %u (aborted %u), controlwords %u, following errors %u, "
+            "ignored while disabled %u\n",
             (unsigned)node->config.node_id, channel, state_name(node_nmt_state(node)), fault,
             (unsigned)c->syncs, (unsigned)c->missed, (unsigned)c->rejected,
             (unsigned)c->setpoint_timeouts, (unsigned)c->setpoint_accepted,
@@ -137,7 +140,9 @@ static void print_summary(const node_t *node, const char *channel, uint32_t tx_d
             (unsigned)c->rx_unsupported, (unsigned)c->rx_not_operational,
             (unsigned)c->nmt_commands, (unsigned)c->host_heartbeats, (unsigned)c->host_timeouts,
             (unsigned)c->emcy_sent, (unsigned)c->sync_gaps, (unsigned)c->feedback_saturated,
-            (unsigned)c->tx_frames, (unsigned)c->tx_overflow, (unsigned)tx_dropped);
+            (unsigned)c->tx_frames, (unsigned)c->tx_overflow, (unsigned)tx_dropped,
+            (unsigned)c->sdo_requests, (unsigned)c->sdo_aborts, (unsigned)c->controlwords,
+            (unsigned)c->following_errors, (unsigned)c->rx_ignored_disabled);
 }
 
 static int run(const cli_node_options_t *opt)
@@ -159,11 +164,11 @@ static int run(const cli_node_options_t *opt)
     fprintf(stderr,
             PROG ": node %u on %s: Kp %g 1/s, Kv %g 1/s, Ts %u us, accel limits %g,%g rad/s^2, "
             "vel limits %g,%g rad/s (0 = none), heartbeat %u ms, host timeout %u ms, "
-            "max missed %u%s\n",
+            "max missed %u, CiA 402 %s%s\n",
             (unsigned)c->node_id, port.ifname, c->kp_per_s, c->kv_per_s, (unsigned)c->ts_us,
             c->accel_limit_rad_s2[0], c->accel_limit_rad_s2[1], c->vel_limit_rad_s[0],
             c->vel_limit_rad_s[1], (unsigned)c->heartbeat_period_ms, (unsigned)c->host_timeout_ms,
-            (unsigned)c->max_missed, port.fd_frames ? "" : " (no CAN FD reception)");
+            (unsigned)c->max_missed, c->cia402 ? "on" : "off", port.fd_frames ? "" : " (no CAN FD reception)");
 
     uint32_t tx_dropped = 0;
     int status = 0;
@@ -176,13 +181,34 @@ static int run(const cli_node_options_t *opt)
             status = 1;
             break;
         }
+        /* Frames already waiting are handled before the timers run: a node
+         * that got no CPU for a while must not declare the host lost while
+         * the host's heartbeat sits in its socket. At most a bounded batch,
+         * so that a flood of frames cannot starve the timers. */
+        node_frame_t frame;
+        int rc = 0;
+        for (int batch = 0; batch < PENDING_BATCH_MAX && (rc = port_recv(&port, &frame, 0)) > 0; batch++) {
+            node_on_frame(&node, &frame, now_us);
+            if (drain(&node, &port, &tx_dropped) != 0) {
+                rc = -2;
+                break;
+            }
+        }
+        if (rc == -2) {
+            status = 1;
+            break;
+        }
+        if (rc < 0) {
+            fprintf(stderr, PROG ": error: %s\n", port.error);
+            status = 1;
+            break;
+        }
         node_process(&node, now_us);
         if (drain(&node, &port, &tx_dropped) != 0) {
             status = 1;
             break;
         }
-        node_frame_t frame;
-        const int rc = port_recv(&port, &frame, recv_timeout_ms(&node, now_us));
+        rc = port_recv(&port, &frame, recv_timeout_ms(&node, now_us));
         if (rc < 0) {
             fprintf(stderr, PROG ": error: %s\n", port.error);
             status = 1;

@@ -3,6 +3,8 @@
  */
 #include "node.h"
 
+#include "od.h"
+
 #include <errno.h>
 #include <math.h>
 #include <string.h>
@@ -35,6 +37,8 @@ static uint32_t own_cob(const node_t *n, uint32_t base)
 {
     return base + n->config.node_id;
 }
+
+static bool drive_enabled(const node_t *n);
 
 /* ---- outgoing queue ----------------------------------------------------- */
 
@@ -101,6 +105,16 @@ static void errors_changed(node_t *n)
     if (n->limit_active) {
         reg |= PROTO_ERREG_GENERIC | PROTO_ERREG_MANUFACTURER;
     }
+    for (int j = 0; j < NODE_JOINTS; j++) {
+        const cia402_state_t st = n->axis[j].state;
+        if (n->config.cia402 && (st == CIA402_FAULT_REACTION_ACTIVE || st == CIA402_FAULT)) {
+            reg |= PROTO_ERREG_GENERIC | PROTO_ERREG_DEVICE_PROFILE;
+        }
+        /* --cia402: a node FAULT is quick stop active for an enabled axis */
+        if (n->config.cia402 && n->fault != 0 && st == CIA402_OPERATION_ENABLED) {
+            n->axis[j].state = CIA402_QUICK_STOP_ACTIVE;
+        }
+    }
     n->error_register = reg;
     if (before != 0 && reg == 0) {
         queue_emcy(n, PROTO_EMCY_ERROR_RESET, PROTO_EMCY_JOINT_NODE);
@@ -115,8 +129,29 @@ static void reset_application(node_t *n)
     for (int j = 0; j < NODE_JOINTS; j++) {
         servo_reset(&n->servo[j], 0.0);
         n->applied_rad[j] = 0.0;
+        n->axis[j].mode = CIA402_MODE_CSP;
+        n->axis[j].fe_window = n->config.following_error_window;
+        n->axis[j].fe_timeout_ms = (uint16_t)n->config.following_error_timeout_ms;
     }
     n->servo_seated = false;
+}
+
+/* The CiA 402 axes after a reset: switch on disabled, no following error. */
+static void reset_axes(node_t *n)
+{
+    for (int j = 0; j < NODE_JOINTS; j++) {
+        node_axis_t *a = &n->axis[j];
+        a->state = CIA402_SWITCH_ON_DISABLED;
+        a->controlword = 0;
+        a->fe_actual = 0;
+        a->fe_beyond_us = 0;
+        n->feedback_raw[j] = 0;
+        n->setpoint_raw[j] = 0;
+    }
+    n->feedback_byte = 0;
+    n->setpoint_counter = 0;
+    n->setpoint_crc = 0;
+    od_sdo_reset(n);
 }
 
 /* What an NMT start begins afresh ("since NMT start" in proto/). */
@@ -145,7 +180,9 @@ static void reset_communication(node_t *n)
     n->fault = 0;
     n->error_register = 0;
     n->last_emcy_code = 0;
+    n->heartbeat_ms = n->config.heartbeat_period_ms;
     n->heartbeat_armed = false;  /* the next node_process() starts the period */
+    reset_axes(n);
     n->host_state = NODE_HOST_INACTIVE;
     n->host_last_us = 0;
     n->nmt_state = PROTO_STATE_BOOT_UP;
@@ -169,6 +206,9 @@ void node_config_default(node_config_t *config)
     config->heartbeat_period_ms = 100;
     config->host_timeout_ms = 500;
     config->max_missed = 20;
+    config->cia402 = false;
+    config->following_error_window = 200000u;  /* 0.1 rad */
+    config->following_error_timeout_ms = 50u;
 }
 
 static bool config_valid(const node_config_t *c)
@@ -177,7 +217,10 @@ static bool config_valid(const node_config_t *c)
         return false;
     }
     if (c->ts_us == 0 || c->heartbeat_period_ms > NODE_TIME_MS_MAX ||
-        c->host_timeout_ms > NODE_TIME_MS_MAX || c->max_missed > NODE_MAX_MISSED_MAX) {
+        c->host_timeout_ms > NODE_TIME_MS_MAX || c->max_missed > NODE_MAX_MISSED_MAX ||
+        (c->following_error_window > OD_FE_WINDOW_MAX &&
+         c->following_error_window != OD_FE_WINDOW_OFF) ||
+        c->following_error_timeout_ms > NODE_TIME_MS_MAX) {
         return false;
     }
     for (int j = 0; j < NODE_JOINTS; j++) {
@@ -226,7 +269,8 @@ static void reject(node_t *n, uint32_t *reason)
 static bool is_consumed_id(const node_t *n, uint32_t id)
 {
     return id == PROTO_COB_NMT || id == PROTO_COB_SYNC || id == PROTO_COB_HOST_HEARTBEAT ||
-           id == own_cob(n, PROTO_COB_RPDO1_BASE);
+           id == own_cob(n, PROTO_COB_RPDO1_BASE) || id == own_cob(n, PROTO_COB_RPDO2_BASE) ||
+           id == own_cob(n, PROTO_COB_SDO_RX_BASE);
 }
 
 /* Everything not consumed: sort by CANopen function code and node id. */
@@ -263,8 +307,7 @@ static void classify_other(node_t *n, uint32_t id)
     } else if (tx_function) {
         count(&n->counters.rx_own_cob_id);
     } else {
-        /* RPDO2 (CiA 402 controlword), SDO requests: reserved for later. */
-        count(&n->counters.rx_unsupported);
+        count(&n->counters.rx_unsupported);  /* unreachable: RPDO2 and SDO are consumed */
     }
 }
 
@@ -456,6 +499,10 @@ static void on_setpoint(node_t *n, const node_frame_t *f)
         count(&n->counters.rx_ignored_fault);
         return;
     }
+    if (!drive_enabled(n)) {
+        count(&n->counters.rx_ignored_disabled);
+        return;
+    }
     /* CRC first: the counter of a corrupted frame is not to be trusted. */
     if (!proto_setpoint_crc_ok((uint16_t)f->id, f->data, f->len)) {
         reject(n, &n->counters.setpoint_crc);
@@ -490,11 +537,163 @@ static void on_setpoint(node_t *n, const node_frame_t *f)
     n->latch_counter = sp.counter;
     for (int j = 0; j < NODE_JOINTS; j++) {
         n->latch_raw[j] = sp.position_raw[j];
+        n->setpoint_raw[j] = sp.position_raw[j];
     }
+    n->setpoint_counter = sp.counter;
+    n->setpoint_crc = f->data[7];
     count(&n->counters.setpoint_accepted);
     if (n->limit_active) {
         n->limit_active = false;
         errors_changed(n);
+    }
+}
+
+/* ---- CiA 402 ------------------------------------------------------------ */
+
+static bool drive_enabled(const node_t *n)
+{
+    if (!n->config.cia402) {
+        return true;
+    }
+    for (int j = 0; j < NODE_JOINTS; j++) {
+        if (n->axis[j].state != CIA402_OPERATION_ENABLED) {
+            return false;
+        }
+    }
+    return true;
+}
+
+/* The state an axis shows: its own with --cia402, else derived from the node. */
+static cia402_state_t shown_state(const node_t *n, int j)
+{
+    if (n->config.cia402) {
+        return n->axis[j].state;
+    }
+    if (n->fault != 0) {
+        return CIA402_QUICK_STOP_ACTIVE;
+    }
+    return n->nmt_state == PROTO_STATE_OPERATIONAL ? CIA402_OPERATION_ENABLED
+                                                   : CIA402_SWITCH_ON_DISABLED;
+}
+
+static bool fe_beyond(const node_axis_t *a)
+{
+    if (a->fe_window == OD_FE_WINDOW_OFF) {
+        return false;
+    }
+    const int64_t fe = a->fe_actual;
+    return (fe < 0 ? -fe : fe) > (int64_t)a->fe_window;
+}
+
+uint16_t node_statusword(const node_t *n, int axis)
+{
+    const cia402_state_t st = shown_state(n, axis);
+    uint16_t sw = cia402_statusword(st);
+    if (n->config.cia402) {
+        sw |= CIA402_SW_REMOTE;
+    }
+    if (st == CIA402_OPERATION_ENABLED && n->fault == 0 && drive_enabled(n)) {
+        sw |= CIA402_SW_TARGET_FOLLOWED;
+    }
+    if (fe_beyond(&n->axis[axis])) {
+        sw |= CIA402_SW_FOLLOWING_ERROR;
+    }
+    return sw;
+}
+
+void node_controlword(node_t *n, int axis, uint16_t cw)
+{
+    node_axis_t *a = &n->axis[axis];
+    const uint16_t prev = a->controlword;
+    a->controlword = cw;
+    if (!n->config.cia402) {
+        return;  /* kept for reading back; the axis follows the node */
+    }
+    const cia402_state_t before = a->state;
+    cia402_state_t next = cia402_on_controlword(before, prev, cw);
+    if (next == CIA402_OPERATION_ENABLED && n->fault != 0) {
+        next = before;  /* not while the node is in FAULT (quick stop) */
+    }
+    a->state = next;
+    if (next != before) {
+        a->fe_beyond_us = 0;
+        if (before == CIA402_FAULT) {
+            errors_changed(n);
+        }
+    }
+}
+
+/*
+ * Following error (CiA 402 0x60F4, 0x6065, 0x6066): demand u minus actual y
+ * at each SYNC, in increments; beyond the window for longer than the time
+ * out while the axis is enabled (--cia402): fault, EMCY 0x8611.
+ */
+static void check_following_error(node_t *n, const double u_rad[NODE_JOINTS],
+                                  const double y_rad[NODE_JOINTS])
+{
+    for (int j = 0; j < NODE_JOINTS; j++) {
+        node_axis_t *a = &n->axis[j];
+        const double fe = (u_rad[j] - y_rad[j]) / PROTO_POSITION_RAD_PER_LSB;
+        a->fe_actual = fe >= 2147483647.0 ? INT32_MAX
+                       : fe <= -2147483648.0 ? INT32_MIN
+                                             : (int32_t)lround(fe);
+        if (!fe_beyond(a)) {
+            a->fe_beyond_us = 0;
+            continue;
+        }
+        if (a->fe_beyond_us < UINT64_MAX - n->config.ts_us) {
+            a->fe_beyond_us += n->config.ts_us;
+        }
+        const bool enabled = a->state == CIA402_OPERATION_ENABLED ||
+                             a->state == CIA402_QUICK_STOP_ACTIVE;
+        if (n->config.cia402 && enabled &&
+            a->fe_beyond_us > (uint64_t)a->fe_timeout_ms * US_PER_MS) {
+            a->state = cia402_fault(a->state);
+            count(&n->counters.following_errors);
+            errors_changed(n);
+            queue_emcy(n, PROTO_EMCY_FOLLOWING_ERROR, (uint8_t)j);
+        }
+    }
+}
+
+static void step_axes(node_t *n)
+{
+    for (int j = 0; j < NODE_JOINTS; j++) {
+        n->axis[j].state = cia402_step(n->axis[j].state);
+    }
+}
+
+/* ---- SDO and RPDO2 ------------------------------------------------------ */
+
+static void on_sdo(node_t *n, const node_frame_t *f)
+{
+    if (f->len != PROTO_MAX_LEN) {
+        reject(n, &n->counters.rx_bad_length);
+        return;
+    }
+    if (n->nmt_state == PROTO_STATE_STOPPED) {
+        count(&n->counters.rx_not_operational);  /* CiA 301: no SDO in stopped */
+        return;
+    }
+    uint8_t resp[PROTO_MAX_LEN];
+    if (od_sdo_request(n, f->data, resp)) {
+        tx_push(n, own_cob(n, PROTO_COB_SDO_TX_BASE), resp, PROTO_MAX_LEN);
+    }
+}
+
+static void on_controlwords(node_t *n, const node_frame_t *f)
+{
+    if (f->len != PROTO_CONTROLWORDS_LEN) {
+        reject(n, &n->counters.rx_bad_length);
+        return;
+    }
+    if (n->nmt_state != PROTO_STATE_OPERATIONAL) {
+        count(&n->counters.rx_not_operational);
+        return;
+    }
+    count(&n->counters.controlwords);
+    for (int j = 0; j < NODE_JOINTS; j++) {
+        node_controlword(n, j, (uint16_t)(f->data[2 * j] | (uint16_t)(f->data[2 * j + 1] << 8)));
     }
 }
 
@@ -518,7 +717,14 @@ static void queue_feedback(node_t *n, const double y_rad[NODE_JOINTS], uint8_t c
         }
     }
     uint8_t data[PROTO_MAX_LEN];
-    tx_push(n, own_cob(n, PROTO_COB_TPDO1_BASE), data, proto_feedback_pack(data, &fb, sizeof(data)));
+    const int len = proto_feedback_pack(data, &fb, sizeof(data));
+    tx_push(n, own_cob(n, PROTO_COB_TPDO1_BASE), data, len);
+    if (len == PROTO_FEEDBACK_LEN) {
+        for (int j = 0; j < NODE_JOINTS; j++) {
+            n->feedback_raw[j] = fb.position_raw[j];
+        }
+        n->feedback_byte = data[6];
+    }
 }
 
 static void queue_status(node_t *n, uint8_t flags)
@@ -579,8 +785,8 @@ static void on_sync(node_t *n, const node_frame_t *f)
     }
     uint8_t status = 0;
     double u_rad[NODE_JOINTS];
-    if (n->fault != 0) {
-        status |= PROTO_STATUS_FAULT;
+    if (n->fault != 0 || !drive_enabled(n)) {
+        status |= PROTO_STATUS_FAULT;  /* not following setpoints */
         for (int j = 0; j < NODE_JOINTS; j++) {
             u_rad[j] = hold_rad(n, j);
         }
@@ -619,6 +825,7 @@ static void on_sync(node_t *n, const node_frame_t *f)
         y_rad[j] = servo_position_rad(&n->servo[j]);
         (void)servo_step(&n->servo[j], u_rad[j]);
     }
+    check_following_error(n, u_rad, y_rad);
 
     status |= n->status_pending;
     n->status_pending = 0;
@@ -666,6 +873,10 @@ void node_on_frame(node_t *n, const node_frame_t *f, uint64_t now_us)
         on_host_heartbeat(n, f, now_us);
     } else if (f->id == own_cob(n, PROTO_COB_RPDO1_BASE)) {
         on_setpoint(n, f);
+    } else if (f->id == own_cob(n, PROTO_COB_SDO_RX_BASE)) {
+        on_sdo(n, f);
+    } else if (f->id == own_cob(n, PROTO_COB_RPDO2_BASE)) {
+        on_controlwords(n, f);
     } else {
         classify_other(n, f->id);
     }
@@ -674,8 +885,9 @@ void node_on_frame(node_t *n, const node_frame_t *f, uint64_t now_us)
 void node_process(node_t *n, uint64_t now_us)
 {
     check_host_timeout(n, now_us);
+    step_axes(n);  /* fault reaction active -> fault */
 
-    const uint64_t period_us = (uint64_t)n->config.heartbeat_period_ms * US_PER_MS;
+    const uint64_t period_us = (uint64_t)n->heartbeat_ms * US_PER_MS;
     if (period_us == 0) {
         return;
     }
@@ -696,7 +908,7 @@ void node_process(node_t *n, uint64_t now_us)
 uint64_t node_next_timer_us(const node_t *n, uint64_t now_us)
 {
     uint64_t next = UINT64_MAX;
-    if (n->config.heartbeat_period_ms != 0) {
+    if (n->heartbeat_ms != 0) {
         next = n->heartbeat_armed ? elapsed_us(n->heartbeat_next_us, now_us) : 0u;
     }
     if (n->config.host_timeout_ms != 0 && n->host_state == NODE_HOST_PRESENT) {

@@ -51,6 +51,17 @@
  *    setpoints ignored, each SYNC holds the last applied one. When the last
  *    error clears (FAULT and LIMIT), EMCY 0x0000 "error reset" is sent with
  *    register 0. As CiA 301 requires, no EMCY is sent in the stopped state.
+ *  - SDO requests (0x600 + id, 8 bytes; pre-operational and operational)
+ *    are answered by the server of od.h on 0x580 + id; RPDO2 (0x300 + id,
+ *    4 bytes, operational) carries the controlwords of both axes.
+ *  - CiA 402 (od.h, cia402.h; firmware/README.md): without config.cia402
+ *    each axis shows "operation enabled" while the node follows setpoints
+ *    (operational, no FAULT), "quick stop active" in FAULT; the controlword
+ *    is stored only. With it, setpoints are latched only while both axes
+ *    are in operation enabled (else ignored, counted rx_ignored_disabled;
+ *    SYNCs hold, feedback FAULT); a node FAULT turns operation enabled into
+ *    quick stop active; the following error beyond 0x6065 for longer than
+ *    0x6066 faults the axis (EMCY 0x8611, register 0x21, the joint).
  *  - Frames that are malformed (wrong length, RTR, CAN FD, error frames,
  *    29-bit ids) or not for this node never change state; each is counted by
  *    reason in node_counters_t. Malformed frames on an id this node consumes
@@ -112,6 +123,7 @@
 #include <stdbool.h>
 #include <stdint.h>
 
+#include "cia402.h"
 #include "compiler.h"
 #include "proto.h"
 #include "servo.h"
@@ -160,6 +172,12 @@ typedef struct {
     uint32_t heartbeat_period_ms;  /* producer period, 0 = off, <= 65535 */
     uint32_t host_timeout_ms;      /* consumer timeout, 0 = off, <= 65535 */
     uint32_t max_missed;           /* setpoint timeout in SYNCs, 0 = off, <= 65535 */
+    /* CiA 402 (od.h): false = each axis shows "operation enabled" while the
+     * node follows setpoints, as before; true = setpoints are followed only
+     * while both axes are in "operation enabled" by their controlwords. */
+    bool cia402;
+    uint32_t following_error_window;      /* 0x6065 default, increments; 0xFFFFFFFF = off */
+    uint32_t following_error_timeout_ms;  /* 0x6066 default, <= 65535 */
 } node_config_t;
 
 /* The defaults of cocontour-node: node 1, Kp 25, Kv 150, Ts 1000 us,
@@ -173,8 +191,8 @@ void node_config_default(node_config_t *config);
  * Counters since the last reset node / reset communication, saturating at
  * UINT32_MAX. Every frame given to node_on_frame() counts in rx_frames and,
  * unless it was acted on, in exactly one reason counter below; `rejected`
- * sums the reasons that are rejections (see reject() in node.c). Kept here
- * so a later SDO server can expose them.
+ * sums the reasons that are rejections (see reject() in node.c). Not in
+ * the object dictionary yet (the exit summary prints them).
  */
 typedef struct {
     uint32_t rx_frames;             /* all frames given to node_on_frame() */
@@ -184,9 +202,10 @@ typedef struct {
     uint32_t rx_foreign;            /* another node's COB-IDs, NMT for another node */
     uint32_t rx_own_cob_id;         /* this node's TX COB-IDs: duplicate node id on the bus? */
     uint32_t rx_unknown;            /* ids outside the predefined connection set */
-    uint32_t rx_unsupported;        /* this node's RPDO2/SDO ids: reserved, not served yet */
+    uint32_t rx_unsupported;        /* kept for the layout; no id is unsupported any more */
     uint32_t rx_not_operational;    /* SYNC/RPDO1 outside operational (CiA 301: ignored) */
     uint32_t rx_ignored_fault;      /* setpoints ignored while FAULT */
+    uint32_t rx_ignored_disabled;   /* setpoints ignored (--cia402): an axis not operation enabled */
     /* malformed: rejected when on an id this node consumes */
     uint32_t rx_fd_frames;          /* CAN FD frames */
     uint32_t rx_rtr_frames;         /* remote requests */
@@ -201,6 +220,10 @@ typedef struct {
     uint32_t setpoint_unused;       /* latched, but the SYNC had another counter */
     /* cycle */
     uint32_t nmt_commands;          /* NMT commands acted on */
+    uint32_t sdo_requests;          /* SDO requests answered (abort or not) */
+    uint32_t sdo_aborts;            /* of which answered with an abort */
+    uint32_t controlwords;          /* RPDO2 frames acted on */
+    uint32_t following_errors;      /* CiA 402 following error faults (EMCY 0x8611) */
     uint32_t host_heartbeats;
     uint32_t syncs;                 /* SYNCs processed in operational */
     uint32_t sync_gaps;             /* SYNC counter not the successor of the last one */
@@ -223,13 +246,33 @@ typedef struct {
 
 /*
  * What the joints do. Derived from the FAULT reasons, so it cannot disagree
- * with them; a later CiA 402 state machine maps QUICK_STOP onto "quick stop
- * active" (and FOLLOWING onto "operation enabled").
+ * with them; the CiA 402 axes map QUICK_STOP onto "quick stop active" (and
+ * FOLLOWING onto "operation enabled" without --cia402).
  */
 typedef enum {
     NODE_MOTION_FOLLOWING = 0,  /* setpoints are applied */
     NODE_MOTION_QUICK_STOP,     /* setpoints ignored, the last applied one held */
 } node_motion_t;
+
+/* One axis's CiA 402 state (od.h). */
+typedef struct {
+    cia402_state_t state;
+    uint16_t controlword;                /* 0x6040, last written */
+    int8_t mode;                         /* 0x6060 */
+    uint32_t fe_window;                  /* 0x6065, increments */
+    uint16_t fe_timeout_ms;              /* 0x6066 */
+    int32_t fe_actual;                   /* 0x60F4, demand - actual at the last SYNC */
+    uint64_t fe_beyond_us;               /* time |fe_actual| has been beyond the window */
+} node_axis_t;
+
+/* SDO server: the one segmented upload in progress (device name). */
+typedef struct {
+    bool active;
+    uint8_t toggle;
+    uint16_t index;
+    uint8_t sub;
+    uint8_t offset;
+} node_sdo_t;
 
 /* One applied setpoint, for the limit rule. */
 typedef struct {
@@ -281,7 +324,17 @@ typedef struct {
     uint8_t error_register;              /* object 0x1001 */
     uint16_t last_emcy_code;
 
+    /* CiA 402 axes, SDO server, last PDO contents (od.c) */
+    node_axis_t axis[NODE_JOINTS];
+    node_sdo_t sdo;
+    int32_t feedback_raw[NODE_JOINTS];   /* 0x2000: the last TPDO1 */
+    uint8_t feedback_byte;               /* 0x2001: its byte 6 */
+    int32_t setpoint_raw[NODE_JOINTS];   /* 0x2010: the last accepted RPDO1 */
+    uint8_t setpoint_counter;            /* 0x2011 */
+    uint8_t setpoint_crc;                /* 0x2012 */
+
     /* heartbeat producer */
+    uint32_t heartbeat_ms;               /* 0x1017, config default at reset communication */
     bool heartbeat_armed;
     uint64_t heartbeat_next_us;
 
@@ -313,6 +366,11 @@ uint64_t node_next_timer_us(const node_t *n, uint64_t now_us);
 
 /* Take the oldest queued outgoing frame. Returns false if the queue is empty. */
 bool node_pop_tx(node_t *n, node_frame_t *out);
+
+/* CiA 402 (od.c): an axis's statusword (0x6041/0x6841), and a controlword
+ * (0x6040/0x6840, by SDO or RPDO2) applied to it. axis is 0 or 1. */
+uint16_t node_statusword(const node_t *n, int axis);
+void node_controlword(node_t *n, int axis, uint16_t cw);
 
 /* Convenience accessors. */
 static inline uint8_t node_nmt_state(const node_t *n)

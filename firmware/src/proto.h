@@ -52,9 +52,9 @@
 #define PROTO_COB_TPDO1_BASE 0x180u    /* feedback */
 #define PROTO_COB_RPDO1_BASE 0x200u    /* setpoint */
 #define PROTO_COB_TPDO2_BASE 0x280u    /* status */
-#define PROTO_COB_RPDO2_BASE 0x300u    /* reserved: CiA 402 controlword */
-#define PROTO_COB_SDO_TX_BASE 0x580u   /* reserved: SDO server response */
-#define PROTO_COB_SDO_RX_BASE 0x600u   /* reserved: SDO server request */
+#define PROTO_COB_RPDO2_BASE 0x300u    /* CiA 402 controlwords of both axes */
+#define PROTO_COB_SDO_TX_BASE 0x580u   /* SDO server response */
+#define PROTO_COB_SDO_RX_BASE 0x600u   /* SDO server request */
 #define PROTO_COB_HEARTBEAT_BASE 0x700u
 #define PROTO_COB_HOST_HEARTBEAT (PROTO_COB_HEARTBEAT_BASE + PROTO_HOST_NODE_ID)
 #define PROTO_COB_ID_MAX 0x7FFu        /* 11-bit identifiers */
@@ -68,6 +68,8 @@
 #define PROTO_STATUS_LEN 8
 #define PROTO_SETPOINT_LEN 8
 #define PROTO_HEARTBEAT_LEN 1
+#define PROTO_CONTROLWORDS_LEN 4       /* RPDO2: controlword axis 1, axis 2 (u16 each) */
+#define PROTO_SDO_LEN 8
 #define PROTO_MAX_LEN 8                /* classical CAN */
 
 /* ---- values ------------------------------------------------------------ */
@@ -102,10 +104,12 @@ enum proto_nmt_state {
 #define PROTO_EMCY_RPDO_TIMEOUT 0x8250u
 /* Device-specific range 0xFF00..0xFFFF of CiA 301 (0x8611 "following
  * error" of CiA 402 stays free for the following-error check). */
+#define PROTO_EMCY_FOLLOWING_ERROR 0x8611u  /* CiA 402, --cia402 only */
 #define PROTO_EMCY_SETPOINT_ACCEL 0xFF01u  /* setpoint acceleration beyond limit */
 #define PROTO_EMCY_SETPOINT_VEL 0xFF02u    /* setpoint velocity beyond limit */
 #define PROTO_ERREG_GENERIC 0x01u
 #define PROTO_ERREG_COMMUNICATION 0x10u
+#define PROTO_ERREG_DEVICE_PROFILE 0x20u
 #define PROTO_ERREG_MANUFACTURER 0x80u
 #define PROTO_EMCY_JOINT_NODE 0xFFu    /* EMCY joint field: the node as a whole */
 

@@ -35,5 +35,6 @@ void test_limits(void);
 void test_faults(void);
 void test_cli(void);
 void test_port(void);
+void test_od(const char *eds_path);
 
 #endif /* COCONTOUR_CHECK_H */

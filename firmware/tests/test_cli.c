@@ -38,6 +38,9 @@ static void test_node_defaults(void)
     CHECK_EQ(opt.node.heartbeat_period_ms, 100);
     CHECK_EQ(opt.node.host_timeout_ms, 500);
     CHECK_EQ(opt.node.max_missed, 20);
+    CHECK(!opt.node.cia402);  /* off until the host drives the state machine */
+    CHECK_EQ(opt.node.following_error_window, 200000);
+    CHECK_EQ(opt.node.following_error_timeout_ms, 50);
     CHECK(!opt.help);
 }
 
@@ -46,9 +49,10 @@ static void test_node_options(void)
     const char *argv[] = {"cocontour-node", "--node-id", "2", "--channel=can1", "--kp", "30.5",
                     "--kv=120", "--ts-us", "500", "--accel-limit", "0.5,0.75",
                     "--vel-limit=1,2.5", "--heartbeat-ms", "0", "--host-timeout-ms", "1000",
-                    "--max-missed", "5"};
+                    "--max-missed", "5", "--cia402"};
     cli_node_options_t opt;
     CHECK_EQ(parse_node(&opt, ARGC(argv), argv), 0);
+    CHECK(opt.node.cia402);
     CHECK_EQ(opt.node.node_id, 2);
     CHECK(strcmp(opt.channel, "can1") == 0);
     CHECK(opt.node.kp_per_s == 30.5 && opt.node.kv_per_s == 120.0);
@@ -111,6 +115,8 @@ static void test_node_errors(void)
     check_node_error(ARGC(a15), a15, "vcan0");
     const char *a16[] = {"x", "--help=yes"};
     check_node_error(ARGC(a16), a16, "--help");
+    const char *a_cia402[] = {"x", "--cia402=1"};
+    check_node_error(ARGC(a_cia402), a_cia402, "--cia402: takes no value");
     const char *a17[] = {"x", "--kp", " 25"};
     check_node_error(ARGC(a17), a17, "--kp");
     const char *a18[] = {"x", "--kp", "1e999"};

@@ -290,9 +290,11 @@ static const inert_frame_t inert[] = {
     {0x181, 7, 0, {0}, C(rx_own_cob_id), false, "TPDO1 of node 1", false},
     {0x281, 8, 0, {0}, C(rx_own_cob_id), false, "TPDO2 of node 1", false},
     {0x701, 1, 0, {5}, C(rx_own_cob_id), false, "heartbeat of node 1", false},
-    /* reserved for later */
-    {0x301, 2, 0, {0x0F, 0}, C(rx_unsupported), false, "RPDO2 of node 1", false},
-    {0x601, 8, 0, {0x40, 0x00, 0x10}, C(rx_unsupported), false, "SDO request to node 1", false},
+    /* RPDO2 (controlwords, 4 bytes) and SDO requests (8 bytes) of this node, malformed */
+    {0x301, 2, 0, {0x0F, 0}, C(rx_bad_length), true, "RPDO2 of node 1, 2 bytes", false},
+    {0x601, 7, 0, {0x40, 0x00, 0x10}, C(rx_bad_length), true, "SDO request to node 1, 7 bytes", false},
+    {0x301, 4, NODE_FRAME_RTR, {0}, C(rx_rtr_frames), true, "RTR RPDO2 of node 1", false},
+    {0x601, 8, NODE_FRAME_FD, {0x40}, C(rx_fd_frames), true, "FD SDO request to node 1", false},
     /* RTR: rejected on consumed ids */
     {0x000, 2, NODE_FRAME_RTR, {1, 1}, C(rx_rtr_frames), true, "RTR NMT", false},
     {0x080, 1, NODE_FRAME_RTR, {2}, C(rx_rtr_frames), true, "RTR SYNC", false},

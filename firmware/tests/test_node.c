@@ -460,9 +460,10 @@ static void test_malformed(void)
     rx_raw(0x181, 7, d, 0);
     rx_raw(0x701, 1, d, 0);
     CHECK_EQ(n.counters.rx_own_cob_id, 2);
-    rx_raw(0x301, 2, d, 0);
-    rx_raw(0x601, 8, d, 0);
-    CHECK_EQ(n.counters.rx_unsupported, 2);
+    rx_raw(0x302, 4, d, 0);        /* node 2's RPDO2 and SDO: foreign (the SDO */
+    rx_raw(0x602, 8, d, 0);        /* server and RPDO2 of node 1: test_od.c) */
+    CHECK_EQ(n.counters.rx_foreign, 6);
+    CHECK_EQ(n.counters.rx_unsupported, 0);
     CHECK_EQ(n.counters.rejected, 12);
 
     drain();

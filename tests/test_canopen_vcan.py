@@ -1,0 +1,361 @@
+"""CANopen over a real SocketCAN bus: python `canopen` (2.4.1) as the master of
+the firmware nodes started with --cia402, and host/cocontour/cia402.py.
+
+    tools/vcan-run -- .venv/bin/python -m pytest -m vcan tests/test_canopen_vcan.py -x -q
+
+Node 1 is driven by canopen with proto/cocontour.eds: every object of the EDS
+is read by SDO and compared with the EDS's type and default (right after a
+reset node, as the EDS's defaults are those at boot-up), objects are written
+and read back, the PDO configuration is read, NMT states are switched, both
+axes are brought to operation enabled with canopen's BaseNode402 (axis 2 with
+a small subclass: BaseNode402 knows only 0x6040/0x6041, see SecondAxis402),
+and bad requests get the standard abort codes. Node 2 is driven by
+cocontour.cia402 over python-can, including the raw requests canopen cannot
+make (an unknown command specifier).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from pathlib import Path
+from typing import NamedTuple
+
+import pytest
+
+canopen = pytest.importorskip("canopen")
+can = pytest.importorskip("can")
+
+from canopen.objectdictionary import ODArray, ODRecord, ODVariable  # noqa: E402
+from canopen.profiles.p402 import BaseNode402  # noqa: E402
+from canopen.sdo import SdoAbortedError, SdoCommunicationError  # noqa: E402
+
+from cocontour import cia402  # noqa: E402
+from cocontour.cell import load_cell  # noqa: E402
+from cocontour.nodes import Nodes  # noqa: E402
+
+pytestmark = pytest.mark.vcan
+
+ROOT = Path(__file__).resolve().parents[1]
+EDS = ROOT / "proto" / "cocontour.eds"
+CHANNEL = "vcan0"
+SIZES = {0x02: 1, 0x03: 2, 0x04: 4, 0x05: 1, 0x06: 2, 0x07: 4, 0x10: 3, 0x16: 3}
+
+
+class SecondAxis402(BaseNode402):
+    """Axis 2 of a two-axis node (objects at +0x800), for BaseNode402's state machine.
+
+    BaseNode402 reads 0x6041 and writes 0x6040 only. This one reads 0x6841 by
+    SDO and writes 0x6840 into the first axis's RPDO2 (which maps 0x6040 and
+    0x6840), so one RPDO2 always carries both axes' current controlwords.
+    It is not added to the network; it uses the first axis's SDO client.
+    """
+
+    def __init__(self, first: BaseNode402) -> None:
+        super().__init__(first.id, first.object_dictionary)
+        self.first = first
+
+    @property
+    def statusword(self) -> int:  # type: ignore[override]
+        return self.first.sdo[0x6841].raw
+
+    def check_statusword(self, timeout=None) -> int:  # type: ignore[override]
+        return self.statusword
+
+    def _set_controlword(self, value: int) -> None:
+        var = self.first.rpdo_pointers.get(0x6840)
+        if var is None:
+            self.first.sdo[0x6840].raw = value
+        else:
+            var.raw = value
+            var.pdo_parent.transmit()
+
+    controlword = property(BaseNode402.controlword.fget, _set_controlword)  # type: ignore[assignment]
+
+
+class Frame(NamedTuple):
+    cob_id: int
+    data: bytes
+
+
+class CanAdapter:
+    """cia402.BusLike on a python-can bus."""
+
+    def __init__(self, bus) -> None:
+        self.bus = bus
+
+    def send(self, cob_id: int, data: bytes) -> None:
+        self.bus.send(can.Message(arbitration_id=cob_id, data=data, is_extended_id=False))
+
+    def recv(self, timeout_s: float):
+        msg = self.bus.recv(timeout_s)
+        if msg is None:
+            return None
+        return Frame(msg.arbitration_id, bytes(msg.data))
+
+
+@pytest.fixture(scope="module")
+def nodes():
+    with Nodes(load_cell(), CHANNEL, extra=["--cia402"]) as n:
+        yield n
+        codes = n.stop()
+    assert codes == {1: 0, 2: 0}, n.stderr
+
+
+@pytest.fixture(scope="module")
+def network(nodes):
+    net = canopen.Network()
+    net.connect(interface="socketcan", channel=CHANNEL)
+    node = BaseNode402(1, str(EDS))
+    net.add_node(node)
+    node.nmt.wait_for_heartbeat(2.0)
+    yield net, node
+    net.disconnect()
+
+
+@pytest.fixture()
+def raw_bus(nodes):
+    bus = can.Bus(interface="socketcan", channel=CHANNEL,
+                  can_filters=[{"can_id": 0x582, "can_mask": 0x7FF}])
+    yield CanAdapter(bus)
+    bus.shutdown()
+
+
+def reset_node(node, command: str = "RESET") -> None:
+    """NMT reset (node or communication) and wait for the boot-up.
+
+    The listener is subscribed before the command goes out: the node answers
+    within a millisecond, before canopen's wait_for_bootup() starts waiting.
+    """
+    booted = threading.Event()
+
+    def on_heartbeat(can_id, data, timestamp):
+        if data[:1] == b"\x00":
+            booted.set()
+
+    node.network.subscribe(0x700 + node.id, on_heartbeat)
+    try:
+        node.nmt.state = command
+        assert booted.wait(5.0), f"no boot-up of node {node.id} after NMT {command}"
+    finally:
+        node.network.unsubscribe(0x700 + node.id, on_heartbeat)
+
+
+def sync_and_wait(net, pdo, counter: int) -> None:
+    """Send a SYNC with its counter and wait for the TPDO's reception (by timestamp:
+    the answer comes before wait_for_reception() could start waiting)."""
+    before = pdo.timestamp
+    net.send_message(0x080, bytes([counter]))
+    deadline = time.monotonic() + 1.0
+    while pdo.timestamp == before:
+        assert time.monotonic() < deadline, f"no {pdo.name} after SYNC {counter}"
+        time.sleep(0.005)
+
+
+def eds_variables(od):
+    for obj in od.values():
+        if isinstance(obj, ODVariable):
+            yield obj
+        elif isinstance(obj, (ODRecord, ODArray)):
+            yield from obj.values()
+
+
+def test_every_eds_object_reads_its_default(network):
+    net, node = network
+    reset_node(node)
+    checked = 0
+    for var in eds_variables(node.object_dictionary):
+        data = node.sdo.upload(var.index, var.subindex)
+        if var.data_type == 0x09:  # VISIBLE_STRING: segmented upload
+            assert data.decode() == var.default, hex(var.index)
+        else:
+            assert len(data) == SIZES[var.data_type], f"0x{var.index:04X}:{var.subindex}"
+            assert var.decode_raw(data) == var.default, f"0x{var.index:04X}:{var.subindex}"
+        checked += 1
+    assert checked >= 80
+    assert node.sdo[0x1008].raw == "cocontour-node"
+
+
+def test_sdo_write_and_read_back(network):
+    net, node = network
+    node.sdo[0x1017].raw = 200
+    assert node.sdo[0x1017].raw == 200
+    node.sdo[0x6865].raw = 12345
+    assert node.sdo[0x6865].raw == 12345
+    node.sdo[0x6066].raw = 7
+    assert node.sdo[0x6066].raw == 7
+    node.sdo[0x6060].raw = 8
+    assert node.sdo[0x6061].raw == 8
+    assert node.sdo[0x60C2][1].raw == 1 and node.sdo[0x60C2][2].raw == -3   # Ts = 1e-3 s
+    reset_node(node, "RESET COMMUNICATION")
+    assert node.sdo[0x1017].raw == 100                 # communication parameters reset
+    assert node.sdo[0x6865].raw == 12345               # application parameters kept
+    reset_node(node)
+    assert node.sdo[0x6865].raw == 200000
+
+
+def test_pdo_configuration(network):
+    net, node = network
+    reset_node(node)
+    node.tpdo.read()
+    node.rpdo.read()
+    t1, t2 = node.tpdo[1], node.tpdo[2]
+    assert (t1.cob_id, t1.trans_type, t1.enabled) == (0x181, 1, True)
+    assert [(v.index, v.subindex, v.length) for v in t1] == [
+        (0x2000, 1, 24), (0x2000, 2, 24), (0x2001, 0, 8)]
+    assert (t2.cob_id, t2.trans_type) == (0x281, 100)
+    assert [(v.index, v.subindex, v.length) for v in t2] == [
+        (0x2020, 1, 8), (0x2020, 2, 8), (0x2020, 3, 16), (0x2020, 4, 16), (0x2020, 5, 16)]
+    r1, r2 = node.rpdo[1], node.rpdo[2]
+    assert (r1.cob_id, r1.trans_type) == (0x201, 1)
+    assert [(v.index, v.subindex, v.length) for v in r1] == [
+        (0x2010, 1, 24), (0x2010, 2, 24), (0x2011, 0, 8), (0x2012, 0, 8)]
+    assert (r2.cob_id, r2.trans_type) == (0x301, 255)
+    assert [(v.index, v.length) for v in r2] == [(0x6040, 16), (0x6840, 16)]
+    # the mapping is static: writing it is refused
+    with pytest.raises(SdoAbortedError) as e:
+        node.sdo[0x1A00][1].raw = 0
+    assert e.value.code == 0x06010002
+    # TPDO1 decoded through the mapping, on a SYNC (which carries its counter)
+    node.nmt.state = "OPERATIONAL"
+    time.sleep(0.05)
+    sync_and_wait(net, t1, 1)
+    fb = {(v.index, v.subindex): v.raw for v in t1}
+    assert fb[(0x2001, 0)] & 0x0F == 1                # cycle: SYNC counter 1 mod 16
+    assert fb[(0x2001, 0)] >> 4 == 0x8                # FAULT: the axes are not enabled
+    assert fb[(0x2000, 1)] == 0 and fb[(0x2000, 2)] == 0
+    assert node.sdo[0x2001].raw == fb[(0x2001, 0)]
+    node.nmt.state = "PRE-OPERATIONAL"
+
+
+def test_nmt_states(network):
+    net, node = network
+    reset_node(node)
+    for state in ("OPERATIONAL", "STOPPED", "PRE-OPERATIONAL", "OPERATIONAL"):
+        node.nmt.state = state
+        time.sleep(0.25)                       # at least two 100 ms heartbeats
+        node.nmt.wait_for_heartbeat(1.0)
+        assert node.nmt.state == state
+        if state == "OPERATIONAL":
+            assert node.sdo[0x2020][1].raw == 0x05
+        if state == "PRE-OPERATIONAL":
+            assert node.sdo[0x2020][1].raw == 0x7F
+    node.nmt.state = "STOPPED"
+    time.sleep(0.05)
+    old = node.sdo.RESPONSE_TIMEOUT
+    node.sdo.RESPONSE_TIMEOUT = 0.2
+    try:
+        with pytest.raises(SdoCommunicationError):  # no SDO in stopped (CiA 301)
+            node.sdo.upload(0x1000, 0)
+    finally:
+        node.sdo.RESPONSE_TIMEOUT = old
+    node.nmt.state = "PRE-OPERATIONAL"
+    time.sleep(0.05)
+
+
+def test_both_axes_to_operation_enabled_with_base_node_402(network):
+    net, node = network
+    reset_node(node)
+    node.setup_402_state_machine(read_pdos=True)   # the controlwords go by RPDO2
+    assert 0x6040 in node.rpdo_pointers and 0x6840 in node.rpdo_pointers
+    node.nmt.state = "OPERATIONAL"                  # RPDO2 is a PDO: operational only
+    time.sleep(0.05)
+    axis2 = SecondAxis402(node)
+    assert node.state == "SWITCH ON DISABLED" and axis2.state == "SWITCH ON DISABLED"
+    node.state = "OPERATION ENABLED"
+    assert axis2.state == "SWITCH ON DISABLED"      # RPDO2 carried axis 2's 0x0000
+    axis2.state = "OPERATION ENABLED"
+    assert node.state == "OPERATION ENABLED" and axis2.state == "OPERATION ENABLED"
+    assert node.sdo[0x6041].raw == 0x1237 and node.sdo[0x6841].raw == 0x1237
+    # a SYNC with a setpoint is followed now: feedback without FAULT
+    net.send_message(0x201, _setpoint_bytes(0x201, 1))
+    tpdo = node.tpdo[1]
+    sync_and_wait(net, tpdo, 1)
+    fb = {(v.index, v.subindex): v.raw for v in tpdo}
+    assert fb[(0x2001, 0)] >> 4 == 0                 # followed: no FAULT, no MISSED
+    assert node.sdo[0x2011].raw == 1                 # the setpoint's counter
+    # quick stop on axis 2, back, then both to the safe state
+    axis2.state = "QUICK STOP ACTIVE"
+    assert node.sdo[0x6841].raw & 0x6F == 0x07
+    axis2.state = "OPERATION ENABLED"
+    node.state = "SWITCH ON DISABLED"
+    axis2.state = "SWITCH ON DISABLED"
+    assert node.sdo[0x6041].raw == 0x0240 and node.sdo[0x6841].raw == 0x0240
+    node.nmt.state = "PRE-OPERATIONAL"
+
+
+def _setpoint_bytes(cob_id: int, counter: int) -> bytes:
+    """Positions 0, 0 with counter and the CRC-8 SAE J1850 over the data id."""
+    data = bytes(6) + bytes([counter])
+    crc = 0xFF
+    for b in bytes([cob_id & 0xFF, cob_id >> 8]) + data:
+        crc ^= b
+        for _ in range(8):
+            crc = ((crc << 1) ^ 0x1D) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
+    return data + bytes([crc ^ 0xFF])
+
+
+def test_abort_codes(network):
+    net, node = network
+    reset_node(node)
+    cases = [
+        (lambda: node.sdo.upload(0x1234, 0), 0x06020000),
+        (lambda: node.sdo.upload(0x7041, 0), 0x06020000),
+        (lambda: node.sdo.upload(0x1018, 9), 0x06090011),
+        (lambda: node.sdo.download(0x6041, 0, b"\x00\x00"), 0x06010002),
+        (lambda: node.sdo.download(0x1000, 0, bytes(4)), 0x06010002),
+        (lambda: node.sdo.download(0x6040, 0, b"\x06"), 0x06070013),
+        (lambda: node.sdo.download(0x6040, 0, b"\x06\x00\x00\x00"), 0x06070012),
+        (lambda: node.sdo.download(0x6040, 0, b"\x06\x00\x00\x00\x00\x00"), 0x06070010),
+        (lambda: node.sdo.download(0x6060, 0, b"\x01"), 0x06090030),
+        (lambda: node.sdo.download(0x6065, 0, (0x01000000).to_bytes(4, "little")), 0x06090031),
+        (lambda: node.sdo.download(0x1017, 0, b"\x05\x00"), 0x06090032),
+        (lambda: node.sdo.download(0x2010, 1, b"\x00\x00\x00"), 0x08000020),
+    ]
+    for call, code in cases:
+        with pytest.raises(SdoAbortedError) as e:
+            call()
+        assert e.value.code == code
+    # block upload: canopen's client asks for it, the server refuses it
+    with pytest.raises(SdoAbortedError) as e:
+        with node.sdo[0x1008].open("rb", block_transfer=True) as f:
+            f.read()
+    assert e.value.code == 0x05040001
+
+
+def test_host_cia402_module(nodes, raw_bus):
+    bus = raw_bus
+    n = 2
+    assert cia402.read_bytes(bus, n, 0x1008) == b"cocontour-node"   # segmented
+    assert cia402.read(bus, n, 0x1000) == 0x00020192
+    assert cia402.read(bus, n, 0x1014) == 0x82
+    assert cia402.read(bus, n, 0x60C2, 2, signed=True) == -3
+    cia402.enable_operation(bus, n)
+    for axis in cia402.AXES:
+        assert cia402.state_name(cia402.statusword(bus, n, axis)) == "operation enabled"
+    cia402.switch_on_disabled(bus, n)
+    for axis in cia402.AXES:
+        assert cia402.statusword(bus, n, axis) == 0x0240
+    with pytest.raises(cia402.SdoError) as e:
+        cia402.read(bus, n, 0x1234)
+    assert e.value.code == 0x06020000
+    assert "node 2" in str(e.value) and "0x1234:0" in str(e.value) and "0x06020000" in str(e.value)
+    with pytest.raises(cia402.SdoError) as e:
+        cia402.write(bus, n, 0x6041, 0, 2)
+    assert e.value.code == 0x06010002
+    # a raw request with command specifier 7
+    bus.send(0x602, bytes([0xE0, 0x00, 0x10, 0, 0, 0, 0, 0]))
+    rx = bus.recv(1.0)
+    assert rx is not None and rx.cob_id == 0x582
+    assert rx.data[0] == 0x80 and int.from_bytes(rx.data[4:8], "little") == 0x05040001
+    # a silent node: a timeout naming it
+    with pytest.raises(cia402.SdoTimeout, match="node 5"):
+        cia402.read(bus, 5, 0x1000, timeout_s=0.1)
+    # what `cocontour upload` calls: other frames go to on_other, a dead node
+    # does not stop the others from being disabled
+    seen: list[int] = []
+    cia402.enable_all(bus, (2,), on_other=lambda cob_id, data: seen.append(cob_id))
+    assert cia402.statusword(bus, 2, 2) & 0x6F == 0x27
+    errors = cia402.disable_all(bus, (5, 2), timeout_s=0.1)
+    assert len(errors) == 1 and "node 5" in str(errors[0])
+    assert cia402.statusword(bus, 2, 1) == 0x0240 and cia402.statusword(bus, 2, 2) == 0x0240
