@@ -112,10 +112,10 @@ def read_candump(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 # Liveness timeouts for the bench's runs: the guest's clock follows the host's
 # wall clock, so when the (loaded) host does not run QEMU's vCPU for a while
-# the guest sees a jump; the defaults (500 ms host heartbeat, 0.2 s node
-# silence) then trip although nothing is wrong. Per-cycle work is unchanged.
+# the guest sees a jump; the default 500 ms host-heartbeat timeout then trips
+# although nothing is wrong. Per-cycle work is unchanged.
 NODE_EXTRA = ["--host-timeout-ms", "5000"]
-UPLOAD_EXTRA = ["--timeout", "5", "--node-timeout", "5", "--boot-timeout", "30"]
+UPLOAD_EXTRA = ["--timeout", "5", "--boot-timeout", "30"]
 
 # plans made with the real `cocontour plan` (the paper's cell; line plans are short)
 PLANS = {
