@@ -534,3 +534,11 @@ def test_a_node_leaving_operational_mid_run_is_reported(capsys):
     out = capsys.readouterr().out
     assert "node 1 reported NMT state boot-up after 7 cycles" in out
     assert "state operational" not in out
+
+
+def test_nominal_bus_load_is_the_protocols_design_figure():
+    # proto/README.md: 585 bits per cycle, 59.0 % with TPDO2s and heartbeats, at Ts = 1 ms
+    frames, load = upload.nominal_bus_load(0.001)
+    assert frames == pytest.approx(5 + 0.02 + 0.03)
+    assert load == pytest.approx((65 + 2 * 135 + 2 * 125 + 2 * 135 / 100 + 3 * 65 / 100) / 1000)
+    assert load < 0.60

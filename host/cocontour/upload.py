@@ -360,10 +360,29 @@ def bus_load(col: Collector, ts_s: float) -> tuple[float, float]:
     return frames, bits / (col.sent * ts_s * proto.BITRATE_BIT_S)
 
 
+HEARTBEAT_PERIOD_S = 0.1    # the nodes' and the host's heartbeat period
+STATUS_EVERY = 100          # a TPDO2 after every 100th SYNC
+
+
+def nominal_bus_load(ts_s: float) -> tuple[float, float]:
+    """(frames per cycle, bus load 0..1 at 1 Mbit/s) of the protocol's cycle at Ts.
+
+    The 5 frames of every cycle, both TPDO2s every 100th cycle and three
+    heartbeats every 100 ms, worst-case stuffing: the design figure, which a
+    lockstep run slower than real time cannot measure (its heartbeats follow
+    the wall clock, its cycles do not).
+    """
+    hb_per_cycle = 3 * ts_s / HEARTBEAT_PERIOD_S
+    frames = CYCLE_FRAMES + 2 / STATUS_EVERY + hb_per_cycle
+    bits = CYCLE_FRAME_BITS + 2 * proto.frame_bits(8) / STATUS_EVERY + hb_per_cycle * proto.frame_bits(1)
+    return frames, bits / (ts_s * proto.BITRATE_BIT_S)
+
+
 def summary(col: Collector, ts_s: float, realtime: bool, late_syncs: int,
             metrics: dict[str, Any] | None) -> dict[str, Any]:
     """The run's figures, as stored in RUN.json and printed."""
     frames, load = bus_load(col, ts_s)
+    nominal_frames, nominal_load = nominal_bus_load(ts_s)
     names = [b.name for b in proto.StatusBit]
     return {
         "mode": "realtime" if realtime else "lockstep",
@@ -379,6 +398,8 @@ def summary(col: Collector, ts_s: float, realtime: bool, late_syncs: int,
         "late_syncs": late_syncs,
         "frames_per_cycle": frames,
         "bus_load_1mbit": load,
+        "frames_per_cycle_nominal": nominal_frames,
+        "bus_load_1mbit_nominal": nominal_load,
         "last_status": {f"node_{n}": vars(s) for n, s in col.status_frames.items()},
         "nmt_states_seen": [{"node": n, "state": st, "after_cycles": k} for k, n, st in col.state_changes],
         "emcy": [{"node": e.node, "code": e.code, "register": e.register, "joint": e.joint,
@@ -419,8 +440,10 @@ def print_summary(s: dict[str, Any], col: Collector, ts_s: float, out=None) -> N
     for key, st in s["last_status"].items():
         p(f"  last TPDO2 of {key.replace('_', ' ')}: NMT state 0x{st['nmt_state']:02X}, flags 0x{st['flags']:02X}, "
           f"rejected {st['rejected']}, missed {st['missed']}, last EMCY 0x{st['last_emcy']:04X}")
-    p(f"  frames per cycle: {s['frames_per_cycle']:.3f}; bus load at 1 Mbit/s (worst-case stuffing): "
-      f"{100 * s['bus_load_1mbit']:.1f} % of Ts")
+    p(f"  bus load at 1 Mbit/s (worst-case stuffing): {s['frames_per_cycle_nominal']:.2f} frames per cycle "
+      f"= {100 * s['bus_load_1mbit_nominal']:.1f} % at Ts = {ts_s * 1e3:g} ms by design; measured in this run "
+      f"{s['frames_per_cycle']:.3f} frames per cycle = {100 * s['bus_load_1mbit']:.1f} % "
+      f"({'real time' if s['mode'] == 'realtime' else 'lockstep: heartbeats follow the wall clock'})")
     m = s["metrics"]
     if m:
         p(f"  contour error of the achieved run: max {m['contour_error_max_m'] * 1e6:.4g} um, "
