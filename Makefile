@@ -20,7 +20,7 @@ OUT := out
 
 include firmware/firmware.mk
 
-.PHONY: all venv demo test test-unit test-c test-e2e test-bench sim bench clean
+.PHONY: all venv demo test test-unit test-c test-e2e test-long test-bench sim bench clean
 
 all: venv firmware
 
@@ -54,7 +54,13 @@ test-unit: venv firmware
 
 # The end-to-end tests need a real SocketCAN bus: vcan-run gives one.
 test-e2e: venv firmware firmware-asan
-	tools/vcan-run --channels vcan0 -- $(PY) -m pytest -m vcan tests
+	tools/vcan-run --channels vcan0,vcan1 -- $(PY) -m pytest -m "vcan and not long" tests
+
+# The long run of issue 4 (outside make test): a lockstep upload of
+# COCONTOUR_LONG_CYCLES cycles (default 600000, 10 min of trajectory at 1 ms)
+# with host and node memory sampled as it goes.
+test-long: venv firmware
+	tools/vcan-run --channels vcan0,vcan1 -- env COCONTOUR_LONG=1 $(PY) -m pytest -m long -s tests
 
 # --- The main job ---------------------------------------------------------------
 

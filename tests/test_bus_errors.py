@@ -120,21 +120,31 @@ class FakeNodes:
     """Two nodes behind a mock bus object: apply the setpoint at SYNC, answer with feedback.
 
     y_k = u_k (an ideal servo), so the achieved run must equal the quantised plan.
-    latency_cycles delays each feedback by that many SYNCs; drop(node, k) and
-    silent_from[node] make a node lose feedback.
+    Each node sends a heartbeat every 100 ms of the fake clock, as the
+    firmware does. latency_s delays each feedback; drop(node, k) and
+    silent_from[node] make a live node lose feedback (its heartbeat goes
+    on); dead_from[node] = k kills it at SYNC k (no feedback, no heartbeat);
+    fault_from[node] = (k, code) puts it in quick stop at SYNC k (EMCY code
+    first, then FAULT in every feedback).
     """
 
     def __init__(self, clock: FakeClock | None = None, nodes=(1, 2), boot_states=(0, 127),
                  latency_s: float = 0.0, drop=lambda node, k: False, silent_from=None,
-                 ts_s: float = 0.001) -> None:
+                 ts_s: float = 0.001, dead_from=None, fault_from=None, heartbeat_s: float | None = 0.1) -> None:
         self.clock = clock or FakeClock()
         self.nodes = nodes
         self.latency_s = latency_s
         self.drop = drop
         self.silent_from = silent_from or {}
+        self.dead_from = dead_from or {}
+        self.fault_from = fault_from or {}
+        self.dead: set[int] = set()
+        self.heartbeat_s = heartbeat_s
+        self.keep_sent = True               # False: forget sent frames (memory tests)
+        self.next_heartbeat = self.clock.now + (heartbeat_s or 0.0)
         self.sent: list[tuple[float, int, bytes]] = []
         self.queue: list[tuple[float, int, bytes]] = []
-        self.state = {n: boot_states[0] for n in nodes}
+        self.state = {n: boot_states[-1] or 0x7F for n in nodes}   # periodic heartbeats: never boot-up
         self.pending: dict[int, proto.Setpoint] = {}
         self.k = 0
         self.closed = False
@@ -150,7 +160,8 @@ class FakeNodes:
     # the bus interface upload uses
     def send(self, cob_id: int, data: bytes) -> None:
         assert not self.closed
-        self.sent.append((self.clock.now, cob_id, data))
+        if self.keep_sent:
+            self.sent.append((self.clock.now, cob_id, data))
         self.queue.append((self.clock.now, cob_id, data))    # own echo, as with receive_own
         frame = proto.decode(cob_id, data)
         if isinstance(frame, proto.Nmt):
@@ -166,9 +177,19 @@ class FakeNodes:
         elif isinstance(frame, proto.Sync):
             for n in self.nodes:
                 sp = self.pending.pop(n, None)
-                if self.state[n] != 5 or self.drop(n, self.k) or self.k >= self.silent_from.get(n, 1 << 60):
+                if self.k >= self.dead_from.get(n, 1 << 60) and n not in self.dead:
+                    self.dead.add(n)           # and the heartbeats already queued for later never come
+                    hb = proto.heartbeat_cob_id(n)
+                    self.queue = [e for e in self.queue if e[1] != hb or e[0] <= self.clock.now]
+                if n in self.dead or self.state[n] != 5 or self.drop(n, self.k) \
+                        or self.k >= self.silent_from.get(n, 1 << 60):
                     continue
                 status = 0 if sp is not None and sp.counter == frame.counter else proto.StatusBit.MISSED
+                if n in self.fault_from and self.k >= self.fault_from[n][0]:
+                    if self.k == self.fault_from[n][0]:
+                        self._push(self.latency_s, *proto.encode(proto.Emcy(n, self.fault_from[n][1], 0x11, 0xFF,
+                                                                            frame.counter)))
+                    status |= proto.StatusBit.FAULT
                 if sp is None:
                     sp = proto.Setpoint(n, 0, 0, frame.counter)
                 fb = proto.Feedback(n, sp.joint1_raw, sp.joint2_raw, proto.feedback_cycle(frame.counter), status)
@@ -178,6 +199,14 @@ class FakeNodes:
             self.k += 1
 
     def recv(self, timeout_s: float):
+        while self.heartbeat_s and self.next_heartbeat <= self.clock.now + max(timeout_s, 0.0):
+            for n in self.nodes:
+                if n not in self.dead:
+                    self.queue.append((self.next_heartbeat, *proto.encode(proto.Heartbeat(n, self.state[n]))))
+            if self.heartbeat_started:       # the kernel's BCM heartbeat, read back like any frame
+                self.queue.append((self.next_heartbeat, *proto.encode(proto.HostHeartbeat())))
+            self.queue.sort(key=lambda e: e[0])
+            self.next_heartbeat += self.heartbeat_s
         if self.queue and self.queue[0][0] <= self.clock.now + timeout_s:
             t, cob, data = self.queue.pop(0)
             self.clock.now = max(self.clock.now, t)
@@ -542,3 +571,342 @@ def test_nominal_bus_load_is_the_protocols_design_figure():
     assert frames == pytest.approx(5 + 0.02 + 0.03)
     assert load == pytest.approx((65 + 2 * 135 + 2 * 125 + 2 * 135 / 100 + 3 * 65 / 100) / 1000)
     assert load < 0.60
+
+
+# --- upload: a node that dies, faults or restarts mid-run -------------------------------------
+
+def streamed_watched(fake: FakeNodes, n: int, realtime: bool = False, node_timeout_s: float = 0.2):
+    """Like streamed(), with the host heartbeat on (its echoes pace the node watch)."""
+    fake.start_heartbeat()
+    codec = proto.codec()
+    col = upload.Collector(n, (1, 2), codec)
+    upload.start_nodes(fake, col, upload.wait_for_nodes(fake, col, 5.0, "vcan0", clock=fake.clock),
+                       clock=fake.clock)
+    sps = upload.build_setpoints(codec, plan_raws(n), (1, 2))
+    if realtime:
+        upload.stream_realtime(fake, col, sps, 0.001, 1.0, clock=fake.clock, node_timeout_s=node_timeout_s)
+    else:
+        upload.stream_lockstep(fake, col, sps, 1.0, "vcan0", clock=fake.clock, node_timeout_s=node_timeout_s)
+    return col
+
+
+def sync_time(fake: FakeNodes, k: int) -> float:
+    return [t for t, cob, _ in fake.sent if cob == proto.SYNC_COB_ID][k]
+
+
+@pytest.mark.parametrize("realtime", [False, True], ids=["lockstep", "realtime"])
+def test_a_dead_node_is_found_within_the_node_timeout(realtime):
+    fake = FakeNodes(dead_from={2: 400})      # killed just before SYNC 400
+    with pytest.raises(upload.NodeLost) as info:
+        streamed_watched(fake, 2000, realtime=realtime)
+    detected = fake.clock.now - sync_time(fake, 399)   # its last feedback answered SYNC 399
+    assert 0.2 <= detected <= 0.2 + 0.002
+    msg = str(info.value)
+    assert msg.startswith("node 2 (robot B) lost: nothing of it (heartbeat 0x702, feedback) for 0.2 s on vcan0")
+    assert "node 1 (robot A) was stopped (NMT stop)" in msg and "--node-timeout" in msg
+    assert info.value.reason == "node_lost" and info.value.node == 2
+
+
+def test_a_live_node_without_feedback_is_a_feedback_timeout_not_a_lost_node():
+    fake = FakeNodes(silent_from={1: 50})     # heartbeats go on
+    with pytest.raises(upload.FeedbackTimeout, match=r"no feedback from node 1 \(robot A\) for cycle 50"):
+        streamed_watched(fake, 200)
+    assert fake.clock.now - sync_time(fake, 50) == pytest.approx(1.0, abs=0.01)
+
+
+def test_a_paused_host_is_not_taken_for_a_dead_node():
+    # The whole machine stops for 2 s (a guest not scheduled): no frame of anyone, and
+    # afterwards the host must wait for its own heartbeats before it calls a node lost.
+    fake = FakeNodes()
+    fake.start_heartbeat()
+    col = upload.Collector(10, (1, 2), proto.codec())
+    watch = upload.NodeWatch((1, 2), 0.2, fake.clock)
+    fake.clock.now += 2.0
+    assert watch.silent() == [] and watch.wait_s([1, 2]) == float("inf")
+    for _ in range(2):
+        watch.saw(proto.HostHeartbeat())
+    assert watch.silent() == [1, 2]
+    watch.saw(proto.Heartbeat(1, 5))
+    assert watch.silent() == [2] and col.lost() == 0
+
+
+def test_a_node_in_quick_stop_stops_the_run_with_its_emcy():
+    fake = FakeNodes(fault_from={1: (120, 0x8250)})
+    with pytest.raises(upload.NodeFault) as info:
+        streamed_watched(fake, 500)
+    msg = str(info.value)
+    assert msg.startswith("node 1 (robot A) reported FAULT (quick stop)")
+    assert "setpoint timeout, quick stop (EMCY 0x8250)" in msg and "stopped at cycle 120" in msg
+    assert info.value.reason == "node_fault"
+
+
+def test_a_node_that_boots_mid_run_stops_it():
+    fake = FakeNodes()
+    orig = fake.send
+
+    def send(cob, data):
+        orig(cob, data)
+        if cob == proto.SYNC_COB_ID and fake.k == 30:
+            fake._push(0.0, *proto.encode(proto.Heartbeat(2, 0)))    # node 2 restarted
+    fake.send = send
+    with pytest.raises(upload.NodeReset, match=r"node 2 \(robot B\) sent a boot-up message after 31 cycles"):
+        streamed_watched(fake, 100)
+
+
+def test_the_node_watch_can_be_switched_off():
+    fake = FakeNodes(dead_from={2: 40})
+    with pytest.raises(upload.FeedbackTimeout, match="node 2"):
+        streamed_watched(fake, 100, node_timeout_s=None)
+
+
+def test_run_with_a_dead_node_keeps_every_cycle_and_says_why(tmp_path, plan_file, monkeypatch, capsys):
+    fake = FakeNodes(dead_from={2: 150})
+    use_fake(monkeypatch, fake)
+    out = tmp_path / "run.csv"
+    with pytest.raises(upload.NodeLost, match=r"^node 2 \(robot B\) lost"):
+        upload.run(upload_args(plan_file, out))
+    meta = json.loads(out.with_suffix(".json").read_text())
+    assert meta["complete"] is False and meta["reason"] == "node_lost"
+    assert meta["error"].startswith("node 2 (robot B) lost") and meta["cycles"] == 151
+    rows = [line.split(",") for line in out.read_text().splitlines()[1:]]
+    assert [int(r[1]) for r in rows] == list(range(151))              # every cycle once, in order
+    assert all(r[8:] == ["0", "0"] for r in rows[:150]) and rows[150][8:] == ["0", "-1"]
+    assert [(f.command, f.node) for f in fake.sent_frames()[-2:]] == [(2, 1), (2, 2)]   # NMT stop
+    assert "(incomplete run: node_lost)" in capsys.readouterr().out
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["plan.csv", "plan.json", "run.csv", "run.json"]
+
+
+def test_a_run_that_never_started_writes_nothing(tmp_path, plan_file, monkeypatch):
+    fake = FakeNodes(nodes=(1,))
+    use_fake(monkeypatch, fake)
+    with pytest.raises(BusError, match="node 2 .* sent no heartbeat"):
+        upload.run(upload_args(plan_file, tmp_path / "run.csv", boot_timeout=0.5))
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["plan.csv", "plan.json"]
+
+
+def test_node_timeout_option_is_checked(tmp_path, plan_file):
+    with pytest.raises(InputError, match="--node-timeout"):
+        upload.run(upload_args(plan_file, tmp_path / "run.csv", node_timeout="nan"))
+
+
+# --- upload: the run is written as it goes ----------------------------------------------------
+
+def test_setpoint_frames_are_the_dbcs_bytes():
+    rng = np.random.default_rng(7)
+    raws = rng.integers(proto.RAW_MIN, proto.RAW_MAX + 1, size=(600, 4))
+    raws[:4] = [[proto.RAW_MIN, proto.RAW_MAX, 0, -1]] * 4
+    codec = proto.codec()
+    for nodes in ((1, 2), (5, 126)):
+        sps = upload.build_setpoints(codec, raws, nodes)
+        assert len(sps) == 600
+        for k in range(600):
+            c = proto.sync_counter(k)
+            assert sps[k] == (codec.encode(proto.Setpoint(nodes[0], *raws[k, :2].tolist(), c))[1],
+                              codec.encode(proto.Setpoint(nodes[1], *raws[k, 2:].tolist(), c))[1])
+    assert sps.data.nbytes == 16 * 600
+
+
+def test_window_collector_gives_the_same_rows_as_keeping_everything():
+    def run(keep_all):
+        rows = []
+        fake = FakeNodes(drop=lambda node, k: (node, k % 37) in ((1, 3), (2, 11)), latency_s=0.0035)
+        codec = proto.codec()
+        col = upload.Collector(700, (1, 2), codec, keep_all=keep_all,
+                               sink=lambda k, q, st: rows.append((k, q.copy(), st.copy())))
+        upload.start_nodes(fake, col, upload.wait_for_nodes(fake, col, 5.0, "vcan0", clock=fake.clock),
+                           clock=fake.clock)
+        upload.stream_realtime(fake, col, upload.build_setpoints(codec, plan_raws(700), (1, 2)), 0.001, 1.0,
+                               clock=fake.clock, node_timeout_s=None)
+        col.finish()
+        return col, rows
+
+    full, rows_full = run(True)
+    win, rows_win = run(False)
+    assert [k for k, _, _ in rows_win] == list(range(700))
+    for (k1, q1, s1), (k2, q2, s2) in zip(rows_full, rows_win):
+        assert k1 == k2 and np.array_equal(s1, s2) and np.array_equal(q1, q2, equal_nan=True)
+    assert win.lost() == full.lost() == 19 + 19 and win.received == full.received
+    assert win._q.shape == (upload.WINDOW, 4)
+    with pytest.raises(AttributeError):
+        win.qs
+
+
+def test_achieved_metrics_in_chunks_equal_motion_metrics(cell, s_curve):
+    from cocontour.metrics import motion_metrics
+
+    rng = np.random.default_rng(3)
+    n = 2345
+    t = np.arange(n)[:, None] * cell.ts_s
+    qs = np.array(cell.start_q_rad) + 1e-2 * np.sin(t * np.array([1.0, 2.0, 0.5, 1.5]))
+    qs[rng.choice(n, 60, replace=False)] = np.nan             # lost cycles
+    qs[rng.choice(n, 30, replace=False), 2:] = np.nan         # one node's feedback lost
+    for stride in (1, upload.feedback_accel_stride(cell.ts_s)):
+        want = motion_metrics(cell, s_curve, qs, at_rest=False, accel_stride=stride)
+        for chunk in (1, 7, 50, 1024, n):
+            acc = upload.AchievedMetrics(cell, s_curve, stride)
+            for i in range(0, n, chunk):
+                acc.update(qs[i:i + chunk])
+            got = acc.result()
+            assert got.keys() == want.keys()
+            for key, v in want.items():
+                if isinstance(v, dict):
+                    assert got[key] == pytest.approx(v, rel=1e-12, abs=1e-18), (stride, chunk, key)
+                else:
+                    assert got[key] == pytest.approx(v, rel=1e-9), (stride, chunk, key)
+    assert upload.AchievedMetrics(cell, None).result() is None
+
+
+def test_run_rows_reach_the_temporary_file_during_the_run(tmp_path, cell, monkeypatch):
+    from cocontour import contour
+    from cocontour.planio import write_plan
+
+    n = 6000
+    path = tmp_path / "plan.csv"
+    qs = np.array(cell.start_q_rad) + 1e-3 * np.sin(np.arange(n)[:, None] / 40.0 * np.array([1, 2, 3, 4]))
+    write_plan(path, np.arange(n) * cell.ts_s, qs, {"cell": cell.to_dict(), "contour": contour.line(0.01).spec})
+    fake = FakeNodes()
+    use_fake(monkeypatch, fake)
+    seen = {}
+    real_progress = upload.Progress.__call__
+
+    def progress(self, sent, col):
+        if sent == 4000:
+            temps = list(tmp_path.glob(".run.csv.*.tmp"))
+            seen["rows"] = len(temps[0].read_text().splitlines()) - 1 if len(temps) == 1 else None
+            seen["final"] = not (tmp_path / "run.csv").exists()
+        real_progress(self, sent, col)
+
+    monkeypatch.setattr(upload.Progress, "__call__", progress)
+    out = tmp_path / "run.csv"
+    assert upload.run(upload_args(path, out)) == 0
+    # 4000 sent, 16 in the window, the rest final: whole chunks of 1024 are on disk
+    assert seen == {"rows": 3 * upload.ROW_CHUNK, "final": True}
+    assert len(out.read_text().splitlines()) == n + 1
+    assert not list(tmp_path.glob(".*.tmp"))
+
+
+def test_run_memory_does_not_grow_with_the_cycles(tmp_path, cell, monkeypatch):
+    # What the host side (cocontour's own code) allocates between 25 % and 100 % of a
+    # run and still holds at the end: a RUN row kept per cycle would be >= 48 bytes a cycle.
+    import tracemalloc
+
+    from cocontour.planio import write_plan
+
+    n = 4000
+    path = tmp_path / "plan.csv"
+    qs = np.tile(np.array(cell.start_q_rad), (n, 1))
+    write_plan(path, np.arange(n) * cell.ts_s, qs, {"cell": cell.to_dict()})
+    fake = FakeNodes()
+    fake.keep_sent = False
+    use_fake(monkeypatch, fake)
+    held = {}
+    real_progress = upload.Progress.__call__
+
+    def progress(self, sent, col):
+        if sent == n // 4:
+            tracemalloc.start()
+        elif sent == n:
+            snap = tracemalloc.take_snapshot().filter_traces([tracemalloc.Filter(True, "*/host/cocontour/*")])
+            held["bytes"] = sum(t.size for t in snap.traces)
+            held["top"] = [str(t) for t in snap.statistics("lineno")[:5]]
+            tracemalloc.stop()
+        real_progress(self, sent, col)
+
+    monkeypatch.setattr(upload.Progress, "__call__", progress)
+    try:
+        assert upload.run(upload_args(path, tmp_path / "run.csv")) == 0
+    finally:
+        tracemalloc.stop()
+    assert held["bytes"] < 16 * (n - n // 4), held    # a kept row would be >= 48 bytes a cycle
+
+
+def test_summary_lists_the_flagged_cycles(capsys):
+    fake = FakeNodes(drop=lambda node, k: False)
+    codec = proto.codec()
+    col = upload.Collector(40, (1, 2), codec, keep_all=False)
+    upload.start_nodes(fake, col, upload.wait_for_nodes(fake, col, 5.0, "vcan0", clock=fake.clock), clock=fake.clock)
+    sps = upload.build_setpoints(codec, plan_raws(40), (1, 2))
+    for k in (3, 17, 18):                              # corrupt B's CRC; the fake node drops it
+        a, b = sps[k]
+        sps[k] = (a, b[:7] + bytes([b[7] ^ 1]))
+    orig = fake.send
+
+    def send(cob, data):
+        if cob == 0x202 and not proto.decode(cob, data).crc_ok:
+            fake.sent.append((fake.clock.now, cob, data))
+            return
+        orig(cob, data)
+    fake.send = send
+    upload.stream_lockstep(fake, col, sps, 1.0, "vcan0", clock=fake.clock)
+    col.finish()
+    s = upload.summary(col, 0.001, False, 0, None)
+    assert s["flagged_cycles"] == {"node_1": {}, "node_2": {"MISSED": [3, 17, 18]}}
+    upload.print_summary(s, col, 0.001)
+    assert "    MISSED at cycles 3, 17, 18" in capsys.readouterr().out
+
+
+# --- bus.py: an interface that exists but is down ----------------------------------------------
+
+def fake_sysfs(tmp_path, name, kind, flags):
+    d = tmp_path / name
+    d.mkdir()
+    (d / "type").write_text(f"{kind}\n")
+    (d / "flags").write_text(f"0x{flags:x}\n")
+    return tmp_path
+
+
+def test_a_down_interface_is_refused_with_the_command_that_brings_it_up(tmp_path):
+    sysfs = fake_sysfs(tmp_path, "vcan1", 280, 0x80)     # NOARP, not UP
+    with pytest.raises(BusError, match=r"CAN channel vcan1 exists but is down.*sudo ip link set up vcan1"):
+        busmod.check_interface("vcan1", sysfs)
+
+
+def test_an_up_can_interface_passes_and_a_missing_one_is_left_to_the_socket(tmp_path):
+    sysfs = fake_sysfs(tmp_path, "vcan0", 280, 0xC1)
+    busmod.check_interface("vcan0", sysfs)
+    busmod.check_interface("vcan9", sysfs)
+
+
+def test_a_non_can_interface_is_refused(tmp_path):
+    sysfs = fake_sysfs(tmp_path, "eth0", 1, 0x1003)
+    with pytest.raises(BusError, match="eth0: it is a network interface but not a CAN one"):
+        busmod.check_interface("eth0", sysfs)
+
+
+# --- tools/lossy-relay: which frames it drops --------------------------------------------------
+
+def load_relay():
+    import importlib.machinery
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[1] / "tools" / "lossy-relay"
+    loader = importlib.machinery.SourceFileLoader("lossy_relay", str(path))
+    spec = importlib.util.spec_from_loader("lossy_relay", loader)
+    mod = importlib.util.module_from_spec(spec)
+    loader.exec_module(mod)
+    return mod
+
+
+def test_relay_drops_a_seeded_fraction_of_setpoints_and_records_their_cycle():
+    relay = load_relay()
+    codec = proto.codec()
+    sps = upload.build_setpoints(codec, plan_raws(5000), (1, 2))
+
+    def run(seed):
+        d = relay.Dropper(0.01, seed)
+        assert d.host_frame(*proto.encode(proto.Nmt(1, 1))) is None
+        for k in range(5000):
+            for cob, data in ((0x201, sps[k][0]), (0x202, sps[k][1])):
+                rec = d.host_frame(cob, data)
+                if rec is not None:
+                    assert rec["cycle"] == k and rec["counter"] == proto.sync_counter(k)
+                    assert rec["node"] == cob - 0x200 and bytes.fromhex(rec["data"]) == data
+            assert d.host_frame(*proto.encode(proto.Sync(proto.sync_counter(k)))) is None
+            assert d.host_frame(*proto.encode(proto.HostHeartbeat())) is None
+        return d
+
+    a, b, c = run(1), run(1), run(2)
+    assert a.dropped == b.dropped != c.dropped
+    assert a.setpoints == 10000 and 60 <= len(a.dropped) <= 140
+    only = relay.Dropper(1.0, 1, only_node=2)
+    assert only.host_frame(0x201, sps[0][0]) is None and only.host_frame(0x202, sps[0][1]) is not None

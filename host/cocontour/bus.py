@@ -8,7 +8,10 @@
 What it relies on (python-can 4.6.1, interface "socketcan"):
 - can.Bus(interface="socketcan", channel=...) opens a raw CAN socket bound to
   the interface; it raises a bare OSError: errno EAFNOSUPPORT (97) when the
-  kernel has no AF_CAN, ENODEV (19) when the interface does not exist.
+  kernel has no AF_CAN, ENODEV (19) when the interface does not exist. An
+  interface that exists but is down binds without an error (sending then
+  fails with ENETDOWN), so CanBus reads its flags in /sys/class/net and
+  refuses it at once, with the command that brings it up.
 - receive_own_messages=True sets CAN_RAW_RECV_OWN_MSGS, so the frames this
   socket sends come back in the receive queue in bus order; frames of other
   local sockets (the kernel's BCM heartbeat, the firmware processes) come
@@ -73,6 +76,33 @@ def _open_error(channel: str, err: OSError) -> BusError:
                     f"Check it exists and is up: ip link show {channel}; to create it: {create}")
 
 
+ARPHRD_CAN = 280          # /sys/class/net/<if>/type of a CAN interface (linux/if_arp.h)
+IFF_UP = 0x1             # /sys/class/net/<if>/flags: administratively up (linux/if.h)
+SYSFS_NET = Path("/sys/class/net")
+
+
+def check_interface(channel: str, sysfs: Path = SYSFS_NET) -> None:
+    """BusError with the fix when `channel` exists but is down or is not a CAN interface.
+
+    Reads /sys/class/net/<channel>/{type,flags}; says nothing when they
+    cannot be read (no sysfs, or the interface is missing: opening the
+    socket reports that one).
+    """
+    base = sysfs / channel
+    try:
+        kind = int((base / "type").read_text().strip())
+        flags = int((base / "flags").read_text().strip(), 16)
+    except (OSError, ValueError):
+        return
+    if kind != ARPHRD_CAN:
+        raise BusError(f"cannot use {channel}: it is a network interface but not a CAN one "
+                       f"(link type {kind}, CAN is {ARPHRD_CAN}): name a CAN interface with --channel, "
+                       f"e.g. one made with: {CREATE_VCAN.format(ch='vcan0')}")
+    if not flags & IFF_UP:
+        raise BusError(f"CAN channel {channel} exists but is down: no frame can be sent or received. "
+                       f"Bring it up with: sudo ip link set up {channel}")
+
+
 class CandumpLog:
     """A `candump -L` log file written by python-can's CanutilsLogWriter.
 
@@ -123,6 +153,11 @@ class CanBus:
             raise _open_error(channel, err) from err
         except can.CanError as err:
             raise BusError(f"cannot open CAN channel {channel}: {err}") from err
+        try:
+            check_interface(channel)
+        except BusError:
+            self._bus.shutdown()
+            raise
         if log_path is not None:
             try:
                 self._log_file = CandumpLog(log_path, channel)
@@ -195,6 +230,9 @@ class CanBus:
             try:
                 msg = self._bus.recv(timeout=remaining)
             except can.CanOperationError as err:
+                if err.error_code == errno.ENETDOWN:
+                    raise BusError(f"cannot receive on {self.channel}: the interface went down: "
+                                   f"sudo ip link set up {self.channel}") from err
                 raise BusError(f"cannot receive on {self.channel}: {err}; check it is up: "
                                f"ip link show {self.channel}") from err
             if msg is None:

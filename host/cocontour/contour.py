@@ -190,25 +190,38 @@ def polyline(points: np.ndarray, source: str = "polyline", corner_tol_m: float =
     )
 
 
+# A CSV contour's points: within +-MAX_COORD_M of the origin (the arms reach
+# about 0.5 m; a larger number is a unit mistake), and at least MIN_STEP_M
+# apart (closer points are a repeat: the protocol resolves 0.35 um).
+MAX_COORD_M = 10.0
+MIN_STEP_M = 1e-9
+
+
 def read_contour_csv(path: str | Path, corner_tol_m: float = DEFAULT_CORNER_TOL_M) -> Contour:
-    """A polyline from a CSV file with header `x,y` (metres), first row = start."""
+    """A polyline from a CSV file with header `x,y` (metres), first row = start.
+
+    Blank lines are skipped and a UTF-8 byte-order mark is allowed. Refused,
+    naming the line: a wrong header or column count, a value that is not a
+    finite number or lies beyond +-10 m, a point within 1 nm of the previous
+    one, and a point that turns straight back (a 180 degree corner, which no
+    arc can round).
+    """
     p = Path(path)
     try:
-        f = p.open(newline="")
+        f = p.open(newline="", encoding="utf-8-sig")
     except OSError as err:
         raise InputError(f"{p}: cannot read the contour file: {err.strerror}") from err
     rows: list[tuple[float, float]] = []
+    lines: list[int] = []
     with f:
         reader = csv.reader(f)
         try:
-            header = next(reader)
-        except StopIteration:
-            raise InputError(f"{p}: the file is empty; it needs a header 'x,y' and at least 2 rows") from None
-        except csv.Error as err:
-            raise InputError(f"{p}: line 1: {err}") from err
-        if [h.strip() for h in header] != ["x", "y"]:
-            raise InputError(f"{p}: line 1: the header must be 'x,y', got {','.join(header)!r}")
-        try:
+            try:
+                header = next(reader)
+            except StopIteration:
+                raise InputError(f"{p}: the file is empty; it needs a header 'x,y' and at least 2 rows") from None
+            if [h.strip() for h in header] != ["x", "y"]:
+                raise InputError(f"{p}: line 1: the header must be 'x,y', got {','.join(header)!r}")
             for row in reader:
                 line_no = reader.line_num
                 if not row or all(not c.strip() for c in row):
@@ -221,14 +234,37 @@ def read_contour_csv(path: str | Path, corner_tol_m: float = DEFAULT_CORNER_TOL_
                     raise InputError(f"{p}: line {line_no}: not a number: {','.join(row)!r}") from None
                 if not (math.isfinite(x) and math.isfinite(y)):
                     raise InputError(f"{p}: line {line_no}: coordinates must be finite, got {','.join(row)!r}")
+                if abs(x) > MAX_COORD_M or abs(y) > MAX_COORD_M:
+                    raise InputError(f"{p}: line {line_no}: coordinates must be within +-{MAX_COORD_M:g} m "
+                                     f"(they are metres), got {','.join(row)!r}")
                 if rows and (x, y) == rows[-1]:
                     raise InputError(f"{p}: line {line_no}: repeats the previous point ({x}, {y}); remove it")
+                if rows and math.dist((x, y), rows[-1]) < MIN_STEP_M:
+                    raise InputError(f"{p}: line {line_no}: ({x}, {y}) is within {MIN_STEP_M:g} m of the previous "
+                                     f"point (line {lines[-1]}): a repeat; remove it")
+                if len(rows) >= 2 and _turns_back(rows[-2], rows[-1], (x, y)):
+                    raise InputError(f"{p}: line {line_no}: ({x}, {y}) turns back on itself at line {lines[-1]} "
+                                     "(a 180 degree corner cannot be rounded and cannot be followed at any "
+                                     "speed): offset it sideways, or end the contour there")
                 rows.append((x, y))
+                lines.append(line_no)
         except csv.Error as err:
             raise InputError(f"{p}: line {reader.line_num}: {err}") from err
+        except UnicodeDecodeError as err:
+            raise InputError(f"{p}: not UTF-8 text (byte 0x{err.object[err.start]:02X}): "
+                             "a CSV file with header x,y is expected") from None
     if len(rows) < 2:
         raise InputError(f"{p}: a contour needs at least 2 points, got {len(rows)}")
     return polyline(np.array(rows), str(p), corner_tol_m)
+
+
+def _turns_back(a: tuple[float, float], b: tuple[float, float], c: tuple[float, float]) -> bool:
+    """True if the polyline a -> b -> c reverses at b (a turn within 1e-9 rad of 180 degrees)."""
+    u = (b[0] - a[0], b[1] - a[1])
+    v = (c[0] - b[0], c[1] - b[1])
+    cross = u[0] * v[1] - u[1] * v[0]
+    dot = u[0] * v[0] + u[1] * v[1]
+    return math.atan2(abs(cross), dot) > math.pi - 1e-9
 
 
 def from_spec(spec: dict[str, Any]) -> Contour:

@@ -6,11 +6,20 @@ RUN.csv    t,cycle,alpha_A,beta_A,alpha_B,beta_B,X_in,Y_in,status_A,status_B
 RUN.json   source (simulate or upload), plan, complete, summary
 
 Every file is written atomically: to a temporary file in the same folder,
-then renamed, so a failure leaves no half-written output.
+then renamed, so a failure leaves no half-written output. RunWriter writes
+RUN.csv row by row while a run goes (upload streams into it), so a long run
+costs disk, not memory; only a process killed outright (SIGKILL) can leave
+its hidden temporary file (.RUN.csv.*.tmp) behind.
+
+The readers refuse, naming the file and line: a wrong header or column
+count, a value that is not a number, non-finite or out-of-range values, time
+that does not start at 0 and step by Ts, an empty file, text that is not
+UTF-8, and a PLAN.json whose cell or contour cannot be rebuilt.
 """
 
 from __future__ import annotations
 
+import array
 import contextlib
 import csv
 import io
@@ -29,6 +38,9 @@ from .errors import InputError
 from .kinematics import relative
 
 PLAN_HEADER = ["t", "alpha_A", "beta_A", "alpha_B", "beta_B"]
+# A plan's joints are angles in rad: beyond 16 turns a file is not a plan (and
+# would overflow the metrics); upload refuses more than +-4.19 rad anyway.
+MAX_JOINT_RAD = 100.0
 RUN_HEADER = ["t", "cycle", "alpha_A", "beta_A", "alpha_B", "beta_B", "X_in", "Y_in", "status_A", "status_B"]
 
 
@@ -37,34 +49,56 @@ def meta_path(csv_path: str | Path) -> Path:
     return Path(csv_path).with_suffix(".json")
 
 
-@contextlib.contextmanager
-def atomic_files(*paths: str | Path) -> Iterator[list[io.TextIOBase]]:
-    """Open temporary files beside each path; rename them all only on success."""
-    temps: list[tuple[Path, str]] = []
-    handles = []
-    try:
-        for p in map(Path, paths):
-            if p.parent and not p.parent.exists():
-                raise InputError(f"{p}: the folder {p.parent} does not exist; create it first")
-            fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent or ".")
-            os.fchmod(fd, 0o666 & ~_umask())  # mkstemp makes 0600; outputs are ordinary files
-            temps.append((p, tmp))
-            handles.append(os.fdopen(fd, "w", newline=""))
-        yield handles
-        for h in handles:
+class _TempSet:
+    """Temporary files beside each path, renamed onto them by commit(), removed by abort()."""
+
+    def __init__(self, paths: tuple[str | Path, ...]) -> None:
+        self.temps: list[tuple[Path, str]] = []
+        self.handles: list[io.TextIOBase] = []
+        try:
+            for p in map(Path, paths):
+                if p.parent and not p.parent.exists():
+                    raise InputError(f"{p}: the folder {p.parent} does not exist; create it first")
+                try:
+                    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent or ".")
+                except OSError as err:
+                    raise InputError(f"{p}: cannot write in {p.parent}: {err.strerror}") from err
+                self.temps.append((p, tmp))
+                os.fchmod(fd, 0o666 & ~_umask())  # mkstemp makes 0600; outputs are ordinary files
+                self.handles.append(os.fdopen(fd, "w", newline="", encoding="utf-8"))
+        except BaseException:
+            self.abort()
+            raise
+
+    def commit(self) -> None:
+        for h in self.handles:
             h.flush()
             os.fsync(h.fileno())
             h.close()
-        for p, tmp in temps:
+        for p, tmp in self.temps:
             os.replace(tmp, p)
-        temps.clear()
-    finally:
-        for h in handles:
+        self.temps.clear()
+
+    def abort(self) -> None:
+        for h in self.handles:
             if not h.closed:
-                h.close()
-        for _, tmp in temps:
+                with contextlib.suppress(OSError):
+                    h.close()
+        for _, tmp in self.temps:
             with contextlib.suppress(OSError):
                 os.unlink(tmp)
+        self.temps.clear()
+
+
+@contextlib.contextmanager
+def atomic_files(*paths: str | Path) -> Iterator[list[io.TextIOBase]]:
+    """Open temporary files beside each path; rename them all only on success."""
+    temps = _TempSet(paths)
+    try:
+        yield temps.handles
+        temps.commit()
+    finally:
+        temps.abort()
 
 
 def _umask() -> int:
@@ -101,13 +135,76 @@ def write_run(
     statuses (n, 2): the feedback status nibble of node A and B, -1 where
     that node's feedback for the cycle never came (its joints are then NaN).
     """
-    X, Y = relative(cell, qs)
-    with atomic_files(path, meta_path(path)) as (f, g):
-        f.write(",".join(RUN_HEADER) + "\n")
-        for t, c, q, x, y, s in zip(ts, cycles, qs, X, Y, statuses):
-            f.write(",".join([_fmt(t), str(int(c)), *map(_fmt, q), _fmt(x), _fmt(y), str(int(s[0])), str(int(s[1]))]) + "\n")
-        json.dump(meta, g, indent=2, allow_nan=False)
-        g.write("\n")
+    writer = RunWriter(path, cell)
+    try:
+        writer.write(ts, cycles, qs, statuses)
+        writer.commit(meta)
+    finally:
+        writer.abort()
+
+
+class RunWriter:
+    """RUN.csv written as a run goes, RUN.json at the end, both atomically.
+
+    The rows go to a temporary file beside RUN.csv as they are given
+    (write(), any number of times, in chunks of any size); commit(meta)
+    writes RUN.json and renames both into place; abort() (also a no-op after
+    commit) removes the temporary files. Memory does not grow with the run.
+
+        w = RunWriter("run.csv", cell)
+        try:
+            for chunk in ...: w.write(ts, cycles, qs, statuses)
+            w.commit(meta)
+        finally:
+            w.abort()
+    """
+
+    def __init__(self, path: str | Path, cell: Cell) -> None:
+        self.path = Path(path)
+        self.cell = cell
+        self.rows = 0
+        self._temps = _TempSet((self.path, meta_path(self.path)))
+        self._csv, self._json = self._temps.handles
+        self._put(",".join(RUN_HEADER) + "\n")
+
+    @property
+    def temp_path(self) -> Path | None:
+        """The temporary RUN.csv being written (None once committed or aborted)."""
+        return Path(self._temps.temps[0][1]) if self._temps.temps else None
+
+    def _put(self, text: str) -> None:
+        try:
+            self._csv.write(text)
+        except OSError as err:
+            raise InputError(f"{self.path}: cannot write the run: {err.strerror}; free space or "
+                             "choose another -o") from err
+
+    def write(self, ts: np.ndarray, cycles: np.ndarray, qs: np.ndarray, statuses: np.ndarray) -> None:
+        """Append rows: ts (n,), cycles (n,), qs (n, 4) rad (NaN where lost), statuses (n, 2)."""
+        qs = np.asarray(qs, dtype=float)
+        if len(qs) == 0:
+            return
+        X, Y = relative(self.cell, qs)
+        lines = []
+        for t, c, q, x, y, s in zip(np.asarray(ts).tolist(), np.asarray(cycles).tolist(), qs.tolist(),
+                                    X.tolist(), Y.tolist(), np.asarray(statuses).tolist()):
+            lines.append(",".join([_fmt(t), str(int(c)), *map(_fmt, q), _fmt(x), _fmt(y),
+                                   str(int(s[0])), str(int(s[1]))]) + "\n")
+        self._put("".join(lines))
+        self.rows += len(lines)
+
+    def commit(self, meta: dict[str, Any]) -> None:
+        """Write RUN.json, then rename both files into place."""
+        try:
+            json.dump(meta, self._json, indent=2, allow_nan=False)
+            self._json.write("\n")
+            self._temps.commit()
+        except OSError as err:
+            raise InputError(f"{self.path}: cannot write the run: {err.strerror}") from err
+
+    def abort(self) -> None:
+        """Remove the temporary files (nothing happens after commit)."""
+        self._temps.abort()
 
 
 @dataclass
@@ -137,7 +234,9 @@ class RunFile:
 def _read_meta(path: Path) -> dict[str, Any]:
     mp = meta_path(path)
     try:
-        text = mp.read_text()
+        text = mp.read_text(encoding="utf-8")
+    except UnicodeDecodeError:
+        raise InputError(f"{mp}: not UTF-8 text: the metadata is a JSON file") from None
     except FileNotFoundError:
         raise InputError(f"{mp}: the metadata file beside {path.name} is missing; plans and runs are written with it") from None
     except OSError as err:
@@ -152,25 +251,31 @@ def _read_meta(path: Path) -> dict[str, Any]:
 
 
 def _read_table(path: Path, header: list[str], int_cols: set[str] = frozenset()) -> np.ndarray:
-    """Rows of a CSV with exactly `header`, all finite; (n, len(header)) floats."""
+    """Rows of a CSV with exactly `header`, as (n, len(header)) floats (NaN and inf parse; callers check).
+
+    Values are gathered in a flat array of doubles, 8 bytes each, so a long
+    plan does not cost a Python object per value.
+    """
     try:
-        f = path.open(newline="")
+        f = path.open(newline="", encoding="utf-8-sig")
     except OSError as err:
         raise InputError(f"{path}: cannot read: {err.strerror}") from err
-    rows: list[list[float]] = []
+    values = array.array("d")
+    ncols = len(header)
     with f:
         reader = csv.reader(f)
         try:
             got = next(reader, None)
-            if got is None:
-                raise InputError(f"{path}: the file is empty; expected the header {','.join(header)}")
+            if got is None or not any(c.strip() for c in got):
+                raise InputError(f"{path}: the file is empty (or its first line is); expected the header "
+                                 f"{','.join(header)}")
             if [h.strip() for h in got] != header:
-                raise InputError(f"{path}: line 1: the header must be {','.join(header)}, got {','.join(got)}")
+                raise InputError(f"{path}: line 1: the header must be {','.join(header)}, got {','.join(got)!r}")
             for row in reader:
                 ln = reader.line_num
-                if len(row) != len(header):
-                    raise InputError(f"{path}: line {ln}: expected {len(header)} columns, got {len(row)}")
-                vals = []
+                if len(row) != ncols:
+                    raise InputError(f"{path}: line {ln}: expected {ncols} columns ({','.join(header)}), "
+                                     f"got {len(row)}")
                 for name, cell in zip(header, row):
                     try:
                         v = float(cell)
@@ -178,13 +283,17 @@ def _read_table(path: Path, header: list[str], int_cols: set[str] = frozenset())
                         raise InputError(f"{path}: line {ln}: column {name}: not a number: {cell!r}") from None
                     if name in int_cols and math.isfinite(v) and v != int(v):
                         raise InputError(f"{path}: line {ln}: column {name}: must be a whole number, got {cell!r}")
-                    vals.append(v)
-                rows.append(vals)
+                    values.append(v)
         except csv.Error as err:
             raise InputError(f"{path}: line {reader.line_num}: {err}") from err
-    if not rows:
+        except UnicodeDecodeError as err:
+            raise InputError(f"{path}: not UTF-8 text (byte 0x{err.object[err.start]:02X}): "
+                             "a CSV file is expected") from None
+        except OSError as err:
+            raise InputError(f"{path}: cannot read: {err.strerror}") from err
+    if not values:
         raise InputError(f"{path}: no data rows after the header")
-    return np.array(rows)
+    return np.frombuffer(values, dtype=float).reshape(-1, ncols).copy()
 
 
 def _check_times(path: Path, ts: np.ndarray, ts_s: float) -> None:
@@ -213,10 +322,33 @@ def read_plan(path: str | Path) -> PlanFile:
     data = _read_table(p, PLAN_HEADER)
     ts, qs = data[:, 0], data[:, 1:5]
     _check_times(p, ts, cell.ts_s)
-    if not np.all(np.isfinite(qs)):
-        i = int(np.argmin(np.all(np.isfinite(qs), axis=1)))
-        raise InputError(f"{p}: line {i + 2}: joint positions must be finite")
+    ok = np.all(np.isfinite(qs), axis=1)
+    if not np.all(ok):
+        i = int(np.argmin(ok))
+        raise InputError(f"{p}: line {i + 2}: joint positions must be finite, got {','.join(map(repr, qs[i].tolist()))}")
+    big = np.any(np.abs(qs) > MAX_JOINT_RAD, axis=1)
+    if np.any(big):
+        i = int(np.argmax(big))
+        raise InputError(f"{p}: line {i + 2}: a joint position beyond +-{MAX_JOINT_RAD:g} rad "
+                         f"({','.join(map(repr, qs[i].tolist()))}) is not a plan; positions are in rad")
+    if "contour" in meta:
+        _check_contour_spec(meta_path(p), meta["contour"])
     return PlanFile(p, ts, qs, cell, meta)
+
+
+def _check_contour_spec(where: Path, spec: Any) -> None:
+    """A plan's contour spec must rebuild (report and upload measure the contour error with it)."""
+    from .contour import from_spec
+
+    try:
+        if not isinstance(spec, dict):
+            raise TypeError(f"a table is expected, got {spec!r}"[:200])
+        from_spec(spec)
+    except InputError as err:
+        raise InputError(f"{where}: key 'contour': {err}") from None
+    except (KeyError, TypeError, ValueError, AttributeError, IndexError) as err:
+        raise InputError(f"{where}: key 'contour' is not a contour this version can rebuild ({type(err).__name__}: "
+                         f"{err}); write the plan again with `cocontour plan`") from None
 
 
 def read_run(path: str | Path) -> RunFile:

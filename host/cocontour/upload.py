@@ -1,26 +1,45 @@
 """`cocontour upload`: stream a plan to the two nodes over CAN and record the run.
 
     cocontour upload PLAN.csv --channel vcan0 -o RUN.csv [--log RUN.log]
-                     [--realtime] [--timeout S] [--node-a 1] [--node-b 2]
+                     [--realtime] [--timeout S] [--node-timeout S] [--node-a 1] [--node-b 2]
 
 Sequence (proto/README.md):
   1. read the plan and quantise every joint position to 5e-7 rad (a plan
      outside -4.194304 .. +4.1943035 rad is refused before the bus is opened);
-  2. open the channel, start the host heartbeat (0x77F every 100 ms);
-  3. wait until both nodes have sent a heartbeat (any NMT state; a node that
-     is already operational is put into pre-operational first, so that its
-     SYNC counter check starts afresh), then NMT start both;
+     both nodes' setpoint bytes are packed once, 16 bytes a cycle;
+  2. open the channel (a missing or down interface is refused with the
+     commands that fix it), start the host heartbeat (0x77F every 100 ms);
+  3. wait until both nodes have sent a heartbeat (any NMT state), NMT reset
+     them, wait for their boot-up, then NMT start both;
   4. for every cycle k = 0 .. N-1: setpoint of node A, setpoint of node B
      (counter c_k = (k mod 240) + 1, CRC), then SYNC c_k;
        lockstep (default): the next cycle goes out only when the feedback of
-         both nodes for cycle k (cycle nibble c_k mod 16) has come, or the
-         run stops with a BusError after --timeout seconds;
+         both nodes for cycle k (cycle nibble c_k mod 16) has come;
        --realtime: a SYNC every Ts on the wall clock (absolute deadlines
          t0 + k Ts, so the period does not drift); feedback is collected as
          it comes and matched to the latest cycle with its nibble;
+     the run stops (BusError naming the node) when
+       - a node is lost: nothing of it (heartbeat, feedback, status, EMCY)
+         was read for --node-timeout seconds (default 0.2 s, two of the
+         nodes' 100 ms heartbeat periods) while the receive queue was empty
+         and, in lockstep, its feedback of the current cycle is missing;
+       - lockstep: a node that is still alive (its heartbeat comes) sent no
+         feedback for the current cycle within --timeout seconds;
+       - a node's feedback carries FAULT (quick stop: it lost the host
+         heartbeat, or too many setpoints in a row did not arrive valid), or
+         it sent a boot-up message (it was reset or restarted);
   5. NMT stop both, stop the heartbeat, close the bus: also after an error
-     or Ctrl-C. RUN.csv/RUN.json are written in every case once streaming
-     began (complete=false when it did not reach the last cycle).
+     or Ctrl-C.
+
+RUN.csv is written as the run goes: a cycle is final once 16 later cycles
+have been sent (no feedback can be matched to it any more), and final rows
+go, 1024 at a time, to a temporary file beside RUN.csv; the achieved metrics
+are accumulated from the same rows. So the host keeps a window of 16 cycles
+and one chunk, whatever the length of the run. At the end RUN.json is
+written and both files are renamed into place, complete or not: once
+streaming began, an interrupted run keeps every cycle that was sent, with
+"complete": false, "reason" and "error" in RUN.json. Nothing is renamed
+when no cycle was sent.
 
 The logic below talks to a `bus` object with send(cob_id, data),
 recv(timeout_s) -> Received | None, start_heartbeat(), drain() and close();
@@ -33,7 +52,7 @@ import argparse
 import math
 import sys
 import time
-from dataclasses import dataclass, field
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, Callable, Protocol
 
@@ -47,10 +66,26 @@ ROBOTS = ("A", "B")
 
 DEFAULT_TIMEOUT_S = 1.0
 DEFAULT_BOOT_TIMEOUT_S = 5.0
+# The nodes send a heartbeat every 100 ms (firmware --heartbeat-ms); a node of
+# which nothing was read for two periods is lost (one lost heartbeat is not
+# enough), so that a dead node is found within the three periods the fault
+# analysis allows, with a period left for the reaction (measured in the QEMU
+# guest: 0.30 s from kill -9 to the NMT stop with 0.25 s here).
+DEFAULT_NODE_TIMEOUT_S = 0.2
 CYCLE_FRAME_BITS = (proto.frame_bits(1) + 2 * proto.frame_bits(8) + 2 * proto.frame_bits(7))
 CYCLE_FRAMES = 5            # SYNC, 2 setpoints, 2 feedbacks
 POLL_BATCH = 16             # realtime: frames read without blocking after each SYNC
 PROGRESS_EVERY_S = 2.0
+WINDOW = proto.CYCLE_MODULUS   # a feedback can only be matched to one of the last 16 cycles sent
+ROW_CHUNK = 1024            # final rows buffered before they go to RUN.csv's temporary file
+CYCLE_LIST_MAX = 1000       # cycles listed per node and flag in RUN.json (the count stays exact)
+
+EMCY_MEANING = {
+    0x8130: "host heartbeat lost (EMCY 0x8130)",
+    0x8250: "setpoint timeout, quick stop (EMCY 0x8250)",
+    0xFF01: "setpoint beyond the acceleration limit (EMCY 0xFF01)",
+    0xFF02: "setpoint beyond the velocity limit (EMCY 0xFF02)",
+}
 
 
 class FrameLike(Protocol):
@@ -61,6 +96,43 @@ class FrameLike(Protocol):
 class BusLike(Protocol):
     def send(self, cob_id: int, data: bytes) -> None: ...
     def recv(self, timeout_s: float) -> FrameLike | None: ...
+
+
+# --- why a run stopped --------------------------------------------------------------
+
+class RunStopped(BusError):
+    """The run stopped before its last cycle because of a node; `reason` is stored in RUN.json."""
+
+    reason = "bus_error"
+
+    def __init__(self, message: str, node: int | None = None, cycle: int | None = None) -> None:
+        super().__init__(message)
+        self.node = node
+        self.cycle = cycle
+
+
+class NodeLost(RunStopped):
+    """Nothing of a node was read for the node timeout: its process died or it left the bus."""
+
+    reason = "node_lost"
+
+
+class FeedbackTimeout(RunStopped):
+    """A node that is alive sent no feedback for a cycle within --timeout (lockstep)."""
+
+    reason = "feedback_timeout"
+
+
+class NodeFault(RunStopped):
+    """A node reported FAULT: it is in quick stop and no longer follows setpoints."""
+
+    reason = "node_fault"
+
+
+class NodeReset(RunStopped):
+    """A node sent a boot-up message in the middle of the run."""
+
+    reason = "node_reset"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -74,8 +146,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--realtime", action="store_true",
                         help="send a SYNC every Ts on the wall clock instead of waiting for the feedback")
     parser.add_argument("--timeout", type=float, default=DEFAULT_TIMEOUT_S, metavar="S",
-                        help="lockstep: seconds to wait for a cycle's feedback; realtime: for the "
-                             "last feedback after the last SYNC (default: 1)")
+                        help="lockstep: seconds to wait for a cycle's feedback from a node that is still "
+                             "alive; realtime: for the last feedback after the last SYNC (default: 1)")
+    parser.add_argument("--node-timeout", type=float, default=DEFAULT_NODE_TIMEOUT_S, metavar="S",
+                        help="a node of which nothing (heartbeat, feedback) was read for S seconds is lost "
+                             f"and the run stops (default: {DEFAULT_NODE_TIMEOUT_S:g}, for 100 ms heartbeats)")
     parser.add_argument("--boot-timeout", type=float, default=DEFAULT_BOOT_TIMEOUT_S, metavar="S",
                         help="seconds to wait for both nodes' heartbeats before starting (default: 5)")
     parser.add_argument("--node-a", type=int, default=1, metavar="ID", help="node id of robot A (default: 1)")
@@ -84,66 +159,127 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 # --- what a run collects ----------------------------------------------------------
 
-@dataclass
+RowSink = Callable[[int, np.ndarray, np.ndarray], None]
+
+
 class Collector:
     """Every frame the host reads during a run, sorted by kind and by cycle.
 
     sent is the number of cycles whose SYNC has gone out; a feedback frame is
-    matched to the latest sent cycle whose SYNC counter has its nibble.
+    matched to the latest sent cycle whose SYNC counter has its nibble, so it
+    can only land on one of the last WINDOW (16) cycles sent. The stream
+    calls begin_cycle(k) before it sends cycle k: cycle k - 16 is then final
+    and goes to sink(k, joints (4,), statuses (2,)), in cycle order; finish()
+    makes the rest final.
+
+    keep_all=True (the default) keeps every cycle in qs (N, 4) and statuses
+    (N, 2) as well, for tests and small runs; keep_all=False keeps only the
+    window (what `cocontour upload` uses: memory does not grow with N).
     """
 
-    n_cycles: int
-    nodes: tuple[int, int]
-    codec: proto.Codec
-    sent: int = 0
-    streaming: bool = False
-    qs: np.ndarray = field(init=False)               # (N, 4) achieved joints, rad, NaN = not received
-    statuses: np.ndarray = field(init=False)         # (N, 2) status nibble, -1 = not received
-    received: list[int] = field(init=False)          # feedback cycles received per node
-    flag_counts: np.ndarray = field(init=False)      # (2, 4) feedbacks with MISSED/REJECTED/LIMIT/FAULT
-    duplicates: list[int] = field(init=False)        # feedback for a cycle that already had one
-    strays: int = 0                                  # feedback before any SYNC
-    malformed: int = 0                               # protocol COB-ID with the wrong length
-    heartbeats: dict[int, int] = field(default_factory=dict)   # node -> last NMT state
-    boot_ups: set[int] = field(default_factory=set)  # nodes whose boot-up heartbeat came since the last reset
-    state_changes: list[tuple[int, int, int]] = field(default_factory=list)  # (cycles sent, node, state)
-    status_frames: dict[int, proto.Status] = field(default_factory=dict)   # node -> last TPDO2
-    emcys: list[tuple[int, proto.Emcy]] = field(default_factory=list)     # (cycles sent, frame)
-    other_bits: int = 0           # TPDO2, EMCY and heartbeat bits seen while streaming
-    other_frames: int = 0
+    def __init__(self, n_cycles: int, nodes: tuple[int, int], codec: proto.Codec,
+                 sink: RowSink | None = None, keep_all: bool = True) -> None:
+        self.n_cycles = n_cycles
+        self.nodes = nodes
+        self.codec = codec
+        self.sink = sink
+        self.keep_all = keep_all
+        self.sent = 0
+        self.streaming = False
+        size = n_cycles if keep_all else min(WINDOW, max(n_cycles, 1))
+        self._q = np.full((size, 4), np.nan)                 # achieved joints, rad, NaN = not received
+        self._st = np.full((size, 2), -1, dtype=np.int64)    # status nibble, -1 = not received
+        self._have = [0] * size                              # bit slot set: that node's feedback came
+        self._size = size
+        self._final = 0                                      # cycles 0 .. _final-1 are final
+        self._lost_final = 0
+        self.received = [0, 0]                               # feedback cycles received per node
+        self.flag_counts = np.zeros((2, 4), dtype=np.int64)  # feedbacks with MISSED/REJECTED/LIMIT/FAULT
+        self.flagged: list[list[list[int]]] = [[[] for _ in range(4)] for _ in range(2)]  # first cycles per bit
+        self.duplicates = [0, 0]                             # feedback for a cycle that already had one
+        self.strays = 0                                      # feedback before any SYNC
+        self.late = 0                                        # feedback for a cycle already final
+        self.malformed = 0                                   # protocol COB-ID with the wrong length
+        self.heartbeats: dict[int, int] = {}                 # node -> last NMT state
+        self.boot_ups: set[int] = set()                      # nodes whose boot-up came since the last reset
+        self.state_changes: list[tuple[int, int, int]] = []  # (cycles sent, node, state)
+        self.status_frames: dict[int, proto.Status] = {}     # node -> last TPDO2
+        self.emcys: list[tuple[int, proto.Emcy]] = []        # (cycles sent, frame)
+        self.other_bits = 0           # TPDO2, EMCY and heartbeat bits seen while streaming
+        self.other_frames = 0
+        self._slot = {nodes[0]: 0, nodes[1]: 1}
 
-    def __post_init__(self) -> None:
-        self.qs = np.full((self.n_cycles, 4), np.nan)
-        self.statuses = np.full((self.n_cycles, 2), -1, dtype=np.int64)
-        self.received = [0, 0]
-        self.flag_counts = np.zeros((2, 4), dtype=np.int64)
-        self.duplicates = [0, 0]
-        self._slot = {self.nodes[0]: 0, self.nodes[1]: 1}
+    # the per-cycle record
+    def _i(self, k: int) -> int:
+        return k if self.keep_all else k % self._size
+
+    @property
+    def qs(self) -> np.ndarray:
+        """(N, 4) achieved joints of every cycle (keep_all only)."""
+        if not self.keep_all:
+            raise AttributeError("this Collector keeps only a window of cycles (keep_all=False)")
+        return self._q
+
+    @property
+    def statuses(self) -> np.ndarray:
+        """(N, 2) status nibbles of every cycle, -1 where the feedback never came (keep_all only)."""
+        if not self.keep_all:
+            raise AttributeError("this Collector keeps only a window of cycles (keep_all=False)")
+        return self._st
 
     def has_cycle(self, k: int, slot: int) -> bool:
-        return bool(self.statuses[k, slot] >= 0)
+        return bool(self._have[self._i(k)] >> slot & 1)
 
     def cycle_done(self, k: int) -> bool:
-        return bool(np.all(self.statuses[k] >= 0))
+        return self._have[self._i(k)] == 3
 
-    def on_frame(self, cob_id: int, data: bytes) -> None:
-        """Sort one received frame (the host's own echoes are ignored)."""
+    def begin_cycle(self, k: int) -> None:
+        """Cycle k is about to be sent: cycle k - WINDOW becomes final, and its slot is cleared."""
+        if k >= WINDOW:
+            self._finalise_to(k - WINDOW + 1)
+        if not self.keep_all:
+            i = self._i(k)
+            self._q[i] = np.nan
+            self._st[i] = -1
+            self._have[i] = 0
+
+    def finish(self) -> None:
+        """Make every cycle sent final (the run is over)."""
+        self._finalise_to(self.sent)
+
+    def _finalise_to(self, end: int) -> None:
+        for k in range(self._final, end):
+            i = self._i(k)
+            if self._have[i] != 3:
+                self._lost_final += 1
+            if self._have[i]:
+                for slot, status in enumerate(self._st[i].tolist()):
+                    if status > 0:
+                        for bit in range(4):
+                            if status >> bit & 1 and len(self.flagged[slot][bit]) < CYCLE_LIST_MAX:
+                                self.flagged[slot][bit].append(k)
+            if self.sink is not None:
+                self.sink(k, self._q[i], self._st[i])
+        self._final = max(self._final, end)
+
+    def on_frame(self, cob_id: int, data: bytes) -> Any:
+        """Sort one received frame (the host's own echoes are ignored); return it decoded, or None."""
         found = self.codec.classify(cob_id)
         if found is None:
-            return
+            return None
         kind, node = found
         if kind in (proto.Setpoint, proto.Sync, proto.Nmt):
-            return                                   # our own frames, seen again
+            return None                              # our own frames, seen again
         if kind is not proto.HostHeartbeat and node not in self._slot:
-            return                                   # some other node
+            return None                              # some other node
         try:
             frame = self.codec.decode(cob_id, data)
         except InputError:
             self.malformed += 1
-            return
+            return None
         if isinstance(frame, proto.Feedback):
             self._feedback(frame)
-            return
+            return frame
         if self.streaming:
             self.other_frames += 1
             self.other_bits += proto.frame_bits(len(data))
@@ -157,6 +293,7 @@ class Collector:
             self.status_frames[frame.node] = frame
         elif isinstance(frame, proto.Emcy):
             self.emcys.append((self.sent, frame))
+        return frame
 
     def _feedback(self, fb: proto.Feedback) -> None:
         slot = self._slot[fb.node]
@@ -169,20 +306,118 @@ class Collector:
         if k < 0:
             self.strays += 1
             return
-        if self.has_cycle(k, slot):
+        if k < self._final:
+            self.late += 1
+            return
+        i = self._i(k)
+        if self._have[i] >> slot & 1:
             self.duplicates[slot] += 1
             return
-        self.qs[k, 2 * slot] = fb.joint1_rad
-        self.qs[k, 2 * slot + 1] = fb.joint2_rad
-        self.statuses[k, slot] = fb.status
+        self._have[i] |= 1 << slot
+        self._q[i, 2 * slot] = fb.joint1_rad
+        self._q[i, 2 * slot + 1] = fb.joint2_rad
+        self._st[i, slot] = fb.status
         self.received[slot] += 1
         for bit in range(4):
             if fb.status >> bit & 1:
                 self.flag_counts[slot, bit] += 1
 
     def lost(self) -> int:
-        """Cycles sent for which at least one node's feedback never came."""
-        return int(np.sum(np.any(self.statuses[: self.sent] < 0, axis=1)))
+        """Cycles sent for which at least one node's feedback never came (so far)."""
+        pending = sum(1 for k in range(self._final, self.sent) if not self.cycle_done(k))
+        return self._lost_final + pending
+
+    def last_emcy(self, node: int) -> proto.Emcy | None:
+        for _, e in reversed(self.emcys):
+            if e.node == node:
+                return e
+        return None
+
+
+# --- watching the nodes -------------------------------------------------------------
+
+class NodeWatch:
+    """When each node was last heard of (any frame of it read), on the host's clock.
+
+    A node is silent when nothing of it was read for timeout_s and at least
+    MIN_HOST_BEATS of the host's own heartbeats (0x77F, sent by the kernel
+    every 100 ms and read back like any frame) came since: the bus and this
+    machine evidently ran meanwhile, so a host or guest that was not
+    scheduled for a while does not take that for a dead node. The stream
+    only asks after a recv() that returned nothing, i.e. with the receive
+    queue empty, so a frame still queued is never taken for a silence.
+    """
+
+    MIN_HOST_BEATS = 2
+
+    def __init__(self, nodes: tuple[int, int], timeout_s: float, clock: Callable[[], float]) -> None:
+        self.timeout_s = timeout_s
+        self.clock = clock
+        now = clock()
+        self.last = {n: now for n in nodes}
+        self.beats = 0
+        self.beats_at = {n: 0 for n in nodes}
+
+    def saw(self, frame: Any) -> None:
+        if isinstance(frame, proto.HostHeartbeat):
+            self.beats += 1
+            return
+        node = getattr(frame, "node", None)
+        if node in self.last:
+            self.last[node] = self.clock()
+            self.beats_at[node] = self.beats
+
+    def silent(self, nodes: list[int] | None = None) -> list[int]:
+        now = self.clock()
+        return [n for n in (self.last if nodes is None else nodes)
+                if now - self.last[n] >= self.timeout_s and self.beats - self.beats_at[n] >= self.MIN_HOST_BEATS]
+
+    def wait_s(self, nodes: list[int]) -> float:
+        """How long a recv() may block before these nodes must be checked again (inf: at the next frame)."""
+        now = self.clock()
+        best = math.inf                                # time is up: wait for host heartbeats
+        for n in nodes:
+            left = self.last[n] + self.timeout_s - now
+            if left > 0:
+                best = min(best, left)
+            elif self.beats - self.beats_at[n] >= self.MIN_HOST_BEATS:
+                return 0.0
+        return best
+
+
+def _check_frame(col: Collector, frame: Any, k: int, channel: str) -> None:
+    """Stop the run on a node's FAULT feedback or a boot-up message while streaming."""
+    if isinstance(frame, proto.Feedback) and frame.status & proto.StatusBit.FAULT:
+        slot = col._slot[frame.node]
+        e = col.last_emcy(frame.node)
+        why = f": {EMCY_MEANING.get(e.code, f'EMCY 0x{e.code:04X}')}" if e is not None else ""
+        hint = {
+            0x8130: "it stopped hearing the host heartbeat 0x77F; check the bus (candump) and the host's load",
+            0x8250: "setpoints did not arrive valid for --max-missed SYNCs in a row; check the bus for lost "
+                    "or rejected frames (candump, the TPDO2 rejected count)",
+        }.get(e.code if e is not None else -1, "see its EMCY and its stderr")
+        raise NodeFault(
+            f"{node_label(frame.node, slot)} reported FAULT (quick stop) after {col.sent} cycles sent on "
+            f"{channel}{why}: it no longer follows setpoints, so the run stopped at cycle {k}; {hint}",
+            frame.node, k)
+    if isinstance(frame, proto.Heartbeat) and frame.state == proto.NmtState.BOOT_UP:
+        slot = col._slot[frame.node]
+        raise NodeReset(
+            f"{node_label(frame.node, slot)} sent a boot-up message after {col.sent} cycles sent on "
+            f"{channel}: it was reset or restarted mid-run, so the run stopped at cycle {k}; "
+            "check its stderr and what else sends NMT on the bus", frame.node, k)
+
+
+def _lost_error(col: Collector, watch: NodeWatch, nodes: list[int], k: int, channel: str) -> NodeLost:
+    others = [node_label(n, i) for i, n in enumerate(col.nodes) if n not in nodes]
+    names = " and ".join(node_label(n, col._slot[n]) for n in nodes)
+    ids = ", ".join(f"0x{proto.heartbeat_cob_id(n):03X}" for n in nodes)
+    return NodeLost(
+        f"{names} lost: nothing of it (heartbeat {ids}, feedback) for {watch.timeout_s:g} s on {channel}, "
+        f"after {col.sent} cycles sent; the run stopped at cycle {k}"
+        + (f" and {' and '.join(others)} was stopped (NMT stop)" if others else "")
+        + ". Its firmware process died or it left the bus: check the process and the bus "
+          "(candump), or raise --node-timeout", nodes[0], k)
 
 
 # --- the steps of a run -------------------------------------------------------------
@@ -191,15 +426,64 @@ def node_label(node: int, slot: int) -> str:
     return f"node {node} (robot {ROBOTS[slot]})"
 
 
-def build_setpoints(codec: proto.Codec, raws: np.ndarray, nodes: tuple[int, int]) -> list[tuple[bytes, bytes]]:
-    """Data bytes of both setpoints of every cycle, from raw positions (N, 4)."""
-    out = []
-    for k, row in enumerate(raws.tolist()):
+class SetpointFrames(Sequence):
+    """Both nodes' RPDO1 data bytes for every cycle, 16 bytes a cycle.
+
+    frames[k] is (node A's 8 bytes, node B's 8 bytes) of cycle k: positions
+    int24, counter c_k = (k mod 240) + 1, CRC-8 over the data id and bytes
+    0..6. They are packed once with numpy in the DBC's layout (checked:
+    bytes 0..2 and 3..5 little-endian signed, counter byte 6, CRC byte 7)
+    and compared with cantools' encoding on a sample of cycles; if the DBC
+    ever says otherwise, every frame is packed through cantools instead.
+    """
+
+    def __init__(self, codec: proto.Codec, raws: np.ndarray, nodes: tuple[int, int]) -> None:
+        raws = np.asarray(raws, dtype=np.int64)
+        n = len(raws)
+        self.nodes = nodes
+        self.data = np.zeros((n, 2, 8), dtype=np.uint8)
+        counters = (np.arange(n) % proto.SYNC_COUNTER_MAX + 1).astype(np.uint8)
+        table = np.array(proto._CRC8_TABLE, dtype=np.uint8)
+        for slot in (0, 1):
+            for j in (0, 1):
+                v = raws[:, 2 * slot + j] & 0xFFFFFF
+                for b in range(3):
+                    self.data[:, slot, 3 * j + b] = (v >> (8 * b)) & 0xFF
+            self.data[:, slot, 6] = counters
+            cob = proto.setpoint_cob_id(nodes[slot])
+            crc = np.full(n, 0xFF, dtype=np.uint8)
+            for col in [np.uint8(cob & 0xFF), np.uint8(cob >> 8)] + [self.data[:, slot, b] for b in range(7)]:
+                crc = table[crc ^ col]
+            self.data[:, slot, 7] = crc ^ 0xFF
+        check = sorted({0, n - 1, *np.linspace(0, n - 1, num=min(n, 32)).astype(int).tolist()}) if n else []
+        if any(self._encoded(codec, raws, k) != self[k] for k in check):
+            for k in range(n):                    # the DBC changed its layout: trust cantools
+                self[k] = self._encoded(codec, raws, k)
+
+    def _encoded(self, codec: proto.Codec, raws: np.ndarray, k: int) -> tuple[bytes, bytes]:
         c = proto.sync_counter(k)
-        _, a = codec.encode(proto.Setpoint(nodes[0], row[0], row[1], c))
-        _, b = codec.encode(proto.Setpoint(nodes[1], row[2], row[3], c))
-        out.append((a, b))
-    return out
+        row = raws[k].tolist()
+        return (codec.encode(proto.Setpoint(self.nodes[0], row[0], row[1], c))[1],
+                codec.encode(proto.Setpoint(self.nodes[1], row[2], row[3], c))[1])
+
+    def __len__(self) -> int:
+        return len(self.data)
+
+    def __getitem__(self, k: int) -> tuple[bytes, bytes]:  # type: ignore[override]
+        if not -len(self.data) <= k < len(self.data):
+            raise IndexError(k)
+        return self.data[k, 0].tobytes(), self.data[k, 1].tobytes()
+
+    def __setitem__(self, k: int, frames: tuple[bytes, bytes]) -> None:
+        for slot in (0, 1):
+            if len(frames[slot]) != 8:
+                raise ValueError("a setpoint has 8 data bytes")
+            self.data[k, slot] = np.frombuffer(frames[slot], dtype=np.uint8)
+
+
+def build_setpoints(codec: proto.Codec, raws: np.ndarray, nodes: tuple[int, int]) -> SetpointFrames:
+    """Data bytes of both setpoints of every cycle, from raw positions (N, 4)."""
+    return SetpointFrames(codec, raws, nodes)
 
 
 def wait_for_nodes(bus: BusLike, col: Collector, timeout_s: float, channel: str,
@@ -226,8 +510,9 @@ def start_nodes(bus: BusLike, col: Collector, states: dict[int, int], timeout_s:
     """NMT reset both nodes, wait for their boot-up, then NMT start them.
 
     The reset re-seats each servo at rest at the first setpoint of this plan
-    (a node keeps its servo state across stop and start) and restarts its
-    setpoint counter check.
+    (a node keeps its servo state across stop and start), restarts its
+    setpoint counter check and clears a FAULT (a node left in quick stop by a
+    host that died).
     """
     clock = clock or time.monotonic
     col.boot_ups.clear()
@@ -274,58 +559,106 @@ class Progress:
                   f"{now - self.t0:.1f} s, lost {col.lost()}", file=self.stream or sys.stderr, flush=True)
 
 
-def stream_lockstep(bus: BusLike, col: Collector, setpoints: list[tuple[bytes, bytes]],
+def _syncs(codec: proto.Codec) -> list[bytes]:
+    return [codec.encode(proto.Sync(c))[1] for c in range(1, proto.SYNC_COUNTER_MAX + 1)]
+
+
+def stream_lockstep(bus: BusLike, col: Collector, setpoints: Sequence[tuple[bytes, bytes]],
                     timeout_s: float, channel: str,
                     clock: Callable[[], float] | None = None,
-                    progress: Callable[[int, Collector], None] | None = None) -> None:
-    """Send cycle k+1 only when both feedbacks of cycle k are in; BusError on a timeout."""
+                    progress: Callable[[int, Collector], None] | None = None,
+                    node_timeout_s: float | None = DEFAULT_NODE_TIMEOUT_S) -> None:
+    """Send cycle k+1 only when both feedbacks of cycle k are in.
+
+    RunStopped (a BusError) when a node is lost (node_timeout_s; None = do
+    not watch), when a live node's feedback does not come within timeout_s,
+    or on a FAULT or boot-up of a node.
+    """
     clock = clock or time.monotonic
     ids = (proto.setpoint_cob_id(col.nodes[0]), proto.setpoint_cob_id(col.nodes[1]))
-    syncs = [col.codec.encode(proto.Sync(c))[1] for c in range(1, proto.SYNC_COUNTER_MAX + 1)]
+    syncs = _syncs(col.codec)
     col.streaming = True
-    for k, (a, b) in enumerate(setpoints):
+    watch = NodeWatch(col.nodes, node_timeout_s, clock) if node_timeout_s else None
+    for k in range(len(setpoints)):
+        a, b = setpoints[k]
         c = proto.sync_counter(k)
+        col.begin_cycle(k)
         bus.send(ids[0], a)
         bus.send(ids[1], b)
         bus.send(proto.SYNC_COB_ID, syncs[c - 1])
         col.sent = k + 1
         deadline = clock() + timeout_s
         while not col.cycle_done(k):
-            remaining = deadline - clock()
+            now = clock()
+            remaining = deadline - now
             if remaining <= 0:
                 late = [node_label(n, i) for i, n in enumerate(col.nodes) if not col.has_cycle(k, i)]
-                raise BusError(
+                raise FeedbackTimeout(
                     f"no feedback from {' and '.join(late)} for cycle {k} (SYNC counter {c}, "
                     f"cycle nibble {proto.feedback_cycle(c)}) within {timeout_s:g} s on {channel}: "
                     "the run stopped there. Check the node is alive (candump the channel for "
-                    "its heartbeat) or raise --timeout")
-            rx = bus.recv(remaining)
-            if rx is not None:
-                col.on_frame(rx.cob_id, rx.data)
+                    "its heartbeat) or raise --timeout",
+                    next(n for i, n in enumerate(col.nodes) if not col.has_cycle(k, i)), k)
+            if watch is None:
+                wait = remaining
+            else:
+                waiting = [n for i, n in enumerate(col.nodes) if not col.has_cycle(k, i)]
+                wait = min(remaining, watch.wait_s(waiting))
+            rx = bus.recv(wait)
+            if rx is None:
+                if watch is not None and (silent := watch.silent(waiting)):
+                    raise _lost_error(col, watch, silent, k, channel)
+                continue
+            frame = col.on_frame(rx.cob_id, rx.data)
+            if watch is not None:
+                watch.saw(frame)
+            _check_frame(col, frame, k, channel)
         if progress is not None:
             progress(k + 1, col)
 
 
-def stream_realtime(bus: BusLike, col: Collector, setpoints: list[tuple[bytes, bytes]],
+def stream_realtime(bus: BusLike, col: Collector, setpoints: Sequence[tuple[bytes, bytes]],
                     ts_s: float, tail_timeout_s: float,
                     clock: Callable[[], float] | None = None,
-                    progress: Callable[[int, Collector], None] | None = None) -> int:
-    """A SYNC every ts_s at absolute deadlines; returns how many SYNCs went out > Ts late."""
+                    progress: Callable[[int, Collector], None] | None = None,
+                    node_timeout_s: float | None = DEFAULT_NODE_TIMEOUT_S,
+                    channel: str = "vcan0") -> int:
+    """A SYNC every ts_s at absolute deadlines; returns how many SYNCs went out > Ts late.
+
+    RunStopped when a node is lost (nothing of it for node_timeout_s), or on
+    a FAULT or boot-up of a node.
+    """
     clock = clock or time.monotonic
     ids = (proto.setpoint_cob_id(col.nodes[0]), proto.setpoint_cob_id(col.nodes[1]))
-    syncs = [col.codec.encode(proto.Sync(c))[1] for c in range(1, proto.SYNC_COUNTER_MAX + 1)]
+    syncs = _syncs(col.codec)
     col.streaming = True
+    watch = NodeWatch(col.nodes, node_timeout_s, clock) if node_timeout_s else None
     late = 0
+
+    def take(rx: FrameLike, k: int) -> None:
+        frame = col.on_frame(rx.cob_id, rx.data)
+        if watch is not None:
+            watch.saw(frame)
+        _check_frame(col, frame, k, channel)
+
+    def idle(k: int) -> None:                      # the queue is empty: is a node silent?
+        if watch is not None and (silent := watch.silent()):
+            raise _lost_error(col, watch, silent, k, channel)
+
     t0 = clock()
-    for k, (a, b) in enumerate(setpoints):
+    for k in range(len(setpoints)):
+        a, b = setpoints[k]
         deadline = t0 + k * ts_s
         while (remaining := deadline - clock()) > 0:
             rx = bus.recv(remaining)
-            if rx is not None:
-                col.on_frame(rx.cob_id, rx.data)
+            if rx is None:
+                idle(max(k - 1, 0))
+            else:
+                take(rx, max(k - 1, 0))
         if clock() - deadline > ts_s:
             late += 1
         c = proto.sync_counter(k)
+        col.begin_cycle(k)
         bus.send(ids[0], a)
         bus.send(ids[1], b)
         bus.send(proto.SYNC_COB_ID, syncs[c - 1])
@@ -333,16 +666,138 @@ def stream_realtime(bus: BusLike, col: Collector, setpoints: list[tuple[bytes, b
         for _ in range(POLL_BATCH):                # keep up even when behind time
             rx = bus.recv(0.0)
             if rx is None:
+                idle(k)
                 break
-            col.on_frame(rx.cob_id, rx.data)
+            take(rx, k)
         if progress is not None:
             progress(k + 1, col)
     deadline = clock() + tail_timeout_s
     while col.sent and not col.cycle_done(col.sent - 1) and (remaining := deadline - clock()) > 0:
-        rx = bus.recv(remaining)
-        if rx is not None:
-            col.on_frame(rx.cob_id, rx.data)
+        rx = bus.recv(remaining if watch is None else min(remaining, watch.wait_s(list(col.nodes))))
+        if rx is None:
+            idle(col.sent - 1)
+        else:
+            take(rx, col.sent - 1)
     return late
+
+
+# --- the run file, as it goes -------------------------------------------------------
+
+def _nanmax_abs(x: np.ndarray) -> np.ndarray:
+    """Per-column max of |x| over the finite entries (0 where there are none); as metrics does."""
+    a = np.abs(x)
+    return np.max(np.where(np.isfinite(a), a, -np.inf), axis=0, initial=0.0)
+
+
+class AchievedMetrics:
+    """metrics.motion_metrics(cell, contour, qs, at_rest=False, accel_stride) of a run, fed in chunks.
+
+    Chunks (n, 4) come in cycle order, NaN rows (lost cycles) in place. The
+    same building blocks as metrics.py, so the result equals motion_metrics
+    on the whole array (to rounding in the means): differences run over the
+    previous chunk's last two rows too, so none is missed and none spans a
+    gap (2 * accel_stride rows are carried over); H uses every
+    segment_factor-th row. Memory stays constant.
+    None from result() without a contour or with fewer than 3 complete rows.
+    """
+
+    def __init__(self, cell: Any, contour: Any | None, accel_stride: int = 1) -> None:
+        self.cell, self.contour = cell, contour
+        self.stride = int(accel_stride)
+        self.n = 0
+        self.finite = 0
+        self._tail = np.empty((0, 4))
+        self._knot: np.ndarray | None = None
+        self.peak_vel = np.zeros(4)
+        self.peak_acc = np.zeros(4)
+        self.err_max, self.err_sq, self.err_n = 0.0, 0.0, 0
+        self.h_max, self.h_sum, self.h_n = 0.0, 0.0, 0
+
+    def update(self, qs: np.ndarray) -> None:
+        from . import metrics
+
+        qs = np.asarray(qs, dtype=float)
+        if len(qs) == 0:
+            return
+        sf = self.cell.segment_factor
+        ts_s = self.cell.ts_s
+        ok = np.all(np.isfinite(qs), axis=1)
+        self.finite += int(ok.sum())
+        if self.contour is not None:
+            ext = np.vstack([self._tail, qs])
+            if len(ext) >= 2:
+                self.peak_vel = np.maximum(self.peak_vel, _nanmax_abs(metrics.velocities(ext, ts_s, at_rest=False)))
+            if len(ext) > 2 * self.stride:
+                acc = metrics.accelerations(ext, ts_s, False, self.stride) if self.stride > 1 else \
+                    metrics.accelerations(ext, ts_s, at_rest=False)
+                self.peak_acc = np.maximum(self.peak_acc, _nanmax_abs(acc))
+            if ok.any():
+                err = metrics.contour_errors(self.cell, self.contour, qs[ok])
+                self.err_max = max(self.err_max, float(err.max()))
+                self.err_sq += float(np.sum(np.square(err)))
+                self.err_n += len(err)
+            first = (-self.n) % sf                    # index in this chunk of the first knot
+            knots = qs[first::sf]
+            if self._knot is not None:
+                knots = np.vstack([self._knot, knots])
+            if len(knots) >= 2:
+                hs = metrics.h_per_segment(knots, ts_s * sf, 1)
+                hs = hs[np.isfinite(hs)]
+                if hs.size:
+                    self.h_max = max(self.h_max, float(hs.max()))
+                    self.h_sum += float(hs.sum())
+                    self.h_n += hs.size
+            if len(knots):
+                self._knot = knots[-1:]
+            self._tail = ext[-max(2, 2 * self.stride):]
+        self.n += len(qs)
+
+    def result(self) -> dict[str, Any] | None:
+        if self.contour is None or self.finite < 3:
+            return None
+        from .metrics import JOINTS as names
+
+        return {
+            "samples": int(self.n),
+            "duration_s": float((self.n - 1) * self.cell.ts_s),
+            "peak_vel_rad_s": dict(zip(names, map(float, self.peak_vel))),
+            "peak_acc_rad_s2": dict(zip(names, map(float, self.peak_acc))),
+            "peak_acc_over_limit": float(np.max(self.peak_acc / self.cell.accel_limits)),
+            "accel_stride": self.stride,
+            "H_max_rad_s": self.h_max,
+            "H_mean_rad_s": self.h_sum / self.h_n if self.h_n else 0.0,
+            "contour_error_max_m": self.err_max,
+            "contour_error_rms_m": math.sqrt(self.err_sq / self.err_n),
+        }
+
+
+class RunRows:
+    """The row sink of a Collector: final cycles to RUN.csv's temporary file and to the metrics.
+
+    Rows are buffered ROW_CHUNK at a time; flush() writes what is buffered.
+    """
+
+    def __init__(self, writer: Any, ts: np.ndarray, metrics: AchievedMetrics) -> None:
+        self.writer, self.ts, self.metrics = writer, np.asarray(ts, dtype=float), metrics
+        self._k = np.empty(ROW_CHUNK, dtype=np.int64)
+        self._q = np.empty((ROW_CHUNK, 4))
+        self._st = np.empty((ROW_CHUNK, 2), dtype=np.int64)
+        self._n = 0
+        self.rows = 0
+
+    def __call__(self, k: int, q: np.ndarray, st: np.ndarray) -> None:
+        self._k[self._n], self._q[self._n], self._st[self._n] = k, q, st
+        self._n += 1
+        if self._n == ROW_CHUNK:
+            self.flush()
+
+    def flush(self) -> None:
+        n, self._n = self._n, 0
+        if n:
+            ks = self._k[:n]
+            self.writer.write(self.ts[ks], ks, self._q[:n], self._st[:n])
+            self.metrics.update(self._q[:n])
+            self.rows += n
 
 
 # --- summary and output ------------------------------------------------------------
@@ -393,7 +848,11 @@ def summary(col: Collector, ts_s: float, realtime: bool, late_syncs: int,
         "status_flags": {f"node_{n}": dict(zip(names, map(int, col.flag_counts[i])))
                          for i, n in enumerate(col.nodes)},
         "duplicate_feedback": {f"node_{n}": col.duplicates[i] for i, n in enumerate(col.nodes)},
+        "flagged_cycles": {f"node_{n}": {names[bit]: list(col.flagged[i][bit]) for bit in range(4)
+                                         if col.flagged[i][bit]}
+                           for i, n in enumerate(col.nodes)},
         "stray_feedback": col.strays,
+        "late_feedback": col.late,
         "malformed_frames": col.malformed,
         "late_syncs": late_syncs,
         "frames_per_cycle": frames,
@@ -419,8 +878,14 @@ def print_summary(s: dict[str, Any], col: Collector, ts_s: float, out=None) -> N
     for i, n in enumerate(col.nodes):
         flags = s["status_flags"][f"node_{n}"]
         p(f"  status flags, {node_label(n, i)}: " + ", ".join(f"{k} {v}" for k, v in flags.items()))
+        for name, ks in s.get("flagged_cycles", {}).get(f"node_{n}", {}).items():
+            more = flags[name] - min(len(ks), 10)
+            p(f"    {name} at cycle{'s' if flags[name] > 1 else ''} " + ", ".join(map(str, ks[:10]))
+              + (f" and {more} more (RUN.csv status_{ROBOTS[i]}; RUN.json lists the first {CYCLE_LIST_MAX})"
+                 if more > 0 else ""))
     extra = [f"{k.replace('_', ' ')} {v}" for k, v in
-             (("stray_feedback", s["stray_feedback"]), ("malformed_frames", s["malformed_frames"]),
+             (("stray_feedback", s["stray_feedback"]), ("late_feedback", s.get("late_feedback", 0)),
+              ("malformed_frames", s["malformed_frames"]),
               ("late_syncs", s["late_syncs"])) if v]
     dups = sum(s["duplicate_feedback"].values())
     if dups:
@@ -452,20 +917,37 @@ def print_summary(s: dict[str, Any], col: Collector, ts_s: float, out=None) -> N
         p("  contour error: not available (too few cycles received, or no contour in the plan)")
 
 
+def feedback_accel_stride(ts_s: float) -> int:
+    """The acceleration stride for feedback quantised to 5e-7 rad (metrics.quantised_stride)."""
+    from .metrics import quantised_stride
+
+    return quantised_stride(proto.QUANTUM_RAD, ts_s)
+
+
 def achieved_metrics(plan: Any, qs: np.ndarray) -> dict[str, Any] | None:
-    """metrics.motion_metrics of the achieved joints, or None if it cannot be computed."""
-    if np.sum(np.all(np.isfinite(qs), axis=1)) < 3 or "contour" not in plan.meta:
+    """metrics.motion_metrics of the achieved joints (n, 4), or None if it cannot be computed."""
+    contour = plan_contour(plan)
+    if contour is None or np.sum(np.all(np.isfinite(qs), axis=1)) < 3:
+        return None
+    from .metrics import motion_metrics
+
+    return motion_metrics(plan.cell, contour, qs, at_rest=False, accel_stride=feedback_accel_stride(plan.ts_s))
+
+
+def plan_contour(plan: Any) -> Any | None:
+    """The plan's contour from its metadata, or None where it has none (or a broken one)."""
+    if "contour" not in plan.meta:
         return None
     try:
         from . import contour as contours
-        from .metrics import motion_metrics
-        return motion_metrics(plan.cell, contours.from_spec(plan.meta["contour"]), qs, at_rest=False)
-    except (CocontourError, KeyError, ValueError, TypeError):
+
+        return contours.from_spec(plan.meta["contour"])
+    except (CocontourError, KeyError, ValueError, TypeError, AttributeError):
         return None
 
 
 def _check_args(args: argparse.Namespace) -> tuple[int, int]:
-    for name in ("timeout", "boot_timeout"):
+    for name in ("timeout", "boot_timeout", "node_timeout"):
         v = getattr(args, name)
         if not (math.isfinite(v) and v > 0):
             raise InputError(f"--{name.replace('_', '-')} must be a number of seconds > 0, got {v!r}")
@@ -483,65 +965,87 @@ def _check_args(args: argparse.Namespace) -> tuple[int, int]:
 
 def run(args: argparse.Namespace) -> int:
     """`cocontour upload`: see the module docstring. Returns the exit status."""
-    from .planio import meta_path, read_plan, write_run
+    from .planio import RunWriter, meta_path, read_plan
 
     nodes = _check_args(args)
     plan = read_plan(args.plan)
-    qs = np.asarray(plan.qs, dtype=float)
     ts_s = float(plan.ts_s)
-    raws = proto.quantise_array(qs, JOINTS)       # refuses an out-of-range plan now
+    raws = proto.quantise_array(plan.qs, JOINTS)  # refuses an out-of-range plan now
     codec = proto.codec()
     setpoints = build_setpoints(codec, raws, nodes)
-    col = Collector(len(setpoints), nodes, codec)
+    del raws
+    n_cycles = len(setpoints)
+    col = Collector(n_cycles, nodes, codec, keep_all=False)
+    metrics = AchievedMetrics(plan.cell, plan_contour(plan), feedback_accel_stride(ts_s))
 
     from .bus import CanBus                       # python-can only from here on
 
     bus = CanBus(args.channel, log_path=args.log)
     failure: BaseException | None = None
+    writer: RunWriter | None = None
+    rows: RunRows | None = None
     late = 0
     try:
-        bus.start_heartbeat()
-        states = wait_for_nodes(bus, col, args.boot_timeout, args.channel)
-        start_nodes(bus, col, states, args.boot_timeout, args.channel)
-        progress = Progress(len(setpoints))
-        if args.realtime:
-            late = stream_realtime(bus, col, setpoints, ts_s, args.timeout, progress=progress)
-        else:
-            stream_lockstep(bus, col, setpoints, args.timeout, args.channel, progress=progress)
-    except (CocontourError, KeyboardInterrupt) as err:
-        failure = err
-    finally:
-        col.streaming = False
         try:
-            stop_nodes(bus, col)
-            bus.drain()                             # log the last frames too
-        except CocontourError:
-            pass                                    # the original failure matters more
+            bus.start_heartbeat()
+            states = wait_for_nodes(bus, col, args.boot_timeout, args.channel)
+            start_nodes(bus, col, states, args.boot_timeout, args.channel)
+            writer = RunWriter(args.output, plan.cell)
+            rows = RunRows(writer, plan.ts, metrics)
+            col.sink = rows
+            progress = Progress(n_cycles)
+            if args.realtime:
+                late = stream_realtime(bus, col, setpoints, ts_s, args.timeout, progress=progress,
+                                       node_timeout_s=args.node_timeout, channel=args.channel)
+            else:
+                stream_lockstep(bus, col, setpoints, args.timeout, args.channel, progress=progress,
+                                node_timeout_s=args.node_timeout)
+        except (CocontourError, KeyboardInterrupt) as err:
+            failure = err
         finally:
-            bus.close()
+            col.streaming = False
+            try:
+                stop_nodes(bus, col)
+                bus.drain()                             # log the last frames too
+            except CocontourError:
+                pass                                    # the original failure matters more
+            finally:
+                bus.close()
 
-    if col.sent > 0:
-        n = col.sent
-        metrics = achieved_metrics(plan, col.qs[:n])
-        s = summary(col, ts_s, args.realtime, late, metrics)
-        complete = failure is None and n == col.n_cycles
-        meta = {
-            "format": "cocontour-run/1",
-            "source": "upload",
-            "plan": str(args.plan),
-            "complete": complete,
-            "cycles": n,
-            "channel": args.channel,
-            "nodes": {"A": nodes[0], "B": nodes[1]},
-            "error": None if failure is None else (str(failure) or type(failure).__name__),
-            "metrics": metrics,
-            "summary": {k: v for k, v in s.items() if k != "metrics"},
-        }
-        write_run(args.output, np.asarray(plan.ts)[:n], np.arange(n), col.qs[:n], plan.cell,
-                  col.statuses[:n], meta)
-        print_summary(s, col, ts_s)
-        print(f"  wrote {args.output} and {meta_path(args.output)}{'' if complete else ' (incomplete run)'}"
-              + (f"; CAN log {args.log}" if args.log else ""))
+        if writer is not None and col.sent > 0:
+            col.finish()
+            rows.flush()                                # type: ignore[union-attr]
+            n = col.sent
+            m = metrics.result()
+            s = summary(col, ts_s, args.realtime, late, m)
+            complete = failure is None and n == col.n_cycles
+            if failure is None:
+                reason = None
+            elif isinstance(failure, KeyboardInterrupt):
+                reason = "interrupted"
+            else:
+                reason = getattr(failure, "reason", "error")
+            meta = {
+                "format": "cocontour-run/1",
+                "source": "upload",
+                "plan": str(args.plan),
+                "complete": complete,
+                "reason": reason,
+                "cycles": n,
+                "channel": args.channel,
+                "nodes": {"A": nodes[0], "B": nodes[1]},
+                "error": None if failure is None else (str(failure) or type(failure).__name__),
+                "metrics": m,
+                "summary": {k: v for k, v in s.items() if k != "metrics"},
+            }
+            writer.commit(meta)
+            print_summary(s, col, ts_s)
+            print(f"  wrote {args.output} and {meta_path(args.output)}"
+                  + ("" if complete else f" (incomplete run: {reason})")
+                  + (f"; CAN log {args.log}" if args.log else ""))
+    finally:
+        if writer is not None:
+            writer.abort()                              # no-op once committed
     if failure is not None:
         raise failure
     return 0

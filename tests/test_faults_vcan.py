@@ -1,0 +1,507 @@
+"""Faults over a real SocketCAN bus, with the firmware binaries: what each does to a run.
+
+Run through tools/vcan-run (make test-e2e does), as root inside its guest:
+some tests create interfaces (vcan1 if vcan-run did not, cctest-down0).
+
+- a node killed mid-run (kill -9): the upload finds it within three of the
+  nodes' heartbeat periods, stops the other node and keeps every cycle;
+- the host killed mid-run: both nodes send EMCY 0x8130 within their host
+  heartbeat timeout, hold, and a new upload runs the whole plan;
+- a channel that is down or missing: a clear error with the fix;
+- lost setpoints (tools/lossy-relay between host and nodes): exactly the
+  dropped cycles are flagged MISSED, none lost, interpolated or repeated;
+- long runs: nothing lost and memory flat (VmRSS from /proc/PID/status).
+  test_long_run (600,000 cycles, 10 min of Ts = 1 ms) exists only with
+  COCONTOUR_LONG=1 (marker `long`), so a plain run neither runs nor counts
+  it; CI runs test_long_run_short (20,000 cycles).
+
+Each test writes its measured figures on one line, "measured ...", into pytest's output.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import json
+import os
+import re
+import signal
+import socket
+import struct
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cocontour import proto
+from cocontour.cell import load_cell
+from cocontour.cli import main
+from cocontour.nodes import DEFAULT_BINARY, Nodes
+from cocontour.planio import write_plan
+from cocontour.servo import simulate
+
+pytestmark = pytest.mark.vcan
+
+ROOT = Path(__file__).resolve().parents[1]
+RELAY = ROOT / "tools" / "lossy-relay"
+QUANTUM_RAD = 5e-7
+HEARTBEAT_PERIOD_S = 0.1           # the nodes' --heartbeat-ms default
+HOST_TIMEOUT_S = 0.5               # the nodes' --host-timeout-ms default
+CAN_FRAME = struct.Struct("=IB3x8s")
+JOINTS = ("alpha_A", "beta_A", "alpha_B", "beta_B")
+
+
+@pytest.fixture
+def report(pytestconfig):
+    """report(name, **figures): one line of measured figures in pytest's output, whatever it captures."""
+    capture = pytestconfig.pluginmanager.get_plugin("capturemanager")
+
+    def write(name: str, **figures) -> None:
+        line = f"measured {name}: " + ", ".join(f"{k} = {v}" for k, v in figures.items())
+        with capture.global_and_fixture_disabled() if capture is not None else contextlib.nullcontext():
+            print(f"\n{line}", flush=True)
+    return write
+
+
+# --- helpers -------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def cell():
+    return load_cell(None)
+
+
+@pytest.fixture(scope="module")
+def plan(tmp_path_factory):
+    d = tmp_path_factory.mktemp("plans")
+    assert main(["plan", "-o", str(d / "coop.csv")]) == 0
+    return d / "coop.csv"
+
+
+def read_run(path: Path):
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    cycles = [int(r["cycle"]) for r in rows]
+    qs = np.array([[float(r[j]) for j in JOINTS] for r in rows]) if rows else np.empty((0, 4))
+    st = np.array([[int(r["status_A"]), int(r["status_B"])] for r in rows], dtype=int).reshape(-1, 2)
+    return cycles, qs, st, json.loads(path.with_suffix(".json").read_text())
+
+
+def plan_qs(path: Path) -> np.ndarray:
+    with open(path, newline="") as f:
+        return np.array([[float(r[j]) for j in JOINTS] for r in csv.DictReader(f)])
+
+
+def read_log(path: Path) -> list[tuple[float, int, bytes]]:
+    """(timestamp s, COB-ID, data) of every frame of a candump -L log (ours or candump's)."""
+    out = []
+    pat = re.compile(r"\((\d+\.\d+)\) \S+ ([0-9A-Fa-f]+)#([0-9A-Fa-f]*)")
+    for line in path.read_text().splitlines():
+        m = pat.match(line)
+        if m:
+            out.append((float(m.group(1)), int(m.group(2), 16), bytes.fromhex(m.group(3))))
+    return out
+
+
+class Upload:
+    """`cocontour upload` as a child process; its stderr progress lines read as they come."""
+
+    def __init__(self, plan: Path, run: Path, *extra: str, channel: str = "vcan0") -> None:
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "cocontour.cli", "upload", str(plan), "--channel", channel, "-o", str(run),
+             *extra], stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        self.lines: list[tuple[float, str]] = []
+        self.cycle = 0
+        self._cond = threading.Condition()
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        for line in self.proc.stderr:
+            m = re.match(r"upload: cycle (\d+)/", line)
+            with self._cond:
+                self.lines.append((time.monotonic(), line.rstrip("\n")))
+                if m:
+                    self.cycle = int(m.group(1))
+                self._cond.notify_all()
+        with self._cond:
+            self._cond.notify_all()
+
+    def wait_cycles(self, n: int, timeout_s: float = 300.0) -> int:
+        """Block until a progress line says at least n cycles went out; return that count."""
+        with self._cond:
+            ok = self._cond.wait_for(lambda: self.cycle >= n or self.proc.poll() is not None, timeout_s)
+        assert ok and self.cycle >= n, f"the upload did not reach cycle {n}: {self.stderr()}"
+        return self.cycle
+
+    def finish(self, timeout_s: float = 900.0) -> tuple[int, str, str]:
+        """Wait for the exit: (status, stdout, stderr). Not communicate(): it would read stderr too."""
+        out = self.proc.stdout.read()             # until the process closes it, i.e. exits
+        self.proc.wait(timeout=timeout_s)
+        self._reader.join(timeout=30)
+        return self.proc.returncode, out, self.stderr()
+
+    def stderr(self) -> str:
+        with self._cond:
+            return "\n".join(line for _, line in self.lines)
+
+
+def raw_socket(channel: str, timeout_s: float = 2.0) -> socket.socket:
+    s = socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW)
+    s.bind((channel,))
+    s.settimeout(timeout_s)
+    return s
+
+
+def next_frame(s: socket.socket, cob_id: int, deadline_s: float) -> bytes:
+    end = time.monotonic() + deadline_s
+    while time.monotonic() < end:
+        can_id, length, data = CAN_FRAME.unpack(s.recv(CAN_FRAME.size))
+        if can_id == cob_id:
+            return data[:length]
+    raise AssertionError(f"no frame 0x{cob_id:03X} within {deadline_s} s")
+
+
+def send_frame(s: socket.socket, cob_id: int, data: bytes) -> None:
+    s.send(CAN_FRAME.pack(cob_id, len(data), data.ljust(8, b"\0")))
+
+
+def ip(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(["ip", *args], capture_output=True, text=True)
+
+
+def interface_up(name: str) -> bool:
+    return "UP" in re.findall(r"<([^>]*)>", ip("link", "show", "dev", name).stdout + "<>")[0].split(",")
+
+
+@pytest.fixture(scope="module")
+def vcan1():
+    """A second vcan interface for the host side of the relay: vcan-run's, or made here (as root)."""
+    name, made = "vcan1", False
+    if ip("link", "show", "dev", name).returncode != 0:
+        r = ip("link", "add", "dev", name, "type", "vcan")
+        if r.returncode != 0:
+            pytest.fail(f"needs a second vcan interface {name}: run through "
+                        f"`tools/vcan-run --channels vcan0,vcan1 -- ...` ({r.stderr.strip()})")
+        made = True
+    if not interface_up(name):
+        assert ip("link", "set", "up", "dev", name).returncode == 0, f"cannot bring {name} up"
+    yield name
+    if made:
+        ip("link", "del", "dev", name)
+
+
+# Through the relay every node frame takes a hop through a Python process, which the
+# guest may not schedule for a while; these tests are not about finding a dead node.
+RELAYED = ("--node-timeout", "1")
+
+
+class Relay:
+    """tools/lossy-relay as a child process, host side on `host`, nodes on `nodes`."""
+
+    def __init__(self, host: str, nodes: str, drop: float, seed: int, record: Path) -> None:
+        self.record = record
+        self.proc = subprocess.Popen(
+            [sys.executable, str(RELAY), "--host", host, "--nodes", nodes, "--drop-setpoints", str(drop),
+             "--seed", str(seed), "--record", str(record)],
+            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        first = self.proc.stderr.readline()
+        assert first.startswith("lossy-relay: forwarding"), first + self.proc.stderr.read()
+
+    def stop(self) -> tuple[int, str, list[dict]]:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+        _, err = self.proc.communicate(timeout=30)
+        drops = [json.loads(line) for line in self.record.read_text().splitlines()]
+        return self.proc.returncode, err, drops
+
+
+def held_setpoints(qs: np.ndarray, missed: np.ndarray) -> np.ndarray:
+    """The setpoints a node applied: where missed[k], the last applied one is held (MISSED)."""
+    out = qs.copy()
+    for k in np.flatnonzero(missed):
+        if k > 0:
+            out[k] = out[k - 1]
+    return out
+
+
+# --- a node killed mid-run ---------------------------------------------------------------
+
+def test_a_killed_node_is_found_within_three_heartbeats_and_the_run_kept(plan, cell, tmp_path, report):
+    run, log = tmp_path / "run.csv", tmp_path / "run.log"
+    with Nodes(cell, "vcan0", DEFAULT_BINARY, log_dir=tmp_path) as nodes:
+        up = Upload(plan, run, "--log", str(log))
+        at = up.wait_cycles(200)
+        t_kill = time.time()
+        nodes.kill(2)
+        code, out, err = up.finish()
+        listen = raw_socket("vcan0")
+        state_1 = next_frame(listen, proto.heartbeat_cob_id(1), 1.0)[0]   # node 1 after the run
+        listen.close()
+        statuses = nodes.stop()
+    assert statuses[2] == -signal.SIGKILL and statuses[1] == 0
+    assert code == 1, out + err
+    assert err.splitlines()[-1].startswith("error: node 2 (robot B) lost: nothing of it (heartbeat 0x702, "
+                                           "feedback) for 0.2 s on vcan0"), err
+    assert "node 1 (robot A) was stopped (NMT stop)" in err
+    assert state_1 == proto.NmtState.STOPPED
+
+    frames = read_log(log)
+    stop_1 = [t for t, cob, d in frames if cob == 0 and d == bytes((proto.NmtCommand.STOP, 1))]
+    node_2 = [t for t, cob, _ in frames if cob & 0x7F == 2 and cob >> 7 in (1, 3, 5, 14)]
+    assert len(stop_1) == 1
+    after_last_frame = stop_1[0] - node_2[-1]
+    after_kill = stop_1[0] - t_kill
+    report("node kill", cycles_before_kill=at, detection_after_kill_s=round(after_kill, 3),
+           detection_after_last_frame_of_node_s=round(after_last_frame, 3))
+    assert after_kill <= 3 * HEARTBEAT_PERIOD_S and after_last_frame <= 3 * HEARTBEAT_PERIOD_S
+
+    cycles, qs, st, meta = read_run(run)
+    assert meta["complete"] is False and meta["reason"] == "node_lost"
+    assert meta["error"].startswith("node 2 (robot B) lost") and meta["cycles"] == len(cycles)
+    assert cycles == list(range(len(cycles))) and len(cycles) >= at          # every cycle sent, once
+    assert np.all(st[:, 0] == 0)
+    assert np.all(st[:-1, 1] == 0) and st[-1, 1] == -1                        # only the one in flight
+    feedback_2 = sum(1 for _, cob, _ in frames if cob == proto.feedback_cob_id(2))
+    assert feedback_2 == len(cycles) - 1
+    ref = simulate(plan_qs(plan)[: len(cycles)], cell.kp_1_s, cell.kv_1_s, cell.ts_s)
+    assert np.max(np.abs(qs[:, :2] - ref[:, :2])) <= QUANTUM_RAD
+    assert np.max(np.abs(qs[:-1, 2:] - ref[:-1, 2:])) <= QUANTUM_RAD and np.all(np.isnan(qs[-1, 2:]))
+
+
+# --- the host killed mid-run ---------------------------------------------------------------
+
+def test_a_killed_host_leaves_both_nodes_holding_and_a_new_upload_recovers(plan, cell, tmp_path, report):
+    run1, run2, dump_path = tmp_path / "run1.csv", tmp_path / "run2.csv", tmp_path / "dump.log"
+    with Nodes(cell, "vcan0", DEFAULT_BINARY, log_dir=tmp_path) as nodes:
+        with dump_path.open("w") as dump_file:
+            # stdbuf: candump's stdout is a file, line-buffered so that it can be read mid-run
+            dump = subprocess.Popen(["stdbuf", "-oL", "candump", "-L", "vcan0"], stdout=dump_file,
+                                    stderr=subprocess.DEVNULL)
+        try:
+            time.sleep(0.3)
+            up = Upload(plan, run1)
+            up.wait_cycles(200)
+            up.proc.send_signal(signal.SIGKILL)
+            t_kill = time.time()
+            code, _, _ = up.finish()
+            time.sleep(HOST_TIMEOUT_S + 0.7)
+            # Both nodes are in FAULT now. Hold: node 1 ignores a setpoint 0.5 rad away.
+            time.sleep(0.2)
+            frames = read_log(dump_path)
+            syncs = [d[0] for _, cob, d in frames if cob == proto.SYNC_COB_ID]
+            last_sp = [proto.decode(cob, d) for _, cob, d in frames if cob == proto.setpoint_cob_id(1)][-1]
+            last_fb = [proto.decode(cob, d) for _, cob, d in frames if cob == proto.feedback_cob_id(1)][-1]
+            s = raw_socket("vcan0")
+            c = syncs[-1]
+            fbs = []
+            for _ in range(10):
+                c = c % proto.SYNC_COUNTER_MAX + 1
+                far = proto.Setpoint(1, last_sp.joint1_raw + 1_000_000, last_sp.joint2_raw, c)
+                send_frame(s, *proto.encode(far))
+                send_frame(s, *proto.encode(proto.Sync(c)))
+                fbs.append(proto.decode(proto.feedback_cob_id(1), next_frame(s, proto.feedback_cob_id(1), 2.0)))
+            s.close()
+            assert main(["upload", str(plan), "-o", str(run2)]) == 0        # a new host: the whole plan
+        finally:
+            dump.send_signal(signal.SIGINT)
+            dump.wait(timeout=10)
+        statuses = nodes.stop()
+    assert code == -signal.SIGKILL and statuses == {1: 0, 2: 0}
+    assert not run1.exists()                      # nothing renamed into place by a killed upload
+    frames = read_log(dump_path)
+    hb = [t for t, cob, _ in frames if cob == proto.HOST_HEARTBEAT_COB_ID and t < t_kill + 1.0]
+    t_hb = max(t for t in hb if t <= t_kill + 0.05)
+    emcy = {}
+    for t, cob, d in frames:
+        if t > t_hb and cob in (proto.emcy_cob_id(1), proto.emcy_cob_id(2)) and cob & 0x7F not in emcy:
+            e = proto.decode(cob, d)
+            if e.code == 0x8130:
+                emcy[e.node] = t - t_hb
+    report("host kill", emcy_after_last_host_heartbeat_s={n: round(v, 3) for n, v in sorted(emcy.items())},
+           last_host_heartbeat_before_kill_s=round(t_kill - t_hb, 3))
+    assert set(emcy) == {1, 2}
+    for dt in emcy.values():
+        assert HOST_TIMEOUT_S <= dt <= HOST_TIMEOUT_S + 0.15
+    assert not any(cob in (0x081, 0x082) and d[:2] == b"\x50\x82" for t, cob, d in frames if t_kill < t < t_kill + 2)
+    # holding: FAULT in every feedback, and the servo stays at the last setpoint it applied
+    assert all(fb.status & proto.StatusBit.FAULT for fb in fbs)
+    assert abs(fbs[-1].joint1_raw - last_sp.joint1_raw) <= abs(last_fb.joint1_raw - last_sp.joint1_raw) + 2
+    assert abs(fbs[-1].joint1_raw - last_sp.joint1_raw) < 10_000             # 5 mrad, not 0.5 rad
+    cycles, _, st, meta = read_run(run2)
+    assert meta["complete"] is True and cycles == list(range(len(plan_qs(plan)))) and np.all(st == 0)
+
+
+# --- a channel that is down or missing --------------------------------------------------
+
+def test_a_down_channel_is_refused_with_the_command_that_brings_it_up(plan, tmp_path, capsys, report):
+    name = "cctest-down0"
+    ip("link", "del", "dev", name)
+    assert ip("link", "add", "dev", name, "type", "vcan").returncode == 0
+    try:
+        assert ip("link", "set", "up", "dev", name).returncode == 0
+        assert ip("link", "set", "down", "dev", name).returncode == 0
+        assert main(["upload", str(plan), "--channel", name, "-o", str(tmp_path / "run.csv")]) == 1
+    finally:
+        ip("link", "del", "dev", name)
+    err = capsys.readouterr().err
+    report("channel down", message=err.strip())
+    assert err.startswith(f"error: CAN channel {name} exists but is down") and "Traceback" not in err
+    assert f"sudo ip link set up {name}" in err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_missing_channel_gives_the_commands_that_create_it(plan, tmp_path, capsys, report):
+    assert main(["upload", str(plan), "--channel", "cctest-none0", "-o", str(tmp_path / "run.csv")]) == 1
+    err = capsys.readouterr().err
+    report("channel missing", message=err.strip())
+    assert err.startswith("error: cannot open CAN channel cctest-none0: no such network interface")
+    assert "sudo modprobe vcan; sudo ip link add dev cctest-none0 type vcan; sudo ip link set up cctest-none0" in err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_channel_going_down_mid_run_stops_it_with_the_fix(plan, cell, vcan1, tmp_path, report):
+    run = tmp_path / "run.csv"
+    with Nodes(cell, "vcan0", DEFAULT_BINARY, log_dir=tmp_path):
+        relay = Relay(vcan1, "vcan0", 0.0, 1, tmp_path / "drops.jsonl")
+        try:
+            up = Upload(plan, run, *RELAYED, channel=vcan1)
+            up.wait_cycles(200)
+            assert ip("link", "set", "down", "dev", vcan1).returncode == 0
+            code, _, err = up.finish()
+        finally:
+            ip("link", "set", "up", "dev", vcan1)
+            relay.stop()
+    assert code == 1
+    last = err.splitlines()[-1]
+    report("channel down mid-run", message=last)
+    assert last.startswith("error: cannot ") and f"sudo ip link set up {vcan1}" in last, err
+    cycles, _, _, meta = read_run(run)
+    assert meta["complete"] is False and cycles == list(range(len(cycles))) and len(cycles) >= 200
+
+
+# --- lost setpoints ------------------------------------------------------------------------
+
+def test_one_percent_lost_setpoints_are_each_flagged_and_nothing_else(plan, cell, vcan1, tmp_path, capsys, report):
+    run, log = tmp_path / "run.csv", tmp_path / "run.log"
+    with Nodes(cell, "vcan0", DEFAULT_BINARY, log_dir=tmp_path) as nodes:
+        relay = Relay(vcan1, "vcan0", 0.01, 7, tmp_path / "drops.jsonl")
+        try:
+            code = main(["upload", str(plan), "--channel", vcan1, "-o", str(run), "--log", str(log), *RELAYED])
+        finally:
+            rcode, rerr, drops = relay.stop()
+        statuses = nodes.stop()
+    out, err = capsys.readouterr()
+    if code != 0:
+        print(out, err[-3000:])
+    assert code == 0 and rcode == 0 and statuses == {1: 0, 2: 0}, (err.splitlines()[-1], rerr, nodes.stderr)
+    cycles, qs, st, meta = read_run(run)
+    n = len(plan_qs(plan))
+    assert meta["complete"] is True and cycles == list(range(n))             # none lost or repeated
+    assert np.all(st >= 0) and np.all((st & ~proto.StatusBit.MISSED) == 0)   # only MISSED, no -1
+    dropped = {node: sorted(d["cycle"] for d in drops if d["node"] == node) for node in (1, 2)}
+    report("1 % setpoint loss", setpoints=2 * n, dropped={k: len(v) for k, v in dropped.items()},
+           relay=rerr.strip().splitlines()[-1])
+    assert 0.005 * n <= len(dropped[1]) <= 0.02 * n and 0.005 * n <= len(dropped[2]) <= 0.02 * n
+    for slot, node in enumerate((1, 2)):
+        assert np.flatnonzero(st[:, slot] & proto.StatusBit.MISSED).tolist() == dropped[node]
+        assert meta["summary"]["status_flags"][f"node_{node}"]["MISSED"] == len(dropped[node])
+        assert meta["summary"]["flagged_cycles"][f"node_{node}"]["MISSED"] == dropped[node]
+    assert meta["summary"]["cycles_lost"] == 0
+    assert "    MISSED at cycles " + ", ".join(map(str, dropped[1][:10])) in out
+    # The feedback is the servo driven by what each node applied: the plan, with the last
+    # setpoint held wherever one was dropped (no interpolation, no repeat on the host).
+    held = plan_qs(plan)
+    held[:, :2] = held_setpoints(held[:, :2], st[:, 0] & proto.StatusBit.MISSED)
+    held[:, 2:] = held_setpoints(held[:, 2:], st[:, 1] & proto.StatusBit.MISSED)
+    assert np.max(np.abs(qs - simulate(held, cell.kp_1_s, cell.kv_1_s, cell.ts_s))) <= QUANTUM_RAD
+    # the relay's record names the frames the host sent for those cycles (its log is on vcan1)
+    sent = {}
+    k = 0
+    for _, cob, d in read_log(log):
+        if cob in (0x201, 0x202):
+            sent[(k, cob - 0x200)] = d
+        elif cob == proto.SYNC_COB_ID:
+            k += 1
+    assert len(sent) == 2 * n
+    assert all(sent[(d["cycle"], d["node"])].hex() == d["data"] for d in drops)
+
+
+# --- long runs: nothing lost, memory flat ----------------------------------------------------
+
+def synthetic_plan(path: Path, cell, n: int) -> None:
+    """n cycles of a slow 1 - cos motion of every joint from the cell's start, at rest at t = 0."""
+    t = np.arange(n) * cell.ts_s
+    w = 2 * np.pi / 10.0                           # a 10 s period: 0.02 rad/s^2 peak, far within limits
+    qs = np.array(cell.start_q_rad) + 0.05 * (1 - np.cos(w * t))[:, None] * np.array([1.0, -1.0, 0.5, -0.5])
+    write_plan(path, t, qs, {"format": "cocontour-plan/1", "cell": cell.to_dict(), "method": "synthetic"})
+
+
+def vm_kb(pid: int) -> tuple[int, int] | None:
+    try:
+        text = Path(f"/proc/{pid}/status").read_text()
+    except OSError:
+        return None
+    rss, hwm = re.search(r"VmRSS:\s+(\d+) kB", text), re.search(r"VmHWM:\s+(\d+) kB", text)
+    if rss is None or hwm is None:
+        return None                 # a zombie: exited, not yet reaped
+    return int(rss.group(1)), int(hwm.group(1))
+
+
+def long_run(cell, tmp_path: Path, n: int, report) -> dict:
+    plan, run = tmp_path / "long.csv", tmp_path / "run.csv"
+    synthetic_plan(plan, cell, n)
+    samples: list[tuple[int, dict[str, tuple[int, int]]]] = []     # (cycle, {who: (rss, hwm)})
+    # Not a test of fault detection (the tests above are): over minutes, a loaded guest
+    # may not schedule a process for the 0.2 s / 0.5 s the timeouts allow.
+    with Nodes(cell, "vcan0", DEFAULT_BINARY, log_dir=tmp_path, extra=["--host-timeout-ms", "3000"]) as nodes:
+        up = Upload(plan, run, "--node-timeout", "2")
+        pids = {"host": up.proc.pid, "node 1": nodes.procs[1].pid, "node 2": nodes.procs[2].pid}
+        t0 = time.monotonic()
+        while up.proc.poll() is None:
+            got = {who: vm_kb(pid) for who, pid in pids.items()}
+            if all(got.values()):
+                samples.append((up.cycle, got))      # type: ignore[arg-type]
+            time.sleep(0.5)
+        wall = time.monotonic() - t0
+        code, out, err = up.finish()
+        statuses = nodes.stop()
+    assert code == 0 and statuses == {1: 0, 2: 0}, err
+    cycles, _, st, meta = read_run(run)
+    assert meta["complete"] is True and cycles == list(range(n)) and np.all(st == 0)   # nothing lost
+    assert meta["summary"]["cycles_lost"] == 0
+    quarter = [s for c, s in samples if c >= n // 4]
+    assert len(quarter) >= 4, "too few memory samples after 25 % of the run"
+    growth = {}
+    for who in pids:
+        rss = [s[who][0] for s in quarter]
+        growth[who] = {"rss_at_25%_kB": rss[0], "rss_max_after_kB": max(rss),
+                       "hwm_growth_kB": quarter[-1][who][1] - quarter[0][who][1]}
+    report(f"long run of {n} cycles", wall_s=round(wall, 1), cycles_per_s=round(n / wall, 1), memory=growth)
+    return growth
+
+
+def check_flat(growth: dict, host_kb: int, node_kb: int) -> None:
+    for who, g in growth.items():
+        limit = host_kb if who == "host" else node_kb
+        assert g["rss_max_after_kB"] - g["rss_at_25%_kB"] <= limit, (who, g)
+        assert g["hwm_growth_kB"] <= limit, (who, g)
+
+
+def test_long_run_short(cell, tmp_path, report):
+    """What CI runs: 20,000 cycles (20 s of Ts = 1 ms) in lockstep."""
+    check_flat(long_run(cell, tmp_path, 20_000, report), host_kb=2048, node_kb=256)
+
+
+if os.environ.get("COCONTOUR_LONG") == "1":
+    @pytest.mark.long
+    def test_long_run(cell, tmp_path, report):
+        """600,000 cycles (10 min of Ts = 1 ms) in lockstep: a benchmark, not in CI.
+
+        COCONTOUR_LONG_CYCLES=N runs N cycles instead (the guest does about 150 a second).
+        """
+        n = int(os.environ.get("COCONTOUR_LONG_CYCLES", "600000"))
+        check_flat(long_run(cell, tmp_path, n, report), host_kb=4096, node_kb=256)
