@@ -11,7 +11,6 @@ setpoint to last feedback), so nothing inside the upload is instrumented.
 from __future__ import annotations
 
 import json
-import os
 import re
 import signal
 import subprocess
@@ -24,52 +23,11 @@ import numpy as np
 
 from cocontour import proto
 from cocontour.cell import Cell
-from cocontour.nodes import DEFAULT_BINARY, node_command
+from cocontour.nodes import Nodes
 
 CHANNEL = "vcan0"
 NODES = (1, 2)
 _CANDUMP_LINE = re.compile(r"^\((\d+\.\d+)\)\s+\S+\s+([0-9A-Fa-f]{3,8})#([0-9A-Fa-f]*)")
-
-
-class NodeProcs:
-    """Both firmware nodes as child processes, with extra environment (LD_PRELOAD)."""
-
-    def __init__(self, cell: Cell, log_dir: Path, env_extra: dict[str, str] | None = None,
-                 binary: Path = DEFAULT_BINARY, extra: list[str] | None = None) -> None:
-        self.cmds = {i: node_command(cell, i, CHANNEL, binary, extra) for i in NODES}
-        self.env = os.environ | (env_extra or {})
-        self.log_dir = log_dir
-        self.procs: dict[int, subprocess.Popen] = {}
-
-    def __enter__(self) -> "NodeProcs":
-        self.log_dir.mkdir(parents=True, exist_ok=True)
-        for i, cmd in self.cmds.items():
-            err = open(self.log_dir / f"node{i}.log", "w")
-            self.procs[i] = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                                             stderr=err, env=self.env)
-            err.close()
-        time.sleep(0.1)
-        for i, p in self.procs.items():
-            if p.poll() is not None:
-                self.stop()
-                raise RuntimeError(f"firmware node {i} exited at start ({p.returncode}); see {self.log_dir}/node{i}.log")
-        return self
-
-    def stop(self, timeout_s: float = 20.0) -> dict[int, int]:
-        for p in self.procs.values():
-            if p.poll() is None:
-                p.send_signal(signal.SIGTERM)
-        codes = {}
-        for i, p in self.procs.items():
-            try:
-                codes[i] = p.wait(timeout=timeout_s)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                codes[i] = p.wait()
-        return codes
-
-    def __exit__(self, *exc) -> None:
-        self.stop()
 
 
 class Candump:
@@ -115,7 +73,7 @@ def read_candump(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 # the guest sees a jump; the default 500 ms host-heartbeat timeout then trips
 # although nothing is wrong. Per-cycle work is unchanged.
 NODE_EXTRA = ["--host-timeout-ms", "5000"]
-UPLOAD_EXTRA = ["--timeout", "5", "--boot-timeout", "30"]
+UPLOAD_EXTRA = ["--timeout", "5", "--boot-timeout", "30", "--node-timeout", "5"]
 
 # plans made with the real `cocontour plan` (the paper's cell; line plans are short)
 PLANS = {
@@ -161,7 +119,7 @@ def upload_run(cell: Cell, plan: Path, realtime: bool, work: Path, candump: bool
     cmd = cocontour_cmd() + ["upload", str(plan), "--channel", CHANNEL, "-o", str(out), *UPLOAD_EXTRA]
     if realtime:
         cmd.append("--realtime")
-    with NodeProcs(cell, work / f"{name}-nodes", env_extra, extra=NODE_EXTRA) as procs:
+    with Nodes(cell, CHANNEL, extra=NODE_EXTRA, log_dir=work / f"{name}-nodes", env_extra=env_extra) as procs:
         dump = Candump(log) if candump else None
         if dump:
             dump.__enter__()
@@ -171,7 +129,7 @@ def upload_run(cell: Cell, plan: Path, realtime: bool, work: Path, candump: bool
         finally:
             if dump:
                 dump.__exit__(None, None, None)
-        codes = procs.stop()
+        codes = procs.stop(timeout_s=20.0)
     meta = json.loads(out.with_suffix(".json").read_text()) if out.with_suffix(".json").exists() else {}
     if code != 0:
         tail = (work / f"{name}-upload.log").read_text().strip().splitlines()[-3:]

@@ -21,8 +21,9 @@ import numpy as np
 import pytest
 
 from cocontour import bus as busmod
-from cocontour import proto, upload
+from cocontour import cia402, proto, upload
 from cocontour.errors import BusError, InputError
+from cocontour.planio import read_run
 
 CREATE = "sudo modprobe vcan; sudo ip link add dev {ch} type vcan; sudo ip link set up {ch}"
 
@@ -126,7 +127,17 @@ class FakeNodes:
     on); dead_from[node] = k kills it at SYNC k (no feedback, no heartbeat);
     fault_from[node] = (k, code) puts it in quick stop at SYNC k (EMCY code
     first, then FAULT in every feedback).
+
+    Each node is also a two-axis CiA 402 drive, as the firmware is by
+    default: an expedited SDO server for the controlwords 0x6040/0x6840
+    (0x00 -> switch on disabled, 0x06 -> ready to switch on, 0x07 -> switched
+    on, 0x0F -> operation enabled) and the statuswords 0x6041/0x6841 (the
+    standard values of those states). With gated (set for upload.run, which
+    drives the state machine) setpoints are followed only while both axes
+    are operation enabled: otherwise the feedback holds and says MISSED.
     """
+
+    STATUSWORD = {0x00: 0x0040, 0x06: 0x0021, 0x07: 0x0023, 0x0F: 0x0027}
 
     def __init__(self, clock: FakeClock | None = None, nodes=(1, 2), boot_states=(0, 127),
                  latency_s: float = 0.0, drop=lambda node, k: False, silent_from=None,
@@ -149,6 +160,9 @@ class FakeNodes:
         self.k = 0
         self.closed = False
         self.heartbeat_started = False
+        self.controlword = {(n, axis): 0x00 for n in nodes for axis in (1, 2)}
+        self.held = {n: (0, 0) for n in nodes}
+        self.gated = False
         for n in nodes:
             for state in boot_states:
                 self._push(0.0, *proto.encode(proto.Heartbeat(n, state)))
@@ -163,6 +177,9 @@ class FakeNodes:
         if self.keep_sent:
             self.sent.append((self.clock.now, cob_id, data))
         self.queue.append((self.clock.now, cob_id, data))    # own echo, as with receive_own
+        if cob_id - 0x600 in self.nodes:
+            self._sdo(cob_id - 0x600, data)
+            return
         frame = proto.decode(cob_id, data)
         if isinstance(frame, proto.Nmt):
             for n in self.nodes:
@@ -184,6 +201,8 @@ class FakeNodes:
                 if n in self.dead or self.state[n] != 5 or self.drop(n, self.k) \
                         or self.k >= self.silent_from.get(n, 1 << 60):
                     continue
+                if not self.enabled(n):
+                    sp = None                  # a drive not enabled ignores its setpoints and holds
                 status = 0 if sp is not None and sp.counter == frame.counter else proto.StatusBit.MISSED
                 if n in self.fault_from and self.k >= self.fault_from[n][0]:
                     if self.k == self.fault_from[n][0]:
@@ -191,12 +210,33 @@ class FakeNodes:
                                                                             frame.counter)))
                     status |= proto.StatusBit.FAULT
                 if sp is None:
-                    sp = proto.Setpoint(n, 0, 0, frame.counter)
+                    sp = proto.Setpoint(n, *self.held[n], frame.counter)
+                self.held[n] = (sp.joint1_raw, sp.joint2_raw)
                 fb = proto.Feedback(n, sp.joint1_raw, sp.joint2_raw, proto.feedback_cycle(frame.counter), status)
                 self._push(self.latency_s, *proto.encode(fb))
                 if (self.k + 1) % 100 == 0:
                     self._push(self.latency_s, *proto.encode(proto.Status(n, 5, status, 0, 0, 0)))
             self.k += 1
+
+    def enabled(self, n: int) -> bool:
+        return not self.gated or all(self.controlword[(n, axis)] == 0x0F for axis in (1, 2))
+
+    def _sdo(self, n: int, data: bytes) -> None:
+        index, sub = int.from_bytes(data[1:3], "little"), data[3]
+        axis = 1 + (index & 0x800) // 0x800
+        reply = bytearray(8)
+        reply[1:4] = data[1:4]
+        if data[0] == 0x2B and index & ~0x800 == 0x6040 and sub == 0:      # write 2 bytes
+            self.controlword[(n, axis)] = int.from_bytes(data[4:6], "little")
+            reply[0] = 0x60
+        elif data[0] == 0x40 and index & ~0x800 == 0x6041 and sub == 0:    # read
+            reply[0] = 0x4B
+            reply[4:6] = self.STATUSWORD.get(self.controlword[(n, axis)], 0x0008).to_bytes(2, "little")
+        else:
+            reply[0] = 0x80
+            reply[4:8] = (0x06020000).to_bytes(4, "little")
+        if self.state[n] in (5, 127) and n not in self.dead:
+            self._push(self.latency_s, 0x580 + n, bytes(reply))
 
     def recv(self, timeout_s: float):
         while self.heartbeat_s and self.next_heartbeat <= self.clock.now + max(timeout_s, 0.0):
@@ -231,7 +271,8 @@ class FakeNodes:
 
     # helpers for the tests
     def sent_frames(self):
-        return [proto.decode(cob, data) for _, cob, data in self.sent]
+        """The frames sent, decoded; SDO requests (0x600 + node) left out."""
+        return [proto.decode(cob, data) for _, cob, data in self.sent if cob - 0x600 not in self.nodes]
 
 
 def plan_raws(n: int) -> np.ndarray:
@@ -466,6 +507,8 @@ def upload_args(plan: Path, out: Path, **kw) -> argparse.Namespace:
 def use_fake(monkeypatch, fake: FakeNodes) -> None:
     monkeypatch.setattr(busmod, "CanBus", lambda channel, log_path=None: fake)
     monkeypatch.setattr(upload.time, "monotonic", fake.clock)
+    monkeypatch.setattr(cia402.time, "monotonic", fake.clock)
+    fake.gated = True
 
 
 def test_run_writes_a_complete_run_and_stops_the_nodes(tmp_path, plan_file, monkeypatch, capsys):
@@ -485,6 +528,37 @@ def test_run_writes_a_complete_run_and_stops_the_nodes(tmp_path, plan_file, monk
     assert fake.closed
     stdout = capsys.readouterr().out
     assert "cycles lost: 0" in stdout and "bus load at 1 Mbit/s" in stdout and "contour error" in stdout
+
+
+def test_run_enables_both_drives_before_the_first_sync_and_disables_them_before_nmt_stop(
+        tmp_path, plan_file, monkeypatch):
+    fake = FakeNodes()
+    use_fake(monkeypatch, fake)
+    assert upload.run(upload_args(plan_file, tmp_path / "run.csv")) == 0
+    first_sync = next(i for i, (_, cob, _) in enumerate(fake.sent) if cob == proto.SYNC_COB_ID)
+    last_sync = max(i for i, (_, cob, _) in enumerate(fake.sent) if cob == proto.SYNC_COB_ID)
+    stop = next(i for i, (_, cob, d) in enumerate(fake.sent) if cob == 0 and d[0] == 0x02)
+    cws = [(i, cob - 0x600, int.from_bytes(d[1:3], "little"), int.from_bytes(d[4:6], "little"))
+           for i, (_, cob, d) in enumerate(fake.sent) if cob in (0x601, 0x602) and d[0] == 0x2B]
+    for node in (1, 2):
+        for index in (0x6040, 0x6840):
+            seq = [(i, cw) for i, n, ix, cw in cws if n == node and ix == index]
+            assert [cw for i, cw in seq if i < first_sync] == [0x06, 0x07, 0x0F]
+            assert [cw for i, cw in seq if last_sync < i < stop] == [0x00]
+    assert fake.controlword == {(n, a): 0x00 for n in (1, 2) for a in (1, 2)}
+    run = read_run(tmp_path / "run.csv")
+    assert len(run.cycles) == 300 and np.all(run.statuses == 0)   # every setpoint followed: enabled in time
+
+
+def test_run_refuses_a_drive_that_does_not_reach_operation_enabled(tmp_path, plan_file, monkeypatch):
+    fake = FakeNodes()
+    use_fake(monkeypatch, fake)
+    fake.STATUSWORD = {**FakeNodes.STATUSWORD, 0x0F: 0x0023}     # node stays "switched on"
+    with pytest.raises(cia402.DriveStateError, match="node 1 axis 1.*switched on.*operation enabled"):
+        upload.run(upload_args(plan_file, tmp_path / "run.csv"))
+    assert not any(cob == proto.SYNC_COB_ID for _, cob, _ in fake.sent)     # nothing streamed
+    assert not (tmp_path / "run.csv").exists()
+    assert fake.closed
 
 
 def test_run_timeout_writes_the_partial_run_marked_incomplete(tmp_path, plan_file, monkeypatch):

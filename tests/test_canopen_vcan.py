@@ -1,5 +1,5 @@
 """CANopen over a real SocketCAN bus: python `canopen` (2.4.1) as the master of
-the firmware nodes started with --cia402, and host/cocontour/cia402.py.
+the firmware nodes as started by default (a CiA 402 drive each), and host/cocontour/cia402.py.
 
     tools/vcan-run -- .venv/bin/python -m pytest -m vcan tests/test_canopen_vcan.py -x -q
 
@@ -96,7 +96,7 @@ class CanAdapter:
 
 @pytest.fixture(scope="module")
 def nodes():
-    with Nodes(load_cell(), CHANNEL, extra=["--cia402"]) as n:
+    with Nodes(load_cell(), CHANNEL) as n:
         yield n
         codes = n.stop()
     assert codes == {1: 0, 2: 0}, n.stderr

@@ -112,7 +112,8 @@ def test_can_utils_talk_to_the_running_nodes(tmp_path):
     # a long host-heartbeat timeout: no host heartbeat is sent in this test
     with Nodes(cell, "vcan0", DEFAULT_BINARY, extra=["--host-timeout-ms", "60000"]):
         time.sleep(0.3)
-        dump = subprocess.Popen(["candump", "-L", "-n", "4", "vcan0,701:7FF"], stdout=subprocess.PIPE, text=True)
+        # 10 heartbeats (1 s): the NMT start 0.3 s in falls inside them, however slow the guest
+        dump = subprocess.Popen(["candump", "-L", "-n", "10", "vcan0,701:7FF"], stdout=subprocess.PIPE, text=True)
         time.sleep(0.3)
         subprocess.run(["cansend", "vcan0", "000#0101"], check=True)  # NMT start, node 1
         try:

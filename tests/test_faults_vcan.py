@@ -202,11 +202,13 @@ RELAYED = ("--node-timeout", "1")
 class Relay:
     """tools/lossy-relay as a child process, host side on `host`, nodes on `nodes`."""
 
-    def __init__(self, host: str, nodes: str, drop: float, seed: int, record: Path) -> None:
+    def __init__(self, host: str, nodes: str, drop: float, seed: int, record: Path,
+                 only_node: int | None = None) -> None:
         self.record = record
+        only = [] if only_node is None else ["--only-node", str(only_node)]
         self.proc = subprocess.Popen(
             [sys.executable, str(RELAY), "--host", host, "--nodes", nodes, "--drop-setpoints", str(drop),
-             "--seed", str(seed), "--record", str(record)],
+             "--seed", str(seed), "--record", str(record), *only],
             stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
         first = self.proc.stderr.readline()
         assert first.startswith("lossy-relay: forwarding"), first + self.proc.stderr.read()
@@ -229,6 +231,40 @@ def held_setpoints(qs: np.ndarray, missed: np.ndarray) -> np.ndarray:
 
 
 # --- a node killed mid-run ---------------------------------------------------------------
+
+MAX_MISSED = 20                    # the nodes' --max-missed default
+
+
+def test_a_node_without_setpoints_stops_after_max_missed_and_the_host_says_why(plan, cell, vcan1, tmp_path,
+                                                                             capsys, report):
+    """Every setpoint of node 2 lost: after 20 SYNCs in a row it goes to quick stop (EMCY 0x8250)."""
+    run, log = tmp_path / "run.csv", tmp_path / "run.log"
+    with Nodes(cell, "vcan0", DEFAULT_BINARY, log_dir=tmp_path) as nodes:
+        relay = Relay(vcan1, "vcan0", 1.0, 1, tmp_path / "drops.jsonl", only_node=2)
+        try:
+            code = main(["upload", str(plan), "--channel", vcan1, "-o", str(run), "--log", str(log), *RELAYED])
+        finally:
+            rcode, _, drops = relay.stop()
+        statuses = nodes.stop()
+    assert rcode == 0 and statuses == {1: 0, 2: 0}, nodes.stderr
+    message = capsys.readouterr().err.splitlines()[-1]
+    assert code == 1, message
+    assert message.startswith("error: node 2 (robot B) reported FAULT (quick stop)") and "--max-missed" in message
+    assert "setpoint timeout" in nodes.stderr[2], nodes.stderr[2]
+    cycles, qs, st, meta = read_run(run)
+    assert meta["complete"] is False and meta["reason"] == "node_fault"
+    assert cycles == list(range(len(cycles)))                                  # nothing lost on the host
+    assert np.all(st[:, 0] == 0)                                               # node 1 followed throughout
+    fault = np.flatnonzero(st[:, 1] & proto.StatusBit.FAULT)
+    assert np.all(st[:MAX_MISSED - 1, 1] == proto.StatusBit.MISSED)          # held, said so, went on
+    assert fault.size and fault[0] == MAX_MISSED - 1                          # the 20th SYNC in a row
+    emcy = [proto.decode(cob, d) for _, cob, d in read_log(log) if cob == proto.emcy_cob_id(2)]
+    assert any(e.code == 0x8250 for e in emcy)
+    report("setpoint timeout", dropped=len(drops), fault_at_cycle=int(fault[0]), cycles_kept=len(cycles),
+           error=message[:120])
+    # holding: node 2 never moved from where its reset left it (it never latched a setpoint)
+    assert np.all(np.ptp(qs[: fault[0] + 1, 2:], axis=0) == 0)
+
 
 def test_a_killed_node_is_found_within_three_heartbeats_and_the_run_kept(plan, cell, tmp_path, report):
     run, log = tmp_path / "run.csv", tmp_path / "run.log"

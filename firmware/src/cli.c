@@ -14,7 +14,7 @@ const char cli_node_usage[] =
     "usage: cocontour-node [--node-id N] [--channel IFACE] [--kp KP] [--kv KV]\n"
     "                      [--ts-us TS] [--accel-limit A1,A2] [--vel-limit V1,V2]\n"
     "                      [--heartbeat-ms MS] [--host-timeout-ms MS] [--max-missed N]\n"
-    "                      [--cia402]\n"
+    "                      [--no-cia402]\n"
     "\n"
     "One robot's servo node on SocketCAN: NMT slave, SYNC-driven discrete servo\n"
     "of both joints, feedback per SYNC (proto/README.md).\n"
@@ -32,10 +32,13 @@ const char cli_node_usage[] =
     "  --host-timeout-ms MS  host heartbeat timeout, 0 = off, <= 65535 (default 500)\n"
     "  --max-missed N        quick stop after N consecutive SYNCs without a valid\n"
     "                        setpoint (EMCY 0x8250), 0 = off, <= 65535 (default 20)\n"
-    "  --cia402              follow setpoints only while both CiA 402 axes are in\n"
-    "                        \"operation enabled\" (controlwords 0x6040/0x6840 by SDO\n"
-    "                        or RPDO2; following error fault, EMCY 0x8611); without\n"
-    "                        it the axes show \"operation enabled\" while operational\n"
+    "  --no-cia402           follow setpoints whenever operational, the axes showing\n"
+    "                        \"operation enabled\" (no CiA 402 state machine); by\n"
+    "                        default setpoints are followed only while both CiA 402\n"
+    "                        axes are in \"operation enabled\" (controlwords\n"
+    "                        0x6040/0x6840 by SDO or RPDO2; following error fault,\n"
+    "                        EMCY 0x8611), as cocontour upload drives them\n"
+    "  --cia402              the default, accepted for older scripts\n"
     "  -h, --help            show this help\n";
 
 const char cli_replay_usage[] =
@@ -258,11 +261,10 @@ static int node_max_missed(void *o, const char *name, const char *value, char *e
 
 static int node_cia402(void *o, const char *name, const char *value, char *err, size_t n)
 {
-    (void)name;
     (void)value;
     (void)err;
     (void)n;
-    ((cli_node_options_t *)o)->node.cia402 = true;
+    ((cli_node_options_t *)o)->node.cia402 = strcmp(name, "--no-cia402") != 0;
     return 0;
 }
 
@@ -282,9 +284,11 @@ int cli_parse_node(cli_node_options_t *opt, int argc, const char *const argv[], 
         {"--host-timeout-ms", true, node_host_timeout},
         {"--max-missed", true, node_max_missed},
         {"--cia402", false, node_cia402},
+        {"--no-cia402", false, node_cia402},
     };
     memset(opt, 0, sizeof(*opt));
     node_config_default(&opt->node);
+    opt->node.cia402 = true;  /* the process is a CiA 402 drive; the library default is off */
     opt->channel = "vcan0";
     return parse_options(specs, sizeof(specs) / sizeof(specs[0]), opt, argc, argv, err, err_size);
 }

@@ -38,7 +38,7 @@ static void test_node_defaults(void)
     CHECK_EQ(opt.node.heartbeat_period_ms, 100);
     CHECK_EQ(opt.node.host_timeout_ms, 500);
     CHECK_EQ(opt.node.max_missed, 20);
-    CHECK(!opt.node.cia402);  /* off until the host drives the state machine */
+    CHECK(opt.node.cia402);  /* the process is a CiA 402 drive (cocontour upload drives it) */
     CHECK_EQ(opt.node.following_error_window, 200000);
     CHECK_EQ(opt.node.following_error_timeout_ms, 50);
     CHECK(!opt.help);
@@ -53,6 +53,13 @@ static void test_node_options(void)
     cli_node_options_t opt;
     CHECK_EQ(parse_node(&opt, ARGC(argv), argv), 0);
     CHECK(opt.node.cia402);
+    const char *no402[] = {"cocontour-node", "--no-cia402"};
+    cli_node_options_t opt_off;
+    CHECK_EQ(parse_node(&opt_off, ARGC(no402), no402), 0);
+    CHECK(!opt_off.node.cia402);
+    const char *off_on[] = {"cocontour-node", "--no-cia402", "--cia402"};
+    CHECK_EQ(parse_node(&opt_off, ARGC(off_on), off_on), 0);
+    CHECK(opt_off.node.cia402);  /* the last one wins */
     CHECK_EQ(opt.node.node_id, 2);
     CHECK(strcmp(opt.channel, "can1") == 0);
     CHECK(opt.node.kp_per_s == 30.5 && opt.node.kv_per_s == 120.0);
@@ -117,6 +124,8 @@ static void test_node_errors(void)
     check_node_error(ARGC(a16), a16, "--help");
     const char *a_cia402[] = {"x", "--cia402=1"};
     check_node_error(ARGC(a_cia402), a_cia402, "--cia402: takes no value");
+    const char *a_no_cia402[] = {"x", "--no-cia402=1"};
+    check_node_error(ARGC(a_no_cia402), a_no_cia402, "--no-cia402: takes no value");
     const char *a17[] = {"x", "--kp", " 25"};
     check_node_error(ARGC(a17), a17, "--kp");
     const char *a18[] = {"x", "--kp", "1e999"};

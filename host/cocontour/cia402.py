@@ -224,8 +224,8 @@ def _command(bus: BusLike, node: int, axis: int, cw: int, want: str, timeout_s: 
     if state_name(sw) != want:
         raise DriveStateError(
             f"node {node} axis {axis}: controlword 0x{cw:04X} left the drive in "
-            f"'{state_name(sw)}' (statusword 0x{sw:04X}), not '{want}'; a node without "
-            f"--cia402 does not obey the controlword")
+            f"'{state_name(sw)}' (statusword 0x{sw:04X}), not '{want}'; a node started with "
+            f"--no-cia402 does not obey the controlword")
 
 
 def enable_operation(bus: BusLike, node: int, axes: tuple[int, ...] = AXES,

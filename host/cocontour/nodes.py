@@ -12,6 +12,7 @@ runs COMMAND with both nodes up (what `make sim` and `make demo` use).
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import subprocess
 import sys
@@ -43,21 +44,36 @@ def node_command(cell: Cell, node_id: int, channel: str, binary: Path = DEFAULT_
 
 
 class Nodes:
-    """Both firmware nodes as child processes; a context manager."""
+    """Both firmware nodes as child processes; a context manager.
+
+    Each node's stderr goes to log_dir/node<i>.log when log_dir is given, else
+    to a pipe; either way it is in .stderr[i] after stop(). env_extra is added
+    to the environment of the nodes (the bench's LD_PRELOAD heap counter).
+    """
 
     def __init__(self, cell: Cell, channel: str = "vcan0", binary: Path = DEFAULT_BINARY,
-                 ids: tuple[int, int] = (1, 2), extra: list[str] | None = None, log_dir: Path | None = None):
+                 ids: tuple[int, int] = (1, 2), extra: list[str] | None = None, log_dir: Path | None = None,
+                 env_extra: dict[str, str] | None = None):
         if not Path(binary).exists():
             raise BusError(f"{binary}: the firmware is not built; run `make firmware`")
         self.cmds = {i: node_command(cell, i, channel, binary, extra) for i in ids}
         self.procs: dict[int, subprocess.Popen] = {}
         self.log_dir = log_dir
+        self.env = os.environ | env_extra if env_extra else None
         self.stderr: dict[int, str] = {}
 
+    def log_path(self, node_id: int) -> Path | None:
+        return self.log_dir / f"node{node_id}.log" if self.log_dir else None
+
     def __enter__(self) -> "Nodes":
+        if self.log_dir:
+            self.log_dir.mkdir(parents=True, exist_ok=True)
         for i, cmd in self.cmds.items():
-            err = open(self.log_dir / f"node{i}.log", "w") if self.log_dir else subprocess.PIPE
-            self.procs[i] = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err, text=True)
+            err = open(self.log_path(i), "w") if self.log_dir else subprocess.PIPE
+            self.procs[i] = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err,
+                                             text=True, env=self.env)
+            if self.log_dir:
+                err.close()                     # the child has its own descriptor
         time.sleep(0.05)
         for i, p in self.procs.items():
             if p.poll() is not None:
@@ -80,7 +96,7 @@ class Nodes:
             except subprocess.TimeoutExpired:
                 p.kill()
                 out, err = p.communicate()
-            self.stderr[i] = err or ""
+            self.stderr[i] = err if err is not None else self.log_path(i).read_text() if self.log_dir else ""
             codes[i] = p.returncode
         return codes
 

@@ -10,7 +10,9 @@ Sequence (proto/README.md):
   2. open the channel (a missing or down interface is refused with the
      commands that fix it), start the host heartbeat (0x77F every 100 ms);
   3. wait until both nodes have sent a heartbeat (any NMT state), NMT reset
-     them, wait for their boot-up, then NMT start both;
+     them, wait for their boot-up, then NMT start both, and bring both CiA 402
+     axes of each node to "operation enabled" by SDO (controlwords 0x06,
+     0x07, 0x0F, each checked on the statusword; cia402.py);
   4. for every cycle k = 0 .. N-1: setpoint of node A, setpoint of node B
      (counter c_k = (k mod 240) + 1, CRC), then SYNC c_k;
        lockstep (default): the next cycle goes out only when the feedback of
@@ -28,8 +30,9 @@ Sequence (proto/README.md):
        - a node's feedback carries FAULT (quick stop: it lost the host
          heartbeat, or too many setpoints in a row did not arrive valid), or
          it sent a boot-up message (it was reset or restarted);
-  5. NMT stop both, stop the heartbeat, close the bus: also after an error
-     or Ctrl-C.
+  5. both nodes' axes back to "switch on disabled" (a node found lost is
+     skipped), NMT stop both, stop the heartbeat, close the bus: also after
+     an error or Ctrl-C.
 
 RUN.csv is written as the run goes: a cycle is final once 16 later cycles
 have been sent (no feedback can be matched to it any more), and final rows
@@ -58,7 +61,7 @@ from typing import Any, Callable, Protocol
 
 import numpy as np
 
-from . import proto
+from . import cia402, proto
 from .errors import BusError, CocontourError, InputError
 
 JOINTS = ("alpha_A", "beta_A", "alpha_B", "beta_B")
@@ -985,11 +988,14 @@ def run(args: argparse.Namespace) -> int:
     writer: RunWriter | None = None
     rows: RunRows | None = None
     late = 0
+    enabled = False
     try:
         try:
             bus.start_heartbeat()
             states = wait_for_nodes(bus, col, args.boot_timeout, args.channel)
             start_nodes(bus, col, states, args.boot_timeout, args.channel)
+            cia402.enable_all(bus, nodes, on_other=col.on_frame)   # both axes of both nodes
+            enabled = True
             writer = RunWriter(args.output, plan.cell)
             rows = RunRows(writer, plan.ts, metrics)
             col.sink = rows
@@ -1004,6 +1010,12 @@ def run(args: argparse.Namespace) -> int:
             failure = err
         finally:
             col.streaming = False
+            try:
+                if enabled:                             # back to a safe state, a dead node skipped
+                    lost = failure.node if isinstance(failure, NodeLost) else None
+                    cia402.disable_all(bus, tuple(n for n in nodes if n != lost), on_other=col.on_frame)
+            except KeyboardInterrupt:
+                pass                                    # a second Ctrl-C: NMT stop them all the same
             try:
                 stop_nodes(bus, col)
                 bus.drain()                             # log the last frames too
