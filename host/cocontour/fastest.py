@@ -164,6 +164,7 @@ def fastest(
     phis: tuple[float, ...] = DEFAULT_PHIS,
     refine: int = 2,
     max_plans: int = 400,
+    progress: Callable[[Trial, float], None] | None = None,
 ) -> FastestResult:
     """The shortest traversal of contour within the joint limits, for planner.
 
@@ -173,6 +174,8 @@ def fastest(
     the geometric midpoints between the best shape and its two neighbours.
     After max_plans plans the search stops and returns the best found
     (out_of_plans set); it raises InfeasibleError if no probe was feasible.
+    progress, if given, is called after every plan with its Trial and the
+    best duration found so far (inf while none).
     """
     if not (math.isfinite(v0_m_s) and v0_m_s > 0):
         raise InputError(f"v0_m_s must be > 0, got {v0_m_s!r}")
@@ -187,6 +190,11 @@ def fastest(
     class _OutOfPlans(Exception):
         pass
 
+    def record(trial: Trial) -> None:
+        trials.append(trial)
+        if progress is not None:
+            progress(trial, best_duration())
+
     def probe(v: float, phi: float) -> Plan | None:
         if len(trials) >= max_plans:
             raise _OutOfPlans
@@ -194,12 +202,12 @@ def fastest(
         try:
             plan = planner(cell, contour, prof)
         except (InfeasibleError, UnreachableError) as err:
-            trials.append(Trial(v, prof.a_lim_m_s2, prof.duration_s, False, type(err).__name__))
+            record(Trial(v, prof.a_lim_m_s2, prof.duration_s, False, type(err).__name__))
             return None
         if not within_limits(cell, plan.qs):
-            trials.append(Trial(v, prof.a_lim_m_s2, prof.duration_s, False, "stream beyond limits"))
+            record(Trial(v, prof.a_lim_m_s2, prof.duration_s, False, "stream beyond limits"))
             return None
-        trials.append(Trial(v, prof.a_lim_m_s2, prof.duration_s, True, ""))
+        record(Trial(v, prof.a_lim_m_s2, prof.duration_s, True, ""))
         return plan
 
     def best_duration() -> float:
