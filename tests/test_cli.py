@@ -163,3 +163,56 @@ def test_strided_accelerations_see_through_quantisation(cell):
     strided = accelerations(quantised[:, None], ts, at_rest=False, stride=m)
     assert np.abs(strided - 0.3).max() <= 4 * q / (m * ts) ** 2 + 1e-12
     assert 4 * q / (m * ts) ** 2 <= 0.01
+
+
+# --- plan --fastest ---------------------------------------------------------------------------
+
+def test_fastest_balanced_writes_a_time_optimal_plan_within_limits(tmp_path, capsys):
+    from cocontour.fastest import stream_limit_ratios
+
+    plan = tmp_path / "fast.csv"
+    assert main(["plan", "--fastest", "--method", "balanced", "-o", str(plan)]) == 0
+    out = capsys.readouterr().out
+    assert "fastest traversal found:" in out
+    _, data = read_csv(plan)
+    meta = json.loads((tmp_path / "fast.json").read_text())
+    assert meta["method"] == "time-optimal" and meta["profile"]["kind"] == "time-optimal"
+    cell = load_cell()
+    r = stream_limit_ratios(cell, data[:, 1:])  # the file as written, checked independently
+    assert np.all(r["accel"] <= 1.0 + 1e-9)
+    assert meta["profile"]["duration_s"] <= 0.55 * 2.46  # TOPP-RA's mono optimum of the paper's case (bench)
+    assert meta["profile"]["duration_s"] == pytest.approx(float(out.split("fastest traversal found: ")[1].split()[0]),
+                                                          abs=1e-4)
+
+
+def test_fastest_paper_mono_searches_the_trapezoid(tmp_path, capsys):
+    from cocontour.fastest import within_limits
+
+    plan = tmp_path / "mono.csv"
+    assert main(["plan", "--fastest", "--mono", "-o", str(plan)]) == 0
+    out = capsys.readouterr().out
+    meta = json.loads((tmp_path / "mono.json").read_text())
+    assert meta["method"] == "paper" and meta["mono"] is True and meta["profile"]["kind"] == "trapezoid"
+    # faster than the paper's settings, and the profile recorded is the one found, not --speed/--accel
+    assert meta["profile"]["duration_s"] < 4.14
+    assert meta["profile"]["speed_m_s"] != 0.02
+    assert "trapezoid search" in out
+    _, data = read_csv(plan)
+    assert within_limits(load_cell(), data[:, 1:])
+
+
+@pytest.mark.parametrize("args, match", [
+    (["--method", "balanced", "--mono"], "--mono"),
+    (["--profile", "s-curve"], "--profile"),
+    (["--method", "balanced", "--profile", "trapezoid"], "--profile"),
+    (["--method", "balanced", "--speed", "0.05"], "--speed"),
+    (["--accel", "0.1"], "--accel"),
+    (["--jerk", "5"], "--jerk"),
+    (["--budget", "10"], "--budget"),
+])
+def test_fastest_refuses_options_it_does_not_use(tmp_path, capsys, args, match):
+    plan = tmp_path / "p.csv"
+    assert main(["plan", "--fastest", *args, "-o", str(plan)]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and match in err
+    assert not plan.exists() and not (tmp_path / "p.json").exists()

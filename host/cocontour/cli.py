@@ -26,6 +26,7 @@ from .errors import CocontourError, InputError
 from .metrics import motion_metrics
 from .planio import meta_path, read_plan, write_plan, write_run
 from .profile import Trapezoid
+from .topp import ToppProfile
 
 # The paper's "2 [rad/s]" and "2.0 [rad/s^2]" on its 1 cm S-curve, read as
 # angular rates along the arcs: v = 2 rad/s * 0.01 m, a = 2 rad/s^2 * 0.01 m.
@@ -60,7 +61,9 @@ def cmd_plan(args: argparse.Namespace) -> int:
         raise InputError(f"--grid must be at least 2, got {args.grid}")
     if args.budget < 1:
         raise InputError(f"--budget must be at least 1, got {args.budget}")
-    if args.method == "balanced":
+    if args.fastest:
+        plan = _plan_fastest(args, cell, contour)
+    elif args.method == "balanced":
         if args.mono:
             raise InputError("--mono is the paper's mono-robot baseline: use it with --method paper")
         bopts = BalancedOptions(jerk_rad_s3=args.jerk, profile=args.profile or "s-curve",
@@ -81,10 +84,10 @@ def cmd_plan(args: argparse.Namespace) -> int:
         "cell": cell.to_dict(),
         "cell_source": cell.source,
         "contour": contour.spec,
-        "profile": {
+        "profile": plan.profile.to_dict() if isinstance(plan.profile, ToppProfile) else {
             "kind": "trapezoid" if isinstance(plan.profile, Trapezoid) else "s-curve",
-            "speed_m_s": args.speed,
-            "accel_m_s2": args.accel,
+            "speed_m_s": plan.profile.v_lim_m_s if args.fastest else args.speed,
+            "accel_m_s2": plan.profile.a_lim_m_s2 if args.fastest else args.accel,
             "length_m": contour.length,
             "duration_s": plan.profile.duration_s,
             "triangular": plan.profile.triangular,
@@ -107,7 +110,15 @@ def cmd_plan(args: argparse.Namespace) -> int:
     print(f"  clearance between the arms: min {clearance.min_m * 1e3:.4g} mm at t = {clearance.t_s:.3f} s "
           f"({clearance.links}; minimum {clearance.required_m * 1e3:g} mm)")
     st = plan.stats
-    if plan.method == "balanced":
+    if plan.method == "time-optimal":
+        lam = np.array(st["split_matrix"])
+        stretched = f", stretched {st['stretch']:.5f} x to hold the limits at Ts" if st["stretch"] > 1 else ""
+        print(
+            f"  planner: split P_A = P_A0 + L dC, P_B = P_B0 + (L - I) dC with L = [[{lam[0, 0]:.4f}, {lam[0, 1]:.4f}], "
+            f"[{lam[1, 0]:.4f}, {lam[1, 1]:.4f}]], time-optimal profile on {st['grid_intervals']} intervals"
+            f"{stretched}, {st['split_evaluations']} split evaluations, {st['wall_s']:.3f} s"
+        )
+    elif plan.method == "balanced":
         lam = np.array(st["split_matrix"])
         slowed = f" (slowed {st['slowdown']:.3g} x to hold the limits)" if st["slowdown"] > 1 else ""
         print(
@@ -120,8 +131,67 @@ def cmd_plan(args: argparse.Namespace) -> int:
             f"  planner: {st['segments']} segments of T = {cell.segment_s * 1e3:g} ms, grid {st['grid']}x{st['grid']}, "
             f"{st['nodes_expanded']} nodes expanded, {st['fold_backs']} fold-backs, {st['wall_s']:.3f} s"
         )
+    if args.fastest:
+        print(f"  fastest traversal found: {plan.profile.duration_s:.4f} s ({st['fastest']})")
     print(f"  wrote {args.output} and {meta_path(args.output)}")
     return 0
+
+
+# --fastest: what each method searches, and the options it leaves to the search
+FASTEST_METHODS = {
+    "paper": "the trapezoid's v_lim^c and a_lim^c searched for the paper's tree search (or its --mono baseline)",
+    "balanced": "a split chosen for time on its time-optimal speed profile (TOPP-style forward/backward pass)",
+}
+
+
+def _plan_fastest(args: argparse.Namespace, cell, contour):
+    """cocontour plan --fastest: the shortest traversal within every joint limit (FASTEST_METHODS)."""
+    from .fastest import cooperative_planner, fastest, mono_planner
+    from .topp import FastestOptions, plan_fastest
+
+    def say(msg: str) -> None:
+        print(f"plan --fastest: {msg}", file=sys.stderr, flush=True)
+
+    if args.profile is not None:
+        raise InputError(f"--profile does not apply to --fastest: method {args.method} with --fastest uses "
+                         + ("the paper's trapezoid" if args.method == "paper" else "its own time-optimal profile")
+                         + "; leave --profile out")
+    unused = [("--accel", args.accel != DEFAULT_ACCEL_M_S2), ("--budget", args.budget != 50_000),
+              ("--jerk", args.jerk != DEFAULT_JERK_RAD_S3)]
+    if args.method == "balanced":
+        unused += [("--speed", args.speed != DEFAULT_SPEED_M_S), ("--grid", args.grid != 11)]
+        if args.mono:
+            raise InputError("--mono is the paper's mono-robot baseline: with --fastest use it with --method paper")
+    given = [name for name, set_ in unused if set_]
+    if given:
+        raise InputError(f"{', '.join(given)}: not used by --fastest with --method {args.method} (the search "
+                         f"chooses the speed profile{'; --speed only seeds it' if args.method == 'paper' else ''}); "
+                         "leave " + ("it" if len(given) == 1 else "them") + " out")
+    if args.method == "balanced":
+        plan = plan_fastest(cell, contour, FastestOptions(progress=say))
+        plan.stats["fastest"] = (f"time-optimal for the pair, stretch {plan.stats['stretch']:.5f}, "
+                                 f"stream peak / limit {plan.stats['stream_peak_over_limit']:.6f}")
+        return plan
+    last = [0.0]
+
+    def show(trial, best_s: float) -> None:
+        now = time.monotonic()
+        if now - last[0] >= 1.0:
+            last[0] = now
+            say(f"{len(trials)} plans; v {trial.v_m_s:.4g} m/s, a {trial.a_m_s2:.4g} m/s^2 "
+                f"{'feasible' if trial.feasible else 'infeasible'}; best so far "
+                + (f"{best_s:.4f} s" if np.isfinite(best_s) else "none"))
+
+    trials: list = []
+    planner = mono_planner() if args.mono else cooperative_planner(grid=args.grid)
+    say(f"searching the trapezoid for the {'mono baseline' if args.mono else f'tree search (grid {args.grid})'}")
+    result = fastest(cell, contour, planner, v0_m_s=args.speed,
+                     progress=lambda trial, best: (trials.append(trial), show(trial, best)))
+    plan = result.plan
+    plan.stats["fastest"] = (f"trapezoid search: v_lim^c {result.v_m_s:.4g} m/s, a_lim^c {result.a_m_s2:.4g} m/s^2, "
+                             f"{result.plans} plans, {result.feasible_plans} feasible"
+                             + (", out of plans" if result.out_of_plans else ""))
+    return plan
 
 
 def _print_metrics(title: str, m: dict, cell) -> None:
@@ -210,6 +280,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--mono", action="store_true", help="the paper's mono-robot baseline: robot B holds still")
     p.add_argument("--grid", type=int, default=11, help="k1 x k2 grid points per axis in [-1, 1] (default 11)")
     p.add_argument("--budget", type=int, default=50_000, help="node expansions before the search gives up (default 50000)")
+    p.add_argument(
+        "--fastest", action="store_true",
+        help="the shortest traversal within every joint limit: with --method paper (default) a search of the "
+             "trapezoid's speed and acceleration for the tree search (--speed seeds it; --mono allowed); with "
+             "--method balanced a split chosen for time on a time-optimal speed profile",
+    )
     p.add_argument("-o", "--output", type=Path, required=True, help="PLAN.csv to write (PLAN.json beside it)")
     p.set_defaults(func=cmd_plan)
 
