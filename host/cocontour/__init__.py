@@ -8,6 +8,8 @@ Modules, one concept each:
   profile     the trapezoidal cooperative speed profile (eqs. 1, 2)
   planner     the paper's tree search (eqs. 9-15) and the mono baseline
   balanced    a split of the relative motion that minimises peak accelerations
+  fastest     the shortest traversal by searching the trapezoid; the independent stream check
+  topp        the time-optimal speed profile for the pair, on a split chosen for time
   collision   capsule clearance between the two arms
   servo       the discrete servo model of eq. (8)
   metrics     contour error, peaks, H

@@ -70,7 +70,7 @@ from typing import Callable
 import numpy as np
 
 from . import collision
-from .balanced import _mirror_splits, _nelder_mead, peak_jerks
+from .balanced import _mirror_splits, _nelder_mead, _tie_break, peak_jerks
 from .cell import Arm, Cell
 from .contour import Arc, Contour, Line
 from .errors import CollisionError, InfeasibleError, InputError, UnreachableError
@@ -459,7 +459,7 @@ def _search_split(cell: Cell, contour: Contour, opts: FastestOptions, say) -> tu
             short = max(0.0, cell.min_clearance_m + _CLEARANCE_SPARE_M - float(collision.clearances(cell, qs).min()))
             penalty = 1e3 * short
         shown[1] = min(shown[1], prof.duration_s + penalty)
-        return prof.duration_s + penalty
+        return prof.duration_s + penalty + _tie_break(x)  # settles the parts of Λ the contour never uses
 
     starts = [lam * np.eye(2) for lam in np.linspace(0.1, 0.9, 9)] + _mirror_splits(cell)
     for attempt in (0, 1):  # without the clearance, then with it if the first result comes too close
