@@ -1,11 +1,16 @@
-"""How fast can two robots go: cocontour.fastest against TOPP-RA's mono optimum.
+"""How fast can two robots go: cocontour.fastest and cocontour.topp against TOPP-RA's mono optimum.
 
 On the paper's case (S-curve r = 1 cm, the paper's cell, its joint
 acceleration limits), the fastest cooperative plan (the paper's tree search)
 and the fastest paper mono plan (robot B still) are searched over
-(v_lim^c, a_lim^c) by cocontour.fastest, and TOPP-RA computes the
-time-optimal traversal by robot A alone (bench/topp.py). Every stream is
-checked independently (second differences at Ts against the limits).
+(v_lim^c, a_lim^c) by cocontour.fastest; cocontour.topp plans the pair's
+time-optimal traversal on a split chosen for time (`cocontour plan --fastest
+--method balanced`), and, for comparison, on the balanced method's split
+(chosen for the lowest peak acceleration) and on Λ = I (robot A alone);
+TOPP-RA computes the time-optimal traversal by robot A alone (bench/topp.py).
+Every stream is checked independently (second differences at Ts against the
+limits). The issue's goal: the cooperative traversal at most GOAL times
+TOPP-RA's mono optimum.
 """
 
 from __future__ import annotations
@@ -16,12 +21,16 @@ import numpy as np
 
 from cocontour.cell import load_cell
 from cocontour.contour import s_curve
+from cocontour.balanced import BalancedOptions, plan_balanced
 from cocontour.fastest import cooperative_planner, fastest, mono_planner, stream_limit_ratios
+from cocontour.profile import Trapezoid
+from cocontour.topp import FastestOptions, plan_fastest
 
 from .report import Section
 from .topp import topp_mono
 
 RADIUS_M = 0.01
+GOAL = 0.55  # cooperative / TOPP-RA mono, issue 6
 JOINTS = ("alpha_A", "beta_A", "alpha_B", "beta_B")
 
 
@@ -87,6 +96,37 @@ def run(quick: bool = False) -> Section:
         }
         print(f"bench fastest: {label}: {_search_text(r)}, {wall:.1f} s", flush=True)
 
+    topt_kw = dict(search_grid=150, plan_grid=2000, iterations=150) if quick else \
+        dict(search_grid=600, plan_grid=8000, iterations=300)
+    t = time.perf_counter()
+    topt = plan_fastest(cell, contour, FastestOptions(**topt_kw))
+    topt_wall = time.perf_counter() - t
+    st = topt.stats
+    sec.add("time-optimal cooperative (split for time): duration", topt.profile.duration_s, "s")
+    sec.add("time-optimal cooperative: split matrix, stretch, stream peak / limit (independent check)",
+            f"{[[round(x, 4) for x in row] for row in st['split_matrix']]}, x{st['stretch']:.5f}, "
+            f"{st['stream_peak_over_limit']:.6f}")
+    sec.add("time-optimal cooperative: planning wall time", topt_wall, "s")
+    sec.add("time-optimal cooperative: peak abs(jerk) (no bound)", st["peak_jerk_rad_s3"], "rad/s^3")
+    print(f"bench fastest: time-optimal cooperative: {topt.profile.duration_s:.4f} s, {topt_wall:.1f} s",
+          flush=True)
+    # the same profile on the balanced method's split (chosen for the peak acceleration), and on robot A alone
+    bal = plan_balanced(cell, contour, Trapezoid(contour.length, 0.02, 0.02), BalancedOptions())
+    lam_bal = bal.stats["split_matrix"]
+    fixed_kw = dict(plan_grid=topt_kw["plan_grid"])
+    on_bal = plan_fastest(cell, contour, FastestOptions(split=lam_bal, **fixed_kw))
+    on_mono = plan_fastest(cell, contour, FastestOptions(split=[[1.0, 0.0], [0.0, 1.0]], **fixed_kw))
+    sec.add("time-optimal profile on the balanced split (chosen for peak acceleration): duration",
+            on_bal.profile.duration_s, "s")
+    sec.add("time-optimal profile on robot A alone (split I, cocontour.topp): duration", on_mono.profile.duration_s, "s")
+    sec.details["time_optimal"] = {
+        "options": topt_kw, "duration_s": topt.profile.duration_s, "wall_s": topt_wall,
+        "stats": st, "peaks": _peaks(cell, topt.qs),
+        "on_balanced_split": {"split_matrix": lam_bal, "duration_s": on_bal.profile.duration_s,
+                              "stretch": on_bal.stats["stretch"]},
+        "on_robot_a_alone": {"duration_s": on_mono.profile.duration_s, "stretch": on_mono.stats["stretch"]},
+    }
+
     mono = results["mono (paper)"]
     coops = {k: v for k, v in results.items() if k.startswith("cooperative")}
     coop_label = min(coops, key=lambda k: coops[k].duration_s)
@@ -100,6 +140,7 @@ def run(quick: bool = False) -> Section:
         sec.not_run.append(f"TOPP-RA part: {err}; install the bench's dependencies: "
                            ".venv/bin/pip install -r bench/requirements.txt")
         _winner(sec, cell, {"cooperative": (coop.duration_s, coop.plan.qs),
+                            "time-optimal cooperative": (topt.profile.duration_s, topt.qs),
                             "paper mono": (mono.duration_s, mono.plan.qs)})
         sec.wall_s = time.perf_counter() - t_start
         return sec
@@ -124,8 +165,21 @@ def run(quick: bool = False) -> Section:
             coop.duration_s / topp.duration_s, fmt="{:.3f}")
     sec.add("ratio: fastest paper mono / TOPP-RA mono (within limits at Ts)",
             mono.duration_s / topp.scaled_duration_s, fmt="{:.3f}")
+    # the goal is judged against the shorter of TOPP-RA's two durations (its own, before the stretch that
+    # its stream at Ts needs): the stricter reading
+    ratio = topt.profile.duration_s / min(topp.duration_s, topp.scaled_duration_s)
+    sec.add("ratio: time-optimal cooperative / TOPP-RA mono (within limits at Ts)",
+            topt.profile.duration_s / topp.scaled_duration_s, fmt="{:.3f}")
+    sec.add("ratio: time-optimal cooperative / TOPP-RA mono (its own duration)", ratio, fmt="{:.3f}")
+    sec.add("ratio: cocontour.topp on robot A alone / TOPP-RA mono (its own duration)",
+            on_mono.profile.duration_s / topp.duration_s, fmt="{:.4f}")
+    sec.add(f"goal: time-optimal cooperative <= {GOAL} x TOPP-RA mono (its own duration)", bool(ratio <= GOAL))
+    sec.details["goal"] = {"ratio": ratio, "goal": GOAL, "met": bool(ratio <= GOAL)}
+    print(f"bench fastest: time-optimal cooperative / TOPP-RA mono = {ratio:.3f}: goal {GOAL} "
+          f"{'met' if ratio <= GOAL else 'NOT met'}", flush=True)
 
     _winner(sec, cell, {"cooperative": (coop.duration_s, coop.plan.qs),
+                        "time-optimal cooperative": (topt.profile.duration_s, topt.qs),
                         "paper mono": (mono.duration_s, mono.plan.qs),
                         "TOPP-RA mono": (topp.scaled_duration_s, topp.qs)})
     vel = ("the cell sets none" if cell.vel_limits is None
@@ -133,6 +187,10 @@ def run(quick: bool = False) -> Section:
     sec.notes.append(
         "durations are the profile's (the contour's traversal time); a paper plan's stream runs on to "
         f"the end of its last segment of T = 50 ms. Velocity limits: {vel}.")
+    sec.notes.append(
+        "time-optimal cooperative: cocontour.topp (plan --fastest --method balanced), its split (2 x 2) chosen "
+        "by Nelder-Mead for the duration on a coarse grid, then the profile on the fine grid; at the optimum all "
+        "four joints reach their acceleration limits. Its jerk is not bounded (bang-bang accelerations).")
     sec.notes.append(
         "cooperative search: budget max(500, 5 x segments) node expansions per plan; an exhausted "
         "budget counts as infeasible. The tree search is not monotone in speed: faster (v, a) can "
