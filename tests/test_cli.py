@@ -185,14 +185,15 @@ def test_fastest_balanced_writes_a_time_optimal_plan_within_limits(tmp_path, cap
                                                           abs=1e-4)
 
 
-def test_fastest_paper_mono_searches_the_trapezoid(tmp_path, capsys):
+@pytest.mark.parametrize("args, mono", [(["--mono"], True), (["--grid", "5"], False)], ids=["mono", "cooperative"])
+def test_fastest_paper_searches_the_trapezoid(tmp_path, capsys, args, mono):
     from cocontour.fastest import within_limits
 
     plan = tmp_path / "mono.csv"
-    assert main(["plan", "--fastest", "--mono", "-o", str(plan)]) == 0
+    assert main(["plan", "--fastest", *args, "-o", str(plan)]) == 0
     out = capsys.readouterr().out
     meta = json.loads((tmp_path / "mono.json").read_text())
-    assert meta["method"] == "paper" and meta["mono"] is True and meta["profile"]["kind"] == "trapezoid"
+    assert meta["method"] == "paper" and meta["mono"] is mono and meta["profile"]["kind"] == "trapezoid"
     # faster than the paper's settings, and the profile recorded is the one found, not --speed/--accel
     assert meta["profile"]["duration_s"] < 4.14
     assert meta["profile"]["speed_m_s"] != 0.02

@@ -170,3 +170,20 @@ def test_plan_keeps_the_arms_apart(cell, fast_plan):
     from cocontour import collision
 
     assert collision.min_clearance(cell, fast_plan.qs).ok
+
+
+def test_velocity_limits_bind_and_hold_on_the_stream(tmp_path, cell, s_curve, fast_plan):
+    from cocontour.cell import default_cell_text, load_cell
+
+    # the split of the fastest plan, with joint velocity limits below its peak joint speeds (0.08-0.14 rad/s)
+    text = default_cell_text().replace("accel_limit_rad_s2 = [0.63, 0.63]",
+                                       "accel_limit_rad_s2 = [0.63, 0.63]\nvel_limit_rad_s = [0.06, 0.06]")
+    path = tmp_path / "slow.toml"
+    path.write_text(text)
+    slow = load_cell(path)
+    assert slow.vel_limits is not None
+    plan = T.plan_fastest(slow, s_curve, T.FastestOptions(split=fast_plan.stats["split_matrix"]))
+    r = F.stream_limit_ratios(slow, plan.qs)
+    assert np.all(r["accel"] <= 1.0) and np.all(r["vel"] <= 1.0)
+    assert np.max(r["vel"]) > 0.99  # the velocity limit is what holds it back
+    assert plan.profile.duration_s > fast_plan.profile.duration_s
