@@ -190,10 +190,42 @@ def test_dbc_frame_table_matches_the_readme():
     for n in (1, 2):
         table |= {f"EMCY_{n}": (0x080 + n, 8), f"FEEDBACK_{n}": (0x180 + n, 7),
                   f"STATUS_{n}": (0x280 + n, 8), f"SETPOINT_{n}": (0x200 + n, 8),
-                  f"HEARTBEAT_{n}": (0x700 + n, 1)}
+                  f"HEARTBEAT_{n}": (0x700 + n, 1), f"CONTROLWORDS_{n}": (0x300 + n, 4),
+                  f"SDO_REQUEST_{n}": (0x600 + n, 8), f"SDO_RESPONSE_{n}": (0x580 + n, 8)}
     assert {m.name: (m.frame_id, m.length) for m in db.messages} == table
     for m in db.messages:
         assert all(s.byte_order == "little_endian" for s in m.signals), m.name
+
+
+@pytest.mark.parametrize("node", [1, 2])
+def test_every_pdo_of_the_eds_is_a_dbc_message_with_the_same_layout(node):
+    """The EDS (read by the canopen library) and the DBC describe the same PDO frames.
+
+    For RPDO1/2 and TPDO1/2: the DBC message with the EDS's COB-ID for this
+    node is as long as the mapped objects, and its signals tile exactly the
+    bit ranges of the mapped objects (a signal may split one, as the cycle and
+    status nibbles split TPDO1's byte 6, but never straddles two).
+    """
+    import canopen
+
+    od = canopen.import_od(str(REPO / "proto" / "cocontour.eds"), node_id=node)
+    db = proto.codec().db
+    for comm in (0x1400, 0x1401, 0x1800, 0x1801):
+        cob = od[comm][1].default & 0x7FF
+        mapping = od[comm + 0x200]
+        lengths = [mapping[i].default & 0xFF for i in range(1, mapping[0].default + 1)]
+        msg = db.get_message_by_frame_id(cob)
+        assert msg.length * 8 == sum(lengths), (hex(comm), msg.name)
+        edges = {sum(lengths[:i]) for i in range(len(lengths) + 1)}
+        covered = []
+        for sig in sorted(msg.signals, key=lambda sg: sg.start):
+            start, end = sig.start, sig.start + sig.length
+            covered.append((start, end))
+            inside = [e for e in edges if start < e < end]
+            assert not inside, (msg.name, sig.name, "straddles two mapped objects")
+        assert covered[0][0] == 0 and covered[-1][1] == msg.length * 8, msg.name
+        assert all(a[1] == b[0] for a, b in zip(covered, covered[1:])), (msg.name, covered)
+        assert edges <= {c[0] for c in covered} | {msg.length * 8}, (msg.name, "a mapped object not split at")
 
 
 def test_unknown_cob_id_and_wrong_length():
