@@ -180,6 +180,10 @@ class FakeNodes:
         if cob_id - 0x600 in self.nodes:
             self._sdo(cob_id - 0x600, data)
             return
+        if cob_id - 0x300 in self.nodes and len(data) == 4 and self.state[cob_id - 0x300] == 5:   # RPDO2
+            for axis in (1, 2):
+                self.controlword[(cob_id - 0x300, axis)] = int.from_bytes(data[2 * axis - 2: 2 * axis], "little")
+            return
         frame = proto.decode(cob_id, data)
         if isinstance(frame, proto.Nmt):
             for n in self.nodes:
@@ -272,7 +276,8 @@ class FakeNodes:
     # helpers for the tests
     def sent_frames(self):
         """The frames sent, decoded; SDO requests (0x600 + node) left out."""
-        return [proto.decode(cob, data) for _, cob, data in self.sent if cob - 0x600 not in self.nodes]
+        return [proto.decode(cob, data) for _, cob, data in self.sent
+                if cob - 0x600 not in self.nodes and cob - 0x300 not in self.nodes]
 
 
 def plan_raws(n: int) -> np.ndarray:
@@ -540,11 +545,14 @@ def test_run_enables_both_drives_before_the_first_sync_and_disables_them_before_
     stop = next(i for i, (_, cob, d) in enumerate(fake.sent) if cob == 0 and d[0] == 0x02)
     cws = [(i, cob - 0x600, int.from_bytes(d[1:3], "little"), int.from_bytes(d[4:6], "little"))
            for i, (_, cob, d) in enumerate(fake.sent) if cob in (0x601, 0x602) and d[0] == 0x2B]
+    rpdo2 = [(i, cob - 0x300, d) for i, (_, cob, d) in enumerate(fake.sent) if cob in (0x301, 0x302)]
     for node in (1, 2):
         for index in (0x6040, 0x6840):
             seq = [(i, cw) for i, n, ix, cw in cws if n == node and ix == index]
-            assert [cw for i, cw in seq if i < first_sync] == [0x06, 0x07, 0x0F]
-            assert [cw for i, cw in seq if last_sync < i < stop] == [0x00]
+            assert [cw for i, cw in seq] == [0x06, 0x07, 0x0F] and seq[-1][0] < first_sync
+    # disabled by one RPDO2 per node (both controlwords 0x0000) after the last SYNC, then NMT stop
+    assert [(n, d) for i, n, d in rpdo2] == [(1, bytes(4)), (2, bytes(4))]
+    assert all(last_sync < i < stop for i, _, _ in rpdo2)
     assert fake.controlword == {(n, a): 0x00 for n in (1, 2) for a in (1, 2)}
     run = read_run(tmp_path / "run.csv")
     assert len(run.cycles) == 300 and np.all(run.statuses == 0)   # every setpoint followed: enabled in time

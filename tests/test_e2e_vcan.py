@@ -100,6 +100,23 @@ def test_lockstep_upload_reproduces_the_reference_servo_model(plans, tmp_path, w
     ref = simulate(qs_plan, 25.0, 150.0, 1e-3)
     assert np.max(np.abs(qs_run - ref)) <= QUANTUM_RAD
 
+    # the CiA 402 drives (as the nodes run by default): both axes of both nodes enabled by
+    # SDO (controlwords 0x06, 0x07, 0x0F) before the first SYNC, disabled by RPDO2 after the last
+    frames = [(int(m.group(1), 16), bytes.fromhex(m.group(2)))
+              for m in re.finditer(r"^\(\d+\.\d+\) \S+ ([0-9A-Fa-f]+)#([0-9A-Fa-f]*)\b", log.read_text(), re.M)]
+    syncs = [i for i, (cob, _) in enumerate(frames) if cob == 0x080]
+    stops = [i for i, (cob, d) in enumerate(frames) if cob == 0x000 and d[0] == 0x02]
+    for node in (1, 2):
+        for index in (0x6040, 0x6840):
+            cws = [(i, int.from_bytes(d[4:6], "little")) for i, (cob, d) in enumerate(frames)
+                   if cob == 0x600 + node and d[0] == 0x2B and int.from_bytes(d[1:3], "little") == index]
+            assert [cw for _, cw in cws] == [0x06, 0x07, 0x0F] and cws[-1][0] < syncs[0]
+        answers = [d for cob, d in frames[: syncs[0]] if cob == 0x580 + node]
+        # per axis a statusword read, then 3 writes each checked by a read: 14 answers, no abort
+        assert len(answers) == 14 and not any(d[0] == 0x80 for d in answers)
+        off = [i for i, (cob, d) in enumerate(frames) if cob == 0x300 + node]
+        assert len(off) == 1 and syncs[-1] < off[0] < stops[0] and frames[off[0]][1] == bytes(4)
+
     # the candump log decodes with cantools and proto's DBC, and agrees with RUN.csv
     fb = decode_log(log)
     assert len(fb[1]) == len(fb[2]) == len(rows)

@@ -11,7 +11,9 @@ Collector.on_frame), else they are dropped.
     write(bus, node, 0x6040, 0x000F, size=2)
     enable_operation(bus, node)                 # both axes: 0x06, 0x07, 0x0F, statusword checked
     switch_on_disabled(bus, node)               # both axes: 0x00 (disable voltage)
-    enable_all(bus, nodes) / disable_all(bus, nodes)   # for `cocontour upload`
+    enable_all(bus, nodes)                      # for `cocontour upload`, before the first SYNC
+    disable_all_now(bus, nodes)                 # ... and after the last: one RPDO2 per node
+    disable_all(bus, nodes)                     # the same by SDO, each statusword checked
 
 Axis 1 is joint 1 at 0x6000.., axis 2 joint 2 at 0x6800.. (CiA 402
 multi-axis convention, +0x800). Positions in the 402 objects are INTEGER32
@@ -32,6 +34,7 @@ from .errors import BusError
 
 SDO_RX_BASE = 0x600          # requests to the node (its server receives)
 SDO_TX_BASE = 0x580          # the node's answers
+RPDO2_BASE = 0x300           # the controlwords of both axes, u16 each (proto/README.md)
 AXIS_OFFSET = 0x800
 AXES = (1, 2)
 DEFAULT_TIMEOUT_S = 0.5      # per SDO exchange; the node answers within a millisecond
@@ -278,6 +281,14 @@ def enable_all(bus: BusLike, nodes: tuple[int, ...], timeout_s: float = DEFAULT_
     """Both axes of every node to operation enabled (after NMT start, before streaming)."""
     for node in nodes:
         enable_operation(bus, node, timeout_s=timeout_s, on_other=on_other)
+
+
+def disable_all_now(bus: BusLike, nodes: tuple[int, ...]) -> None:
+    """Disable voltage on both axes of every node by one RPDO2 each (0x300 + node, both
+    controlwords 0x0000): no answer awaited, so nothing can hold it up (for the end of a
+    run, just before NMT stop: a node acts on an RPDO2 at reception, in order)."""
+    for node in nodes:
+        bus.send(RPDO2_BASE + node, bytes(4))
 
 
 def disable_all(bus: BusLike, nodes: tuple[int, ...], timeout_s: float = DEFAULT_TIMEOUT_S,

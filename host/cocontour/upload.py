@@ -30,9 +30,10 @@ Sequence (proto/README.md):
        - a node's feedback carries FAULT (quick stop: it lost the host
          heartbeat, or too many setpoints in a row did not arrive valid), or
          it sent a boot-up message (it was reset or restarted);
-  5. both nodes' axes back to "switch on disabled" (a node found lost is
-     skipped), NMT stop both, stop the heartbeat, close the bus: also after
-     an error or Ctrl-C.
+  5. both nodes' axes back to "switch on disabled" (one RPDO2 per node,
+     controlwords 0x0000, so that a dead node cannot delay what follows),
+     NMT stop both, stop the heartbeat, close the bus: also after an error
+     or Ctrl-C.
 
 RUN.csv is written as the run goes: a cycle is final once 16 later cycles
 have been sent (no feedback can be matched to it any more), and final rows
@@ -1011,12 +1012,8 @@ def run(args: argparse.Namespace) -> int:
         finally:
             col.streaming = False
             try:
-                if enabled:                             # back to a safe state, a dead node skipped
-                    lost = failure.node if isinstance(failure, NodeLost) else None
-                    cia402.disable_all(bus, tuple(n for n in nodes if n != lost), on_other=col.on_frame)
-            except KeyboardInterrupt:
-                pass                                    # a second Ctrl-C: NMT stop them all the same
-            try:
+                if enabled:                             # back to a safe state: no round trip, so
+                    cia402.disable_all_now(bus, nodes)  # a dead node cannot delay the NMT stop
                 stop_nodes(bus, col)
                 bus.drain()                             # log the last frames too
             except CocontourError:
