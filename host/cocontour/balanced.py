@@ -82,7 +82,7 @@ from .contour import Contour
 from .errors import CollisionError, InfeasibleError, InputError, UnreachableError
 from .kinematics import relative
 from .planner import Plan, _Robot, h_objective
-from .profile import Trapezoid
+from .profile import PiecewiseProfile, Trapezoid
 
 DEFAULT_JERK_RAD_S3 = 20.0
 DEFAULT_BALANCE_TOL = 0.05
@@ -140,7 +140,7 @@ def _reach(v: float, dist: float, a: float, j: float, vmax: float) -> float:
 
 
 @dataclass(frozen=True)
-class SCurve:
+class SCurve(PiecewiseProfile):
     """A jerk-limited speed profile along a contour of length L, from rest to rest.
 
     The path is cut at breakpoints (the contour's piece ends); `point_caps_m_s`
@@ -251,18 +251,6 @@ class SCurve:
         else:
             out = a0 + jk * tau
         return np.where((t <= 0) | (t >= self.duration_s), 0.0, out)
-
-    def s(self, t) -> np.ndarray:
-        """Arc length s(t) (m); 0 before the start, L after the end."""
-        return self._eval(t, 0)
-
-    def v(self, t) -> np.ndarray:
-        """Speed along the contour (m/s)."""
-        return self._eval(t, 1)
-
-    def a(self, t) -> np.ndarray:
-        """Acceleration along the contour (m/s^2)."""
-        return self._eval(t, 2)
 
     def scaled(self, k: float) -> SCurve:
         """The same profile k times slower: s_k(t) = s(t / k)."""

@@ -15,6 +15,26 @@ import numpy as np
 from .errors import InputError
 
 
+class PiecewiseProfile:
+    """s(t), v(t), a(t) of a profile that evaluates them as one piecewise
+    function, `_eval(t, order)` with order 0, 1, 2 (balanced.SCurve, topp.ToppProfile)."""
+
+    def _eval(self, t, order: int) -> np.ndarray:
+        raise NotImplementedError
+
+    def s(self, t) -> np.ndarray:
+        """Arc length s(t) (m); 0 before the start, L after the end."""
+        return self._eval(t, 0)
+
+    def v(self, t) -> np.ndarray:
+        """Speed along the contour (m/s)."""
+        return self._eval(t, 1)
+
+    def a(self, t) -> np.ndarray:
+        """Acceleration along the contour (m/s^2)."""
+        return self._eval(t, 2)
+
+
 @dataclass(frozen=True)
 class Trapezoid:
     length_m: float

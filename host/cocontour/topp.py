@@ -77,6 +77,7 @@ from .errors import CollisionError, InfeasibleError, InputError, UnreachableErro
 from .fastest import worst_limit_ratio
 from .kinematics import relative
 from .planner import Plan, _Robot, h_objective
+from .profile import PiecewiseProfile
 
 # Grid intervals along the contour: for the split search, and for the plan.
 SEARCH_GRID = 300
@@ -201,7 +202,7 @@ def path_grid(contour: Contour, n_intervals: int) -> np.ndarray:
 
 
 @dataclass(frozen=True)
-class ToppProfile:
+class ToppProfile(PiecewiseProfile):
     """A speed profile s(t) with constant path acceleration between knots, from rest to rest.
 
     knots_m (N + 1,) arc lengths, xs (N + 1,) s_dot^2 at them (m^2/s^2), us (N,) s_ddot on each
@@ -260,18 +261,6 @@ class ToppProfile:
         if order == 1:
             return np.where(inside, np.maximum(v0 + u * tau, 0.0) / k, 0.0)
         return np.where(inside, u / k**2, 0.0)
-
-    def s(self, t) -> np.ndarray:
-        """Arc length s(t) (m); 0 before the start, L after the end."""
-        return self._eval(t, 0)
-
-    def v(self, t) -> np.ndarray:
-        """Speed along the contour (m/s)."""
-        return self._eval(t, 1)
-
-    def a(self, t) -> np.ndarray:
-        """Acceleration along the contour (m/s^2)."""
-        return self._eval(t, 2)
 
     def scaled(self, k: float) -> ToppProfile:
         """The same profile k times slower: s_k(t) = s(t / k)."""
