@@ -281,16 +281,16 @@ static void check_step(const before_t *b, const node_frame_t *frame, bool reset)
     }
     INVARIANT(n->history_count <= NODE_LIMIT_HISTORY);
     INVARIANT(n->sync_seen || (n->history_count == 0 && n->sync_index == 0));
+    INVARIANT(n->history_count == 0 || n->servo_seated);
     for (uint32_t s = 0; s < n->history_count; s++) {
         const node_sample_t *h =
             &n->history[(n->history_head + NODE_LIMIT_HISTORY - s) % NODE_LIMIT_HISTORY];
-        INVARIANT(h->sync_index <= n->sync_index);
-        if (s > 0) {
-            const node_sample_t *newer =
-                &n->history[(n->history_head + NODE_LIMIT_HISTORY - s + 1) % NODE_LIMIT_HISTORY];
-            INVARIANT(h->sync_index < newer->sync_index);
+        for (int j = 0; j < NODE_JOINTS; j++) {
+            INVARIANT(isfinite(h->position_rad[j]));
         }
     }
+    INVARIANT(n->servo_seated || n->hold_weight == 0.0);
+    INVARIANT(isfinite(n->hold_weight) && n->hold_weight >= 0.0);
     INVARIANT(n->config.max_missed == 0 || n->missed_run <= n->config.max_missed);
     INVARIANT(n->missed_run <= n->missed_since_start);
     INVARIANT(n->missed_since_start <= n->counters.missed);
@@ -376,12 +376,25 @@ static void deliver(const node_frame_t *f, bool from_plan, bool sync_op)
         if (n->counters.syncs != b.counters.syncs && !sync_op) {
             r.plan_valid = false;  /* a SYNC the host did not count */
         }
+        if (sync_op && n->counters.syncs == b.counters.syncs && b.nmt_state != PROTO_STATE_OPERATIONAL &&
+            n->servo_seated) {
+            /* the host counted a SYNC the node ignored (not operational): its
+             * servo did not step, and the NMT start after it forgets the gap,
+             * so the plan no longer runs on the servo's time */
+            r.plan_valid = false;
+        }
         if (r.plan_valid && from_plan) {
             INVARIANT(n->counters.setpoint_limit == b.counters.setpoint_limit);
         }
     }
-    if (!n->sync_seen && n->history_count == 0 && !n->latch_full) {
-        r.plan_valid = true;  /* NMT start or reset: the node compares nothing older */
+    if (!n->servo_seated && !n->sync_seen && n->history_count == 0 && !n->latch_full) {
+        /* reset node: the servo starts afresh where the next setpoint is (after
+         * an NMT start it goes on moving as it did: the plan must too), and
+         * at rest there: the plan starts at rest */
+        r.plan_valid = true;
+        for (int j = 0; j < NODE_JOINTS; j++) {
+            r.plan_vel[j] = 0.0;
+        }
         r.plan_index = r.host_index;
     }
 }
@@ -531,6 +544,9 @@ static void plan_step(const int8_t d[NODE_JOINTS], unsigned p)
             double v = r.plan_vel[j] + (double)d[j] * (double)(p + 1u) / 127.0 * a_max;
             if (v_max > 0.0) {
                 v = v > v_max ? v_max : v < -v_max ? -v_max : v;
+            }
+            if (fabs(v) > NODE_LIMIT_HOLD_STEP_RAD) {
+                r.plan_valid = false;  /* steps beyond the allowance for a hold (node.h) */
             }
             r.plan_vel[j] = v;
             r.plan_pos[j] += v;

@@ -69,51 +69,74 @@
  *    does not.
  *
  * Joint limit rule (RPDO1, after the CRC and counter checks; LIMIT bit):
- * a setpoint that would need a joint acceleration or velocity beyond
- * accel_limit_rad_s2 / vel_limit_rad_s is refused: not latched (the SYNC
- * holds the last valid setpoint, MISSED), counted in setpoint_limit and as
- * rejected, LIMIT and REJECTED in the next feedback. The first refusal of a
- * run sends EMCY 0xFF01 (acceleration) or 0xFF02 (velocity), register 0x81
- * (generic + manufacturer-specific), joint 0 or 1 (the first that broke a
- * limit, acceleration checked before velocity); the next accepted setpoint
- * or NMT start ends the run (and error reset follows if nothing else is
- * wrong).
+ * a setpoint that would make the joint's *motion* (the node's own servo
+ * model, servo.h) accelerate or move beyond accel_limit_rad_s2 /
+ * vel_limit_rad_s is refused: not latched (the SYNC holds the last valid
+ * setpoint, MISSED), counted in setpoint_limit and as rejected, LIMIT and
+ * REJECTED in the next feedback. The first refusal of a run sends EMCY
+ * 0xFF01 (acceleration) or 0xFF02 (velocity), register 0x81 (generic +
+ * manufacturer-specific), joint 0 or 1 (the first that broke a limit,
+ * acceleration checked before velocity); the next accepted setpoint or NMT
+ * start ends the run (and error reset follows if nothing else is wrong).
+ * The motion, not the setpoints: a plan compensated for the servo's lag
+ * (host/cocontour/compensate.py) has setpoints that lead the joints and
+ * step where the plan's acceleration does, while the joints stay within
+ * the limits; a plan sent as it is passes as well (below).
  *
  *   Notation: q = 5e-7 rad (one quantum), A_j = accel_limit_rad_s2[j] Ts^2,
- *   V_j = vel_limit_rad_s[j] Ts, u_k the setpoint for the SYNC with index k
- *   (SYNCs since NMT start, advanced by the SYNC counter distance so lost
- *   SYNCs count). The node keeps the last NODE_LIMIT_HISTORY = 20 setpoints
- *   it applied since NMT start, h_1 (newest) .. h_20, at indices
- *   i_1 > i_2 > ...; a new setpoint is for index k = last SYNC + 1.
+ *   V_j = vel_limit_rad_s[j] Ts, D = NODE_LIMIT_HOLD_STEP_RAD = 1 mrad.
+ *   The node keeps the servo's positions after each of its last
+ *   NODE_LIMIT_HISTORY = 20 steps since NMT start, P_0 (the current
+ *   position) .. P_19 (one per SYNC processed). A candidate u gives the
+ *   predicted next position p = phi11 P_0 + phi12 v + gamma1 u (v the
+ *   servo's velocity), i.e. exactly where the servo will be if u is applied.
  *
- *   Acceleration: for s = 1 .. NODE_LIMIT_STRIDE_MAX = 10 with h_s and
- *   h_2s applied, a = k - i_s, b = i_s - i_2s (a = b = s without gaps):
- *       |b (u_k - h_s) - a (h_s - h_2s)|  >  (A_j a b (a + b) / 2 + q (a + b)) (1 + 1e-6)
- *   refuses u_k. Without gaps this is |u_k - 2 u_{k-s} + u_{k-2s}| >
- *   (s^2 A_j + 2 q)(1 + 1e-6): the second difference at stride s.
- *   Velocity (vel_limit_rad_s[j] > 0): for every h_s, a = k - i_s:
- *       |u_k - h_s|  >  (V_j a + q) (1 + 1e-6)
- *   refuses u_k. Pairs spanning more than NODE_LIMIT_SPAN_MAX SYNCs are
- *   not compared.
+ *   Acceleration: for s = 1 .. NODE_LIMIT_STRIDE_MAX = 10 with P_(2s-1) kept:
+ *       |p - 2 P_(s-1) + P_(2s-1)|  >  ((s^2 A_j + 2 q) G + w K_s D) (1 + 1e-6)
+ *   refuses u. Velocity (vel_limit_rad_s[j] > 0): for s = 1 .. 20:
+ *       |p - P_(s-1)|  >  ((s V_j + q) G + w K'_s D) (1 + 1e-6).
+ *   G = sum |g_n| >= 1 over the servo's unit pulse response g (the position
+ *   n + 1 steps after a unit setpoint over one step; 1 for the overdamped
+ *   defaults, whose g >= 0 sums to the DC gain 1). w, the hold weight: each
+ *   servo step multiplies it by r = sqrt(largest |pole| of Phi) (0.98428 at
+ *   the defaults) and adds, for a held setpoint, the plan samples since the
+ *   last applied one (1 for a single loss), for a step skipped by a lost
+ *   SYNC, 1. K_s = max over a of T_s(a) / r^a, T_s(a) = sum over n >= a of
+ *   |g_n - 2 g_(n-s) + g_(n-2s)| (K'_s with |g_n - g_(n-s)|); at the defaults
+ *   K_1 D = 7.2 urad (11.5 A_j), K_10 D = 0.37 mrad (5.9 x 100 A_j). w is 0
+ *   after a reset (node or application); it is kept over NMT start (it
+ *   describes the servo's motion, which goes on).
  *
- *   Guaranteed: a valid plan is never refused. If the unrounded plan p has
- *   |p_k - 2 p_{k-1} + p_{k-2}| <= A_j and |p_k - p_{k-1}| <= V_j at every
- *   k, and each u_k is p_k rounded to the nearest quantum (|u_k - p_k| <=
- *   q / 2), every bound above holds, whatever setpoints or SYNCs were lost
- *   in between: a second divided difference of p over any three samples is
- *   a weighted mean of its second differences (|.| <= A_j (a + b) / 2 after
- *   scaling), and rounding adds at most q (1/a + 1/b); 1e-6 covers
- *   floating-point rounding (the host's planner is within 1e-9).
- *   Caught (stride 1, the last two applied at k-1, k-2): a setpoint more
- *   than (A_j + 2 q)(1 + 1e-6) off the straight line through the last two
- *   (1.63 urad at the defaults), so any step of more than 2 A_j + 5 q
- *   (3.8 urad) away from a valid plan; (stride 10) a constant acceleration above about
- *   a_lim + 4 q / (10 Ts)^2 (0.65 rad/s^2 at the defaults) held over 21
- *   samples. Not caught: the first setpoint since NMT start has nothing to
- *   be compared with (not even where the servo is: a new plan may start
- *   anywhere), the second only the velocity limit; more than 239 SYNCs lost
- *   in a row look like fewer (the counter wraps at 240), which can only
- *   make the rule stricter.
+ *   Guaranteed: a valid plan is never refused. Let the host send u_k = the
+ *   plan p_k, or its exact inversion (the setpoints whose response is p_k),
+ *   rounded to the nearest quantum, with |p_k - 2 p_(k-1) + p_(k-2)| <= A_j,
+ *   |p_k - p_(k-1)| <= V_j, and every setpoint step |u_k - u_(k-1)| <= D.
+ *   (i) Nothing lost: the positions are g * u. Rounding r_k (|r_k| <= q/2)
+ *   adds g * r, at most G q/2, so at most 2 q G to a second difference and
+ *   q G to a first. Sent as it is, a strided difference of g * p is g * (the
+ *   same difference of p), at most G s^2 A_j (a second difference at stride
+ *   s is the sum of s^2 ones at stride 1, weighted); compensated, the
+ *   response is p itself (host and node invert the same model; 1e-6 covers
+ *   rounding). (ii) Lost frames: a held setpoint differs from the lost one
+ *   by at most D times the samples since the last applied one, and adds that
+ *   times a pulse response, whose strided difference a steps later is at
+ *   most D T_s(a) <= D K_s r^a; a step skipped by a lost SYNC plays the rest
+ *   of the plan one sample early, which is a valid plan plus the response to
+ *   the earlier setpoint steps (each <= D), at most D T_s(a) too. The hold
+ *   weight sums exactly these factors, so w K_s D bounds them all.
+ *   The paper's plans have setpoint steps of at most 0.38 mrad compensated
+ *   (method paper), 0.21 mrad (mono), 0.04 mrad (balanced), so D leaves a
+ *   factor 2.6; a plan with larger steps may be refused after a loss.
+ *   Caught: with w = 0 (nothing lost for about a second), a setpoint whose
+ *   predicted position is more than (A_j + 2 q)(1 + 1e-6) off the line
+ *   through the last two positions: at rest, a step of more than 0.91 mrad;
+ *   just after one lost setpoint (w = 1) of more than 4.9 mrad; (stride 10) a
+ *   joint motion with a constant acceleration above about a_lim + 2 q / (10
+ *   Ts)^2 (0.64 rad/s^2 at the defaults) held over 21 samples. Not caught:
+ *   the first setpoint since NMT start has nothing to be compared with (the
+ *   servo then moves towards it, and the next setpoints are checked against
+ *   that motion: one far from the servo is followed by refusals), the second
+ *   only the velocity limit; for w > 0 steps up to the widened bound.
  *   Positions beyond the int24 range cannot be sent, and an int24 is
  *   always finite: there is no "not finite" check.
  */
@@ -135,9 +158,9 @@
 #define NODE_TIME_MS_MAX 65535u         /* CiA 301 heartbeat times are u16 ms */
 #define NODE_MAX_MISSED_MAX 65535u
 #define NODE_LIMIT_STRIDE_MAX 10u       /* longest stride of the acceleration check */
-#define NODE_LIMIT_HISTORY (2u * NODE_LIMIT_STRIDE_MAX)  /* setpoints kept for it */
-#define NODE_LIMIT_SPAN_MAX (1u << 20)  /* SYNCs; older pairs are not compared */
+#define NODE_LIMIT_HISTORY (2u * NODE_LIMIT_STRIDE_MAX)  /* servo positions kept for it */
 #define NODE_LIMIT_SLACK 1e-6           /* relative, for floating-point rounding */
+#define NODE_LIMIT_HOLD_STEP_RAD 1e-3   /* a lost setpoint is within this of the held one */
 
 /* ---- frames in and out -------------------------------------------------- */
 
@@ -274,10 +297,9 @@ typedef struct {
     uint8_t offset;
 } node_sdo_t;
 
-/* One applied setpoint, for the limit rule. */
+/* The servo's position after one step, for the limit rule. */
 typedef struct {
-    uint64_t sync_index;                 /* SYNC index since NMT start */
-    int32_t raw[NODE_JOINTS];            /* quanta */
+    double position_rad[NODE_JOINTS];
 } node_sample_t;
 
 typedef enum {
@@ -307,12 +329,18 @@ typedef struct {
     int32_t latch_raw[NODE_JOINTS];
     uint32_t missed_run;                 /* consecutive SYNCs without a setpoint */
 
-    /* joint limit rule: applied setpoints since NMT start, thresholds */
-    node_sample_t history[NODE_LIMIT_HISTORY];  /* ring, newest at history_head */
+    /* joint limit rule: servo positions since NMT start, holds, thresholds */
+    node_sample_t history[NODE_LIMIT_HISTORY];  /* ring, newest (current) at history_head */
     uint32_t history_head;
     uint32_t history_count;
-    double accel_quanta[NODE_JOINTS];    /* accel_limit Ts^2 / q */
-    double vel_quanta[NODE_JOINTS];      /* vel_limit Ts / q, 0 = no limit */
+    double hold_weight;                  /* sum of hold_decay^age over holds (node.h) */
+    uint64_t applied_index;              /* sync_index of the last applied setpoint */
+    double hold_decay;                   /* per servo step */
+    double accel_rad[NODE_JOINTS];       /* accel_limit Ts^2 */
+    double vel_rad[NODE_JOINTS];         /* vel_limit Ts, 0 = no limit */
+    double hold_accel_rad[NODE_LIMIT_HISTORY];  /* per hold, stride s at [s - 1] */
+    double hold_vel_rad[NODE_LIMIT_HISTORY];
+    double response_gain;                /* sum |g| of the pulse response, >= 1 */
     bool limit_active;                   /* the last setpoint was refused (LIMIT) */
     uint8_t status_pending;              /* REJECTED/LIMIT since the previous feedback */
     uint32_t syncs_to_status;            /* SYNCs left until the next TPDO2 */
