@@ -25,11 +25,14 @@ def test_plan_then_simulate_writes_the_documented_files(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "peak |joint acceleration|" in out and "contour error" in out
     header, data = read_csv(plan)
-    assert header == ["t", "alpha_A", "beta_A", "alpha_B", "beta_B"]
+    # the setpoints to send, then the joint motion they produce (compensated: the default)
+    assert header == ["t", "alpha_A", "beta_A", "alpha_B", "beta_B",
+                      "alpha_A_desired", "beta_A_desired", "alpha_B_desired", "beta_B_desired"]
     cell = load_cell()
     np.testing.assert_allclose(data[:, 0], np.arange(len(data)) * cell.ts_s, atol=1e-12)
     meta = json.loads((tmp_path / "plan.json").read_text())
     assert meta["method"] == "paper" and meta["mono"] is False
+    assert meta["compensation"]["method"] == "exact-inversion"
     assert meta["contour"] == {"kind": "s-curve", "radius_m": 0.01}
     for key in ("duration_s", "peak_vel_rad_s", "peak_acc_rad_s2", "H_max_rad_s", "H_mean_rad_s",
                 "contour_error_max_m", "contour_error_rms_m"):
@@ -52,7 +55,8 @@ def test_mono_plan_keeps_robot_b_still(tmp_path):
     plan = tmp_path / "mono.csv"
     assert main(["plan", "--mono", "-o", str(plan)]) == 0
     _, data = read_csv(plan)
-    assert np.ptp(data[:, 3]) == 0 and np.ptp(data[:, 4]) == 0
+    assert np.ptp(data[:, 3]) == 0 and np.ptp(data[:, 4]) == 0  # setpoints, compensated
+    assert np.ptp(data[:, 7]) == 0 and np.ptp(data[:, 8]) == 0  # and the joint motion
     assert json.loads((tmp_path / "mono.json").read_text())["mono"] is True
 
 
@@ -61,8 +65,13 @@ def test_other_built_in_contours(tmp_path, contour):
     plan = tmp_path / "p.csv"
     assert main(["plan", "--contour", contour, "-o", str(plan)]) == 0
     _, data = read_csv(plan)
-    acc = np.diff(np.vstack([data[:1, 1:], data[:, 1:], data[-1:, 1:]]), 2, axis=0) / 1e-6
+    # the joint motion (the desired columns) keeps the limit; the compensated setpoints
+    # that produce it step where the acceleration does, so their own differences do not
+    joints = data[:, 5:9]
+    acc = np.diff(np.vstack([joints[:1], joints, joints[-1:]]), 2, axis=0) / 1e-6
     assert np.abs(acc).max() <= 0.63 * (1 + 1e-9)
+    sp = data[:, 1:5]
+    assert (np.abs(np.diff(sp, 2, axis=0)) / 1e-6).max() > 10 * 0.63
 
 
 def test_csv_contour_plan(tmp_path):

@@ -285,7 +285,8 @@ def test_no_contour_file_gives_a_traceback_or_a_partial_plan(tmp_path, text):
 def plan_meta(tmp_path_factory) -> str:
     """A real plan's PLAN.json (the paper's cell, a line), to go beside generated CSVs."""
     d = tmp_path_factory.mktemp("meta")
-    assert run_cli(["plan", "--contour", "line", "--length", "0.002", "-o", str(d / "p.csv")])[0] == 0
+    assert run_cli(["plan", "--contour", "line", "--length", "0.002", "--no-compensation",
+                    "-o", str(d / "p.csv")])[0] == 0
     return (d / "p.json").read_text()
 
 

@@ -61,10 +61,14 @@ def plan_oracle(plan_csv: Path) -> tuple[dict, dict]:
     """motion_metrics of a plan (commanded, at rest) and its cell/contour, from its files."""
     meta = json.loads(plan_csv.with_suffix(".json").read_text())
     header, data = read_table(plan_csv)
-    assert header == ["t", "alpha_A", "beta_A", "alpha_B", "beta_B"]
+    assert header[:5] == ["t", "alpha_A", "beta_A", "alpha_B", "beta_B"]
+    # the commanded joint motion: the desired joints of a compensated plan, else the setpoints
+    joints = data[:, 5:9] if header[5:] == ["alpha_A_desired", "beta_A_desired", "alpha_B_desired",
+                                            "beta_B_desired"] else data[:, 1:5]
+    assert len(header) in (5, 9)
     cell = cell_from_dict(meta["cell"], "test")
     contour = from_spec(meta["contour"])
-    return motion_metrics(cell, contour, data[:, 1:5], at_rest=True), {"cell": cell, "contour": contour, "meta": meta}
+    return motion_metrics(cell, contour, joints, at_rest=True), {"cell": cell, "contour": contour, "meta": meta}
 
 
 def run_oracle(run_csv: Path, plan_csv: Path) -> dict:

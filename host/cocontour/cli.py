@@ -100,8 +100,24 @@ def cmd_plan(args: argparse.Namespace) -> int:
         "clearance": clearance.to_dict(),
         "knots": {"t": plan.knot_ts.tolist(), "qs": plan.knot_qs.tolist(), "ks": plan.ks.tolist(), "H": plan.hs.tolist()},
     }
-    write_plan(args.output, plan.ts, plan.qs, meta)
+    us, desired = plan.qs, None
+    if args.compensation:
+        from .compensate import compensate_plan
+
+        comp = compensate_plan(cell, plan.qs)
+        us, desired = comp.us, comp.qds  # metrics stay those of the planned joint motion, plan.qs
+        meta["compensation"] = comp.info()
+    else:
+        meta["compensation"] = {"method": "none"}
+    write_plan(args.output, np.arange(len(us)) * cell.ts_s, us, meta, desired)
     _print_metrics(f"plan ({'mono' if plan.mono else 'cooperative'}, method {plan.method})", metrics, cell)
+    if desired is not None:
+        ci = meta["compensation"]
+        print(f"  servo-lag compensation: exact inversion (sampling zero {ci['sampling_zero']:.4f}), "
+              f"{ci['pad_start']} + {ci['pad_end']} held samples; setpoints lead the joints by up to "
+              f"{ci['max_lead_rad'] * 1e3:.3g} mrad, step by up to {ci['max_step_rad'] * 1e3:.3g} mrad")
+    else:
+        print("  servo-lag compensation: off (--no-compensation): the setpoints are the joint motion")
     print("  peak |joint jerk| rad/s3:        " + "  ".join(f"{k} {v:.4g}" for k, v in zip(JOINTS, jerk))
           + (f"  (bound {bound:g})" if bound is not None else "  (no bound)"))
     print(f"  clearance between the arms: min {clearance.min_m * 1e3:.4g} mm at t = {clearance.t_s:.3f} s "
@@ -210,6 +226,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--mono", action="store_true", help="the paper's mono-robot baseline: robot B holds still")
     p.add_argument("--grid", type=int, default=11, help="k1 x k2 grid points per axis in [-1, 1] (default 11)")
     p.add_argument("--budget", type=int, default=50_000, help="node expansions before the search gives up (default 50000)")
+    p.add_argument(
+        "--no-compensation", dest="compensation", action="store_false",
+        help="send the joint motion itself as setpoints (the servos then lag it); by default the setpoints are "
+             "compensated for the servo model's lag (eq. 8, exact inversion)",
+    )
     p.add_argument("-o", "--output", type=Path, required=True, help="PLAN.csv to write (PLAN.json beside it)")
     p.set_defaults(func=cmd_plan)
 

@@ -1,7 +1,10 @@
 """Plan and run files: a CSV of samples plus a JSON of metadata beside it.
 
 PLAN.csv   t,alpha_A,beta_A,alpha_B,beta_B            (s, rad), one row per Ts
-PLAN.json  cell, contour, profile, method, metrics, planner statistics
+           the setpoints to send; a plan compensated for the servo's lag
+           (compensate.py) adds alpha_A_desired,beta_A_desired,alpha_B_desired,
+           beta_B_desired: the joint motion those setpoints produce
+PLAN.json  cell, contour, profile, method, compensation, metrics, planner statistics
 RUN.csv    t,cycle,alpha_A,beta_A,alpha_B,beta_B,X_in,Y_in,status_A,status_B
 RUN.json   source (simulate or upload), plan, complete, summary
 
@@ -38,6 +41,8 @@ from .errors import InputError
 from .kinematics import relative
 
 PLAN_HEADER = ["t", "alpha_A", "beta_A", "alpha_B", "beta_B"]
+DESIRED_HEADER = ["alpha_A_desired", "beta_A_desired", "alpha_B_desired", "beta_B_desired"]
+COMPENSATED_PLAN_HEADER = PLAN_HEADER + DESIRED_HEADER
 # A plan's joints are angles in rad: beyond 16 turns a file is not a plan (and
 # would overflow the metrics); upload refuses more than +-4.19 rad anyway.
 MAX_JOINT_RAD = 100.0
@@ -111,12 +116,22 @@ def _fmt(x: float) -> str:
     return repr(float(x))
 
 
-def write_plan(path: str | Path, ts: np.ndarray, qs: np.ndarray, meta: dict[str, Any]) -> None:
-    """Write PLAN.csv (full double precision) and PLAN.json."""
+def write_plan(path: str | Path, ts: np.ndarray, qs: np.ndarray, meta: dict[str, Any],
+               desired: np.ndarray | None = None) -> None:
+    """Write PLAN.csv (full double precision) and PLAN.json.
+
+    qs (n, 4): the setpoints to send; desired (n, 4), for a compensated plan
+    only: the joint motion they produce (written as the extra columns).
+    """
     with atomic_files(path, meta_path(path)) as (f, g):
-        f.write(",".join(PLAN_HEADER) + "\n")
-        for t, q in zip(ts, qs):
-            f.write(",".join(map(_fmt, (t, *q))) + "\n")
+        if desired is None:
+            f.write(",".join(PLAN_HEADER) + "\n")
+            for t, q in zip(ts, qs):
+                f.write(",".join(map(_fmt, (t, *q))) + "\n")
+        else:
+            f.write(",".join(COMPENSATED_PLAN_HEADER) + "\n")
+            for t, q, d in zip(ts, qs, desired):
+                f.write(",".join(map(_fmt, (t, *q, *d))) + "\n")
         json.dump(meta, g, indent=2, allow_nan=False)
         g.write("\n")
 
@@ -211,13 +226,18 @@ class RunWriter:
 class PlanFile:
     path: Path
     ts: np.ndarray  # (n,) s
-    qs: np.ndarray  # (n, 4) rad
+    qs: np.ndarray  # (n, 4) rad, the setpoints to send
     cell: Cell
     meta: dict[str, Any]
+    desired: np.ndarray  # (n, 4) rad, the joint motion they produce (qs unless compensated)
 
     @property
     def ts_s(self) -> float:
         return self.cell.ts_s
+
+    @property
+    def compensated(self) -> bool:
+        return self.desired is not self.qs
 
 
 @dataclass
@@ -250,7 +270,8 @@ def _read_meta(path: Path) -> dict[str, Any]:
     return meta
 
 
-def _read_table(path: Path, header: list[str], int_cols: set[str] = frozenset()) -> np.ndarray:
+def _read_table(path: Path, header: list[str], int_cols: set[str] = frozenset(),
+                alt_header: list[str] | None = None) -> np.ndarray:
     """Rows of a CSV with exactly `header`, as (n, len(header)) floats (NaN and inf parse; callers check).
 
     Values are gathered in a flat array of doubles, 8 bytes each, so a long
@@ -261,7 +282,6 @@ def _read_table(path: Path, header: list[str], int_cols: set[str] = frozenset())
     except OSError as err:
         raise InputError(f"{path}: cannot read: {err.strerror}") from err
     values = array.array("d")
-    ncols = len(header)
     with f:
         reader = csv.reader(f)
         try:
@@ -269,8 +289,13 @@ def _read_table(path: Path, header: list[str], int_cols: set[str] = frozenset())
             if got is None or not any(c.strip() for c in got):
                 raise InputError(f"{path}: the file is empty (or its first line is); expected the header "
                                  f"{','.join(header)}")
-            if [h.strip() for h in got] != header:
-                raise InputError(f"{path}: line 1: the header must be {','.join(header)}, got {','.join(got)!r}")
+            names = [h.strip() for h in got]
+            if alt_header is not None and names == alt_header:
+                header = alt_header
+            elif names != header:
+                also = f" (or {','.join(alt_header)})" if alt_header is not None else ""
+                raise InputError(f"{path}: line 1: the header must be {','.join(header)}{also}, got {','.join(got)!r}")
+            ncols = len(header)
             for row in reader:
                 ln = reader.line_num
                 if len(row) != ncols:
@@ -319,21 +344,31 @@ def read_plan(path: str | Path) -> PlanFile:
     if "cell" not in meta:
         raise InputError(f"{meta_path(p)}: key 'cell' is missing")
     cell = cell_from_dict(meta["cell"], f"{meta_path(p)} (cell)")
-    data = _read_table(p, PLAN_HEADER)
+    data = _read_table(p, PLAN_HEADER, alt_header=COMPENSATED_PLAN_HEADER)
     ts, qs = data[:, 0], data[:, 1:5]
+    desired = data[:, 5:9] if data.shape[1] == 9 else qs
+    comp = meta.get("compensation", {"method": "none"})
+    method = comp.get("method") if isinstance(comp, dict) else None
+    if method not in ("none", "exact-inversion"):
+        raise InputError(f"{meta_path(p)}: key 'compensation': method must be none or exact-inversion, got "
+                         f"{comp!r}"[:300])
+    if (method == "none") != (desired is qs):
+        raise InputError(f"{p}: {'no' if desired is qs else 'the'} desired joint columns, but {meta_path(p).name} "
+                         f"says compensation {method}: the two files do not belong together; write the plan again")
     _check_times(p, ts, cell.ts_s)
-    ok = np.all(np.isfinite(qs), axis=1)
-    if not np.all(ok):
-        i = int(np.argmin(ok))
-        raise InputError(f"{p}: line {i + 2}: joint positions must be finite, got {','.join(map(repr, qs[i].tolist()))}")
-    big = np.any(np.abs(qs) > MAX_JOINT_RAD, axis=1)
-    if np.any(big):
-        i = int(np.argmax(big))
-        raise InputError(f"{p}: line {i + 2}: a joint position beyond +-{MAX_JOINT_RAD:g} rad "
-                         f"({','.join(map(repr, qs[i].tolist()))}) is not a plan; positions are in rad")
+    for what, arr, first in (("joint positions", qs, 0), ("desired joint positions", desired, 4)):
+        ok = np.all(np.isfinite(arr), axis=1)
+        if not np.all(ok):
+            i = int(np.argmin(ok))
+            raise InputError(f"{p}: line {i + 2}: {what} must be finite, got {','.join(map(repr, arr[i].tolist()))}")
+        big = np.any(np.abs(arr) > MAX_JOINT_RAD, axis=1)
+        if np.any(big):
+            i = int(np.argmax(big))
+            raise InputError(f"{p}: line {i + 2}: a joint position beyond +-{MAX_JOINT_RAD:g} rad "
+                             f"({','.join(map(repr, arr[i].tolist()))}) is not a plan; positions are in rad")
     if "contour" in meta:
         _check_contour_spec(meta_path(p), meta["contour"])
-    return PlanFile(p, ts, qs, cell, meta)
+    return PlanFile(p, ts, qs, cell, meta, desired)
 
 
 def _check_contour_spec(where: Path, spec: Any) -> None:

@@ -224,7 +224,7 @@ def _load(run_path: Path, plan_path: Path | None, hint: str) -> _Case:
         run,
         plan,
         contour,
-        motion_metrics(plan.cell, contour, plan.qs, at_rest=True),
+        motion_metrics(plan.cell, contour, plan.desired, at_rest=True),
         motion_metrics(plan.cell, contour, run.qs, at_rest=False),
     )
 
@@ -474,7 +474,7 @@ def _error_figure(main: _Case, compares: list[_Case]) -> bytes:
     ax = fig.subplots()
     fig.suptitle("Normal contour error over time", fontsize=12)
     series = [
-        (main.plan.ts, contour_errors(main.cell, main.contour, main.plan.qs), PLAN_COLOUR, "-",
+        (main.plan.ts, contour_errors(main.cell, main.contour, main.plan.desired), PLAN_COLOUR, "-",
          f"commanded ({main.name} plan)"),
         (main.run.ts, contour_errors(main.cell, main.contour, main.run.qs), RUN_COLOUR, "-", f"run ({main.name})"),
     ]
@@ -505,7 +505,7 @@ def _clearance_figure(main: _Case, compares: list[_Case]) -> bytes:
     required = set()
     for case, colour, _, label in cases:
         required.add(case.cell.min_clearance_m)
-        for qs, ls, what in ((case.plan.qs, "-", "commanded"), (case.run.qs, ":", "achieved")):
+        for qs, ls, what in ((case.plan.desired, "-", "commanded"), (case.run.qs, ":", "achieved")):
             ts = np.arange(len(qs)) * case.cell.ts_s
             c = collision.min_clearance(case.cell, qs)
             ax.plot(ts, c.series_m * 1e3, color=colour, ls=ls, lw=1.3 if ls == "-" else 1.6,
@@ -554,6 +554,7 @@ def _plan_info(plan: PlanFile) -> dict[str, Any]:
         "samples": int(len(plan.ts)),
         "ts_s": plan.ts_s,
         "planner": plan.meta.get("planner"),
+        "compensation": plan.meta.get("compensation", {"method": "none"}),
     }
 
 
@@ -570,7 +571,7 @@ def _summary(main: _Case, compares: list[_Case], files: list[str]) -> dict[str, 
     def case(c: _Case) -> dict[str, Any]:
         return {
             "run": {**_run_info(c.run, c.plan), "metrics": c.run_metrics, **_extras(c.cell, c.run.qs, False)},
-            "plan": {**_plan_info(c.plan), "metrics": c.plan_metrics, **_extras(c.cell, c.plan.qs, True)},
+            "plan": {**_plan_info(c.plan), "metrics": c.plan_metrics, **_extras(c.cell, c.plan.desired, True)},
         }
 
     out: dict[str, Any] = {
@@ -788,7 +789,7 @@ def write_report(
     figs[FIG5] = _joint_figure(
         f"Commanded joint motion of the plan ({main.mode}, method {main.plan.meta.get('method', '?')}), "
         "cf. the paper's Fig. 5",
-        main.plan.ts, main.plan.qs, main.cell, at_rest=True, holds_still=main.holds_still, note=str(main.plan.path),
+        main.plan.ts, main.plan.desired, main.cell, at_rest=True, holds_still=main.holds_still, note=str(main.plan.path),
     )
     lost = int(np.sum(~np.all(np.isfinite(main.run.qs), axis=1)))
     figs[FIG6] = _joint_figure(
@@ -802,7 +803,7 @@ def write_report(
         figs[_fig7_name(i)] = _joint_figure(
             f"Commanded joint motion of the {_compare_label(i, len(compares))}'s plan ({compare.mode}, method "
             f"{compare.plan.meta.get('method', '?')}), cf. the paper's Fig. 7",
-            compare.plan.ts, compare.plan.qs, compare.cell, at_rest=True, holds_still=compare.holds_still,
+            compare.plan.ts, compare.plan.desired, compare.cell, at_rest=True, holds_still=compare.holds_still,
             note=str(compare.plan.path),
         )
     figs[FIG8] = _contour_figure(main, compares)
