@@ -19,6 +19,9 @@ import pytest
 from cocontour.cli import main
 from cocontour.nodes import DEFAULT_BINARY, Nodes
 from cocontour.cell import load_cell
+from cocontour.metrics import contour_errors
+from cocontour.planio import read_plan
+from cocontour import contour as contours
 from cocontour.servo import simulate
 
 pytestmark = pytest.mark.vcan
@@ -40,8 +43,10 @@ def test_the_bus_is_real_socketcan():
 @pytest.fixture(scope="module")
 def plans(tmp_path_factory):
     d = tmp_path_factory.mktemp("plans")
-    assert main(["plan", "-o", str(d / "coop.csv")]) == 0
+    assert main(["plan", "-o", str(d / "coop.csv")]) == 0  # compensated for the servo lag (the default)
     assert main(["plan", "--mono", "-o", str(d / "mono.csv")]) == 0
+    assert main(["plan", "--method", "balanced", "-o", str(d / "balanced.csv")]) == 0
+    assert main(["plan", "--no-compensation", "-o", str(d / "coop-uncompensated.csv")]) == 0
     return d
 
 
@@ -79,8 +84,9 @@ def upload(plan: Path, tmp: Path, binary: Path, name: str):
 
 @pytest.mark.parametrize(
     "which, binary",
-    [("coop", DEFAULT_BINARY), ("mono", DEFAULT_BINARY), ("coop", ASAN_BINARY)],
-    ids=["cooperative", "mono", "cooperative-asan-ubsan"],
+    [("coop", DEFAULT_BINARY), ("mono", DEFAULT_BINARY), ("coop", ASAN_BINARY), ("balanced", DEFAULT_BINARY),
+     ("coop-uncompensated", DEFAULT_BINARY)],
+    ids=["cooperative", "mono", "cooperative-asan-ubsan", "balanced", "cooperative-uncompensated"],
 )
 def test_lockstep_upload_reproduces_the_reference_servo_model(plans, tmp_path, which, binary):
     plan = plans / f"{which}.csv"
@@ -89,7 +95,8 @@ def test_lockstep_upload_reproduces_the_reference_servo_model(plans, tmp_path, w
     _, prow = read_rows(plan)
     header, rows = read_rows(run)
     assert header == ["t", "cycle", "alpha_A", "beta_A", "alpha_B", "beta_B", "X_in", "Y_in", "status_A", "status_B"]
-    # every cycle of the plan exactly once, in order, with no status bit set
+    # every cycle of the plan exactly once, in order, with no status bit set (no LIMIT: the
+    # firmware accepts every setpoint of the plan, compensated or not)
     assert [int(r["cycle"]) for r in rows] == list(range(len(prow)))
     assert all(r["status_A"] == "0" and r["status_B"] == "0" for r in rows)
     assert json.loads(run.with_suffix(".json").read_text())["complete"] is True
@@ -99,6 +106,17 @@ def test_lockstep_upload_reproduces_the_reference_servo_model(plans, tmp_path, w
     qs_run = np.array([[float(r[k]) for k in ("alpha_A", "beta_A", "alpha_B", "beta_B")] for r in rows])
     ref = simulate(qs_plan, 25.0, 150.0, 1e-3)
     assert np.max(np.abs(qs_run - ref)) <= QUANTUM_RAD
+
+    # the achieved contour: within 1 um of the desired one when compensated for the servo's
+    # lag; the servo's lag (about 22 um) without
+    p = read_plan(plan)
+    err = contour_errors(p.cell, contours.from_spec(p.meta["contour"]), qs_run)
+    if p.compensated:
+        assert np.max(err) <= 1e-6, np.max(err)
+    else:
+        assert 20e-6 <= np.max(err) <= 25e-6, np.max(err)
+    print(f"{which}: achieved contour error over vcan max {np.max(err) * 1e6:.4g} um, "
+          f"rms {np.sqrt(np.mean(err**2)) * 1e6:.4g} um ({len(rows)} cycles)")
 
     # the candump log decodes with cantools and proto's DBC, and agrees with RUN.csv
     fb = decode_log(log)
