@@ -204,6 +204,6 @@ def test_plan_metadata_records_the_minimum_clearance(tmp_path):
     from cocontour.planio import read_plan
 
     p = read_plan(plan)
-    want = collision.min_clearance(p.cell, p.qs)
+    want = collision.min_clearance(p.cell, p.desired)  # the joint motion (compensated: not the setpoints)
     assert (c["min_m"], c["t_s"]) == (want.min_m, want.t_s)
     assert 0.01 < c["min_m"] < 0.03

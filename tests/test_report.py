@@ -219,7 +219,9 @@ def test_summary_json_equals_metrics_computed_from_the_csv_files(single, inputs)
     assert Path(s["plan"]["path"]) == inputs / "plan.csv"  # found beside the run, not in the cwd
     assert s["compare"] is None
     run = s["run"]
-    assert (run["source"], run["complete"], run["cycles"], run["rows"]) == ("simulate", True, 4151, 4151)
+    n = len(read_table(inputs / "plan.csv")[1])  # 4151 samples, + 1 + 320 held when compensated
+    assert n == 4472
+    assert (run["source"], run["complete"], run["cycles"], run["rows"]) == ("simulate", True, n, n)
     assert run["nonzero_status_cycles"] == run["lost_cycles"] == {"A": 0, "B": 0}
     assert "bus" not in run
 
@@ -255,7 +257,7 @@ def test_upload_run_statuses_lost_cycles_and_bus_are_reported(compared, upload_r
     out, _ = compared
     run = json.loads((out / "summary.json").read_text())["run"]
     assert (run["source"], run["complete"], run["cycles"], run["rows"]) == ("upload", False, UPLOAD_ROWS, UPLOAD_ROWS)
-    assert run["plan_samples"] == 4151
+    assert run["plan_samples"] == len(read_table(inputs / "plan.csv")[1])
     assert run["lost_cycles"] == {"A": len(LOST_A), "B": len(LOST_B)}
     assert run["nonzero_status_cycles"] == {"A": len(LOST_A), "B": len(LOST_B) + len(FAULT_B)}
     assert run["cycles_without_joints"] == len(LOST_A) + len(LOST_B)
@@ -344,7 +346,7 @@ def test_plan_with_other_sample_count_is_rejected(inputs, tmp_path, capsys):
     plan = _write_plan_copy(inputs, tmp_path / "short.csv", rows=2000)
     assert cli.main(["report", str(inputs / "run.csv"), "--plan", str(plan), "-o", str(tmp_path / "r")]) == 1
     err = capsys.readouterr().err
-    assert err.startswith("error: ") and "4151 samples" in err and "2000" in err
+    assert err.startswith("error: ") and "4472 samples" in err and "2000" in err
     assert not (tmp_path / "r").exists()
 
 
@@ -431,7 +433,7 @@ def test_summary_jerk_and_clearance_of_each_plan(three_way, inputs):
     s = json.loads((three_way / "summary.json").read_text())
     for case, name in ((s, "plan"), (s["compares"][0], "bal"), (s["compares"][1], "mono")):
         _, data = read_table(inputs / f"{name}.csv")
-        qs = data[:, 1:5]
+        qs = data[:, 5:9]  # the commanded joint motion: the desired joints of these compensated plans
         ext = np.vstack([qs[:1], qs[:1], qs, qs[-1:], qs[-1:]])
         jerk = np.abs(np.diff(ext, 3, axis=0)).max(axis=0) / 1e-9  # third differences at Ts = 1 ms
         np.testing.assert_allclose(list(case["plan"]["peak_jerk_rad_s3"].values()), jerk, rtol=1e-9)

@@ -10,6 +10,7 @@ Modules, one concept each:
   balanced    a split of the relative motion that minimises peak accelerations
   collision   capsule clearance between the two arms
   servo       the discrete servo model of eq. (8)
+  compensate  setpoints whose servo response is the plan (servo-lag compensation)
   metrics     contour error, peaks, H
   planio      plan and run files (CSV + JSON metadata), written atomically
   report      figures and summaries (matplotlib, imported lazily)

@@ -107,6 +107,9 @@ def cmd_plan(args: argparse.Namespace) -> int:
         comp = compensate_plan(cell, plan.qs)
         us, desired = comp.us, comp.qds  # metrics stay those of the planned joint motion, plan.qs
         meta["compensation"] = comp.info()
+        # the joints move as desired: plan.qs one sample later, then held (the same clearance, 1 ms later)
+        clearance = collision.check(cell, desired, f"the {label}")
+        meta["clearance"] = clearance.to_dict()
     else:
         meta["compensation"] = {"method": "none"}
     write_plan(args.output, np.arange(len(us)) * cell.ts_s, us, meta, desired)

@@ -34,7 +34,9 @@ many samples as it takes the mode's velocity to decay below END_VEL_RAD_S
 (tens to a few hundred samples), then the setpoint is q_d[-1] itself, held
 (the servo is then within END_VEL_RAD_S * Ts of rest at the end position,
 about 1e-15 rad). So the compensated stream is longer than the desired one
-by 1 + pad samples, and its desired joints are r over the same rows.
+by 1 + pad samples, and its desired joints are r over the same rows. A
+joint whose desired motion is constant (robot B in the mono plan) gets that
+constant as its setpoint, exactly.
 """
 
 from __future__ import annotations
