@@ -61,10 +61,14 @@ def plan_oracle(plan_csv: Path) -> tuple[dict, dict]:
     """motion_metrics of a plan (commanded, at rest) and its cell/contour, from its files."""
     meta = json.loads(plan_csv.with_suffix(".json").read_text())
     header, data = read_table(plan_csv)
-    assert header == ["t", "alpha_A", "beta_A", "alpha_B", "beta_B"]
+    assert header[:5] == ["t", "alpha_A", "beta_A", "alpha_B", "beta_B"]
+    # the commanded joint motion: the desired joints of a compensated plan, else the setpoints
+    joints = data[:, 5:9] if header[5:] == ["alpha_A_desired", "beta_A_desired", "alpha_B_desired",
+                                            "beta_B_desired"] else data[:, 1:5]
+    assert len(header) in (5, 9)
     cell = cell_from_dict(meta["cell"], "test")
     contour = from_spec(meta["contour"])
-    return motion_metrics(cell, contour, data[:, 1:5], at_rest=True), {"cell": cell, "contour": contour, "meta": meta}
+    return motion_metrics(cell, contour, joints, at_rest=True), {"cell": cell, "contour": contour, "meta": meta}
 
 
 def run_oracle(run_csv: Path, plan_csv: Path) -> dict:
@@ -215,7 +219,9 @@ def test_summary_json_equals_metrics_computed_from_the_csv_files(single, inputs)
     assert Path(s["plan"]["path"]) == inputs / "plan.csv"  # found beside the run, not in the cwd
     assert s["compare"] is None
     run = s["run"]
-    assert (run["source"], run["complete"], run["cycles"], run["rows"]) == ("simulate", True, 4151, 4151)
+    n = len(read_table(inputs / "plan.csv")[1])  # 4151 samples, + 1 + 320 held when compensated
+    assert n == 4472
+    assert (run["source"], run["complete"], run["cycles"], run["rows"]) == ("simulate", True, n, n)
     assert run["nonzero_status_cycles"] == run["lost_cycles"] == {"A": 0, "B": 0}
     assert "bus" not in run
 
@@ -251,7 +257,7 @@ def test_upload_run_statuses_lost_cycles_and_bus_are_reported(compared, upload_r
     out, _ = compared
     run = json.loads((out / "summary.json").read_text())["run"]
     assert (run["source"], run["complete"], run["cycles"], run["rows"]) == ("upload", False, UPLOAD_ROWS, UPLOAD_ROWS)
-    assert run["plan_samples"] == 4151
+    assert run["plan_samples"] == len(read_table(inputs / "plan.csv")[1])
     assert run["lost_cycles"] == {"A": len(LOST_A), "B": len(LOST_B)}
     assert run["nonzero_status_cycles"] == {"A": len(LOST_A), "B": len(LOST_B) + len(FAULT_B)}
     assert run["cycles_without_joints"] == len(LOST_A) + len(LOST_B)
@@ -340,7 +346,7 @@ def test_plan_with_other_sample_count_is_rejected(inputs, tmp_path, capsys):
     plan = _write_plan_copy(inputs, tmp_path / "short.csv", rows=2000)
     assert cli.main(["report", str(inputs / "run.csv"), "--plan", str(plan), "-o", str(tmp_path / "r")]) == 1
     err = capsys.readouterr().err
-    assert err.startswith("error: ") and "4151 samples" in err and "2000" in err
+    assert err.startswith("error: ") and "4472 samples" in err and "2000" in err
     assert not (tmp_path / "r").exists()
 
 
@@ -427,7 +433,7 @@ def test_summary_jerk_and_clearance_of_each_plan(three_way, inputs):
     s = json.loads((three_way / "summary.json").read_text())
     for case, name in ((s, "plan"), (s["compares"][0], "bal"), (s["compares"][1], "mono")):
         _, data = read_table(inputs / f"{name}.csv")
-        qs = data[:, 1:5]
+        qs = data[:, 5:9]  # the commanded joint motion: the desired joints of these compensated plans
         ext = np.vstack([qs[:1], qs[:1], qs, qs[-1:], qs[-1:]])
         jerk = np.abs(np.diff(ext, 3, axis=0)).max(axis=0) / 1e-9  # third differences at Ts = 1 ms
         np.testing.assert_allclose(list(case["plan"]["peak_jerk_rad_s3"].values()), jerk, rtol=1e-9)
