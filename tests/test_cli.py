@@ -12,6 +12,8 @@ from cocontour.cell import default_cell_text, load_cell
 from cocontour.cli import main
 from cocontour.servo import simulate
 
+JOINTS = ("alpha_A", "beta_A", "alpha_B", "beta_B")
+
 
 def read_csv(path):
     with open(path, newline="") as f:
@@ -183,12 +185,15 @@ def test_fastest_balanced_writes_a_time_optimal_plan_within_limits(tmp_path, cap
     assert main(["plan", "--fastest", "--method", "balanced", "-o", str(plan)]) == 0
     out = capsys.readouterr().out
     assert "fastest traversal found:" in out
-    _, data = read_csv(plan)
+    header, data = read_csv(plan)
     meta = json.loads((tmp_path / "fast.json").read_text())
     assert meta["method"] == "time-optimal" and meta["profile"]["kind"] == "time-optimal"
     cell = load_cell()
-    r = stream_limit_ratios(cell, data[:, 1:])  # the file as written, checked independently
+    joints = data[:, [header.index(f"{j}_desired") for j in JOINTS]]      # the joint motion
+    r = stream_limit_ratios(cell, joints)  # the file as written, checked independently
     assert np.all(r["accel"] <= 1.0 + 1e-9)
+    # compensated (the default): the servo model driven by the setpoints moves the joints so
+    np.testing.assert_allclose(simulate(data[:, 1:5], cell.kp_1_s, cell.kv_1_s, cell.ts_s), joints, atol=1e-9)
     assert meta["profile"]["duration_s"] <= 0.55 * 2.46  # TOPP-RA's mono optimum of the paper's case (bench)
     assert meta["profile"]["duration_s"] == pytest.approx(float(out.split("fastest traversal found: ")[1].split()[0]),
                                                           abs=1e-4)
@@ -207,8 +212,8 @@ def test_fastest_paper_searches_the_trapezoid(tmp_path, capsys, args, mono):
     assert meta["profile"]["duration_s"] < 4.14
     assert meta["profile"]["speed_m_s"] != 0.02
     assert "trapezoid search" in out
-    _, data = read_csv(plan)
-    assert within_limits(load_cell(), data[:, 1:])
+    header, data = read_csv(plan)
+    assert within_limits(load_cell(), data[:, [header.index(f"{j}_desired") for j in JOINTS]])
 
 
 @pytest.mark.parametrize("args, match", [
