@@ -404,3 +404,18 @@ def test_write_plan_then_read_plan_round_trips(tmp_path, cell):
     got = read_plan(tmp_path / "p.csv")
     np.testing.assert_array_equal(got.qs, qs)
     np.testing.assert_array_equal(got.ts, ts)
+
+
+def test_simulate_refuses_a_plan_without_a_contour_naming_the_file(tmp_path, capsys):
+    from cocontour.cli import main
+
+    plan = tmp_path / "plan.csv"
+    assert main(["plan", "--contour", "line", "--length", "0.002", "--no-compensation", "-o", str(plan)]) == 0
+    meta = json.loads(plan.with_suffix(".json").read_text())
+    del meta["contour"]
+    plan.with_suffix(".json").write_text(json.dumps(meta))
+    capsys.readouterr()
+    assert main(["simulate", str(plan), "-o", str(tmp_path / "run.csv")]) == 1
+    err = capsys.readouterr().err
+    assert "plan.json: no \"contour\" entry" in err and "Traceback" not in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["plan.csv", "plan.json"]    # nothing written

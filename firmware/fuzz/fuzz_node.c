@@ -365,8 +365,21 @@ static void deliver(const node_frame_t *f, bool from_plan, bool sync_op)
     node_t *n = &r.node;
     before_t b = {.counters = n->counters, .nmt_state = n->nmt_state};
     const bool reset = is_reset(f);
+    const bool was_seated = n->servo_seated;
     node_on_frame(n, f, r.now_us);
     check_step(&b, f, reset);
+    if (!was_seated && n->servo_seated) {
+        /* the servo starts at rest at the sample it is seated on: the plan
+         * must be (nearly) at rest there too, not already moving on (a plan
+         * that went on while the node did not follow it: not operational,
+         * drive not enabled) */
+        const double ts_s = (double)r.config.ts_us * 1e-6;
+        for (int j = 0; j < NODE_JOINTS; j++) {
+            if (fabs(r.plan_vel[j]) > r.config.accel_limit_rad_s2[j] * ts_s * ts_s) {
+                r.plan_valid = false;
+            }
+        }
+    }
 
     /* the limit rule's soundness, while the plan is valid */
     if (!reset) {
@@ -496,6 +509,12 @@ static uint8_t next_counter(void)
 
 static void send_sync(unsigned skip)
 {
+    if (skip > 0u && !r.node.sync_seen && r.node.servo_seated) {
+        /* SYNCs lost across an NMT start: it restarts the counter rule, so
+         * the node cannot count them, and the servo is that many samples
+         * behind a plan that moved on (node.h, "Guaranteed") */
+        r.plan_valid = false;
+    }
     for (unsigned i = 0; i <= skip; i++) {
         r.host_counter = next_counter();
         r.host_index++;

@@ -123,7 +123,10 @@
  *   most D T_s(a) <= D K_s r^a; a step skipped by a lost SYNC plays the rest
  *   of the plan one sample early, which is a valid plan plus the response to
  *   the earlier setpoint steps (each <= D), at most D T_s(a) too. The hold
- *   weight sums exactly these factors, so w K_s D bounds them all.
+ *   weight sums exactly these factors, so w K_s D bounds them all. Not
+ *   covered: SYNCs lost across an NMT start (it restarts the counter rule,
+ *   so the node cannot count them, and its servo is that many samples
+ *   behind a plan that moved on; found by the fuzzer).
  *   The paper's plans have setpoint steps of at most 0.38 mrad compensated
  *   (method paper), 0.21 mrad (mono), 0.04 mrad (balanced), so D leaves a
  *   factor 2.6; a plan with larger steps may be refused after a loss.

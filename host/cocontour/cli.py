@@ -129,21 +129,17 @@ def cmd_plan(args: argparse.Namespace) -> int:
     print(f"  clearance between the arms: min {clearance.min_m * 1e3:.4g} mm at t = {clearance.t_s:.3f} s "
           f"({clearance.links}; minimum {clearance.required_m * 1e3:g} mm)")
     st = plan.stats
-    if plan.method == "time-optimal":
+    if plan.method in ("time-optimal", "balanced"):
         lam = np.array(st["split_matrix"])
-        stretched = f", stretched {st['stretch']:.5f} x to hold the limits at Ts" if st["stretch"] > 1 else ""
+        if plan.method == "time-optimal":
+            stretched = f", stretched {st['stretch']:.5f} x to hold the limits at Ts" if st["stretch"] > 1 else ""
+            how = f"time-optimal profile on {st['grid_intervals']} intervals{stretched}"
+        else:
+            slowed = f" (slowed {st['slowdown']:.3g} x to hold the limits)" if st["slowdown"] > 1 else ""
+            how = f"{st['profile']['kind']} profile {plan.profile.duration_s:.3f} s{slowed}"
         print(
             f"  planner: split P_A = P_A0 + L dC, P_B = P_B0 + (L - I) dC with L = [[{lam[0, 0]:.4f}, {lam[0, 1]:.4f}], "
-            f"[{lam[1, 0]:.4f}, {lam[1, 1]:.4f}]], time-optimal profile on {st['grid_intervals']} intervals"
-            f"{stretched}, {st['split_evaluations']} split evaluations, {st['wall_s']:.3f} s"
-        )
-    elif plan.method == "balanced":
-        lam = np.array(st["split_matrix"])
-        slowed = f" (slowed {st['slowdown']:.3g} x to hold the limits)" if st["slowdown"] > 1 else ""
-        print(
-            f"  planner: split P_A = P_A0 + L dC, P_B = P_B0 + (L - I) dC with L = [[{lam[0, 0]:.4f}, {lam[0, 1]:.4f}], "
-            f"[{lam[1, 0]:.4f}, {lam[1, 1]:.4f}]], {st['profile']['kind']} profile {plan.profile.duration_s:.3f} s"
-            f"{slowed}, {st['split_evaluations']} split evaluations, {st['wall_s']:.3f} s"
+            f"[{lam[1, 0]:.4f}, {lam[1, 1]:.4f}]], {how}, {st['split_evaluations']} split evaluations, {st['wall_s']:.3f} s"
         )
     else:
         print(
@@ -228,6 +224,9 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
     plan = read_plan(args.plan)
     cell = plan.cell
+    if "contour" not in plan.meta:
+        raise InputError(f"{meta_path(args.plan)}: no \"contour\" entry, which simulate needs for the contour "
+                         "error; a plan written by `cocontour plan` has one (copy its \"contour\" entry)")
     ys = simulate(plan.qs, cell.kp_1_s, cell.kv_1_s, cell.ts_s)
     contour = contours.from_spec(plan.meta["contour"])
     metrics = motion_metrics(cell, contour, ys, at_rest=False)
