@@ -49,7 +49,9 @@ test-bench: $(VENV)/.bench-stamp firmware
 
 test-c: firmware-test firmware-asan-test fuzz-smoke
 
-test-unit: venv firmware
+# The bench's dependencies too: tests/test_topp.py checks our time-optimal
+# profile against TOPP-RA.
+test-unit: venv $(VENV)/.bench-stamp firmware
 	$(PY) -m pytest -m "not vcan" tests
 
 # The end-to-end tests need a real SocketCAN bus: vcan-run gives one.

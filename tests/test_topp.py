@@ -119,7 +119,7 @@ def test_piece_end_sides_see_the_curvature_jump(cell, s_curve):
 
 
 def test_mono_split_matches_toppra():
-    toppra_bench = pytest.importorskip("bench.topp", reason="toppra (bench/requirements.txt) is not installed")
+    from bench import topp as toppra_bench   # toppra: bench/requirements.txt, installed by make test-unit
     from cocontour.cell import load_cell
 
     cell, curve = load_cell(), C.s_curve(0.01)
