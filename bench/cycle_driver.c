@@ -13,8 +13,10 @@
  *     RPDO1 0x201 (its setpoint), RPDO1 0x202 (node 2's), SYNC, TPDO1 0x182
  *     (node 2's feedback); every 100th cycle also the host heartbeat 0x77F.
  *
- * The setpoints follow a slow sine well inside the joint limits (0.2 rad,
- * 1 rad/s: 0.2 rad/s^2 < 0.63), so every one is accepted and none is
+ * The setpoints follow a slow cosine from rest, well inside the joint limits
+ * (0.2 rad, 1 rad/s: 0.2 rad/s^2 < 0.63; from rest, because the servo starts
+ * at rest at the first setpoint and the node judges the motion it would
+ * make), so every one is accepted and none is
  * MISSED. Frames are built outside the handlers, by build_cycle(). Each kind
  * of frame goes through its own noinline wrapper (on_own_setpoint, ...), so
  * callgrind's inclusive cost of a wrapper is the node's cost for that frame
@@ -82,8 +84,8 @@ static NOINLINE void build_cycle(unsigned long k, cycle_frames_t *c)
     uint8_t buf[PROTO_MAX_LEN];
 
     proto_setpoint_t sp = {.counter = counter};
-    sp.position_raw[0] = raw_of(0.3 + 0.2 * sin(t));
-    sp.position_raw[1] = raw_of(1.0 - 0.2 * sin(t));
+    sp.position_raw[0] = raw_of(0.3 + 0.2 * (1.0 - cos(t)));
+    sp.position_raw[1] = raw_of(1.0 - 0.2 * (1.0 - cos(t)));
     set_frame(&c->own_setpoint, PROTO_COB_RPDO1_BASE + 1u, buf,
               proto_setpoint_pack(buf, &sp, sizeof(buf), PROTO_COB_RPDO1_BASE + 1u));
     sp.position_raw[0] = raw_of(-0.3 + 0.2 * cos(t));
