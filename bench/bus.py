@@ -11,7 +11,6 @@ setpoint to last feedback), so nothing inside the upload is instrumented.
 from __future__ import annotations
 
 import json
-import re
 import signal
 import subprocess
 import sys
@@ -27,9 +26,6 @@ from cocontour.nodes import Nodes
 
 CHANNEL = "vcan0"
 NODES = (1, 2)
-_CANDUMP_LINE = re.compile(r"^\((\d+\.\d+)\)\s+\S+\s+([0-9A-Fa-f]{3,8})#([0-9A-Fa-f]*)")
-
-
 class Candump:
     """`candump -L vcan0` into a file: an observer independent of the host's socket."""
 
@@ -58,14 +54,9 @@ class Candump:
 
 def read_candump(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(timestamps s, COB-IDs, data lengths) of every frame in a candump -L log."""
-    ts, ids, lens = [], [], []
-    for line in path.read_text().splitlines():
-        m = _CANDUMP_LINE.match(line)
-        if m:
-            ts.append(float(m.group(1)))
-            ids.append(int(m.group(2), 16))
-            lens.append(len(m.group(3)) // 2)
-    return np.array(ts), np.array(ids, dtype=np.int64), np.array(lens, dtype=np.int64)
+    frames = proto.read_candump_log(path)
+    return (np.array([t for t, _, _ in frames]), np.array([c for _, c, _ in frames], dtype=np.int64),
+            np.array([len(d) for _, _, d in frames], dtype=np.int64))
 
 
 # Liveness timeouts for the bench's runs: the guest's clock follows the host's

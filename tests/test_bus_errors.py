@@ -99,6 +99,9 @@ def test_candump_log_is_what_cantools_decode_reads(tmp_path):
     assert "FEEDBACK_2(" in out[4] and "Missed: 1, Rejected: 0, Limit: 1, Fault: 0" in out[4]
     assert "STATUS_2(NmtState: OPERATIONAL" in out[5]
     assert "HEARTBEAT_1(NmtState: OPERATIONAL)" in out[6]
+    # and proto's reader gives back every frame as written, in order
+    assert proto.read_candump_log(path) == [
+        (pytest.approx(t + i * 1e-3, abs=1e-6), *proto.encode(f)) for i, f in enumerate(sent + got)]
 
 
 # --- a mock bus playing both nodes (unit tests only) ----------------------------------------

@@ -22,6 +22,7 @@ from cocontour.cell import load_cell
 from cocontour.metrics import contour_errors
 from cocontour.planio import read_plan
 from cocontour import contour as contours
+from cocontour import proto
 from cocontour.servo import simulate
 
 pytestmark = pytest.mark.vcan
@@ -109,8 +110,7 @@ def test_lockstep_upload_reproduces_the_reference_servo_model(plans, tmp_path, w
 
     # the CiA 402 drives (as the nodes run by default): both axes of both nodes enabled by
     # SDO (controlwords 0x06, 0x07, 0x0F) before the first SYNC, disabled by RPDO2 after the last
-    frames = [(int(m.group(1), 16), bytes.fromhex(m.group(2)))
-              for m in re.finditer(r"^\(\d+\.\d+\) \S+ ([0-9A-Fa-f]+)#([0-9A-Fa-f]*)\b", log.read_text(), re.M)]
+    frames = [(cob, d) for _, cob, d in proto.read_candump_log(log)]
     syncs = [i for i, (cob, _) in enumerate(frames) if cob == 0x080]
     stops = [i for i, (cob, d) in enumerate(frames) if cob == 0x000 and d[0] == 0x02]
     for node in (1, 2):

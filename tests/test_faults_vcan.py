@@ -95,15 +95,7 @@ def plan_qs(path: Path) -> np.ndarray:
         return np.array([[float(r[j]) for j in JOINTS] for r in csv.DictReader(f)])
 
 
-def read_log(path: Path) -> list[tuple[float, int, bytes]]:
-    """(timestamp s, COB-ID, data) of every frame of a candump -L log (ours or candump's)."""
-    out = []
-    pat = re.compile(r"\((\d+\.\d+)\) \S+ ([0-9A-Fa-f]+)#([0-9A-Fa-f]*)")
-    for line in path.read_text().splitlines():
-        m = pat.match(line)
-        if m:
-            out.append((float(m.group(1)), int(m.group(2), 16), bytes.fromhex(m.group(3))))
-    return out
+read_log = proto.read_candump_log
 
 
 class Upload:

@@ -2,7 +2,7 @@
 drive state machine of both axes (firmware/src/od.h, proto/cocontour.eds).
 
 Talks to any `bus` with send(cob_id, data) and recv(timeout_s) -> frame with
-.cob_id and .data, or None (upload.BusLike; bus.CanBus is the real one), so
+.cob_id and .data, or None (BusLike below, which upload uses too; bus.CanBus is the real one), so
 it needs no python-can. Frames that are not the awaited SDO answer go to the
 `on_other(cob_id, data)` callback when one is given (upload's
 Collector.on_frame), else they are dropped.

@@ -20,6 +20,7 @@ from __future__ import annotations
 import enum
 import functools
 import math
+import re
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Union
@@ -28,6 +29,19 @@ import cantools
 import numpy as np
 
 from .errors import InputError
+
+_CANDUMP_LINE = re.compile(r"^\((\d+\.\d+)\)\s+\S+\s+([0-9A-Fa-f]{3,8})#([0-9A-Fa-f]*)")
+
+
+def read_candump_log(path: str | Path) -> list[tuple[float, int, bytes]]:
+    """(timestamp s, COB-ID, data) of every data frame of a candump -L log (candump's, or
+    the host's --log), in order; other lines are skipped."""
+    out = []
+    for line in Path(path).read_text().splitlines():
+        m = _CANDUMP_LINE.match(line)
+        if m:
+            out.append((float(m.group(1)), int(m.group(2), 16), bytes.fromhex(m.group(3))))
+    return out
 
 # The repo root is three levels up from this file: host/cocontour/proto.py.
 DBC_PATH = Path(__file__).resolve().parents[2] / "proto" / "cocontour.dbc"

@@ -58,11 +58,12 @@ import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Callable, Protocol
+from typing import Any, Callable
 
 import numpy as np
 
 from . import cia402, proto
+from .cia402 import BusLike, FrameLike
 from .errors import BusError, CocontourError, InputError
 
 JOINTS = ("alpha_A", "beta_A", "alpha_B", "beta_B")
@@ -90,16 +91,6 @@ EMCY_MEANING = {
     0xFF01: "setpoint beyond the acceleration limit (EMCY 0xFF01)",
     0xFF02: "setpoint beyond the velocity limit (EMCY 0xFF02)",
 }
-
-
-class FrameLike(Protocol):
-    cob_id: int
-    data: bytes
-
-
-class BusLike(Protocol):
-    def send(self, cob_id: int, data: bytes) -> None: ...
-    def recv(self, timeout_s: float) -> FrameLike | None: ...
 
 
 # --- why a run stopped --------------------------------------------------------------
