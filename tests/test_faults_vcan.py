@@ -246,7 +246,9 @@ def test_a_node_without_setpoints_stops_after_max_missed_and_the_host_says_why(p
     cycles, qs, st, meta = read_run(run)
     assert meta["complete"] is False and meta["reason"] == "node_fault"
     assert cycles == list(range(len(cycles)))                                  # nothing lost on the host
-    assert np.all(st[:, 0] == 0)                                               # node 1 followed throughout
+    # node 1 followed throughout; its feedback of the last cycle may still be in flight when
+    # node 2's FAULT stops the run (-1, as in the node-kill test)
+    assert np.all(st[:-1, 0] == 0) and st[-1, 0] in (0, -1)
     fault = np.flatnonzero(st[:, 1] & proto.StatusBit.FAULT)
     assert np.all(st[:MAX_MISSED - 1, 1] == proto.StatusBit.MISSED)          # held, said so, went on
     assert fault.size and fault[0] == MAX_MISSED - 1                          # the 20th SYNC in a row
