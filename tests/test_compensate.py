@@ -60,9 +60,10 @@ def test_the_servo_reproduces_the_desired_joints_from_the_first_sample_to_the_la
     assert np.all(comp.qds[len(qd) + 1 :] == qd[-1])
     assert comp.us[0] == qd[0] and comp.us[-1] == qd[-1]  # starts and ends on the plan
     assert comp.pad_start == 1 and 0 < comp.pad_end < C.MAX_PAD
-    # after the stream the servo holds the last setpoint: it stays at the end
+    # after the stream the servo holds the last setpoint: it stays at the end, moved by at
+    # most the settled ringing velocity over the slower pole (1 / 31.7 s at these gains)
     tail = simulate(np.vstack([comp.us, np.repeat(comp.us[-1:], 2000, axis=0)]), KP, KV, TS)
-    assert np.max(np.abs(tail[len(comp.us) :] - qd[-1])) < 1e-12
+    assert np.max(np.abs(tail[len(comp.us) :] - qd[-1])) < C.END_VEL_RAD_S / 30
     # uncompensated, the same servo lags the move by much more
     assert np.max(np.abs(simulate(qd, KP, KV, TS) - qd)) > 1e-3
 
@@ -173,3 +174,31 @@ def test_files_that_do_not_belong_together_are_refused(plans, tmp_path, capsys):
     with pytest.raises(InputError, match="method must be none or exact-inversion"):
         read_plan(tmp_path / "p.csv")
     assert not (tmp_path / "r.csv").exists()
+
+
+def test_the_end_pad_settles_above_the_inversions_rounding_floor():
+    # Far from zero the inversion's velocity cannot decay below ~2 eps |q| / Ts: a
+    # 1e-12 rad/s settling test never passed there (grid 21 of the paper's case,
+    # beta_A at 1.1 rad). The bound holds in floating point and the pad ends.
+    for offset in (0.1, 1.1, 3.0, 100.0):
+        qd = smooth_move(400, 10) + offset
+        comp = C.compensate(qd, KP, KV, TS)
+        assert comp.pad_end < C.MAX_PAD
+        ys = simulate(comp.us, KP, KV, TS)
+        # fed the end position from the pad's end on, the servo stays within the response tolerance
+        assert np.max(np.abs(ys - comp.qds)) < C.RESPONSE_TOL_RAD
+        assert C.settle_bound(qd, TS) >= 2 * np.finfo(float).eps * np.max(np.abs(qd)) / TS * 10
+
+
+@pytest.mark.parametrize("grid", [7, 9, 21])
+def test_paper_plans_at_other_grids_compensate(grid):
+    from cocontour.cell import load_cell
+    from cocontour.planner import PlannerOptions, plan_paper
+    from cocontour.profile import Trapezoid
+
+    cell = load_cell(None)
+    c = contours.s_curve(0.01)
+    plan = plan_paper(cell, c, Trapezoid(c.length, 0.02, 0.02), PlannerOptions(grid=grid))
+    comp = C.compensate_plan(cell, plan.qs)
+    assert comp.response_error <= C.RESPONSE_TOL_RAD
+    assert 0 < comp.pad_end < C.MAX_PAD

@@ -30,10 +30,14 @@ for one more sample (the target is r = q_d[0], q_d[0], q_d[1], ...), which
 delays the motion by one Ts and makes y = r exact from the first sample.
 The plan ends at rest, but the alternating mode is still ringing in the
 setpoints when the desired joints stop: the target is held at q_d[-1] for as
-many samples as it takes the mode's velocity to decay below END_VEL_RAD_S
-(tens to a few hundred samples), then the setpoint is q_d[-1] itself, held
-(the servo is then within END_VEL_RAD_S * Ts of rest at the end position,
-about 1e-15 rad). So the compensated stream is longer than the desired one
+many samples as it takes the mode's velocity to decay below the settling
+bound (tens to a few hundred samples), then the setpoint is q_d[-1] itself,
+held. The bound is END_VEL_RAD_S (1e-9 rad/s: from there the servo, fed
+q_d[-1], moves at most about v / 30 s^-1 < 1e-10 rad, a tenth of
+RESPONSE_TOL_RAD), or the inversion's own rounding floor if that is larger:
+the velocity is recomputed from positions each step, so it cannot decay
+below about 2 eps |q| / Ts (1.1e-12 rad/s for beta_A of the paper's plan);
+FLOOR_FACTOR times that keeps the test clear of it at any scale. So the compensated stream is longer than the desired one
 by 1 + pad samples, and its desired joints are r over the same rows. A
 joint whose desired motion is constant (robot B in the mono plan) gets that
 constant as its setpoint, exactly.
@@ -50,8 +54,10 @@ from .servo import simulate, zoh
 
 # Exact inversion is used only with a sampling zero at most this far from 0.
 MAX_ZERO_ABS = 0.99
-# The end pad lasts until the ringing mode's velocity is below this (rad/s).
-END_VEL_RAD_S = 1e-12
+# The end pad lasts until the ringing mode's velocity is below this (rad/s),
+# or below FLOOR_FACTOR times the inversion's rounding floor 2 eps |q| / Ts.
+END_VEL_RAD_S = 1e-9
+FLOOR_FACTOR = 64.0
 # The servo's simulated response must reproduce the plan within this.
 RESPONSE_TOL_RAD = 1e-9
 # At most this many samples of end pad (never reached for a stable zero:
@@ -91,6 +97,12 @@ def sampling_zero(kp_1_s: float, kv_1_s: float, ts_s: float) -> float:
     return float(-b2 / b1)
 
 
+def settle_bound(qds: np.ndarray, ts_s: float) -> float:
+    """The end pad's settling bound on the ringing velocity (rad/s): see the module text."""
+    floor = 2.0 * np.finfo(float).eps * max(1.0, float(np.max(np.abs(qds)))) / ts_s
+    return max(END_VEL_RAD_S, FLOOR_FACTOR * floor)
+
+
 def compensate(qds: np.ndarray, kp_1_s: float, kv_1_s: float, ts_s: float) -> Compensation:
     """Setpoints for desired joints qds (n, j) rad, at rest at both ends (see the module text)."""
     qds = np.asarray(qds, dtype=float)
@@ -114,14 +126,18 @@ def compensate(qds: np.ndarray, kp_1_s: float, kv_1_s: float, ts_s: float) -> Co
     pos, vel = phi[0, 0] * pos + phi[0, 1] * vel + gamma[0] * us[0], phi[1, 0] * pos + phi[1, 1] * vel + gamma[1] * us[0]
     k = 1
     pad = 0
+    settled = settle_bound(qds, ts_s)
     while True:
         if k + 1 < len(targets):
             r = targets[k + 1]
-        elif np.max(np.abs(vel)) <= END_VEL_RAD_S:
+        elif np.max(np.abs(vel)) <= settled:
             break
         else:
             if pad >= MAX_PAD:
-                raise InputError(f"compensation: the servo did not settle within {MAX_PAD} samples after the plan")
+                raise InputError(
+                    f"compensation: the servo's ringing mode (sampling zero {z0:.4f}) still moves at "
+                    f"{np.max(np.abs(vel)):.3g} rad/s after {MAX_PAD} samples of end pad, above the settling bound "
+                    f"{settled:.3g} rad/s; plan with --no-compensation")
             r = end
             pad += 1
         u = (r - phi[0, 0] * pos - phi[0, 1] * vel) / gamma[0]
