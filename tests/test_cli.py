@@ -231,3 +231,16 @@ def test_fastest_refuses_options_it_does_not_use(tmp_path, capsys, args, match):
     err = capsys.readouterr().err
     assert err.startswith("error: ") and match in err
     assert not plan.exists() and not (tmp_path / "p.json").exists()
+
+
+def test_plan_does_not_import_the_can_stack(tmp_path):
+    # only `upload` needs cantools and python-can: the other subcommands start without them
+    import subprocess
+    import sys
+
+    code = ("import sys; from cocontour.cli import main; "
+            f"rc = main(['plan', '--contour', 'line', '-o', {str(tmp_path / 'p.csv')!r}]); "
+            "print(sorted(m for m in sys.modules if m.split('.')[0] in ('can', 'cantools', 'matplotlib') "
+            "or m == 'cocontour.upload')); sys.exit(rc)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip().splitlines()[-1] == "[]"

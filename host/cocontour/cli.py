@@ -318,9 +318,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_simulate)
 
     p = sub.add_parser("upload", help="stream a plan to the two firmware nodes over SocketCAN")
-    from . import upload
+    from .upload_options import add_arguments
 
-    upload.add_arguments(p)  # upload imports python-can only when it runs
+    add_arguments(p)  # upload.py, with cantools and python-can, is imported only when it runs
     p.set_defaults(func=cmd_upload)
 
     p = sub.add_parser("report", help="figures and a summary of a run")

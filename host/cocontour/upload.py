@@ -65,18 +65,11 @@ import numpy as np
 from . import cia402, proto
 from .cia402 import BusLike, FrameLike
 from .errors import BusError, CocontourError, InputError
+from .upload_options import DEFAULT_BOOT_TIMEOUT_S, DEFAULT_NODE_TIMEOUT_S, DEFAULT_TIMEOUT_S, add_arguments
 
 JOINTS = ("alpha_A", "beta_A", "alpha_B", "beta_B")
 ROBOTS = ("A", "B")
 
-DEFAULT_TIMEOUT_S = 1.0
-DEFAULT_BOOT_TIMEOUT_S = 5.0
-# The nodes send a heartbeat every 100 ms (firmware --heartbeat-ms); a node of
-# which nothing was read for two periods is lost (one lost heartbeat is not
-# enough), so that a dead node is found within the three periods the fault
-# analysis allows, with a period left for the reaction (measured in the QEMU
-# guest: 0.30 s from kill -9 to the NMT stop with 0.25 s here).
-DEFAULT_NODE_TIMEOUT_S = 0.2
 CYCLE_FRAME_BITS = (proto.frame_bits(1) + 2 * proto.frame_bits(8) + 2 * proto.frame_bits(7))
 CYCLE_FRAMES = 5            # SYNC, 2 setpoints, 2 feedbacks
 POLL_BATCH = 16             # realtime: frames read without blocking after each SYNC
@@ -128,28 +121,6 @@ class NodeReset(RunStopped):
     """A node sent a boot-up message in the middle of the run."""
 
     reason = "node_reset"
-
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """The options of `cocontour upload`."""
-    parser.add_argument("plan", type=Path, metavar="PLAN.csv", help="the plan to stream (PLAN.json beside it)")
-    parser.add_argument("--channel", default="vcan0", help="SocketCAN interface (default: vcan0)")
-    parser.add_argument("-o", "--output", type=Path, required=True, metavar="RUN.csv",
-                        help="run file to write (RUN.json beside it)")
-    parser.add_argument("--log", type=Path, metavar="RUN.log",
-                        help="write every frame of the run here in candump -L format (cantools decode reads it)")
-    parser.add_argument("--realtime", action="store_true",
-                        help="send a SYNC every Ts on the wall clock instead of waiting for the feedback")
-    parser.add_argument("--timeout", type=float, default=DEFAULT_TIMEOUT_S, metavar="S",
-                        help="lockstep: seconds to wait for a cycle's feedback from a node that is still "
-                             "alive; realtime: for the last feedback after the last SYNC (default: 1)")
-    parser.add_argument("--node-timeout", type=float, default=DEFAULT_NODE_TIMEOUT_S, metavar="S",
-                        help="a node of which nothing (heartbeat, feedback) was read for S seconds is lost "
-                             f"and the run stops (default: {DEFAULT_NODE_TIMEOUT_S:g}, for 100 ms heartbeats)")
-    parser.add_argument("--boot-timeout", type=float, default=DEFAULT_BOOT_TIMEOUT_S, metavar="S",
-                        help="seconds to wait for both nodes' heartbeats before starting (default: 5)")
-    parser.add_argument("--node-a", type=int, default=1, metavar="ID", help="node id of robot A (default: 1)")
-    parser.add_argument("--node-b", type=int, default=2, metavar="ID", help="node id of robot B (default: 2)")
 
 
 # --- what a run collects ----------------------------------------------------------
