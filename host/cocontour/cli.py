@@ -25,8 +25,7 @@ from .cell import default_cell_text, load_cell
 from .errors import CocontourError, InputError
 from .metrics import motion_metrics
 from .planio import meta_path, read_plan, write_plan, write_run
-from .profile import Trapezoid
-from .topp import ToppProfile
+from .profile import KnotProfile, Trapezoid
 
 # The paper's "2 [rad/s]" and "2.0 [rad/s^2]" on its 1 cm S-curve, read as
 # angular rates along the arcs: v = 2 rad/s * 0.01 m, a = 2 rad/s^2 * 0.01 m.
@@ -49,29 +48,48 @@ def _progress_printer(label: str):
 
 
 def cmd_plan(args: argparse.Namespace) -> int:
-    from . import collision
+    from . import collision, speed
+    from . import profile as profiles
     from .balanced import BalancedOptions, peak_jerks, plan_balanced
     from .metrics import JOINTS
     from .planner import PlannerOptions, plan_paper
 
     cell = load_cell(args.cell)
     contour = contours.make(args.contour, radius=args.radius, length=args.length, corner_tol_m=args.corner_tolerance)
-    profile = Trapezoid(contour.length, args.speed, args.accel)
     if args.grid < 2:
         raise InputError(f"--grid must be at least 2, got {args.grid}")
     if args.budget < 1:
         raise InputError(f"--budget must be at least 1, got {args.budget}")
+    stops = getattr(contour, "stops", ())
     if args.fastest:
+        speed.reach(cell, contour, mono=args.mono)
         plan = _plan_fastest(args, cell, contour)
     elif args.method == "balanced":
         if args.mono:
             raise InputError("--mono is the paper's mono-robot baseline: use it with --method paper")
+        if args.profile == "adaptive":
+            raise InputError("--profile adaptive is the paper method's; --method balanced uses s-curve "
+                             "(which slows down where the contour demands it) or trapezoid")
+        limits = Trapezoid(contour.length, args.speed, args.accel)
+        if args.profile == "trapezoid":  # a constant cruise speed: check it before the search
+            speed.check(cell, contour, profiles.trapezoids(contour.length, stops, args.speed, args.accel))
+        else:
+            speed.reach(cell, contour)
         bopts = BalancedOptions(jerk_rad_s3=args.jerk, profile=args.profile or "s-curve",
                                 progress=lambda msg: print(f"plan: {msg}", file=sys.stderr))
-        plan = plan_balanced(cell, contour, profile, bopts)
+        plan = plan_balanced(cell, contour, limits, bopts)
     else:
-        if args.profile not in (None, "trapezoid"):
-            raise InputError("--profile s-curve is for --method balanced; the paper's method uses the trapezoid")
+        if args.profile == "s-curve":
+            raise InputError("--profile s-curve is for --method balanced; the paper's method uses trapezoid "
+                             "(the default) or adaptive")
+        if args.profile == "adaptive":
+            profile = speed.adaptive_profile(cell, contour, args.speed, args.accel, mono=args.mono)
+            print(f"plan: adaptive profile, {profile.duration_s:.3f} s (the trapezoid would take "
+                  f"{profiles.trapezoids(contour.length, stops, args.speed, args.accel).duration_s:.3f} s)",
+                  file=sys.stderr)
+        else:
+            profile = profiles.trapezoids(contour.length, stops, args.speed, args.accel)
+        speed.check(cell, contour, profile, mono=args.mono)  # refuses at once what no search can plan
         opts = PlannerOptions(grid=args.grid, budget=args.budget, mono=args.mono, progress=_progress_printer("plan"))
         plan = plan_paper(cell, contour, profile, opts)
     label = f"{'mono' if plan.mono else 'cooperative'} plan (method {plan.method})"
@@ -84,7 +102,8 @@ def cmd_plan(args: argparse.Namespace) -> int:
         "cell": cell.to_dict(),
         "cell_source": cell.source,
         "contour": contour.spec,
-        "profile": plan.profile.to_dict() if isinstance(plan.profile, ToppProfile) else {
+        "profile": {**plan.profile.to_dict(), **({} if plan.profile.kind == "time-optimal" else {
+            "speed_m_s": args.speed, "accel_m_s2": args.accel})} if isinstance(plan.profile, KnotProfile) else {
             "kind": "trapezoid" if isinstance(plan.profile, Trapezoid) else "s-curve",
             "speed_m_s": plan.profile.v_lim_m_s if args.fastest else args.speed,
             "accel_m_s2": plan.profile.a_lim_m_s2 if args.fastest else args.accel,
@@ -291,8 +310,9 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"balanced: bound on every joint's jerk (third difference at Ts), rad/s^3 (default {DEFAULT_JERK_RAD_S3:g})",
     )
     p.add_argument(
-        "--profile", choices=["s-curve", "trapezoid"], default=None,
-        help="speed profile: the paper uses the trapezoid; balanced uses the jerk-limited s-curve by default "
+        "--profile", choices=["s-curve", "trapezoid", "adaptive"], default=None,
+        help="speed profile: the paper's method uses the trapezoid (default) or adaptive (slows down where the "
+             "contour's curvature or corners demand it); balanced uses the jerk-limited s-curve by default "
              "(trapezoid: no jerk bound, for comparison)",
     )
     p.add_argument("--mono", action="store_true", help="the paper's mono-robot baseline: robot B holds still")

@@ -77,7 +77,7 @@ from .errors import CollisionError, InfeasibleError, InputError, UnreachableErro
 from .fastest import worst_limit_ratio
 from .kinematics import relative
 from .planner import Plan, _Robot, h_objective
-from .profile import PiecewiseProfile
+from .profile import KnotProfile as ToppProfile
 
 # Grid intervals along the contour: for the split search, and for the plan.
 SEARCH_GRID = 300
@@ -199,83 +199,6 @@ def path_grid(contour: Contour, n_intervals: int) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------- the profile
-
-
-@dataclass(frozen=True)
-class ToppProfile(PiecewiseProfile):
-    """A speed profile s(t) with constant path acceleration between knots, from rest to rest.
-
-    knots_m (N + 1,) arc lengths, xs (N + 1,) s_dot^2 at them (m^2/s^2), us (N,) s_ddot on each
-    interval (m/s^2); time runs k times slower than the profile was computed for (`scaled`).
-    """
-
-    knots_m: np.ndarray
-    xs: np.ndarray
-    us: np.ndarray
-    stretch: float = 1.0
-    _t: np.ndarray = field(init=False, repr=False, compare=False)  # (N + 1,) knot times, s
-
-    def __post_init__(self) -> None:
-        ds = np.diff(self.knots_m)
-        vs = np.sqrt(np.maximum(self.xs, 0.0))
-        den = vs[:-1] + vs[1:]
-        if np.any(den <= 0):
-            i = int(np.argmax(den <= 0))
-            raise InfeasibleError(
-                f"time-optimal profile: the speed must be zero at s = {self.knots_m[i]:.4g} .. "
-                f"{self.knots_m[i + 1]:.4g} m, so the contour cannot be traversed there within the joint "
-                "limits (a singularity or a limit of 0?)")
-        dt = 2.0 * ds / den
-        object.__setattr__(self, "_t", self.stretch * np.concatenate([[0.0], np.cumsum(dt)]))
-
-    @property
-    def length_m(self) -> float:
-        return float(self.knots_m[-1])
-
-    @property
-    def duration_s(self) -> float:
-        return float(self._t[-1])
-
-    @property
-    def v_peak_m_s(self) -> float:
-        return float(np.sqrt(np.max(self.xs))) / self.stretch
-
-    @property
-    def a_peak_m_s2(self) -> float:
-        return float(np.max(np.abs(self.us))) / self.stretch**2
-
-    @property
-    def triangular(self) -> bool:
-        return False  # no cruise limit: the speed is what the joint limits allow
-
-    def _eval(self, t, order: int) -> np.ndarray:
-        k = self.stretch
-        t = np.asarray(t, dtype=float)
-        i = np.clip(np.searchsorted(self._t, t, side="right") - 1, 0, len(self.us) - 1)
-        tau = np.clip(t - self._t[i], 0.0, self._t[i + 1] - self._t[i]) / k
-        v0, u = np.sqrt(np.maximum(self.xs[i], 0.0)), self.us[i]
-        inside = (t > 0) & (t < self.duration_s)
-        if order == 0:
-            s = np.minimum(self.knots_m[i] + v0 * tau + 0.5 * u * tau**2, self.knots_m[i + 1])
-            return np.where(t >= self.duration_s, self.length_m, np.where(t <= 0, 0.0, s))
-        if order == 1:
-            return np.where(inside, np.maximum(v0 + u * tau, 0.0) / k, 0.0)
-        return np.where(inside, u / k**2, 0.0)
-
-    def scaled(self, k: float) -> ToppProfile:
-        """The same profile k times slower: s_k(t) = s(t / k)."""
-        return ToppProfile(self.knots_m, self.xs, self.us, self.stretch * k)
-
-    def to_dict(self) -> dict:
-        return {
-            "kind": "time-optimal",
-            "length_m": self.length_m,
-            "duration_s": self.duration_s,
-            "grid_intervals": len(self.us),
-            "stretch": self.stretch,
-            "speed_peak_m_s": self.v_peak_m_s,
-            "accel_peak_m_s2": self.a_peak_m_s2,
-        }
 
 
 def _rows(ds, qs_r, qss_r, qs_l, qss_l, alim, vlim):
