@@ -524,6 +524,8 @@ def _caps(cell: Cell, contour: Contour, ev: _Evaluator, lam: np.ndarray, jerk: f
         jump = float(np.nanmax(np.abs(right - left), initial=0.0))
         ok = jump > 1e-9
         point_caps.append(math.sqrt(_JUMP_SHARE * jerk * cell.ts_s / (_JUMP_IN_THIRD_DIFF * jump)) if ok else 1e3 * v_lim)
+        if np.any(np.abs(np.asarray(getattr(contour, "stops", ())) - sb) <= 1e-12 * max(1.0, sb)):
+            point_caps[-1] = 0.0  # a corner kept sharp (--corners stop): at rest there
     return tuple(bounds[1:-1]), tuple(point_caps), tuple(piece_caps), qprime_max
 
 

@@ -223,13 +223,14 @@ def _rows(ds, qs_r, qss_r, qs_l, qss_l, alim, vlim):
 
 
 def time_optimal(knots_m: np.ndarray, qs_r: np.ndarray, qss_r: np.ndarray, qs_l: np.ndarray, qss_l: np.ndarray,
-                 accel_limits: np.ndarray, vel_limits: np.ndarray | None = None) -> ToppProfile:
+                 accel_limits: np.ndarray, vel_limits: np.ndarray | None = None, rest_at=()) -> ToppProfile:
     """The time-optimal profile along a path from rest to rest (module docstring, steps 1-3).
 
     knots_m (N + 1,) increasing arc lengths; qs_r, qss_r (N + 1, d) the path's first and second
     derivatives at each knot on the side of the interval after it, qs_l, qss_l on the side of the
     interval before it (equal except where the path's curvature jumps); accel_limits (d,) rad/s^2,
-    vel_limits (d,) rad/s or None. Raises InfeasibleError if the path must stop somewhere inside.
+    vel_limits (d,) rad/s or None; rest_at: indices of knots where the motion must stop (the
+    contour's sharp corners). Raises InfeasibleError if the path must stop somewhere else inside.
     """
     knots_m = np.asarray(knots_m, dtype=float)
     ds = np.diff(knots_m)
@@ -263,6 +264,8 @@ def time_optimal(knots_m: np.ndarray, qs_r: np.ndarray, qss_r: np.ndarray, qs_l:
     with np.errstate(divide="ignore", invalid="ignore"):
         x_pairs = np.where(pair, rhs / np.where(pair, coef, 1.0), np.inf)
     x_static = np.maximum(np.minimum(x_static, x_pairs.reshape(n, -1).min(axis=1)), 0.0)
+    rest = np.asarray(rest_at, dtype=int)
+    x_static[rest[rest < n]] = 0.0  # at rest at the stops (the last knot is at rest anyway)
 
     # 2. backward: K_i from K_{i+1}; the reach row u <= (K - x) / (2 Δ) against every lower row
     inv2d = 1.0 / (2.0 * ds)
@@ -295,7 +298,8 @@ def profile_for_path(path: SplitPath, n_intervals: int) -> ToppProfile:
     if not (ok_r and ok_l):
         raise UnreachableError("time-optimal profile: a robot cannot reach its point on this split")
     cell = path.cell
-    return time_optimal(knots, qs_r, qss_r, qs_l, qss_l, cell.accel_limits, cell.vel_limits)
+    rest = [int(np.argmin(np.abs(knots - stop))) for stop in getattr(path.contour, "stops", ())]
+    return time_optimal(knots, qs_r, qss_r, qs_l, qss_l, cell.accel_limits, cell.vel_limits, rest)
 
 
 def stream(path: SplitPath, profile: ToppProfile, ts_s: float) -> tuple[np.ndarray, np.ndarray]:
