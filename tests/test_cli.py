@@ -96,14 +96,24 @@ def run_error(argv, capsys):
 def test_unreachable_contour_is_a_clean_error(tmp_path, capsys):
     plan = tmp_path / "p.csv"
     err = run_error(["plan", "--mono", "--contour", "line", "--length", "0.5", "-o", str(plan)], capsys)
-    assert "robot A cannot reach" in err
+    # the first point beyond robot A's reach: 0.5 m from its base, 0.2 m out from the start at (0.3, 0.3) m
+    assert "leaves the cell's reach" in err and "robot A alone" in err
+    s_mm = float(err.split("at s = ")[1].split()[0])
+    assert math.hypot(0.3 + s_mm / 1e3, 0.3) == pytest.approx(0.5, abs=1e-3)
     assert list(tmp_path.iterdir()) == []
 
 
-def test_infeasible_contour_names_segment_and_suggests(tmp_path, capsys):
+def test_a_speed_the_pair_cannot_give_is_refused_before_the_search(tmp_path, capsys):
     plan = tmp_path / "p.csv"
     err = run_error(["plan", "--speed", "0.5", "--accel", "5", "--budget", "500", "-o", str(plan)], capsys)
-    assert "segment" in err and "best H" in err and "--speed" in err
+    assert "cannot be followed at this speed" in err and "Try --speed" in err and "--profile adaptive" in err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_infeasible_search_names_segment_and_suggests(tmp_path, capsys):
+    plan = tmp_path / "p.csv"
+    err = run_error(["plan", "--grid", "3", "--budget", "500", "-o", str(plan)], capsys)
+    assert "segment" in err and "best H" in err and "--grid" in err
     assert list(tmp_path.iterdir()) == []
 
 

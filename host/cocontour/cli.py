@@ -102,8 +102,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
         "cell": cell.to_dict(),
         "cell_source": cell.source,
         "contour": contour.spec,
-        "profile": {**plan.profile.to_dict(), **({} if plan.profile.kind == "time-optimal" else {
-            "speed_m_s": args.speed, "accel_m_s2": args.accel})} if isinstance(plan.profile, KnotProfile) else {
+        "profile": plan.profile.to_dict() if isinstance(plan.profile, KnotProfile) else {
             "kind": "trapezoid" if isinstance(plan.profile, Trapezoid) else "s-curve",
             "speed_m_s": plan.profile.v_lim_m_s if args.fastest else args.speed,
             "accel_m_s2": plan.profile.a_lim_m_s2 if args.fastest else args.accel,
@@ -180,6 +179,7 @@ FASTEST_METHODS = {
 
 def _plan_fastest(args: argparse.Namespace, cell, contour):
     """cocontour plan --fastest: the shortest traversal within every joint limit (FASTEST_METHODS)."""
+    from . import speed
     from .fastest import cooperative_planner, fastest, mono_planner
     from .topp import FastestOptions, plan_fastest
 
@@ -217,7 +217,12 @@ def _plan_fastest(args: argparse.Namespace, cell, contour):
                 + (f"{best_s:.4f} s" if np.isfinite(best_s) else "none"))
 
     trials: list = []
-    planner = mono_planner() if args.mono else cooperative_planner(grid=args.grid)
+    search = mono_planner() if args.mono else cooperative_planner(grid=args.grid)
+
+    def planner(cell, contour, profile):  # a trapezoid the pair cannot follow costs no search
+        speed.check(cell, contour, profile, mono=args.mono)
+        return search(cell, contour, profile)
+
     say(f"searching the trapezoid for the {'mono baseline' if args.mono else f'tree search (grid {args.grid})'}")
     result = fastest(cell, contour, planner, v0_m_s=args.speed,
                      progress=lambda trial, best: (trials.append(trial), show(trial, best)))

@@ -48,9 +48,9 @@ from .cell import Cell
 from .contour import Contour
 from .errors import InfeasibleError, InputError, UnreachableError
 from .planner import Plan, PlannerOptions, plan_paper, segment_count
-from .profile import Trapezoid
+from .profile import KnotProfile, Trapezoid, trapezoids
 
-PlanFn = Callable[[Cell, Contour, Trapezoid], Plan]
+PlanFn = Callable[[Cell, Contour, Trapezoid | KnotProfile], Plan]
 
 # Relative slack of the independent check, for floating-point rounding only
 # (the planner's own checks use 1e-9).
@@ -151,8 +151,9 @@ class FastestResult:
         return min(1.0, self.v_m_s**2 / (self.a_m_s2 * self.plan.contour.length))
 
 
-def _profile(length_m: float, v: float, phi: float) -> Trapezoid:
-    return Trapezoid(length_m, v, v * v / (phi * length_m))
+def _profile(contour: Contour, v: float, phi: float) -> Trapezoid | KnotProfile:
+    """The trapezoid of speed v and shape phi (between each two stops, if the contour has any)."""
+    return trapezoids(contour.length, getattr(contour, "stops", ()), v, v * v / (phi * contour.length))
 
 
 def fastest(
@@ -198,16 +199,17 @@ def fastest(
     def probe(v: float, phi: float) -> Plan | None:
         if len(trials) >= max_plans:
             raise _OutOfPlans
-        prof = _profile(L, v, phi)
+        prof = _profile(contour, v, phi)
+        a = v * v / (phi * L)
         try:
             plan = planner(cell, contour, prof)
         except (InfeasibleError, UnreachableError) as err:
-            record(Trial(v, prof.a_lim_m_s2, prof.duration_s, False, type(err).__name__))
+            record(Trial(v, a, prof.duration_s, False, type(err).__name__))
             return None
         if not within_limits(cell, plan.qs):
-            record(Trial(v, prof.a_lim_m_s2, prof.duration_s, False, "stream beyond limits"))
+            record(Trial(v, a, prof.duration_s, False, "stream beyond limits"))
             return None
-        record(Trial(v, prof.a_lim_m_s2, prof.duration_s, True, ""))
+        record(Trial(v, a, prof.duration_s, True, ""))
         return plan
 
     def best_duration() -> float:

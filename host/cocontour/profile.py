@@ -117,6 +117,8 @@ class KnotProfile(PiecewiseProfile):
     us: np.ndarray
     stretch: float = 1.0
     kind: str = "time-optimal"
+    v_lim_m_s: float | None = None  # the cruise and path acceleration limits it was made for, if any
+    a_lim_m_s2: float | None = None
     _t: np.ndarray = field(init=False, repr=False, compare=False)  # (N + 1,) knot times, s
 
     def __post_init__(self) -> None:
@@ -168,7 +170,8 @@ class KnotProfile(PiecewiseProfile):
 
     def scaled(self, k: float) -> KnotProfile:
         """The same profile k times slower: s_k(t) = s(t / k)."""
-        return KnotProfile(self.knots_m, self.xs, self.us, self.stretch * k, self.kind)
+        return KnotProfile(self.knots_m, self.xs, self.us, self.stretch * k, self.kind, self.v_lim_m_s,
+                           self.a_lim_m_s2)
 
     def to_dict(self) -> dict:
         return {
@@ -179,6 +182,7 @@ class KnotProfile(PiecewiseProfile):
             "stretch": self.stretch,
             "speed_peak_m_s": self.v_peak_m_s,
             "accel_peak_m_s2": self.a_peak_m_s2,
+            **({} if self.v_lim_m_s is None else {"speed_m_s": self.v_lim_m_s, "accel_m_s2": self.a_lim_m_s2}),
         }
 
 
@@ -214,7 +218,8 @@ def trapezoids(length_m: float, stops_m, v_lim_m_s: float, a_lim_m_s2: float) ->
             knots += [0.5 * (s0 + s1), s1]
             xs += [x, 0.0]
     k, x = np.array(knots), np.array(xs)
-    return KnotProfile(k, x, np.diff(x) / (2.0 * np.diff(k)), kind="trapezoids")
+    return KnotProfile(k, x, np.diff(x) / (2.0 * np.diff(k)), kind="trapezoids", v_lim_m_s=v_lim_m_s,
+                       a_lim_m_s2=a_lim_m_s2)
 
 
 def limited(knots_m, caps_m_s, v_lim_m_s: float, a_lim_m_s2: float) -> KnotProfile:
@@ -245,4 +250,5 @@ def limited(knots_m, caps_m_s, v_lim_m_s: float, a_lim_m_s2: float) -> KnotProfi
         i = int(np.argmax(stuck))
         raise InfeasibleError(f"adaptive profile: the speed cap is zero on s = {knots[i]:.6g} .. {knots[i + 1]:.6g} m, "
                               "so the contour cannot be traversed there")
-    return KnotProfile(knots, x, np.diff(x) / (2.0 * ds), kind="adaptive")
+    return KnotProfile(knots, x, np.diff(x) / (2.0 * ds), kind="adaptive", v_lim_m_s=v_lim_m_s,
+                       a_lim_m_s2=a_lim_m_s2)
