@@ -80,7 +80,7 @@ from . import collision
 from .cell import Cell
 from .contour import Contour
 from .errors import CollisionError, InfeasibleError, InputError, UnreachableError
-from .kinematics import relative
+from .kinematics import jacobian, relative
 from .planner import Plan, _Robot, h_objective
 from .profile import PiecewiseProfile, Trapezoid
 
@@ -394,15 +394,6 @@ def _nelder_mead(f: Callable[[np.ndarray], float], x0: np.ndarray, step: float, 
     return pts[i], float(vals[i])
 
 
-def _arm_jacobian(arm, alpha: float, beta: float) -> np.ndarray:
-    """d(x, y)/d(alpha, beta) of eq. (12) in the arm's own frame."""
-    l2, l3 = arm.l2_m, arm.l3_m
-    return np.array([
-        [l2 * math.cos(alpha) + l3 * math.cos(alpha + beta), l3 * math.cos(alpha + beta)],
-        [-l2 * math.sin(alpha) - l3 * math.sin(alpha + beta), -l3 * math.sin(alpha + beta)],
-    ])
-
-
 def _mirror_splits(cell: Cell) -> list[np.ndarray]:
     """Splits under which robot B's joint motion is a signed permutation of A's, to first order.
 
@@ -412,8 +403,8 @@ def _mirror_splits(cell: Cell) -> list[np.ndarray]:
     """
     q0 = cell.start_q_rad
     try:
-        A = np.linalg.inv(_arm_jacobian(cell.a, q0[0], q0[1]))
-        B = np.linalg.inv(_arm_jacobian(cell.b, q0[2], q0[3])) @ np.diag([-1.0, 1.0])
+        A = np.linalg.inv(jacobian(cell.a, q0[0], q0[1]))
+        B = np.linalg.inv(jacobian(cell.b, q0[2], q0[3])) @ np.diag([-1.0, 1.0])
         G = B @ np.linalg.inv(A)
     except np.linalg.LinAlgError:  # an arm starts stretched out or folded: no such start
         return []

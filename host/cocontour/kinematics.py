@@ -42,6 +42,16 @@ def fk_arm_local(arm: Arm, alpha, beta):
     )
 
 
+def jacobian(arm: Arm, alpha, beta) -> np.ndarray:
+    """(..., 2, 2) d(x, y)/d(alpha, beta) of eq. (12) in the arm's own frame."""
+    alpha, beta = np.asarray(alpha, dtype=float), np.asarray(beta, dtype=float)
+    c1, s1, c12, s12 = np.cos(alpha), np.sin(alpha), np.cos(alpha + beta), np.sin(alpha + beta)
+    jac = np.empty(np.broadcast(alpha, beta).shape + (2, 2))
+    jac[..., 0, 0], jac[..., 0, 1] = arm.l2_m * c1 + arm.l3_m * c12, arm.l3_m * c12
+    jac[..., 1, 0], jac[..., 1, 1] = -arm.l2_m * s1 - arm.l3_m * s12, -arm.l3_m * s12
+    return jac
+
+
 def ik_cos_beta(arm: Arm, x, y):
     """cos(beta) for a tool point (x, y) in the arm's frame; |.| > 1 is out of reach."""
     return (np.square(x) + np.square(y) - arm.l2_m**2 - arm.l3_m**2) / (2.0 * arm.l2_m * arm.l3_m)

@@ -29,7 +29,8 @@ baseline robot B holds still: only robot A's generators, at λ = 1.
 
 `check` samples the profile at Ts and refuses, in well under a second, a
 profile that asks more than the pair can give somewhere (demand > 1 +
-MARGIN), naming the point, the largest feasible speed there and the options
+MARGIN; the even split λ = 1/2 is tried first and the others only where it
+asks more than 1), naming the point, the largest feasible speed there and the options
 that would work. It is a necessary condition, not a sufficient one: the tree
 search may still find no plan. `capability` gives the cruise speed along the
 contour, which `adaptive_profile` (the paper method's --profile adaptive)
@@ -46,6 +47,7 @@ import numpy as np
 
 from .cell import Arm, Cell
 from .contour import Contour
+from .kinematics import jacobian
 from .errors import InfeasibleError, UnreachableError
 from .profile import KnotProfile, limited
 from .topp import SplitPath, path_grid
@@ -66,14 +68,8 @@ _MIRROR = np.array([[-1.0, 0.0], [0.0, 1.0]])
 
 
 def _jacobians(arm: Arm, q: np.ndarray) -> np.ndarray:
-    """(n, 2, 2) d(x, y)/d(alpha, beta) of eq. (12) in the arm's own frame, at joints q (n, 2)."""
-    a, ab = q[:, 0], q[:, 0] + q[:, 1]
-    jac = np.empty((len(q), 2, 2))
-    jac[:, 0, 0] = arm.l2_m * np.cos(a) + arm.l3_m * np.cos(ab)
-    jac[:, 0, 1] = arm.l3_m * np.cos(ab)
-    jac[:, 1, 0] = -arm.l2_m * np.sin(a) - arm.l3_m * np.sin(ab)
-    jac[:, 1, 1] = -arm.l3_m * np.sin(ab)
-    return jac
+    """(n, 2, 2) the arm's Jacobians (own frame) at joints q (n, 2)."""
+    return jacobian(arm, q[:, 0], q[:, 1])
 
 
 def _generators(cell: Cell, q: np.ndarray, limits: np.ndarray, robots: str) -> np.ndarray:
@@ -90,10 +86,13 @@ def _generators(cell: Cell, q: np.ndarray, limits: np.ndarray, robots: str) -> n
 
 
 def _demand(gens: np.ndarray, r: np.ndarray) -> np.ndarray:
-    """(n,) the smallest t with r in t Z, Z the zonotope of gens (n, G, 2); r (n, 2)."""
-    normals = np.stack([-gens[:, :, 1], gens[:, :, 0]], axis=2)  # (n, G, 2)
-    support = np.abs(np.einsum("nid,njd->nij", normals, gens)).sum(axis=2)  # (n, G)
-    reach = np.abs(np.einsum("nid,nd->ni", normals, r))
+    """(n,) the smallest t with r in t Z, Z the zonotope of gens (n, G, 2); r (n, 2).
+
+    The facet normal perpendicular to g_i dotted with v is the cross product g_i x v.
+    """
+    gx, gy = gens[:, :, 0], gens[:, :, 1]
+    support = np.abs(gx[:, :, None] * gy[:, None, :] - gy[:, :, None] * gx[:, None, :]).sum(axis=2)  # (n, G)
+    reach = np.abs(gx * r[:, 1:2] - gy * r[:, 0:1])
     with np.errstate(divide="ignore", invalid="ignore"):
         ratio = np.where(support > 1e-300, reach / support, np.where(reach > 0, np.inf, 0.0))
     return ratio.max(axis=1)
@@ -116,7 +115,7 @@ class Demand:
 
 
 def demand(cell: Cell, contour: Contour, s, v, u, mono: bool = False, side: str = "right",
-           alone: str | None = None) -> Demand:
+           alone: str | None = None, splits: tuple[float, ...] = SPLITS) -> Demand:
     """What a motion with speed v (m/s) and path acceleration u (m/s^2) at arc lengths s asks of the pair.
 
     mono: robot B holds still (split λ = 1, robot A alone). alone="B": robot A holds still and
@@ -134,8 +133,7 @@ def demand(cell: Cell, contour: Contour, s, v, u, mono: bool = False, side: str 
     best_cruise = np.zeros(s.shape)
     reached = np.zeros(s.shape, dtype=bool)
     robots = "A" if mono else (alone or "AB")
-    splits = (1.0,) if robots == "A" else (0.0,) if robots == "B" else SPLITS
-    for lam in splits:
+    for lam in (1.0,) if robots == "A" else (0.0,) if robots == "B" else splits:
         path = SplitPath(cell, contour, lam * np.eye(2))
         pa, _, _, pb, _, _ = path.tools(s, side)
         ok = path.ra.ik(pa)[1] & path.rb.ik(pb)[1]
@@ -149,8 +147,8 @@ def demand(cell: Cell, contour: Contour, s, v, u, mono: bool = False, side: str 
         jac_b = _MIRROR @ _jacobians(cell.b, q[:, 2:4])
 
         def image(dq: np.ndarray) -> np.ndarray:
-            out = np.einsum("nij,nj->ni", jac_a, dq[:, 0:2])
-            return out - np.einsum("nij,nj->ni", jac_b, dq[:, 2:4])
+            return (jac_a[:, :, 0] * dq[:, 0:1] + jac_a[:, :, 1] * dq[:, 1:2]
+                    - jac_b[:, :, 0] * dq[:, 2:3] - jac_b[:, :, 1] * dq[:, 3:4])
 
         curv = image(q_ss)  # per unit speed^2
         acc = _demand(gens, image(q_s) * u[idx, None] + curv * np.square(v[idx])[:, None])
@@ -202,7 +200,11 @@ def check(cell: Cell, contour: Contour, profile, mono: bool = False, what: str =
     The profile is sampled at Ts: s(t), v(t), u(t). Returns the demand at the samples.
     """
     s, v, u = _profile_samples(profile, cell.ts_s)
-    d = demand(cell, contour, s, v, u, mono)
+    d = demand(cell, contour, s, v, u, mono, splits=(0.5,))  # the even split first: enough almost everywhere
+    high = np.flatnonzero(d.worst > 1.0)
+    if high.size:  # where it is not, the best of every reference split
+        again = demand(cell, contour, s[high], v[high], u[high], mono)
+        d.accel[high], d.vel[high] = np.minimum(d.accel[high], again.accel), np.minimum(d.vel[high], again.vel)
     worst = d.worst
     k = int(np.argmax(worst))
     if worst[k] <= 1.0 + MARGIN:

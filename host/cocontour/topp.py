@@ -75,7 +75,7 @@ from .cell import Arm, Cell
 from .contour import Arc, Contour, Line
 from .errors import CollisionError, InfeasibleError, InputError, UnreachableError
 from .fastest import worst_limit_ratio
-from .kinematics import relative
+from .kinematics import jacobian, relative
 from .planner import Plan, _Robot, h_objective
 from .profile import KnotProfile as ToppProfile
 
@@ -132,10 +132,9 @@ def _arm_derivatives(arm: Arm, q: np.ndarray, p_s: np.ndarray, p_ss: np.ndarray)
     """
     a, b = q[:, 0], q[:, 1]
     l2, l3 = arm.l2_m, arm.l3_m
-    c1, s1, c12, s12 = np.cos(a), np.sin(a), np.cos(a + b), np.sin(a + b)
-    jac = np.empty((len(q), 2, 2))
-    jac[:, 0, 0], jac[:, 0, 1] = l2 * c1 + l3 * c12, l3 * c12
-    jac[:, 1, 0], jac[:, 1, 1] = -l2 * s1 - l3 * s12, -l3 * s12
+    s1, s12 = np.sin(a), np.sin(a + b)
+    c1, c12 = np.cos(a), np.cos(a + b)
+    jac = jacobian(arm, a, b)
     q_s = np.linalg.solve(jac, p_s[:, :, None])[:, :, 0]
     w1, w12 = q_s[:, 0] ** 2, (q_s[:, 0] + q_s[:, 1]) ** 2
     h = -np.stack([l2 * s1 * w1 + l3 * s12 * w12, l2 * c1 * w1 + l3 * c12 * w12], axis=1)
