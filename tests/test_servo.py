@@ -71,3 +71,20 @@ def test_firmware_servo_matches_reference_to_1e_9():
         ys_py = servo.simulate(us, kp, kv, 1e-3)
         assert len(ys_c) == len(us)
         assert np.max(np.abs(ys_c - ys_py)) < 1e-9
+
+
+def test_blocked_recurrence_equals_the_plain_loop():
+    # the servo of eq. (8) stepped one sample at a time, as the firmware does, against
+    # servo.simulate's blocked evaluation, at lengths around the block size and beyond
+    from cocontour.servo import BLOCK, simulate, zoh
+
+    phi, gamma = zoh(25.0, 150.0, 1e-3)
+    rng = np.random.default_rng(3)
+    for n in (1, 2, BLOCK - 1, BLOCK, BLOCK + 1, 5 * BLOCK + 7, 20000):
+        us = 0.8 + np.cumsum(rng.normal(scale=1e-3, size=(n, 3)), axis=0)
+        pos, vel = us[0].copy(), np.zeros(3)
+        ys = np.empty_like(us)
+        for k in range(n):
+            ys[k] = pos
+            pos, vel = phi[0, 0] * pos + phi[0, 1] * vel + gamma[0] * us[k], phi[1, 0] * pos + phi[1, 1] * vel + gamma[1] * us[k]
+        assert np.max(np.abs(simulate(us, 25.0, 150.0, 1e-3) - ys)) < 1e-13

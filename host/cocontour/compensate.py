@@ -45,12 +45,13 @@ constant as its setpoint, exactly.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from .errors import InputError
-from .servo import simulate, zoh
+from .servo import linear_recurrence, simulate, zoh
 
 # Exact inversion is used only with a sampling zero at most this far from 0.
 MAX_ZERO_ABS = 0.99
@@ -121,29 +122,37 @@ def compensate(qds: np.ndarray, kp_1_s: float, kv_1_s: float, ts_s: float) -> Co
     end = qds[-1]
     # target r: the first sample held once more, then the desired joints
     targets = np.vstack([qds[:1], qds])
-    us = [qds[0].copy()]
-    pos, vel = qds[0].copy(), np.zeros(nj)
-    pos, vel = phi[0, 0] * pos + phi[0, 1] * vel + gamma[0] * us[0], phi[1, 0] * pos + phi[1, 1] * vel + gamma[1] * us[0]
-    k = 1
-    pad = 0
+    # With the position put on target every sample (p[k] = r[k]), the setpoint
+    #   u[k] = (r[k+1] - Phi11 r[k] - Phi12 v[k]) / Gamma1                       (k >= 1)
+    # leaves the velocity the first-order recurrence (its pole is the sampling zero)
+    #   v[k+1] = z0 v[k] + c1 r[k] + c2 r[k+1],  c1 = Phi21 - Gamma2 Phi11 / Gamma1, c2 = Gamma2 / Gamma1,
+    # from v[1] = 0 (u[0] = r[0] holds the servo at rest). Past the targets r stays at the end.
+    zr = phi[1, 1] - gamma[1] * phi[0, 1] / gamma[0]
+    c1, c2 = phi[1, 0] - gamma[1] * phi[0, 0] / gamma[0], gamma[1] / gamma[0]
     settled = settle_bound(qds, ts_s)
-    while True:
-        if k + 1 < len(targets):
-            r = targets[k + 1]
-        elif np.max(np.abs(vel)) <= settled:
-            break
-        else:
-            if pad >= MAX_PAD:
-                raise InputError(
-                    f"compensation: the servo's ringing mode (sampling zero {z0:.4f}) still moves at "
-                    f"{np.max(np.abs(vel)):.3g} rad/s after {MAX_PAD} samples of end pad, above the settling bound "
-                    f"{settled:.3g} rad/s; plan with --no-compensation")
-            r = end
-            pad += 1
-        u = (r - phi[0, 0] * pos - phi[0, 1] * vel) / gamma[0]
-        us.append(u)
-        pos, vel = r.copy(), phi[1, 0] * pos + phi[1, 1] * vel + gamma[1] * u
-        k += 1
+
+    def velocities(rs: np.ndarray, v1: np.ndarray) -> np.ndarray:
+        """v[1 ..] for targets rs = r[1 ..], from v[1] = v1."""
+        bs = (c1 * rs[:-1] + c2 * rs[1:])[:, None, :]
+        return linear_recurrence(np.array([[zr]]), v1[None, :], bs)[:, 0, :]
+
+    vel = velocities(targets[1:], np.zeros(nj))  # v[1] .. v[n]
+    rs = targets
+    if np.max(np.abs(vel[-1])) > settled:  # the end pad: the ringing mode decays as |z0|^k
+        steps = math.log(settled / np.max(np.abs(vel[-1]))) / math.log(abs(zr))
+        pad = min(MAX_PAD, int(math.ceil(steps)) + 2)
+        tail = velocities(np.vstack([end, np.broadcast_to(end, (pad, nj))]), vel[-1])[1:]
+        done = np.flatnonzero(np.max(np.abs(tail), axis=1) <= settled)
+        if not done.size:
+            raise InputError(
+                f"compensation: the servo's ringing mode (sampling zero {z0:.4f}) still moves at "
+                f"{np.max(np.abs(tail[-1])):.3g} rad/s after {pad} samples of end pad, above the settling bound "
+                f"{settled:.3g} rad/s; plan with --no-compensation")
+        vel = np.vstack([vel, tail[: done[0] + 1]])
+        rs = np.vstack([targets, np.broadcast_to(end, (done[0] + 1, nj))])
+    # u[0] = r[0]; u[k] for k = 1 .. K - 1 (K = len(vel): the first settled sample); then the end itself
+    us = np.vstack([qds[:1], (rs[2:] - phi[0, 0] * rs[1:-1] - phi[0, 1] * vel[:-1]) / gamma[0]])
+    us = list(us)
     us.append(end.copy())  # the last setpoint: the end position, held after the stream
     us = np.array(us)
     still = np.all(qds == qds[0], axis=0)

@@ -49,16 +49,51 @@ def zoh(kp_1_s: float, kv_1_s: float, ts_s: float) -> tuple[np.ndarray, np.ndarr
     return e[:2, :2], e[:2, 2]
 
 
+# Steps per block of `linear_recurrence`.
+BLOCK = 32
+
+
+def linear_recurrence(a: np.ndarray, x0: np.ndarray, bs: np.ndarray) -> np.ndarray:
+    """x (n + 1, d, j) of x[0] = x0, x[k+1] = a x[k] + bs[k], for a (d, d), x0 (d, j), bs (n, d, j).
+
+    In blocks of BLOCK steps: within a block x[k0 + i] = a^i x[k0] + sum_{m<i} a^(i-1-m) bs[k0 + m],
+    the sums for every block at once, then one pass over the blocks' first states. The same
+    recurrence as a loop over k, to rounding (a few eps per block), in numpy's time instead of
+    Python's.
+    """
+    a, x0, bs = np.asarray(a, float), np.asarray(x0, float), np.asarray(bs, float)
+    n, d, j = bs.shape
+    nb = -(-n // BLOCK)
+    pad = np.zeros((nb * BLOCK - n, d, j))
+    blocks = np.concatenate([bs, pad]).reshape(nb, BLOCK, d, j)
+    powers = np.empty((BLOCK + 1, d, d))
+    powers[0] = np.eye(d)
+    for i in range(BLOCK):
+        powers[i + 1] = a @ powers[i]
+    # kernel[i, m] = a^(i - m) for m <= i (the input of step m, seen i - m steps later)
+    idx = np.arange(BLOCK)
+    lag = idx[:, None] - idx[None, :]
+    kernel = np.where((lag >= 0)[:, :, None, None], powers[np.clip(lag, 0, BLOCK)], 0.0)  # (i, m, d, e)
+    kernel = kernel.transpose(0, 2, 1, 3).reshape(BLOCK * d, BLOCK * d)
+    # forced[b, i] = x[k0+i+1] - a^(i+1) x[k0], as one matrix product per block
+    forced = (kernel @ blocks.reshape(nb, BLOCK * d, j)).reshape(nb, BLOCK, d, j)
+    firsts = np.empty((nb + 1, d, j))
+    firsts[0] = x0
+    last = powers[BLOCK]
+    for b in range(nb):
+        firsts[b + 1] = last @ firsts[b] + forced[b, -1]
+    free = (powers[1:].reshape(BLOCK * d, d) @ firsts[:-1]).reshape(nb, BLOCK, d, j)
+    return np.concatenate([x0[None], (free + forced).reshape(nb * BLOCK, d, j)[:n]])
+
+
 def simulate(us: np.ndarray, kp_1_s: float, kv_1_s: float, ts_s: float) -> np.ndarray:
-    """Servo outputs y (n, j) for setpoints us (n, j) rad, one servo per column."""
+    """Servo outputs y (n, j) for setpoints us (n, j) rad, one servo per column (from rest at us[0])."""
     us = np.asarray(us, dtype=float)
     squeeze = us.ndim == 1
     if squeeze:
         us = us[:, None]
     phi, gamma = zoh(kp_1_s, kv_1_s, ts_s)
-    pos, vel = us[0].copy(), np.zeros(us.shape[1])
-    ys = np.empty_like(us)
-    for k in range(len(us)):
-        ys[k] = pos
-        pos, vel = phi[0, 0] * pos + phi[0, 1] * vel + gamma[0] * us[k], phi[1, 0] * pos + phi[1, 1] * vel + gamma[1] * us[k]
+    x0 = np.stack([us[0], np.zeros(us.shape[1])])
+    xs = linear_recurrence(phi, x0, gamma[None, :, None] * us[:-1, None, :])
+    ys = xs[:, 0, :]
     return ys[:, 0] if squeeze else ys
