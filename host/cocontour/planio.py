@@ -123,15 +123,15 @@ def write_plan(path: str | Path, ts: np.ndarray, qs: np.ndarray, meta: dict[str,
     qs (n, 4): the setpoints to send; desired (n, 4), for a compensated plan
     only: the joint motion they produce (written as the extra columns).
     """
+    header = PLAN_HEADER if desired is None else COMPENSATED_PLAN_HEADER
+    cols = [np.asarray(ts, dtype=float)[:, None], np.asarray(qs, dtype=float)]
+    if desired is not None:
+        cols.append(np.asarray(desired, dtype=float))
+    rows = np.hstack(cols).tolist()  # Python floats: repr is the shortest exact form
     with atomic_files(path, meta_path(path)) as (f, g):
-        if desired is None:
-            f.write(",".join(PLAN_HEADER) + "\n")
-            for t, q in zip(ts, qs):
-                f.write(",".join(map(_fmt, (t, *q))) + "\n")
-        else:
-            f.write(",".join(COMPENSATED_PLAN_HEADER) + "\n")
-            for t, q, d in zip(ts, qs, desired):
-                f.write(",".join(map(_fmt, (t, *q, *d))) + "\n")
+        f.write(",".join(header) + "\n")
+        for i in range(0, len(rows), 4096):
+            f.write("".join(",".join(map(repr, row)) + "\n" for row in rows[i:i + 4096]))
         json.dump(meta, g, indent=2, allow_nan=False)
         g.write("\n")
 
