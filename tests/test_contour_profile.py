@@ -127,3 +127,183 @@ def test_trapezoid_reaches_cruise_on_the_paper_case():
     p = Trapezoid(c.length, 0.02, 0.02)
     assert not p.triangular
     assert p.duration_s == pytest.approx(1.0 + c.length / 0.02)  # v/a + L/v
+
+
+# --------------------------------------------------------------------------- smooth curves, derivatives, speed
+
+def _random_spline(seed: int, k: int = 5, n: int = 12):
+    """A smooth random planar B-spline (scipy's form) of about 3 cm, with uneven knots."""
+    rng = np.random.default_rng(seed)
+    inner = np.sort(rng.uniform(0, 1, n - k - 1))
+    t = np.concatenate([[0.0] * (k + 1), inner, [1.0] * (k + 1)])
+    th = np.linspace(0, 1.6 * np.pi, n) + rng.uniform(-0.1, 0.1, n)
+    r = 0.01 * (1 + rng.uniform(-0.25, 0.25, n))
+    c = np.c_[r * np.cos(th) * 1.5, r * np.sin(th)]
+    return t, c, k
+
+
+@pytest.mark.parametrize("seed, k", [(0, 5), (1, 3), (2, 5), (3, 2)])
+def test_curve_is_the_b_spline_by_arc_length(seed, k):
+    from scipy.integrate import quad
+    from scipy.interpolate import BSpline
+
+    t, c, k = _random_spline(seed, k)
+    ref = BSpline(t, c, k)
+    cv = contour.Curve(tuple(t), tuple(map(tuple, c)), k)
+    u = np.linspace(0, 1, 2001)
+    np.testing.assert_allclose(cv.at_param(u), ref(u), atol=1e-15)  # the power-basis spans are the spline
+    speed = ref.derivative()
+    breaks = np.unique(t)
+    length = sum(quad(lambda x: np.linalg.norm(speed(x)), a, b, epsabs=1e-17, epsrel=1e-13, limit=200)[0]
+                 for a, b in zip(breaks[:-1], breaks[1:]))
+    assert cv.length == pytest.approx(length, rel=1e-12, abs=1e-15)
+    # s -> u: the arc length up to u(s) is s
+    s = np.linspace(0, cv.length, 7)[1:-1]
+    us = cv.param(s)
+    for si, ui in zip(s, us):
+        i = np.searchsorted(breaks, ui) - 1
+        got = sum(quad(lambda x: np.linalg.norm(speed(x)), a, b, epsabs=1e-17, epsrel=1e-13)[0]
+                  for a, b in zip(breaks[:i], breaks[1 : i + 1]))
+        got += quad(lambda x: np.linalg.norm(speed(x)), breaks[i], ui, epsabs=1e-17, epsrel=1e-13)[0]
+        assert got == pytest.approx(si, abs=1e-12)
+    np.testing.assert_allclose(cv.point(s), ref(us), atol=1e-15)
+
+
+def test_curve_derivatives_by_finite_differences():
+    t, c, k = _random_spline(4)
+    cv = contour.Curve(tuple(t), tuple(map(tuple, c)), k)
+    s = np.linspace(0, cv.length, 200001)
+    p, d1, d2 = cv.derivatives(s)
+    np.testing.assert_allclose(cv.point(s), p, atol=0)
+    np.testing.assert_allclose(np.linalg.norm(d1, axis=1), 1.0, atol=1e-12)  # unit speed: arc length
+    np.testing.assert_allclose(np.sum(d1 * d2, axis=1), 0.0, atol=1e-9 * np.abs(d2).max())  # normal
+    h = s[1] - s[0]
+    fd1 = (p[2:] - p[:-2]) / (2 * h)
+    fd2 = (p[2:] - 2 * p[1:-1] + p[:-2]) / h**2
+    np.testing.assert_allclose(fd1, d1[1:-1], atol=1e-7)
+    np.testing.assert_allclose(fd2, d2[1:-1], atol=1e-4 * np.abs(d2).max())
+
+
+def test_curve_distance_is_exact():
+    t, c, k = _random_spline(5)
+    cv = contour.Curve(tuple(t), tuple(map(tuple, c)), k)
+    cc = contour.Contour((cv,), {})
+    rng = np.random.default_rng(0)
+    s = rng.uniform(0.05, 0.95, 400) * cv.length
+    p, d1, _ = cv.derivatives(s)
+    n = np.stack([-d1[:, 1], d1[:, 0]], axis=1)
+    off = rng.uniform(-2e-4, 2e-4, len(s))
+    q = p + off[:, None] * n
+    d = cc.distance(q)
+    assert np.all(d <= np.abs(off) + 1e-12)  # never more than the offset along the normal
+    # and against brute force on a dense sampling (h = L / 400000: the sampled distance is
+    # at most h^2 / (8 d) + ... above the true one)
+    dense = cv.point(np.linspace(0, cv.length, 400001))
+    brute = np.array([np.min(np.linalg.norm(dense - x, axis=1)) for x in q[:60]])
+    assert np.all(d[:60] <= brute + 1e-15)
+    np.testing.assert_allclose(d[:60], brute, atol=2e-9)
+    # far points (near centres of curvature, beyond the ends) too
+    far = rng.uniform(-0.02, 0.06, (60, 2))
+    brute = np.array([np.min(np.linalg.norm(dense - x, axis=1)) for x in far])
+    np.testing.assert_allclose(cc.distance(far), brute, atol=2e-9)
+
+
+def _old_contour_derivatives(c, s, side):
+    """topp's own derivatives before Contour.derivatives (lines and arcs only)."""
+    s = np.clip(np.asarray(s, dtype=float), 0.0, c.length)
+    bounds = np.cumsum([0.0] + [p.length for p in c.pieces])
+    idx = np.clip(np.searchsorted(bounds, s, side="right" if side == "right" else "left") - 1, 0, len(c.pieces) - 1)
+    pts, d1, d2 = np.empty((len(s), 2)), np.empty((len(s), 2)), np.empty((len(s), 2))
+    for i, piece in enumerate(c.pieces):
+        m = idx == i
+        sl = np.clip(s[m] - bounds[i], 0.0, piece.length)
+        if isinstance(piece, contour.Line):
+            u = (np.asarray(piece.p1) - np.asarray(piece.p0)) / piece.length
+            pts[m], d1[m], d2[m] = np.asarray(piece.p0) + sl[:, None] * u, u, 0.0
+        else:
+            sg = math.copysign(1.0, piece.sweep)
+            th = piece.theta0 + sg * sl / piece.radius
+            cs, sn = np.cos(th), np.sin(th)
+            pts[m] = np.asarray(piece.center) + piece.radius * np.stack([cs, sn], axis=1)
+            d1[m] = sg * np.stack([-sn, cs], axis=1)
+            d2[m] = -np.stack([cs, sn], axis=1) / piece.radius
+    return pts, d1, d2
+
+
+@pytest.mark.parametrize("which", ["s-curve", "circle", "line", "polyline"])
+def test_derivatives_on_lines_and_arcs_are_topps_former_ones(which):
+    rng = np.random.default_rng(7)
+    c = {"s-curve": lambda: contour.s_curve(0.01), "circle": lambda: contour.circle(0.01),
+         "line": lambda: contour.line(0.04),
+         "polyline": lambda: contour.polyline(np.cumsum(rng.uniform(-0.01, 0.01, (30, 2)), axis=0))}[which]()
+    s = np.concatenate([rng.uniform(-1e-3, c.length + 1e-3, 3000), c.bounds])
+    for side in ("left", "right"):
+        for a, b in zip(_old_contour_derivatives(c, s, side), c.derivatives(s, side)):
+            np.testing.assert_array_equal(a, b)
+
+
+def test_piece_derivatives_agree_with_the_contour():
+    t, cc, k = _random_spline(6)
+    pieces = (contour.Line((0.0, 0.0), (0.01, 0.0)), contour.Arc((0.01, 0.005), 0.005, -math.pi / 2, 2.0),
+              contour.Curve(tuple(t), tuple(map(tuple, cc)), k))
+    c = contour.Contour(pieces, {})
+    for i, p in enumerate(pieces):
+        s = np.linspace(0, p.length, 101)
+        for a, b in zip(p.derivatives(s), c.derivatives(s + c.bounds[i])):
+            np.testing.assert_allclose(a[1:-1], b[1:-1], atol=1e-15)
+
+
+def test_vectorised_distance_is_the_least_piece_distance():
+    """Contour.distance (prefiltered, vectorised) against the minimum over every piece's own distance."""
+    th = np.linspace(0, 2 * np.pi, 1201)[:-1]
+    pts = np.c_[0.01 * np.cos(th) * (1 + 0.3 * np.sin(3 * th)), 0.01 * np.sin(th) * (1 + 0.3 * np.sin(3 * th))]
+    c = contour.polyline(pts)
+    assert len(c.pieces) > 2000
+    rng = np.random.default_rng(2)
+    near = c.points(rng.uniform(0, c.length, 3000)) + rng.normal(0, 2e-5, (3000, 2))
+    q = np.vstack([near, rng.uniform(-0.03, 0.03, (500, 2)), [[np.nan, 0.0]]])
+    want = np.full(len(q), np.inf)
+    for p in c.pieces:
+        want = np.minimum(want, p.distance(q))
+    got = c.distance(q)
+    np.testing.assert_array_equal(np.isnan(got), np.isnan(q[:, 0]))
+    np.testing.assert_allclose(got[:-1], want[:-1], atol=1e-18, rtol=1e-12)
+
+
+def test_many_pieces_are_evaluated_fast():
+    """10^5 positions and 10^4 distances on a 2,400-piece contour: well under a second each
+    (a loop over pieces took about 5 s for the distances)."""
+    import time
+
+    th = np.linspace(0, 2 * np.pi, 1201)[:-1]
+    c = contour.polyline(np.c_[0.01 * np.cos(th), 0.012 * np.sin(th)])
+    s = np.linspace(0, c.length, 100_000)
+    c.points(s[:10])
+    t0 = time.perf_counter()
+    p = c.points(s)
+    t_points = time.perf_counter() - t0
+    q = p[::10] + 1e-6
+    c.distance(q[:10])
+    t0 = time.perf_counter()
+    c.distance(q)
+    t_dist = time.perf_counter() - t0
+    assert t_points < 1.0 and t_dist < 2.0, (t_points, t_dist)
+
+
+def test_pieces_spec_round_trip():
+    import json
+
+    t, cc, k = _random_spline(8)
+    pieces = (contour.Line((0.0, 0.0), (0.01, 0.0)), contour.Arc((0.01, 0.005), 0.005, -math.pi / 2, 2.0),
+              contour.Curve(tuple(t), tuple(map(tuple, cc)), k, 0.1, 0.9))
+    spec = {"kind": "pieces", "pieces": [p.to_dict() for p in pieces], "stops_m": [0.01]}
+    c = contour.Contour(pieces, spec, (0.01,))
+    back = contour.from_spec(json.loads(json.dumps(spec)))
+    assert back.pieces == c.pieces and back.stops == (0.01,)
+    s = np.linspace(0, c.length, 5001)
+    np.testing.assert_array_equal(back.points(s), c.points(s))
+    for bad in ({"kind": "pieces", "pieces": []}, {"kind": "pieces", "pieces": [{"kind": "arc", "radius": 1}]},
+                {"kind": "pieces", "pieces": [pieces[0].to_dict()], "stops_m": [0.02]},
+                {"kind": "pieces", "pieces": [{**pieces[2].to_dict(), "knots": [0, 1]}]}):
+        with pytest.raises(InputError):
+            contour.from_spec(bad)

@@ -72,7 +72,7 @@ import numpy as np
 from . import collision
 from .balanced import _mirror_splits, _nelder_mead, _tie_break, peak_jerks
 from .cell import Arm, Cell
-from .contour import Arc, Contour, Line
+from .contour import Contour
 from .errors import CollisionError, InfeasibleError, InputError, UnreachableError
 from .fastest import worst_limit_ratio
 from .kinematics import relative
@@ -96,31 +96,7 @@ _TINY = 1e-12
 
 def _contour_derivatives(contour: Contour, s: np.ndarray, side: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(C, C_s, C_ss), each (n, 2), at arc lengths s; at a piece end, side "left" or "right" picks the piece."""
-    s = np.clip(np.asarray(s, dtype=float), 0.0, contour.length)
-    bounds = np.cumsum([0.0] + [p.length for p in contour.pieces])
-    idx = np.searchsorted(bounds, s, side="right" if side == "right" else "left") - 1
-    idx = np.clip(idx, 0, len(contour.pieces) - 1)
-    pts, d1, d2 = np.empty((len(s), 2)), np.empty((len(s), 2)), np.empty((len(s), 2))
-    for i, piece in enumerate(contour.pieces):
-        m = idx == i
-        if not np.any(m):
-            continue
-        sl = np.clip(s[m] - bounds[i], 0.0, piece.length)
-        if isinstance(piece, Line):
-            u = (np.asarray(piece.p1) - np.asarray(piece.p0)) / piece.length
-            pts[m] = np.asarray(piece.p0) + sl[:, None] * u
-            d1[m] = u
-            d2[m] = 0.0
-        elif isinstance(piece, Arc):
-            sg = math.copysign(1.0, piece.sweep)
-            th = piece.theta0 + sg * sl / piece.radius
-            c, sn = np.cos(th), np.sin(th)
-            pts[m] = np.asarray(piece.center) + piece.radius * np.stack([c, sn], axis=1)
-            d1[m] = sg * np.stack([-sn, c], axis=1)
-            d2[m] = -np.stack([c, sn], axis=1) / piece.radius
-        else:  # pragma: no cover - the contour module makes lines and arcs only
-            raise InputError(f"time-optimal profile: unknown contour piece {type(piece).__name__}")
-    return pts, d1, d2
+    return contour.derivatives(s, side)
 
 
 def _arm_derivatives(arm: Arm, q: np.ndarray, p_s: np.ndarray, p_ss: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
