@@ -82,7 +82,12 @@ def test_csv_contour_plan(tmp_path):
     plan = tmp_path / "p.csv"
     assert main(["plan", "--contour", str(c), "-o", str(plan)]) == 0
     meta = json.loads((tmp_path / "p.json").read_text())
-    assert meta["contour"]["kind"] == "polyline" and len(meta["contour"]["points_m"]) == 30
+    # 30 points 0.69 mm apart on an arc of radius 1 cm: samples of a curve, fitted; the spec lists
+    # the pieces it made and how it read the file
+    spec = meta["contour"]
+    assert spec["kind"] == "pieces" and spec["summary"]["input_points"] == 30
+    assert spec["summary"]["pieces"] == {"line": 0, "arc": 0, "curve": 1}
+    assert spec["summary"]["max_fit_distance_m"] <= 5e-6
 
 
 def run_error(argv, capsys):

@@ -17,7 +17,6 @@ start (only the contour's shape and size matter).
 
 from __future__ import annotations
 
-import csv
 import math
 from dataclasses import dataclass
 from functools import cached_property
@@ -363,6 +362,8 @@ class Curve:
         a, b = self.domain
         if not (t[k] <= a < b <= t[n]):
             raise InputError(f"a curve's range [{a!r}, {b!r}] must lie within its knots' [{t[k]!r}, {t[n]!r}]")
+        object.__setattr__(self, "u0", a)  # explicit, so that equal curves compare equal
+        object.__setattr__(self, "u1", b)
 
     @property
     def domain(self) -> tuple[float, float]:
@@ -925,64 +926,10 @@ MIN_STEP_M = 1e-9
 
 
 def read_contour_csv(path: str | Path, corner_tol_m: float = DEFAULT_CORNER_TOL_M) -> Contour:
-    """A polyline from a CSV file with header `x,y` (metres), first row = start.
+    """A contour from a CSV file with header `x,y` (metres), first row = start (`contour_files.read_csv`)."""
+    from .contour_files import ContourOptions, read_csv
 
-    Blank lines are skipped and a UTF-8 byte-order mark is allowed. Refused,
-    naming the line: a wrong header or column count, a value that is not a
-    finite number or lies beyond +-10 m, a point within 1 nm of the previous
-    one, and a point that turns straight back (a 180 degree corner, which no
-    arc can round).
-    """
-    p = Path(path)
-    try:
-        f = p.open(newline="", encoding="utf-8-sig")
-    except OSError as err:
-        raise InputError(f"{p}: cannot read the contour file: {err.strerror}") from err
-    rows: list[tuple[float, float]] = []
-    lines: list[int] = []
-    with f:
-        reader = csv.reader(f)
-        try:
-            try:
-                header = next(reader)
-            except StopIteration:
-                raise InputError(f"{p}: the file is empty; it needs a header 'x,y' and at least 2 rows") from None
-            if [h.strip() for h in header] != ["x", "y"]:
-                raise InputError(f"{p}: line 1: the header must be 'x,y', got {','.join(header)!r}")
-            for row in reader:
-                line_no = reader.line_num
-                if not row or all(not c.strip() for c in row):
-                    continue
-                if len(row) != 2:
-                    raise InputError(f"{p}: line {line_no}: expected 2 columns x,y, got {len(row)}")
-                try:
-                    x, y = float(row[0]), float(row[1])
-                except ValueError:
-                    raise InputError(f"{p}: line {line_no}: not a number: {','.join(row)!r}") from None
-                if not (math.isfinite(x) and math.isfinite(y)):
-                    raise InputError(f"{p}: line {line_no}: coordinates must be finite, got {','.join(row)!r}")
-                if abs(x) > MAX_COORD_M or abs(y) > MAX_COORD_M:
-                    raise InputError(f"{p}: line {line_no}: coordinates must be within +-{MAX_COORD_M:g} m "
-                                     f"(they are metres), got {','.join(row)!r}")
-                if rows and (x, y) == rows[-1]:
-                    raise InputError(f"{p}: line {line_no}: repeats the previous point ({x}, {y}); remove it")
-                if rows and math.dist((x, y), rows[-1]) < MIN_STEP_M:
-                    raise InputError(f"{p}: line {line_no}: ({x}, {y}) is within {MIN_STEP_M:g} m of the previous "
-                                     f"point (line {lines[-1]}): a repeat; remove it")
-                if len(rows) >= 2 and _turns_back(rows[-2], rows[-1], (x, y)):
-                    raise InputError(f"{p}: line {line_no}: ({x}, {y}) turns back on itself at line {lines[-1]} "
-                                     "(a 180 degree corner cannot be rounded and cannot be followed at any "
-                                     "speed): offset it sideways, or end the contour there")
-                rows.append((x, y))
-                lines.append(line_no)
-        except csv.Error as err:
-            raise InputError(f"{p}: line {reader.line_num}: {err}") from err
-        except UnicodeDecodeError as err:
-            raise InputError(f"{p}: not UTF-8 text (byte 0x{err.object[err.start]:02X}): "
-                             "a CSV file with header x,y is expected") from None
-    if len(rows) < 2:
-        raise InputError(f"{p}: a contour needs at least 2 points, got {len(rows)}")
-    return polyline(np.array(rows), str(p), corner_tol_m)
+    return read_csv(path, ContourOptions(corner_tol_m=corner_tol_m))
 
 
 def _turns_back(a: tuple[float, float], b: tuple[float, float], c: tuple[float, float]) -> bool:
@@ -1067,16 +1014,10 @@ def _from_pieces_spec(spec: dict[str, Any]) -> Contour:
 
 
 def make(name: str, radius: float = 0.01, length: float = 0.04, corner_tol_m: float = DEFAULT_CORNER_TOL_M) -> Contour:
-    """A contour by CLI name: s-curve, circle, line, or a CSV file path."""
-    if name == "s-curve":
-        return s_curve(radius)
-    if name == "circle":
-        return circle(radius)
-    if name == "line":
-        return line(length)
-    if name.lower().endswith(".csv") or Path(name).exists():
-        return read_contour_csv(name, corner_tol_m)
-    raise InputError(f"--contour: unknown contour {name!r}; use s-curve, circle, line or a CSV file path")
+    """A contour by CLI name: s-curve, circle, line, or a file path (`contour_files.load_contour`)."""
+    from .contour_files import ContourOptions, load_contour
+
+    return load_contour(name, ContourOptions(radius=radius, length=length, corner_tol_m=corner_tol_m))
 
 
 def _check_size(v: float, what: str) -> None:
