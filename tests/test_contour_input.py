@@ -20,6 +20,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from cocontour import contour as geo
+from cocontour.cli import main
 from cocontour.contour import Arc, Curve, Line
 from cocontour.contour_files import (DEFAULT_FIT_TOL_M, ContourOptions, dense_groups, describe, fit_curve,
                                      load_contour)
@@ -525,6 +526,28 @@ def test_csv_units(tmp_path):
     with pytest.raises(InputError, match=r"line 3: coordinates must be within \+-10 m \(they are metres"):
         f.write_text("x,y\n0,0\n100,0\n")
         load_contour(str(f))
+
+
+def test_plan_refuses_a_bad_contour_file_and_writes_nothing(tmp_path, capsys):
+    out = tmp_path / "X.csv"
+    for name in ("bad_two_paths.dxf", "bad_no_units.dxf", "bad_corrupt.dxf", "bad_no_path.svg", "bad_nan.csv"):
+        code = main(["plan", "--contour", str(DATA / name), "-o", str(out)])
+        err = capsys.readouterr().err
+        assert code == 1 and err.strip().splitlines()[-1].startswith(f"error: {DATA / name}: ")
+        assert "Traceback" not in err
+        assert list(tmp_path.iterdir()) == []
+
+
+def test_plan_prints_the_contour_summary(tmp_path, capsys):
+    f = tmp_path / "l.dxf"
+    f.write_text(dxf_text([line((0, 0), (10, 0)), line((10, 0), (20, 0.0))]))
+    out = tmp_path / "p.csv"
+    assert main(["plan", "--contour", str(f), "--no-compensation", "-o", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert f"contour: {f}, 2 lines, open, length 20 mm" in text
+    spec = json.loads((tmp_path / "p.json").read_text())["contour"]
+    assert spec["kind"] == "pieces" and spec["closed"] is False and spec["format"] == "dxf"
+    assert geo.from_spec(spec).length == pytest.approx(0.02)
 
 
 # --------------------------------------------------------------------------- properties (few examples)

@@ -55,7 +55,10 @@ def cmd_plan(args: argparse.Namespace) -> int:
     from .planner import PlannerOptions, plan_paper
 
     cell = load_cell(args.cell)
-    contour = contours.make(args.contour, radius=args.radius, length=args.length, corner_tol_m=args.corner_tolerance)
+    from .contour_files import ContourOptions, describe, load_contour
+
+    contour = load_contour(args.contour, ContourOptions.from_args(args))
+    print(describe(contour))
     profile = Trapezoid(contour.length, args.speed, args.accel)
     if args.grid < 2:
         raise InputError(f"--grid must be at least 2, got {args.grid}")
@@ -272,13 +275,34 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("plan", help="plan a cooperative (or mono) contour motion")
     p.add_argument("--cell", type=Path, help="cell TOML file (default: the paper's cell; see `cocontour cell`)")
-    p.add_argument("--contour", default="s-curve", help="s-curve, circle, line, or a CSV file with header x,y (m)")
+    from .contour_files import CORNER_MODES, DEFAULT_CORNER_ANGLE_DEG, DEFAULT_FIT_TOL_M, UNITS
+
+    p.add_argument("--contour", default="s-curve",
+                   help="s-curve, circle, line, or a contour file: .csv (header x,y; metres unless --units), "
+                        ".dxf (LINE, ARC, CIRCLE, LWPOLYLINE, SPLINE, ELLIPSE) or .svg (paths and shapes)")
     p.add_argument("--radius", type=float, default=DEFAULT_RADIUS_M, help="arc radius of s-curve and circle, m (default 0.01)")
     p.add_argument("--length", type=float, default=DEFAULT_LINE_M, help="length of the line contour, m (default 0.04)")
     p.add_argument(
         "--corner-tolerance", type=float, default=contours.DEFAULT_CORNER_TOL_M,
-        help="CSV polylines: how far (m) a rounded corner may pass from its vertex (default 1e-4)",
+        help="contour files: how far (m) a rounded corner or blended kink may pass from its vertex (default 1e-4)",
     )
+    p.add_argument(
+        "--corner-angle", type=float, default=DEFAULT_CORNER_ANGLE_DEG,
+        help=f"contour files: a join turning by more than this many degrees is a corner (default {DEFAULT_CORNER_ANGLE_DEG:g})",
+    )
+    p.add_argument(
+        "--corners", choices=CORNER_MODES, default="round",
+        help="contour files: round the corners within --corner-tolerance (default), or keep them sharp and stop there",
+    )
+    p.add_argument(
+        "--fit-tolerance", type=float, default=DEFAULT_FIT_TOL_M,
+        help=f"contour files: how far (m) the smooth curve fitted to a dense polyline may pass from its points "
+             f"(default {DEFAULT_FIT_TOL_M:g})",
+    )
+    p.add_argument("--units", choices=list(UNITS),
+                   help="contour files: the file's length unit (CSV: default m; DXF: default its $INSUNITS; "
+                        "SVG: one user unit; default from its width/height)")
+    p.add_argument("--path", type=int, help="contour files with several separate paths: take path N (from 1)")
     p.add_argument("--speed", type=float, default=DEFAULT_SPEED_M_S, help="cooperative speed limit v_lim^c, m/s (default 0.02)")
     p.add_argument("--accel", type=float, default=DEFAULT_ACCEL_M_S2, help="cooperative acceleration limit a_lim^c, m/s^2 (default 0.02)")
     p.add_argument(
