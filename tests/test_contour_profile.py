@@ -307,3 +307,16 @@ def test_pieces_spec_round_trip():
                 {"kind": "pieces", "pieces": [{**pieces[2].to_dict(), "knots": [0, 1]}]}):
         with pytest.raises(InputError):
             contour.from_spec(bad)
+
+
+@pytest.mark.parametrize("seed", [9, 10])
+def test_arc_length_inverse_is_within_a_picometre(seed):
+    """s -> tau by the table's Hermite interpolant: the quadrature's arc length at tau is s to 1e-12 m."""
+    t, c, k = _random_spline(seed)
+    cv = contour.Curve(tuple(t), tuple(map(tuple, c)), k)
+    tab = cv.table
+    s = np.linspace(0, cv.length, 50001)
+    m = np.clip(np.searchsorted(tab.s0, s, side="right") - 1, 0, len(tab.ln) - 1)
+    tau = tab.invert(m, s - tab.s0[m])
+    back = tab.s0[m] + tab.arc(tab.si[m], tab.t0[m], tau)
+    assert np.max(np.abs(back - s)) < 1e-12

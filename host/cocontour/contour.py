@@ -226,6 +226,7 @@ class _SpanTable:
     ln: np.ndarray
     v0: np.ndarray  # |dp/dtau| at t0, t1
     v1: np.ndarray
+    newton: np.ndarray | None = None  # per sub-interval: the Hermite inverse is not good enough there
 
     def __post_init__(self) -> None:
         d1 = _derivative_coefs(self.p)
@@ -244,35 +245,41 @@ class _SpanTable:
         x = (a + b)[None, :] / 2 + _GL_X[:, None] * half[None, :]
         return half * (_GL_W @ self.speed(si, x))
 
+    def hermite(self, m: np.ndarray, ds: np.ndarray) -> np.ndarray:
+        """The cubic Hermite interpolant of tau(s) on sub-interval m at ds past its start (slopes
+        ln / |p_tau| at both ends, capped where |p_tau| ~ 0)."""
+        t0, t1, ln = self.t0[m], self.t1[m], self.ln[m]
+        sig = np.where(ln > 0, ds / np.where(ln > 0, ln, 1.0), 0.0)
+        dt = t1 - t0
+        m0 = np.minimum(ln / np.maximum(self.v0[m], _TINY_SPEED), 3 * dt)
+        m1 = np.minimum(ln / np.maximum(self.v1[m], _TINY_SPEED), 3 * dt)
+        s2 = sig * sig
+        s3 = s2 * sig
+        return np.clip(t0 + (3 * s2 - 2 * s3) * dt + (s3 - 2 * s2 + sig) * m0 + (s3 - s2) * m1, t0, t1)
+
     def invert(self, m: np.ndarray, ds: np.ndarray) -> np.ndarray:
-        """Span parameter tau at arc length ds past the start of sub-interval m (Newton on the table)."""
+        """Span parameter tau at arc length ds past the start of sub-interval m.
+
+        The table's sub-intervals are fine enough for the Hermite interpolant to be within
+        2e-13 m (checked where it is built); where that could not be had (`newton`), Newton
+        steps on the quadrature follow."""
         if len(m) > _CHUNK:
             return np.concatenate([self.invert(m[i : i + _CHUNK], ds[i : i + _CHUNK])
                                    for i in range(0, len(m), _CHUNK)])
-        t0, t1, ln = self.t0[m], self.t1[m], self.ln[m]
-        si = self.si[m]
-        ds = np.clip(ds, 0.0, ln)
-        sig = np.where(ln > 0, ds / np.where(ln > 0, ln, 1.0), 0.0)
-        dt = t1 - t0
-        # cubic Hermite guess of tau(sigma): slopes ln / |p_tau| at both ends (capped where |p_tau| ~ 0)
-        m0 = np.minimum(ln / np.maximum(self.v0[m], _TINY_SPEED), 3 * dt)
-        m1 = np.minimum(ln / np.maximum(self.v1[m], _TINY_SPEED), 3 * dt)
-        s2, s3 = sig * sig, sig * sig * sig
-        tau = t0 + (-2 * s3 + 3 * s2) * dt + (s3 - 2 * s2 + sig) * m0 + (s3 - s2) * m1
-        tau = np.clip(tau, t0, t1)
-        # Newton steps; the guess is good to ~1e-7 of a sub-interval, so one step is nearly always
-        # enough (the error squares): only samples whose step was larger get more
-        act = np.arange(len(m))
+        ds = np.clip(ds, 0.0, self.ln[m])
+        tau = self.hermite(m, ds)
+        act = np.flatnonzero(self.newton[m]) if self.newton is not None else np.arange(len(m))
         for _ in range(12):
-            a = si[act]
-            g = self.arc(a, t0[act], tau[act]) - ds[act]
-            v = self.speed(a, tau[act])
-            new = np.clip(tau[act] - g / np.maximum(v, _TINY_SPEED), t0[act], t1[act])
-            step = np.abs(new - tau[act]) * v
-            tau[act] = new
-            act = act[step > 1e-9 * ln[act] + 1e-16]
             if act.size == 0:
                 break
+            mm = m[act]
+            a = self.si[mm]
+            g = self.arc(a, self.t0[mm], tau[act]) - ds[act]
+            v = self.speed(a, tau[act])
+            new = np.clip(tau[act] - g / np.maximum(v, _TINY_SPEED), self.t0[mm], self.t1[mm])
+            step = np.abs(new - tau[act]) * v
+            tau[act] = new
+            act = act[step > 1e-9 * self.ln[mm] + 1e-16]
         return tau
 
     def position(self, si: np.ndarray, tau: np.ndarray) -> np.ndarray:
@@ -323,9 +330,35 @@ def _build_table(poly: np.ndarray) -> _SpanTable:
         nt1 = np.concatenate([t1[keep], mid[bad], t1[bad]])
         order = np.lexsort((nt0, si))
         si, t0, t1 = si[order], nt0[order], nt1[order]
-    ln = tab.arc(si, t0, t1)
-    s0 = np.concatenate([[0.0], np.cumsum(ln)])
-    return _SpanTable(poly, si, t0, t1, s0, ln, tab.speed(si, t0), tab.speed(si, t1))
+    # then fine enough for s -> tau by the Hermite interpolant alone: within 2e-13 m where checked
+    # (a quarter, half and three quarters in), which the error's smooth shape makes the worst places
+    sig = np.array([0.25, 0.5, 0.75])
+    for _ in range(16):
+        ln = tab.arc(si, t0, t1)
+        tab = _SpanTable(poly, si, t0, t1, np.concatenate([[0.0], np.cumsum(ln)]), ln,
+                         tab.speed(si, t0), tab.speed(si, t1))
+        m = np.repeat(np.arange(len(si)), 3)
+        ds = np.tile(sig, len(si)) * ln[m]
+        err = np.abs(tab.arc(si[m], t0[m], tab.hermite(m, ds)) - ds).reshape(-1, 3).max(axis=1)
+        bad = (err > 2e-13) & ((t1 - t0) > 1e-9)
+        if not np.any(bad):
+            break
+        mid = (t0 + t1) / 2
+        keep = ~bad
+        si = np.concatenate([si[keep], si[bad], si[bad]])
+        nt0 = np.concatenate([t0[keep], t0[bad], mid[bad]])
+        nt1 = np.concatenate([t1[keep], mid[bad], t1[bad]])
+        order = np.lexsort((nt0, si))
+        si, t0, t1 = si[order], nt0[order], nt1[order]
+    else:
+        ln = tab.arc(si, t0, t1)
+        tab = _SpanTable(poly, si, t0, t1, np.concatenate([[0.0], np.cumsum(ln)]), ln,
+                         tab.speed(si, t0), tab.speed(si, t1))
+        m = np.repeat(np.arange(len(si)), 3)
+        ds = np.tile(sig, len(si)) * ln[m]
+        err = np.abs(tab.arc(si[m], t0[m], tab.hermite(m, ds)) - ds).reshape(-1, 3).max(axis=1)
+    tab.newton = err > 2e-13
+    return tab
 
 
 @dataclass(frozen=True)
@@ -548,6 +581,7 @@ class _Evaluator:
                 np.concatenate([t.t0 for t in tabs]), np.concatenate([t.t1 for t in tabs]),
                 np.concatenate([t.s0[:-1] for t in tabs]), np.concatenate([t.ln for t in tabs]),
                 np.concatenate([t.v0 for t in tabs]), np.concatenate([t.v1 for t in tabs]),
+                np.concatenate([t.newton for t in tabs]),
             )
             self.sub_piece = sub_piece
             self.sub_start = self.bounds[sub_piece] + self.tab.s0  # contour arc length at each sub-interval
@@ -706,31 +740,26 @@ class _Evaluator:
 
     def _distance_chunk(self, q: np.ndarray, pr: dict[str, Any]) -> np.ndarray:
         n = len(q)
-        # 1. lower bound to every block's box; an upper bound from the anchors of the nearest box
+        block, P = pr["block"], len(pr["kind"])
+        # 1. lower bounds to every block's box; in the nearest box, the nearest anchor's primitive
+        #    and its neighbours give an upper bound (exact distances to points of the contour)
         lb_block = _box_distance(q[:, None, :], pr["blo"][None], pr["bhi"][None])  # (n, B)
         best = np.argmin(lb_block, axis=1)
-        up = np.min(np.linalg.norm(pr["banc"][best] - q[:, None, :], axis=2), axis=1)
-        slack = up * (1 + 1e-12) + 1e-15
-        # 2. candidate blocks, then candidate primitives within them
+        near = np.argmin(np.sum((pr["banc"][best] - q[:, None, :]) ** 2, axis=2), axis=1)
+        first = best * block + near // 2
+        qi = np.repeat(np.arange(n), 3)
+        prim = np.clip(np.repeat(first, 3) + np.tile([-1, 0, 1], n), 0, P - 1)
+        d = np.full(n, np.inf)
+        self._exact(q, qi, prim, d, pr)
+        slack = d * (1 + 1e-12) + 1e-15
+        # 2. candidate blocks, then candidate primitives within them: exact distances
         qi, bi = np.nonzero(lb_block <= slack[:, None])
-        block, P = pr["block"], len(pr["kind"])
         prim = (bi[:, None] * block + np.arange(block)[None, :]).ravel()
         qi = np.repeat(qi, block)
         keep = prim < P
         qi, prim = qi[keep], prim[keep]
-        lb = _box_distance(q[qi], pr["lo"][prim], pr["hi"][prim])
-        keep = lb <= slack[qi]
-        qi, prim, lb = qi[keep], prim[keep], lb[keep]
-        d = up.copy()
-        # 3. the nearest box of each point first: its exact distance bounds the rest tightly
-        if len(qi) == 0:
-            return d
-        starts = np.flatnonzero(np.r_[True, qi[1:] != qi[:-1]])  # qi is sorted
-        least = np.minimum.reduceat(lb, starts)
-        first = lb <= np.repeat(least, np.diff(np.r_[starts, len(qi)]))
-        self._exact(q, qi[first], prim[first], d, pr)
-        rest = ~first & (lb <= d[qi] * (1 + 1e-12) + 1e-15)
-        self._exact(q, qi[rest], prim[rest], d, pr)
+        keep = _box_distance(q[qi], pr["lo"][prim], pr["hi"][prim]) <= slack[qi]
+        self._exact(q, qi[keep], prim[keep], d, pr)
         return d
 
     def _exact(self, q, qi, prim, d, pr) -> None:
