@@ -5,6 +5,7 @@ Modules, one concept each:
   cell        the two-robot cell (TOML) and its defaults
   kinematics  forward and inverse kinematics (eqs. 4, 5, 12, 14)
   contour     contours parameterised by arc length, and distance to them
+  contour_files  contours from CSV, DXF and SVG files (ezdxf, svgelements, scipy: lazily)
   profile     the trapezoidal cooperative speed profile (eqs. 1, 2)
   planner     the paper's tree search (eqs. 9-15) and the mono baseline
   balanced    a split of the relative motion that minimises peak accelerations

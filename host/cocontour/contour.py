@@ -511,7 +511,9 @@ class Contour:
 
     @cached_property
     def closed(self) -> bool:
-        """True if the contour ends where it starts (within 1e-9 m)."""
+        """True if the contour ends where it starts: as its spec says, else within 1e-9 m."""
+        if isinstance(self.spec.get("closed"), bool):
+            return self.spec["closed"]
         ends = self.points([0.0, self.length])
         return bool(np.linalg.norm(ends[1] - ends[0]) <= 1e-9)
 
@@ -959,15 +961,6 @@ def read_contour_csv(path: str | Path, corner_tol_m: float = DEFAULT_CORNER_TOL_
     from .contour_files import ContourOptions, read_csv
 
     return read_csv(path, ContourOptions(corner_tol_m=corner_tol_m))
-
-
-def _turns_back(a: tuple[float, float], b: tuple[float, float], c: tuple[float, float]) -> bool:
-    """True if the polyline a -> b -> c reverses at b (a turn within 1e-9 rad of 180 degrees)."""
-    u = (b[0] - a[0], b[1] - a[1])
-    v = (c[0] - b[0], c[1] - b[1])
-    cross = u[0] * v[1] - u[1] * v[0]
-    dot = u[0] * v[0] + u[1] * v[1]
-    return math.atan2(abs(cross), dot) > math.pi - 1e-9
 
 
 def from_spec(spec: dict[str, Any]) -> Contour:
