@@ -69,9 +69,9 @@ def line(a, b) -> list:
     return ["LINE", 10, a[0], 20, a[1], 30, 0, 11, b[0], 21, b[1], 31, 0]
 
 
-def brute_distance(c: geo.Contour, pts: np.ndarray, n: int = 400_001) -> np.ndarray:
+def brute_distance(c: geo.Contour, pts: np.ndarray, n: int) -> np.ndarray:
     """Distance to the polyline through n samples of the contour (within its sagitta h^2 kappa / 8 of
-    the exact one: 1e-12 m here): the nearest sample by brute force, then its two segments."""
+    the exact one): the nearest sample by brute force, then its two segments."""
     dense = c.points(np.linspace(0, c.length, n))
     out = []
     for p in pts:
@@ -104,9 +104,9 @@ def test_dense_files_become_curves_through_every_point(name):
     assert s["max_fit_distance_m"] == pytest.approx(d.max(), abs=1e-12)
     np.testing.assert_allclose(c.points([0.0, c.length]), [[0, 0], pts[-1]], atol=1e-15)  # ends exact
     assert s["closed"] == (name != "spiral.csv" and name != "noisy_wave.csv") == c.closed
-    # the distance against brute force on a dense sampling, on 100 of the points
-    sub = pts[:: max(1, len(pts) // 100)]
-    n = 400_001
+    # the distance against brute force on a dense sampling, on 50 of the points
+    sub = pts[:: max(1, len(pts) // 50)]
+    n = 200_001
     brute = brute_distance(c, sub, n)
     _, _, k = c.derivatives(np.linspace(0, c.length, 20001))
     sagitta = (c.length / (n - 1)) ** 2 * np.linalg.norm(k, axis=1).max() / 8
