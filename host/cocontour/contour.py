@@ -227,6 +227,9 @@ class _SpanTable:
     v0: np.ndarray  # |dp/dtau| at t0, t1
     v1: np.ndarray
     newton: np.ndarray | None = None  # per sub-interval: the Hermite inverse is not good enough there
+    dsi: np.ndarray | None = None  # the distance's parts: span, tau from, tau to
+    dt0: np.ndarray | None = None
+    dt1: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         d1 = _derivative_coefs(self.p)
@@ -301,35 +304,54 @@ class _SpanTable:
         return p, tan, normal_acc / (vs * vs)[:, None]
 
 
+def _split(si: np.ndarray, t0: np.ndarray, t1: np.ndarray, bad: np.ndarray):
+    """The sub-intervals with the bad ones halved, in order."""
+    mid = (t0 + t1) / 2
+    keep = ~bad
+    si = np.concatenate([si[keep], si[bad], si[bad]])
+    nt0 = np.concatenate([t0[keep], t0[bad], mid[bad]])
+    nt1 = np.concatenate([t1[keep], mid[bad], t1[bad]])
+    order = np.lexsort((nt0, si))
+    return si[order], nt0[order], nt1[order]
+
+
+def _turning(tab: _SpanTable, si: np.ndarray, t0: np.ndarray, t1: np.ndarray) -> np.ndarray:
+    """How far the tangent turns over each sub-interval (rad, 8-point Gauss-Legendre of |curvature| ds)."""
+    half = (t1 - t0) / 2
+    x = (t0 + t1)[None, :] / 2 + _GL_X[:, None] * half[None, :]
+    pt = _hv(tab.d1T, si, x)
+    ptt = _hv(tab.d2T, si, x)
+    cross = np.abs(pt[0] * ptt[1] - pt[1] * ptt[0])
+    v2 = pt[0] * pt[0] + pt[1] * pt[1]
+    return half * (_GL_W @ np.where(v2 > 0, cross / np.where(v2 > 0, v2, 1.0), 0.0))
+
+
 def _build_table(poly: np.ndarray) -> _SpanTable:
     """Sub-intervals of the spans, fine enough for the arc-length quadrature (relative 1e-13),
-    for at most pi/8 of tangent turning each, and for at most 1/64 of the curve's length."""
+    for at most pi/8 of tangent turning each, for at most 1/64 of the curve's length, and for
+    s -> tau by Hermite interpolation; and coarser parts for the distance (pi/8 of turning each)."""
     S = len(poly)
     si = np.arange(S)
     t0, t1 = np.zeros(S), np.ones(S)
     tab = _SpanTable(poly, si, t0, t1, np.zeros(S + 1), np.zeros(S), np.zeros(S), np.zeros(S))
+    # the distance's parts: the foot of a normal is unique enough where the tangent turns little
+    dsi, dt0, dt1 = si, t0, t1
+    for _ in range(40):
+        bad = (_turning(tab, dsi, dt0, dt1) > math.pi / 8) & ((dt1 - dt0) > 1e-9)
+        if not np.any(bad):
+            break
+        dsi, dt0, dt1 = _split(dsi, dt0, dt1, bad)
+    si, t0, t1 = dsi, dt0, dt1
     for _ in range(40):
         mid = (t0 + t1) / 2
         full = tab.arc(si, t0, t1)
         halves = tab.arc(si, t0, mid) + tab.arc(si, mid, t1)
-        half = (t1 - t0) / 2
-        x = (t0 + t1)[None, :] / 2 + _GL_X[:, None] * half[None, :]
-        pt = _hv(tab.d1T, si, x)
-        ptt = _hv(tab.d2T, si, x)
-        cross = np.abs(pt[0] * ptt[1] - pt[1] * ptt[0])
-        v2 = pt[0] * pt[0] + pt[1] * pt[1]
-        turn = half * (_GL_W @ np.where(v2 > 0, cross / np.where(v2 > 0, v2, 1.0), 0.0))
         total = float(np.sum(halves))
-        bad = (np.abs(full - halves) > 1e-13 * halves + 1e-18) | (turn > math.pi / 8) | (halves > total / 64)
+        bad = (np.abs(full - halves) > 1e-13 * halves + 1e-18) | (halves > total / 64)
         bad &= (t1 - t0) > 1e-9
         if not np.any(bad):
             break
-        keep = ~bad
-        si = np.concatenate([si[keep], si[bad], si[bad]])
-        nt0 = np.concatenate([t0[keep], t0[bad], mid[bad]])
-        nt1 = np.concatenate([t1[keep], mid[bad], t1[bad]])
-        order = np.lexsort((nt0, si))
-        si, t0, t1 = si[order], nt0[order], nt1[order]
+        si, t0, t1 = _split(si, t0, t1, bad)
     # then fine enough for s -> tau by the Hermite interpolant alone: within 2e-13 m where checked
     # (a quarter, half and three quarters in), which the error's smooth shape makes the worst places
     sig = np.array([0.25, 0.5, 0.75])
@@ -343,13 +365,7 @@ def _build_table(poly: np.ndarray) -> _SpanTable:
         bad = (err > 2e-13) & ((t1 - t0) > 1e-9)
         if not np.any(bad):
             break
-        mid = (t0 + t1) / 2
-        keep = ~bad
-        si = np.concatenate([si[keep], si[bad], si[bad]])
-        nt0 = np.concatenate([t0[keep], t0[bad], mid[bad]])
-        nt1 = np.concatenate([t1[keep], mid[bad], t1[bad]])
-        order = np.lexsort((nt0, si))
-        si, t0, t1 = si[order], nt0[order], nt1[order]
+        si, t0, t1 = _split(si, t0, t1, bad)
     else:
         ln = tab.arc(si, t0, t1)
         tab = _SpanTable(poly, si, t0, t1, np.concatenate([[0.0], np.cumsum(ln)]), ln,
@@ -358,6 +374,7 @@ def _build_table(poly: np.ndarray) -> _SpanTable:
         ds = np.tile(sig, len(si)) * ln[m]
         err = np.abs(tab.arc(si[m], t0[m], tab.hermite(m, ds)) - ds).reshape(-1, 3).max(axis=1)
     tab.newton = err > 2e-13
+    tab.dsi, tab.dt0, tab.dt1 = dsi, dt0, dt1
     return tab
 
 
@@ -584,7 +601,10 @@ class _Evaluator:
                 np.concatenate([t.s0[:-1] for t in tabs]), np.concatenate([t.ln for t in tabs]),
                 np.concatenate([t.v0 for t in tabs]), np.concatenate([t.v1 for t in tabs]),
                 np.concatenate([t.newton for t in tabs]),
+                np.concatenate([t.dsi + o for t, o in zip(tabs, span_off[:-1])]),
+                np.concatenate([t.dt0 for t in tabs]), np.concatenate([t.dt1 for t in tabs]),
             )
+            self.part_piece = np.concatenate([np.full(len(t.dsi), i) for (i, _), t in zip(curves, tabs)])
             self.sub_piece = sub_piece
             self.sub_start = self.bounds[sub_piece] + self.tab.s0  # contour arc length at each sub-interval
             first = np.searchsorted(sub_piece, np.arange(n), side="left")
@@ -683,10 +703,11 @@ class _Evaluator:
             arc_c, arc_r, arc_t0, arc_sw = c, r, th0, sg * part
         for i in np.flatnonzero(self.kind == 2):
             tab = self.tab
-            subs = np.arange(self.sub_first[i], self.sub_last[i] + 1)
-            blo, bhi = _bezier_hull(tab.p[tab.si[subs]], tab.t0[subs], tab.t1[subs])
-            a = tab.position(tab.si[subs], tab.t0[subs])
-            mid = tab.position(tab.si[subs], (tab.t0[subs] + tab.t1[subs]) / 2)
+            subs = np.flatnonzero(self.part_piece == i)  # the distance's parts of this curve
+            sp, lo_t, hi_t = tab.dsi[subs], tab.dt0[subs], tab.dt1[subs]
+            blo, bhi = _bezier_hull(tab.p[sp], lo_t, hi_t)
+            a = tab.position(sp, lo_t)
+            mid = tab.position(sp, (lo_t + hi_t) / 2)
             pieces.append(np.full(len(subs), i))
             kinds.append(np.full(len(subs), 2))
             refs.append(subs)
@@ -811,12 +832,13 @@ def _arc_distance(p, center, radius, theta0, sweep) -> np.ndarray:
 
 
 def _curve_distance(tab: _SpanTable, p: np.ndarray, sub: np.ndarray) -> np.ndarray:
-    """Distance of points p to curve sub-intervals sub: the nearer end, or the foot of the normal
-    inside (a safeguarded Newton iteration on (c(tau) - p) . c'(tau) = 0 where that changes sign)."""
+    """Distance of points p to the curve's distance parts sub (each turning by at most pi/8): the
+    nearer end, or the foot of the normal inside (a safeguarded Newton iteration on
+    (c(tau) - p) . c'(tau) = 0 where that changes sign from - to +)."""
     if len(sub) > _CHUNK:
         return np.concatenate([_curve_distance(tab, p[i : i + _CHUNK], sub[i : i + _CHUNK])
                                for i in range(0, len(sub), _CHUNK)])
-    si, lo, hi = tab.si[sub], tab.t0[sub].copy(), tab.t1[sub].copy()
+    si, lo, hi = tab.dsi[sub], tab.dt0[sub].copy(), tab.dt1[sub].copy()
     a = _hv(tab.pT, si, lo)
     b = _hv(tab.pT, si, hi)
     px, py = p[:, 0], p[:, 1]
