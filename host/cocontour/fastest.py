@@ -153,7 +153,7 @@ class FastestResult:
 
 def _profile(contour: Contour, v: float, phi: float) -> Trapezoid | KnotProfile:
     """The trapezoid of speed v and shape phi (between each two stops, if the contour has any)."""
-    return trapezoids(contour.length, getattr(contour, "stops", ()), v, v * v / (phi * contour.length))
+    return trapezoids(contour.length, contour.stops, v, v * v / (phi * contour.length))
 
 
 def fastest(

@@ -249,7 +249,7 @@ def adaptive_profile(cell: Cell, contour: Contour, v_lim_m_s: float, a_lim_m_s2:
     """
     cap = capability(cell, contour, mono, alone=None if mono else "B")
     caps = math.sqrt(ADAPTIVE_SHARE) * cap.cruise_m_s
-    for stop in getattr(contour, "stops", ()):
+    for stop in contour.stops:
         caps[np.argmin(np.abs(cap.s - stop))] = 0.0
     return limited(cap.s, caps, v_lim_m_s, a_lim_m_s2)
 
