@@ -219,8 +219,8 @@ def test_summary_json_equals_metrics_computed_from_the_csv_files(single, inputs)
     assert Path(s["plan"]["path"]) == inputs / "plan.csv"  # found beside the run, not in the cwd
     assert s["compare"] is None
     run = s["run"]
-    n = len(read_table(inputs / "plan.csv")[1])  # 4151 samples, + 1 + 320 held when compensated
-    assert n == 4472
+    n = len(read_table(inputs / "plan.csv")[1])  # 4151 samples, + 1 + the end pad when compensated
+    assert n == 4151 + 1 + ctx["meta"]["compensation"]["pad_end"]
     assert (run["source"], run["complete"], run["cycles"], run["rows"]) == ("simulate", True, n, n)
     assert run["nonzero_status_cycles"] == run["lost_cycles"] == {"A": 0, "B": 0}
     assert "bus" not in run
@@ -346,7 +346,8 @@ def test_plan_with_other_sample_count_is_rejected(inputs, tmp_path, capsys):
     plan = _write_plan_copy(inputs, tmp_path / "short.csv", rows=2000)
     assert cli.main(["report", str(inputs / "run.csv"), "--plan", str(plan), "-o", str(tmp_path / "r")]) == 1
     err = capsys.readouterr().err
-    assert err.startswith("error: ") and "4472 samples" in err and "2000" in err
+    n = len(read_table(inputs / "run.csv")[1])
+    assert err.startswith("error: ") and f"{n} samples" in err and "2000" in err
     assert not (tmp_path / "r").exists()
 
 

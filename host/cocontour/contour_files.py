@@ -939,6 +939,7 @@ def build_path(source: str, chains: list[_Chain], opts: ContourOptions, info: di
         "closed": closed,
     }
     spec = {"kind": "pieces", "source": source, **info, "closed": closed, "stops_m": [float(s) for s in stops],
+            "origin_m": [float(start[0]), float(start[1])],  # the first point in the file's frame (m, y up)
             "summary": summary, "pieces": [q.to_dict() for q in pieces]}
     contour = Contour(tuple(pieces), spec, tuple(stops))
     summary["length_m"] = contour.length
