@@ -16,13 +16,21 @@ kinematics (eq. 14).
 
 A child is feasible when every joint acceleration of eq. (3) holds, both at
 the knots (eq. 15, the paper's test) and on the stream sampled at Ts that the
-servos will receive (see `Stream` below), every joint velocity limit holds
-where one is set, the derived robot can reach its point, and the free robot
-can still come to rest by the last knot (the plan ends at rest). Feasible
-children are ranked by H of eq. (9) (ties: the smaller |k1| + |k2|). The
-search expands only the best child; a node with no feasible child is deleted
-and the search folds back one level to its parent's next-best child
-(depth-first, best-first). A budget of node expansions bounds the search.
+servos will receive (see below), every joint velocity limit holds where one
+is set, the derived robot can reach its point, and the free robot can still
+come to rest by the last knot (the plan ends at rest). Feasible children are
+ranked by H of eq. (9) (ties: the smaller |k1| + |k2|). The search expands
+only the best child; a node with no feasible child is deleted and the search
+folds back one level to its parent's next-best child (depth-first,
+best-first). A budget of node expansions bounds the search.
+
+The order of the work, for speed, without changing the result: the knot tests
+and H are computed for all children at once; the children are ranked lazily
+(the best one, the full ranking only on a fold-back); the stream, most of the
+work, is checked only for the child the search is about to expand (after a
+failure, for a few of the next ones at a time). The numbers are the same
+floating-point operations as checking every child's stream, so the plans are
+bit-for-bit the same.
 
 The stream (what the servos receive, sampled at Ts): the free robot moves
 with the piecewise-constant joint accelerations the search chose (k * a_lim
@@ -47,8 +55,7 @@ import numpy as np
 from .cell import Arm, Cell
 from .contour import Contour
 from .errors import InfeasibleError, InputError, UnreachableError
-from .kinematics import fk_arm_local, ik_arm_local_unchecked, relative
-from .profile import Trapezoid
+from .kinematics import _BOUNDARY_TOL, fk_arm_local, ik_arm_local_unchecked, relative
 
 # Relative slack on limit checks, for rounding only.
 LIMIT_RTOL = 1e-9
@@ -68,7 +75,7 @@ class Plan:
 
     cell: Cell
     contour: Contour
-    profile: Trapezoid
+    profile: object  # Trapezoid, or any profile with duration_s and a vectorised s(t)
     method: str
     mono: bool
     ts: np.ndarray  # (n,) s, sample times k * Ts
@@ -98,21 +105,94 @@ class _Robot:
         return np.stack([a, b], axis=-1), ok
 
 
-@dataclass
-class _Level:
-    """The feasible children of one expanded node, best first."""
+class _Kin:
+    """Eqs. (12) and (14) for one arm on flat coordinate arrays, for the
+    search's inner loop: the very floating-point operations of kinematics.py
+    (so the plans are those of its functions, bit for bit), without stacking,
+    and without NaN for points out of reach (the caller masks with `ok`)."""
 
-    count: int
-    qf: np.ndarray  # (c, 2) free robot knot at t_{i+1}
-    vf: np.ndarray  # (c, 2) free robot velocity over segment i
-    qd: np.ndarray  # (c, 2) derived robot knot at t_{i+1}
-    qd_prev: np.ndarray  # (c, 2) derived robot knot at t_i
-    pd: np.ndarray  # (c, 2) derived robot tool at t_{i+1} (eq. 13 state)
-    pf: np.ndarray  # (c, 2) free robot tool at t_{i+1}
-    window: np.ndarray  # (c, N, 4) stream samples t_i + Ts .. t_{i+1}
-    ks: np.ndarray  # (c, 2)
-    hs: np.ndarray  # (c,)
-    ptr: int = 0
+    def __init__(self, arm: Arm, x0: float | None, elbow: int):
+        self.l2, self.l3, self.x0, self.elbow = arm.l2_m, arm.l3_m, x0, elbow
+        self.l2sq, self.l3sq, self.den = arm.l2_m**2, arm.l3_m**2, 2.0 * arm.l2_m * arm.l3_m
+
+    def fk(self, a, b):
+        """Global tool (X, Y) at joints (a, b)."""
+        ab = a + b
+        x = self.l2 * np.sin(a) + self.l3 * np.sin(ab)
+        y = self.l2 * np.cos(a) + self.l3 * np.cos(ab)
+        return (x if self.x0 is None else self.x0 - x), y
+
+    def fk_grid(self, a, b, ia, ib):
+        """fk(a[ia], b[ib]), with the terms of a alone computed once per value of a."""
+        ab = a[ia] + b[ib]
+        x = (self.l2 * np.sin(a))[ia] + self.l3 * np.sin(ab)
+        y = (self.l2 * np.cos(a))[ia] + self.l3 * np.cos(ab)
+        return (x if self.x0 is None else self.x0 - x), y
+
+    def ik(self, X, Y):
+        """Joints (alpha, beta) of global tool points (X, Y), and whether each is in reach."""
+        x = X if self.x0 is None else self.x0 - X
+        c = (np.square(x) + np.square(Y) - self.l2sq - self.l3sq) / self.den
+        ac = np.abs(c)
+        ok = ac <= 1.0 + _BOUNDARY_TOL
+        if ac.flat[ac.argmax()] > 1.0:  # clipped as there (points out of reach get some angle)
+            c = np.minimum(np.maximum(c, -1.0), 1.0)
+        beta = np.arccos(c)
+        if self.elbow < 0:
+            beta = -beta
+        alpha = np.arctan2(x, Y) - np.arctan2(self.l3 * np.sin(beta), self.l2 + self.l3 * np.cos(beta))
+        return alpha, beta, ok
+
+
+def _all(a: np.ndarray) -> bool:
+    """a.all() for a non-empty boolean array, at a fraction of its call overhead."""
+    a = a.ravel()
+    return bool(a[a.argmin()])
+
+
+@dataclass(eq=False)
+class _Level:
+    """The knot-feasible children of one expanded node.
+
+    The children are the points of the k1 x k2 grid (flat index = k1 index *
+    n + k2 index) that pass the knot tests: `idx` their flat indices, `h` their
+    H, `kc` their |k1| + |k2|. They are ranked lazily: the best one first, the
+    whole ranking once the search needs a second. Their sampled streams are
+    checked lazily too, one by one in rank order, when the search reaches
+    them: `good[p]` for the first `len(good)` rank positions, `windows` the
+    stream of the good ones.
+    """
+
+    i: int  # the children cover segment i, t_i .. t_{i+1}
+    parent: tuple  # (qf, vf, pf, pd, qd, qd_prev, (stream sample before last, last stream sample))
+    vf: tuple  # ((n,), (n,)) free robot joint velocities over segment i, by k1 and by k2 (eq. 10)
+    qf: tuple  # ((n,), (n,)) free robot knot at t_{i+1}, by k1 and by k2 (eq. 11)
+    pf: tuple  # (X, Y) each (n*n,): free robot tool at t_{i+1} (eq. 12)
+    pd: tuple  # (X, Y) derived robot tool at t_{i+1} (eq. 13)
+    qd: tuple  # (alpha, beta) derived robot knot at t_{i+1} (eq. 14)
+    idx: np.ndarray
+    h: np.ndarray
+    kc: np.ndarray
+    best: int = 0  # position in idx of the best child
+    order: np.ndarray | None = None  # rank -> position in idx, once ranked in full
+    ptr: int = 0  # rank of the child on the search's path
+    good: list = field(default_factory=list)
+    windows: dict = field(default_factory=dict)  # rank -> (N + 2 [+ 1], 4): the two samples before, the stream (, hold)
+    base: tuple | None = None  # the free robot's stream over segment i before its acceleration, per joint
+    batch: int = 1  # streams checked at a time; grows while they fail
+    seen: bool = False  # its best feasible child is in the statistics
+
+    @property
+    def count(self) -> int:
+        return len(self.idx)
+
+    def at(self, p: int) -> int:
+        """Position in idx of the child of rank p."""
+        if self.order is None:
+            if p == 0:
+                return self.best
+            self.order = np.lexsort((self.kc, self.h))  # eq. (9), ties to the smaller |k|
+        return int(self.order[p])
 
 
 def k_grid(n: int) -> np.ndarray:
@@ -129,20 +209,22 @@ def h_objective(vel_a: np.ndarray, vel_b: np.ndarray) -> np.ndarray:
     return np.abs(np.max(np.abs(vel_a), axis=-1) - np.max(np.abs(vel_b), axis=-1))
 
 
-def segment_count(cell: Cell, profile: Trapezoid) -> int:
+def segment_count(cell: Cell, profile) -> int:
     """Segments of length T covering the profile's duration."""
     return max(1, math.ceil(profile.duration_s / cell.segment_s - 1e-9))
 
 
-def contour_samples(cell: Cell, contour: Contour, profile: Trapezoid, n_samples: int) -> np.ndarray:
+def contour_samples(cell: Cell, contour: Contour, profile, n_samples: int) -> np.ndarray:
     """(n, 2) desired relative position at t = k Ts, placed at the cell's start."""
     t = np.arange(n_samples) * cell.ts_s
     c0 = np.array(relative(cell, np.array(cell.start_q_rad)))
     return contour.points(profile.s(t)) + c0
 
 
-def plan_paper(cell: Cell, contour: Contour, profile: Trapezoid, opts: PlannerOptions | None = None) -> Plan:
-    """Run the paper's tree search (or its mono baseline with opts.mono)."""
+def plan_paper(cell: Cell, contour: Contour, profile, opts: PlannerOptions | None = None) -> Plan:
+    """Run the paper's tree search (or its mono baseline with opts.mono).
+
+    profile: any speed profile with `duration_s` and a vectorised `s(t)`."""
     opts = opts or PlannerOptions()
     t_start = time.perf_counter()
     q0 = np.array(cell.start_q_rad, dtype=float)
@@ -151,112 +233,171 @@ def plan_paper(cell: Cell, contour: Contour, profile: Trapezoid, opts: PlannerOp
     rob_a, rob_b = _Robot(cell.a, None, elbow_a), _Robot(cell.b, cell.x_b0_m, elbow_b)
     n_seg, n_sub = segment_count(cell, profile), cell.segment_factor
     T, ts = cell.segment_s, cell.ts_s
+    T2, ts2 = T**2, ts**2
     crel = contour_samples(cell, contour, profile, n_seg * n_sub + 1)
 
     alim, vlim = cell.accel_limits, cell.vel_limits
     if opts.mono:  # robot B free and still, robot A derived
-        free, der, fi, di, sigma = rob_b, rob_a, slice(2, 4), slice(0, 2), -1.0
-        ks = np.zeros((1, 2))
+        free, der, fi, di, sigma = rob_b, rob_a, (2, 3), (0, 1), -1.0
+        kv = np.zeros(1)  # the grid is the single point k = (0, 0)
         _check_mono_reach(cell, rob_a, rob_b, q0, crel)
     else:  # the paper: robot A free, robot B derived
-        free, der, fi, di, sigma = rob_a, rob_b, slice(0, 2), slice(2, 4), 1.0
-        ks = k_grid(opts.grid)
-    alim_f, alim_d = alim[fi], alim[di]
-    vlim_f = None if vlim is None else vlim[fi]
-    vlim_d = None if vlim is None else vlim[di]
-    k_cost = np.abs(ks).sum(axis=1)
+        free, der, fi, di, sigma = rob_a, rob_b, (0, 1), (2, 3), 1.0
+        k_grid(opts.grid)  # checks the size
+        kv = np.linspace(-1.0, 1.0, opts.grid)  # the grid is kv x kv, as in k_grid
+    n = kv.size
+    M1, M2 = np.repeat(np.arange(n), n), np.tile(np.arange(n), n)  # flat grid index -> k1, k2 index
+    kin_f, kin_d = _Kin(free.arm, free.x0, free.elbow), _Kin(der.arm, der.x0, der.elbow)
+    fs, ds = slice(fi[0], fi[1] + 1), slice(di[0], di[1] + 1)
+    alim_f, alim_d = alim[fs], alim[ds]
+    vlim_f = None if vlim is None else vlim[fs] * (1 + LIMIT_RTOL)
+    vlim_d = None if vlim is None else vlim[ds] * (1 + LIMIT_RTOL)
+    akv = np.abs(kv)
+    k_cost = akv[M1] + akv[M2]  # |k1| + |k2|
+    dk0, dk1 = kv * (T * alim_f)[0], kv * (T * alim_f)[1]  # eq. (10)'s velocity steps
+    half0, half1 = 0.5 * (kv * alim_f[0]), 0.5 * (kv * alim_f[1])  # half the stream's accelerations
     tau = ts * np.arange(1, n_sub + 1)  # (N,) sample offsets within a segment
+    tau2 = np.square(tau)
+    screl0, screl1 = np.ascontiguousarray(sigma * crel[:, 0]), np.ascontiguousarray(sigma * crel[:, 1])
+    sdc = (sigma * (crel[n_sub::n_sub] - crel[:-1:n_sub])).tolist()  # the contour's segments, signed
+    acc_lim_d = (alim_d * (1 + LIMIT_RTOL)).tolist()
+    lim4 = np.empty(4)  # the stream's limits per joint, [alpha_A, beta_A, alpha_B, beta_B]
+    lim4[fs], lim4[ds] = alim_f * (1 + LIMIT_RTOL) + 1e-9, alim_d * (1 + LIMIT_RTOL)
+    stream_acc_lim = [np.tile(lim4, (n_sub + hold, 1)) for hold in (0, 1)]
+    if vlim is not None:
+        vel4 = np.empty(4)
+        vel4[fs], vel4[ds] = vlim_f, vlim_d
+        stream_vel_lim = [np.tile(vel4, (n_sub + hold, 1)) for hold in (0, 1)]
+    # the free robot must be able to stop by the last knot: |v_i| <= (M - 1 - i) T a_lim
+    stop_f = ((n_seg - 1 - np.arange(n_seg))[:, None] * T * alim_f[None, :] * (1 + LIMIT_RTOL) + 1e-15).tolist()
 
     stats = {"nodes_expanded": 0, "fold_backs": 0, "deepest_segment": 0, "best_h_at_deepest": math.inf}
     fail_reach = {"count": 0}
 
-    def expand(i: int, qf, vf_prev, pf, pd, qd, qd_prev, sf, sf_prev, sd, sd_prev) -> _Level:
-        """Children of the node at knot t_i (the state after segment i-1)."""
+    def expand(i: int, state: tuple) -> _Level:
+        """Children of the node at knot t_i (the state after segment i-1): the knot tests, and H."""
         stats["nodes_expanded"] += 1
-        g = len(ks)
-        # eq. (10): new joint velocities of the free robot; eq. (11): Euler step
-        vf = vf_prev + ks * (T * alim_f)
-        qf_next = qf + T * vf
-        pf_next = free.fk(qf_next)
+        qf, vf_prev, pf, pd, qd, qd_prev = state[:6]
+        # eq. (10): new joint velocities of the free robot; eq. (11): Euler step (per joint, by k)
+        vf0, vf1 = vf_prev[0] + dk0, vf_prev[1] + dk1
+        qf0, qf1 = qf[0] + T * vf0, qf[1] + T * vf1
+        X, Y = kin_f.fk_grid(qf0, qf1, M1, M2)  # eq. (12)
         # eq. (13): the derived robot makes up the rest of the relative motion
-        pd_next = pd + (pf_next - pf) - sigma * (crel[(i + 1) * n_sub] - crel[i * n_sub])
-        qd_next, ok = der.ik(pd_next)  # eq. (14)
+        Xd = pd[0] + (X - pf[0]) - sdc[i][0]
+        Yd = pd[1] + (Y - pf[1]) - sdc[i][1]
+        qd0, qd1, ok = kin_d.ik(Xd, Yd)  # eq. (14)
         # eq. (15): derived robot's knot accelerations by second differences
-        acc_knot = (qd_next - 2 * qd + qd_prev) / T**2
-        feas = ok & np.all(np.abs(acc_knot) <= alim_d * (1 + LIMIT_RTOL), axis=1)
+        feas = ok & (np.abs(qd0 - 2 * qd[0] + qd_prev[0]) / T2 <= acc_lim_d[0])
+        feas &= np.abs(qd1 - 2 * qd[1] + qd_prev[1]) / T2 <= acc_lim_d[1]
         # the free robot must still be able to stop by the last knot
-        remaining = n_seg - 1 - i
-        feas &= np.all(np.abs(vf) <= remaining * T * alim_f * (1 + LIMIT_RTOL) + 1e-15, axis=1)
-        vd = (qd_next - qd) / T
-        if vlim_f is not None:
-            feas &= np.all(np.abs(vf) <= vlim_f * (1 + LIMIT_RTOL), axis=1)
-            feas &= np.all(np.abs(vd) <= vlim_d * (1 + LIMIT_RTOL), axis=1)
-
-        # the stream at Ts over this segment, for the children still feasible
-        idx = np.flatnonzero(feas)
-        window = np.empty((idx.size, n_sub, 4))
-        if idx.size:
-            acc = ks[idx] * alim_f  # (c, 2) piecewise-constant accelerations
-            sf_win = sf + vf_prev * tau[:, None] + 0.5 * acc[:, None, :] * np.square(tau)[:, None]
-            pd_win = free.fk(sf_win) - sigma * crel[i * n_sub + 1 : (i + 1) * n_sub + 1]
-            sd_win, ok_win = der.ik(pd_win)
-            good = np.all(ok_win, axis=1)
-            if i == n_seg - 1:  # after the last sample the stream holds still
-                sd_ext = np.concatenate([np.broadcast_to(sd_prev, (idx.size, 1, 2)), np.broadcast_to(sd, (idx.size, 1, 2)), sd_win, sd_win[:, -1:]], axis=1)
-                sf_ext = np.concatenate([np.broadcast_to(sf_prev, (idx.size, 1, 2)), np.broadcast_to(sf, (idx.size, 1, 2)), sf_win, sf_win[:, -1:]], axis=1)
-            else:
-                sd_ext = np.concatenate([np.broadcast_to(sd_prev, (idx.size, 1, 2)), np.broadcast_to(sd, (idx.size, 1, 2)), sd_win], axis=1)
-                sf_ext = np.concatenate([np.broadcast_to(sf_prev, (idx.size, 1, 2)), np.broadcast_to(sf, (idx.size, 1, 2)), sf_win], axis=1)
-            with np.errstate(invalid="ignore"):
-                dd_d = np.abs(np.diff(sd_ext, 2, axis=1)) / ts**2
-                dd_f = np.abs(np.diff(sf_ext, 2, axis=1)) / ts**2
-                good &= np.all(dd_d <= alim_d * (1 + LIMIT_RTOL), axis=(1, 2))
-                good &= np.all(dd_f <= alim_f * (1 + LIMIT_RTOL) + 1e-9, axis=(1, 2))
-                if vlim_d is not None:
-                    good &= np.all(np.abs(np.diff(sd_ext[:, 1:], axis=1)) / ts <= vlim_d * (1 + LIMIT_RTOL), axis=(1, 2))
-                    good &= np.all(np.abs(np.diff(sf_ext[:, 1:], axis=1)) / ts <= vlim_f * (1 + LIMIT_RTOL), axis=(1, 2))
-            window[:, :, fi], window[:, :, di] = sf_win, sd_win
-            idx, window = idx[good], window[good]
-        if not np.any(ok):
+        ok0, ok1 = np.abs(vf0) <= stop_f[i][0], np.abs(vf1) <= stop_f[i][1]
+        if vlim is not None:
+            ok0 &= np.abs(vf0) <= vlim_f[0]
+            ok1 &= np.abs(vf1) <= vlim_f[1]
+            feas &= np.abs((qd0 - qd[0]) / T) <= vlim_d[0]
+            feas &= np.abs((qd1 - qd[1]) / T) <= vlim_d[1]
+        if not _all(ok0):
+            feas &= ok0[M1]
+        if not _all(ok1):
+            feas &= ok1[M2]
+        if not ok[ok.argmax()]:
             fail_reach["count"] += 1
+        idx = feas.nonzero()[0]
+        # eq. (9), from the segment's joint velocities (A's from eq. 10, B's from its knots)
+        avf = np.maximum(np.abs(vf0)[M1[idx]], np.abs(vf1)[M2[idx]])
+        avd = np.maximum(np.abs((qd0[idx] - qd[0]) / T), np.abs((qd1[idx] - qd[1]) / T))
+        h = np.abs(avf - avd) if sigma > 0 else np.abs(avd - avf)
+        kc = k_cost[idx]
+        lvl = _Level(i, state, (vf0, vf1), (qf0, qf1), (X, Y), (Xd, Yd), (qd0, qd1), idx, h, kc)
+        if idx.size > 1:  # the best: the smallest H, then the smallest |k|, then the first in the grid
+            b = int(h.argmin())
+            ties = (h == h[b]).nonzero()[0]
+            lvl.best = int(ties[kc[ties].argmin()]) if ties.size > 1 else b
+        return lvl
 
-        # eq. (9), ranked: best first, ties to the smaller |k|
-        va, vb = (vf, vd) if sigma > 0 else (vd, vf)
-        h = h_objective(va, vb)
-        order = idx[np.lexsort((k_cost[idx], h[idx]))]
-        sel = np.searchsorted(idx, order)
-        if order.size and (i + 1 > stats["deepest_segment"] or h[order[0]] < stats["best_h_at_deepest"]):
-            if i + 1 > stats["deepest_segment"]:
-                stats["deepest_segment"], stats["best_h_at_deepest"] = i + 1, math.inf
-            stats["best_h_at_deepest"] = min(stats["best_h_at_deepest"], float(h[order[0]]))
-        return _Level(
-            count=order.size,
-            qf=qf_next[order],
-            vf=vf[order],
-            qd=qd_next[order],
-            qd_prev=np.broadcast_to(qd, (order.size, 2)).copy(),
-            pd=pd_next[order],
-            pf=pf_next[order],
-            window=window[sel],
-            ks=ks[order],
-            hs=h[order],
+    def stream_check(lvl: _Level, lo: int, hi: int) -> None:
+        """The streams at Ts over segment lvl.i of the children of rank lo .. hi-1: every limit.
+        Appends their verdicts to lvl.good and keeps the good ones' streams."""
+        i, b = lvl.i, hi - lo
+        before, last = lvl.parent[6]
+        if lvl.base is None:
+            vf_prev = lvl.parent[1]
+            lvl.base = (last[fi[0]] + vf_prev[0] * tau, last[fi[1]] + vf_prev[1] * tau)
+        f = lvl.idx[[lvl.at(p) for p in range(lo, hi)]]
+        if b == 1:  # one child: flat arrays, the common case
+            h0, h1 = half0[f[0] // n], half1[f[0] % n]
+        else:
+            h0, h1 = half0[M1[f]][:, None], half1[M2[f]][:, None]
+        # the free robot: constant acceleration k a_lim over the segment
+        sf0, sf1 = lvl.base[0] + h0 * tau2, lvl.base[1] + h1 * tau2
+        X, Y = kin_f.fk(sf0, sf1)
+        rows = slice(i * n_sub + 1, (i + 1) * n_sub + 1)
+        sd0, sd1, ok = kin_d.ik(X - screl0[rows], Y - screl1[rows])
+        hold = 1 if i == n_seg - 1 else 0  # after the last sample the stream holds still
+        ext = np.empty(sf0.shape[:-1] + (n_sub + 2 + hold, 4))
+        ext[..., 0, :], ext[..., 1, :] = before, last
+        ext[..., 2 : n_sub + 2, fi[0]], ext[..., 2 : n_sub + 2, fi[1]] = sf0, sf1
+        ext[..., 2 : n_sub + 2, di[0]], ext[..., 2 : n_sub + 2, di[1]] = sd0, sd1
+        if hold:
+            ext[..., -1, :] = ext[..., -2, :]
+        step = ext[..., 1:, :] - ext[..., :-1, :]
+        acc_ok = np.abs(step[..., 1:, :] - step[..., :-1, :]) / ts2 <= stream_acc_lim[hold]
+        vel_ok = None if vlim is None else np.abs(step[..., 1:, :]) / ts <= stream_vel_lim[hold]
+        if b == 1:
+            good = [_all(ok) and _all(acc_ok) and (vel_ok is None or _all(vel_ok))]
+        else:
+            g = ok.all(axis=1) & acc_ok.reshape(b, -1).all(axis=1)
+            if vel_ok is not None:
+                g &= vel_ok.reshape(b, -1).all(axis=1)
+            good = g.tolist()
+        for j, ok_j in enumerate(good):
+            if ok_j:
+                lvl.windows[lo + j] = ext if b == 1 else ext[j]
+        lvl.good.extend(good)
+
+    def settle(lvl: _Level) -> None:
+        """Move lvl.ptr on to the next child in rank order whose stream is good (or to lvl.count)."""
+        while lvl.ptr < lvl.count:
+            if lvl.ptr == len(lvl.good):  # one child first, then more at a time while they fail
+                stream_check(lvl, lvl.ptr, min(lvl.count, lvl.ptr + lvl.batch))
+            if lvl.good[lvl.ptr]:
+                break
+            lvl.batch = min(4 * lvl.batch, 64)
+            lvl.ptr += 1
+        if lvl.ptr < lvl.count and not lvl.seen:  # statistics: the best feasible child of each expansion
+            lvl.seen = True
+            depth, h = lvl.i + 1, float(lvl.h[lvl.at(lvl.ptr)])
+            if depth > stats["deepest_segment"]:
+                stats["deepest_segment"], stats["best_h_at_deepest"] = depth, h
+            elif depth == stats["deepest_segment"]:
+                stats["best_h_at_deepest"] = min(stats["best_h_at_deepest"], h)
+
+    def child(lvl: _Level, p: int) -> tuple[int, tuple]:
+        """The child of rank p: its flat grid index, and its state as a parent."""
+        f = int(lvl.idx[lvl.at(p)])
+        a, b = divmod(f, n)
+        ext = lvl.windows[p]
+        state = (
+            (lvl.qf[0][a], lvl.qf[1][b]),
+            (lvl.vf[0][a], lvl.vf[1][b]),
+            (lvl.pf[0][f], lvl.pf[1][f]),
+            (lvl.pd[0][f], lvl.pd[1][f]),
+            (lvl.qd[0][f], lvl.qd[1][f]),
+            lvl.parent[4],
+            (ext[n_sub], ext[n_sub + 1]),
         )
-
-    def child_state(lvl: _Level, j: int, prev_stream: np.ndarray):
-        w = lvl.window[j]
-        sf, sd = w[-1, fi], w[-1, di]
-        before = w[-2] if len(w) > 1 else prev_stream
-        return (lvl.qf[j], lvl.vf[j], lvl.pf[j], lvl.pd[j], lvl.qd[j], lvl.qd_prev[j], sf, before[fi], sd, before[di])
+        return f, state
 
     p_a0 = rob_a.fk(q0[0:2])
     p_b0 = rob_b.fk(q0[2:4])
     pf0, pd0 = (p_a0, p_b0) if sigma > 0 else (p_b0, p_a0)
-    zero = np.zeros(2)
-    root = (q0[fi], zero, pf0, pd0, q0[di], q0[di], q0[fi], q0[fi], q0[di], q0[di])
-    levels = [expand(0, *root)]
+    qf0, qd0 = (q0[fi[0]], q0[fi[1]]), (q0[di[0]], q0[di[1]])
+    root = (qf0, (0.0, 0.0), tuple(pf0), tuple(pd0), qd0, qd0, (q0, q0))
+    levels = [expand(0, root)]
     report_every = max(1, opts.budget // 200)
     while True:
         lvl = levels[-1]
+        settle(lvl)
         if lvl.ptr >= lvl.count:  # dead end: delete the node, fold back one level
             levels.pop()
             stats["fold_backs"] += 1
@@ -267,14 +408,15 @@ def plan_paper(cell: Cell, contour: Contour, profile: Trapezoid, opts: PlannerOp
         if len(levels) == n_seg:
             break
         if stats["nodes_expanded"] >= opts.budget:
+            wall = time.perf_counter() - t_start
             raise InfeasibleError(
                 f"the search budget of {opts.budget} node expansions ran out at segment "
                 f"{len(levels)} of {n_seg} (deepest reached {stats['deepest_segment']}, best H there "
-                f"{_h_text(stats)}, {stats['fold_backs']} fold-backs); "
+                f"{_h_text(stats)}, {stats['fold_backs']} fold-backs) after {wall:.1f} s, "
+                f"{stats['nodes_expanded'] / max(wall, 1e-9):,.0f} expansions/s; "
                 "raise --budget, change --grid, or lower --speed/--accel"
             )
-        prev_stream = levels[-2].window[levels[-2].ptr][-1] if len(levels) > 1 else q0
-        levels.append(expand(len(levels), *child_state(lvl, lvl.ptr, prev_stream)))
+        levels.append(expand(len(levels), child(lvl, lvl.ptr)[1]))
         if opts.progress and stats["nodes_expanded"] % report_every == 0:
             opts.progress(len(levels), n_seg, stats["nodes_expanded"])
 
@@ -285,10 +427,11 @@ def plan_paper(cell: Cell, contour: Contour, profile: Trapezoid, opts: PlannerOp
     knot_qs[0] = q0
     ks_path, hs_path = np.empty((n_seg, 2)), np.empty(n_seg)
     for i, lvl in enumerate(levels):
-        j = lvl.ptr
-        qs[i * n_sub + 1 : (i + 1) * n_sub + 1] = lvl.window[j]
-        knot_qs[i + 1, fi], knot_qs[i + 1, di] = lvl.qf[j], lvl.qd[j]
-        ks_path[i], hs_path[i] = lvl.ks[j], lvl.hs[j]
+        f, state = child(lvl, lvl.ptr)
+        qs[i * n_sub + 1 : (i + 1) * n_sub + 1] = lvl.windows[lvl.ptr][2 : n_sub + 2]
+        knot_qs[i + 1, fs], knot_qs[i + 1, ds] = state[0], state[4]
+        ks_path[i] = kv[f // n], kv[f % n]
+        hs_path[i] = lvl.h[lvl.at(lvl.ptr)]
     stats.update(
         wall_s=time.perf_counter() - t_start,
         segments=n_seg,
