@@ -24,11 +24,24 @@ only the best child; a node with no feasible child is deleted and the search
 folds back one level to its parent's next-best child (depth-first,
 best-first). A budget of node expansions bounds the search.
 
+The look-ahead: a child is kept only if both robots can still come to rest
+by the end within their limits. The free robot: |v_i| <= (M - 1 - i) T a_lim
+per joint (its velocity over the last segment must be 0). The derived
+robot: the last step of its stream, d = q((i+1) N) - q((i+1) N - 1) per joint,
+must satisfy |d| <= ((M - 1 - i) N + 1) Ts^2 a_lim, because the (M - 1 - i) N
++ 1 second differences of its stream still to be checked (the last one into
+the rest held after the final sample) are each at most Ts^2 a_lim and add up
+to -d. Both are implied by the limits on the rest of any complete plan, so a
+child they remove has no feasible completion: the search finds the plan it
+would find without them, with fewer fold-backs.
+
 The order of the work, for speed, without changing the result: the knot tests
 and H are computed for all children at once; the children are ranked lazily
 (the best one, the full ranking only on a fold-back); the stream, most of the
 work, is checked only for the child the search is about to expand (after a
-failure, for a few of the next ones at a time). The numbers are the same
+failure, for a few of the next ones at a time), except that the derived
+robot's look-ahead, which needs only the stream's last two samples, is applied
+to all children at once where it may bind. The numbers are the same
 floating-point operations as checking every child's stream, so the plans are
 bit-for-bit the same.
 
@@ -59,6 +72,12 @@ from .kinematics import _BOUNDARY_TOL, fk_arm_local, ik_arm_local_unchecked, rel
 
 # Relative slack on limit checks, for rounding only.
 LIMIT_RTOL = 1e-9
+
+# The derived robot's look-ahead is applied to all of a node's children at once (from the last two
+# samples of their streams) when the node's own stream step is above this fraction of the bound for
+# its children; otherwise only to each child as its stream is checked. Either way the same children
+# go (only the cost differs).
+EAGER_STOP_FROM = 0.5
 
 
 @dataclass
@@ -221,6 +240,20 @@ def contour_samples(cell: Cell, contour: Contour, profile, n_samples: int) -> np
     return contour.points(profile.s(t)) + c0
 
 
+def derived_stop_bounds(n_seg: int, n_sub: int, ts: float, alim_d: np.ndarray) -> np.ndarray:
+    """(n_seg, 2) the look-ahead bound on the derived robot's stream, per joint.
+
+    After segment i, the last step of its stream d = q[(i+1) N] - q[(i+1) N - 1]
+    must satisfy |d| <= ((n_seg - 1 - i) N + 1) Ts^2 a_lim: the second
+    differences still to be checked, at samples (i+1) N .. n_seg N (the last
+    one into the rest held after the final sample), are each at most
+    Ts^2 a_lim and add up to -d. Widened by a relative 1e-9 beyond the stream
+    check's own slack, for rounding.
+    """
+    steps = (n_seg - 1 - np.arange(n_seg)) * n_sub + 1
+    return steps[:, None] * (ts**2 * alim_d * (1 + LIMIT_RTOL) * (1 + 1e-9))[None, :]
+
+
 def plan_paper(cell: Cell, contour: Contour, profile, opts: PlannerOptions | None = None) -> Plan:
     """Run the paper's tree search (or its mono baseline with opts.mono).
 
@@ -268,8 +301,10 @@ def plan_paper(cell: Cell, contour: Contour, profile, opts: PlannerOptions | Non
         vel4 = np.empty(4)
         vel4[fs], vel4[ds] = vlim_f, vlim_d
         stream_vel_lim = [np.tile(vel4, (n_sub + hold, 1)) for hold in (0, 1)]
-    # the free robot must be able to stop by the last knot: |v_i| <= (M - 1 - i) T a_lim
+    # look-ahead: the free robot must be able to stop by the last knot, |v_i| <= (M - 1 - i) T a_lim,
+    # and the derived robot's stream by the end of the stream (derived_stop_bounds)
     stop_f = ((n_seg - 1 - np.arange(n_seg))[:, None] * T * alim_f[None, :] * (1 + LIMIT_RTOL) + 1e-15).tolist()
+    stop_d = derived_stop_bounds(n_seg, n_sub, ts, alim_d).tolist()
 
     stats = {"nodes_expanded": 0, "fold_backs": 0, "deepest_segment": 0, "best_h_at_deepest": math.inf}
     fail_reach = {"count": 0}
@@ -303,6 +338,10 @@ def plan_paper(cell: Cell, contour: Contour, profile, opts: PlannerOptions | Non
         if not ok[ok.argmax()]:
             fail_reach["count"] += 1
         idx = feas.nonzero()[0]
+        before, last = state[6]
+        near = max(abs(last[di[0]] - before[di[0]]) / stop_d[i][0], abs(last[di[1]] - before[di[1]]) / stop_d[i][1])
+        if near > EAGER_STOP_FROM and idx.size:  # the derived robot's stopping bound may bind: apply it to all at once
+            idx = idx[tail_stop_ok(i, state, idx)]
         # eq. (9), from the segment's joint velocities (A's from eq. 10, B's from its knots)
         avf = np.maximum(np.abs(vf0)[M1[idx]], np.abs(vf1)[M2[idx]])
         avd = np.maximum(np.abs((qd0[idx] - qd[0]) / T), np.abs((qd1[idx] - qd[1]) / T))
@@ -315,9 +354,27 @@ def plan_paper(cell: Cell, contour: Contour, profile, opts: PlannerOptions | Non
             lvl.best = int(ties[kc[ties].argmin()]) if ties.size > 1 else b
         return lvl
 
+    def tail_stop_ok(i: int, state: tuple, idx: np.ndarray) -> np.ndarray:
+        """For the children idx (flat grid indices) of the node `state` at knot t_i: the derived
+        robot's look-ahead on the last step of their streams, computed from those two samples
+        only (the same numbers as stream_check's, which applies it again)."""
+        before, last = state[6]
+        vf_prev = state[1]
+        t, t2 = tau[-2:], tau2[-2:]
+        sf0 = (last[fi[0]] + vf_prev[0] * t) + half0[M1[idx]][:, None] * t2
+        sf1 = (last[fi[1]] + vf_prev[1] * t) + half1[M2[idx]][:, None] * t2
+        X, Y = kin_f.fk(sf0, sf1)
+        rows = slice((i + 1) * n_sub + 1 - t.size, (i + 1) * n_sub + 1)
+        sd0, sd1, ok = kin_d.ik(X - screl0[rows], Y - screl1[rows])
+        if n_sub == 1:  # the step into the segment's only sample, from the parent's last
+            d0, d1, ok = sd0[:, 0] - last[di[0]], sd1[:, 0] - last[di[1]], ok[:, 0]
+        else:
+            d0, d1, ok = sd0[:, 1] - sd0[:, 0], sd1[:, 1] - sd1[:, 0], ok[:, 0] & ok[:, 1]
+        return ok & (np.abs(d0) <= stop_d[i][0]) & (np.abs(d1) <= stop_d[i][1])
+
     def stream_check(lvl: _Level, lo: int, hi: int) -> None:
-        """The streams at Ts over segment lvl.i of the children of rank lo .. hi-1: every limit.
-        Appends their verdicts to lvl.good and keeps the good ones' streams."""
+        """The streams at Ts over segment lvl.i of the children of rank lo .. hi-1: every limit, and
+        the look-ahead. Appends their verdicts to lvl.good and keeps the good ones' streams."""
         i, b = lvl.i, hi - lo
         before, last = lvl.parent[6]
         if lvl.base is None:
@@ -343,10 +400,12 @@ def plan_paper(cell: Cell, contour: Contour, profile, opts: PlannerOptions | Non
         step = ext[..., 1:, :] - ext[..., :-1, :]
         acc_ok = np.abs(step[..., 1:, :] - step[..., :-1, :]) / ts2 <= stream_acc_lim[hold]
         vel_ok = None if vlim is None else np.abs(step[..., 1:, :]) / ts <= stream_vel_lim[hold]
+        # look-ahead: the derived robot's stream must still be able to come to rest by the end
+        stop_ok = (np.abs(step[..., n_sub, di[0]]) <= stop_d[i][0]) & (np.abs(step[..., n_sub, di[1]]) <= stop_d[i][1])
         if b == 1:
-            good = [_all(ok) and _all(acc_ok) and (vel_ok is None or _all(vel_ok))]
+            good = [_all(ok) and _all(acc_ok) and (vel_ok is None or _all(vel_ok)) and bool(stop_ok)]
         else:
-            g = ok.all(axis=1) & acc_ok.reshape(b, -1).all(axis=1)
+            g = ok.all(axis=1) & acc_ok.reshape(b, -1).all(axis=1) & stop_ok
             if vel_ok is not None:
                 g &= vel_ok.reshape(b, -1).all(axis=1)
             good = g.tolist()
