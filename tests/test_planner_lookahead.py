@@ -340,6 +340,21 @@ def test_eager_or_lazy_stopping_bound_the_same_search(cell, monkeypatch):
 # ---------------------------------------------------------------- what the search accepts and says
 
 
+def test_even_grid_with_odd_segments_is_refused_at_once(cell, s_curve, paper_profile):
+    assert planner.segment_count(cell, paper_profile) % 2 == 1
+    with pytest.raises(InfeasibleError, match=r"even --grid \(10, no k = 0\).*83.*use an odd --grid"):
+        planner.plan_paper(cell, s_curve, paper_profile, planner.PlannerOptions(grid=10))
+
+
+def test_even_grid_brute_force_agrees(cell):
+    """Grid 4 on a case of 3 segments: brute force finds nothing either."""
+    cell, c, prof = small(cell, (1.0, 1.0), (1.0, 1.0), [(0, 0), (0.0005, 0)], 0.1, math.sqrt(0.1 * 0.0005) * 1.0001)
+    assert planner.segment_count(cell, prof) == 3
+    assert brute_force(cell, c, prof, grid=4) is None
+    with pytest.raises(InfeasibleError, match="even --grid"):
+        planner.plan_paper(cell, c, prof, planner.PlannerOptions(grid=4))
+
+
 def test_budget_error_says_where_and_how_fast(cell, s_curve, paper_profile):
     with pytest.raises(InfeasibleError) as err:
         planner.plan_paper(cell, s_curve, paper_profile, planner.PlannerOptions(grid=5, budget=300))

@@ -33,7 +33,9 @@ must satisfy |d| <= ((M - 1 - i) N + 1) Ts^2 a_lim, because the (M - 1 - i) N
 the rest held after the final sample) are each at most Ts^2 a_lim and add up
 to -d. Both are implied by the limits on the rest of any complete plan, so a
 child they remove has no feasible completion: the search finds the plan it
-would find without them, with fewer fold-backs.
+would find without them, with fewer fold-backs. (With an even grid there is
+no k = 0, and after an odd number of segments A's velocity cannot be 0: such
+a search is refused at once.)
 
 The order of the work, for speed, without changing the result: the knot tests
 and H are computed for all children at once; the children are ranked lazily
@@ -278,6 +280,14 @@ def plan_paper(cell: Cell, contour: Contour, profile, opts: PlannerOptions | Non
         free, der, fi, di, sigma = rob_a, rob_b, (0, 1), (2, 3), 1.0
         k_grid(opts.grid)  # checks the size
         kv = np.linspace(-1.0, 1.0, opts.grid)  # the grid is kv x kv, as in k_grid
+        if opts.grid % 2 == 0 and n_seg % 2 == 1:
+            # every k is an odd multiple of 1 / (grid - 1), so after an odd number of segments a
+            # joint velocity is an odd multiple of T a_lim / (grid - 1), never 0: no plan ends at rest
+            raise InfeasibleError(
+                f"no plan within the joint limits: with an even --grid ({opts.grid}, no k = 0) robot A's "
+                f"joint velocities can only return to rest after an even number of segments, and this "
+                f"contour takes {n_seg}; use an odd --grid"
+            )
     n = kv.size
     M1, M2 = np.repeat(np.arange(n), n), np.tile(np.arange(n), n)  # flat grid index -> k1, k2 index
     kin_f, kin_d = _Kin(free.arm, free.x0, free.elbow), _Kin(der.arm, der.x0, der.elbow)
