@@ -321,19 +321,30 @@ def test_the_bound_is_the_stream_check_summed(cell):
     assert np.all(b[:, 0] >= (np.array([3, 2, 1, 0]) * 50 + 1) * 1e-6 * 0.5 * (1 + RTOL))
 
 
-def test_eager_or_lazy_stopping_bound_the_same_search(cell, monkeypatch):
-    """The bound is applied to all children at once where it may bind, else child by child:
-    the same children go either way, so the same search, expansion for expansion."""
-    c = contour.circle(0.015)
-    prof = Trapezoid(c.length, 0.02, 0.02)
+@pytest.mark.parametrize("contour_, speed", [(contour.circle(0.015), 0.02), (contour.s_curve(0.01), 0.03)],
+                         ids=["circle-end", "s-curve-too-fast"])
+def test_shortcuts_change_nothing(cell, monkeypatch, contour_, speed):
+    """The derived robot's stopping bound is applied to all children at once where it may bind,
+    else child by child; the samples where streams broke its acceleration limit are checked
+    first for all children of later nodes, or not at all: the same children go in every way,
+    so the same search, expansion for expansion (here: folding back near the end of a circle,
+    and running out of budget at the S-curve's inflection, too fast)."""
+    prof = Trapezoid(contour_.length, speed, 0.02)
     runs = []
-    for ratio in (0.0, 0.5, math.inf):
-        monkeypatch.setattr(planner, "EAGER_STOP_FROM", ratio)
-        p = planner.plan_paper(cell, c, prof, planner.PlannerOptions(grid=7))
-        runs.append((p, {k: v for k, v in p.stats.items() if k != "wall_s"}))
-    assert runs[0][1]["fold_backs"] > 100
-    for p, st_ in runs[1:]:
-        np.testing.assert_array_equal(p.qs, runs[0][0].qs)
+    for eager, hot in ((0.0, 3), (0.5, 3), (math.inf, 0), (0.5, 1)):
+        monkeypatch.setattr(planner, "EAGER_STOP_FROM", eager)
+        monkeypatch.setattr(planner, "HOT_SAMPLES", hot)
+        try:
+            p = planner.plan_paper(cell, contour_, prof, planner.PlannerOptions(grid=7, budget=800))
+            runs.append((p.qs, {k: v for k, v in p.stats.items() if k != "wall_s"}))
+        except InfeasibleError as err:
+            runs.append((None, re.sub(r"after .* expansions/s", "", str(err))))
+    assert runs[0][0] is None or runs[0][1]["fold_backs"] > 100
+    for qs, st_ in runs[1:]:
+        if qs is None:
+            assert runs[0][0] is None
+        else:
+            np.testing.assert_array_equal(qs, runs[0][0])
         assert st_ == runs[0][1]
 
 

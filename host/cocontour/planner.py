@@ -81,6 +81,12 @@ LIMIT_RTOL = 1e-9
 # go (only the cost differs).
 EAGER_STOP_FROM = 0.5
 
+# Where a child's stream broke the derived robot's acceleration limit, the search checks that sample
+# first, for all the children of later nodes at the same segment: at most this many samples per
+# segment (0: never). An infeasible stretch of contour is then refused from a few samples per child
+# instead of whole streams. Again the same children go either way.
+HOT_SAMPLES = 3
+
 
 @dataclass
 class PlannerOptions:
@@ -318,6 +324,7 @@ def plan_paper(cell: Cell, contour: Contour, profile, opts: PlannerOptions | Non
 
     stats = {"nodes_expanded": 0, "fold_backs": 0, "deepest_segment": 0, "best_h_at_deepest": math.inf}
     fail_reach = {"count": 0}
+    hot: list[list[int]] = [[] for _ in range(n_seg)]  # per segment: where streams broke the derived robot's limit
 
     def expand(i: int, state: tuple) -> _Level:
         """Children of the node at knot t_i (the state after segment i-1): the knot tests, and H."""
@@ -352,6 +359,8 @@ def plan_paper(cell: Cell, contour: Contour, profile, opts: PlannerOptions | Non
         near = max(abs(last[di[0]] - before[di[0]]) / stop_d[i][0], abs(last[di[1]] - before[di[1]]) / stop_d[i][1])
         if near > EAGER_STOP_FROM and idx.size:  # the derived robot's stopping bound may bind: apply it to all at once
             idx = idx[tail_stop_ok(i, state, idx)]
+        if hot[i] and idx.size:
+            idx = idx[hot_ok(i, state, idx, hot[i])]
         # eq. (9), from the segment's joint velocities (A's from eq. 10, B's from its knots)
         avf = np.maximum(np.abs(vf0)[M1[idx]], np.abs(vf1)[M2[idx]])
         avd = np.maximum(np.abs((qd0[idx] - qd[0]) / T), np.abs((qd1[idx] - qd[1]) / T))
@@ -364,23 +373,45 @@ def plan_paper(cell: Cell, contour: Contour, profile, opts: PlannerOptions | Non
             lvl.best = int(ties[kc[ties].argmin()]) if ties.size > 1 else b
         return lvl
 
-    def tail_stop_ok(i: int, state: tuple, idx: np.ndarray) -> np.ndarray:
-        """For the children idx (flat grid indices) of the node `state` at knot t_i: the derived
-        robot's look-ahead on the last step of their streams, computed from those two samples
-        only (the same numbers as stream_check's, which applies it again)."""
-        before, last = state[6]
-        vf_prev = state[1]
-        t, t2 = tau[-2:], tau2[-2:]
+    def samples(i: int, state: tuple, idx: np.ndarray, offsets: np.ndarray):
+        """The derived robot's stream at the samples t_i + (offsets + 1) Ts of segment i, for the
+        children idx (flat grid indices) of the node `state`: (alpha, beta, reachable), each
+        (len(idx), len(offsets)); the same numbers as stream_check's at those samples."""
+        last, vf_prev = state[6][1], state[1]
+        t, t2 = tau[offsets], tau2[offsets]
         sf0 = (last[fi[0]] + vf_prev[0] * t) + half0[M1[idx]][:, None] * t2
         sf1 = (last[fi[1]] + vf_prev[1] * t) + half1[M2[idx]][:, None] * t2
         X, Y = kin_f.fk(sf0, sf1)
-        rows = slice((i + 1) * n_sub + 1 - t.size, (i + 1) * n_sub + 1)
-        sd0, sd1, ok = kin_d.ik(X - screl0[rows], Y - screl1[rows])
+        rows = i * n_sub + 1 + offsets
+        return kin_d.ik(X - screl0[rows], Y - screl1[rows])
+
+    def tail_stop_ok(i: int, state: tuple, idx: np.ndarray) -> np.ndarray:
+        """The derived robot's look-ahead on the last step of the streams of the children idx,
+        from those two samples only (stream_check applies it again, to the same numbers)."""
+        last = state[6][1]
         if n_sub == 1:  # the step into the segment's only sample, from the parent's last
+            sd0, sd1, ok = samples(i, state, idx, np.array([0]))
             d0, d1, ok = sd0[:, 0] - last[di[0]], sd1[:, 0] - last[di[1]], ok[:, 0]
         else:
+            sd0, sd1, ok = samples(i, state, idx, np.array([n_sub - 2, n_sub - 1]))
             d0, d1, ok = sd0[:, 1] - sd0[:, 0], sd1[:, 1] - sd1[:, 0], ok[:, 0] & ok[:, 1]
         return ok & (np.abs(d0) <= stop_d[i][0]) & (np.abs(d1) <= stop_d[i][1])
+
+    def hot_ok(i: int, state: tuple, idx: np.ndarray, centres: list[int]) -> np.ndarray:
+        """The derived robot's stream accelerations of the children idx at the samples of segment i
+        where other children's streams broke them (stream_check's second differences there, the
+        same numbers): a search that folds back over an infeasible stretch meets them again."""
+        before, last = state[6]
+        need = sorted({e for c in centres for e in (c, c + 1, c + 2) if 2 <= e <= n_sub + 1})  # ext rows
+        sd0, sd1, ok = samples(i, state, idx, np.array(need) - 2)
+        keep = ok.all(axis=1)
+        cols = {e: j for j, e in enumerate(need)}
+        for c in centres:
+            for j, sd in enumerate((sd0, sd1)):
+                x = [before[di[j]] if e == 0 else last[di[j]] if e == 1 else sd[:, cols[min(e, n_sub + 1)]]
+                     for e in (c, c + 1, c + 2)]
+                keep &= np.abs((x[2] - x[1]) - (x[1] - x[0])) / ts2 <= acc_lim_d[j]
+        return keep
 
     def stream_check(lvl: _Level, lo: int, hi: int) -> None:
         """The streams at Ts over segment lvl.i of the children of rank lo .. hi-1: every limit, and
@@ -423,6 +454,13 @@ def plan_paper(cell: Cell, contour: Contour, profile, opts: PlannerOptions | Non
             if ok_j:
                 lvl.windows[lo + j] = ext if b == 1 else ext[j]
         lvl.good.extend(good)
+        if HOT_SAMPLES and not all(good):  # remember where the derived robot's limit broke
+            broke = ~acc_ok[..., list(di)].all(axis=-1)  # (N [+ 1],) or (b, N [+ 1]) by centre
+            if b > 1:
+                broke = broke.sum(axis=0)
+            c = int(broke.argmax())
+            if broke[c] and c not in hot[i]:
+                hot[i] = ([c] + hot[i])[:HOT_SAMPLES]
 
     def settle(lvl: _Level) -> None:
         """Move lvl.ptr on to the next child in rank order whose stream is good (or to lvl.count)."""
