@@ -1,9 +1,17 @@
-"""Planner benchmark: the paper's case, and growth with contour length.
+"""Planner benchmark: the paper's case, a search that folds back, and growth with contour length.
 
 The paper's case: the S-curve of radius 1 cm at v = 0.02 m/s, a = 0.02 m/s^2
-on the paper's cell, planned repeatedly; the median wall time is reported
-for the cooperative search at grid 11 (the CLI's default) and 21, and for
-the mono baseline, with nodes expanded and fold-backs.
+on the paper's cell, planned repeatedly in this process; the median wall
+time (all of plan_paper: contour samples, search, path) is reported for the
+cooperative search at grid 11 (the CLI's default) and 21, and for the mono
+baseline, with nodes expanded, fold-backs and node expansions per second.
+The grid-21 time is the figure the search is held to (at most 20 ms).
+
+Folding back: the same S-curve at 0.03 m/s cannot be followed through its
+inflection; the cooperative search (grid 11) folds back over it until its
+budget of 2000 node expansions is gone. Reported: the expansions per second
+of that search, which is how long an exhausted budget takes (50,000 by
+default).
 
 Growth: the S-curve chained n times (n x its length 2 pi r, same radius,
 speed and acceleration). A straight chain would leave the robots' reach
@@ -42,6 +50,8 @@ GROWTH_FACTORS = (1, 2, 3, 4, 5, 10, 20, 50, 100)
 GROWTH_FACTORS_QUICK = (1, 2)
 GROWTH_BUDGET_PER_SEGMENT = 20
 GROWTH_BUDGET_MAX = 10_000
+FOLD_SPEED_M_S = 0.03
+FOLD_BUDGET, FOLD_BUDGET_QUICK = 2000, 300
 
 
 def s_chain(radius_m: float, n: int) -> Contour:
@@ -91,13 +101,32 @@ def run(quick: bool = False) -> Section:
             "nodes_expanded": st["nodes_expanded"], "fold_backs": st["fold_backs"],
             "segments": st["segments"], "samples": len(plan.qs),
         }
-        sec.add(f"paper case, {label}: wall time (median of {repeats})", statistics.median(walls) * 1e3, "ms")
+        med = statistics.median(walls)
+        case[label]["expansions_per_s"] = st["nodes_expanded"] / med
+        sec.add(f"paper case, {label}: planning time in process (median of {repeats})", med * 1e3, "ms")
         sec.add(f"paper case, {label}: nodes expanded / fold-backs",
                 f"{st['nodes_expanded']} / {st['fold_backs']} ({st['segments']} segments)")
+        sec.add(f"paper case, {label}: node expansions per second", st["nodes_expanded"] / med, "/s", fmt="{:.0f}")
     sec.details["paper_case"] = {
         "contour": contour.spec, "speed_m_s": SPEED_M_S, "accel_m_s2": ACCEL_M_S2,
         "duration_s": profile.duration_s, "repeats": repeats, "results": case,
     }
+
+    fast = Trapezoid(contour.length, FOLD_SPEED_M_S, ACCEL_M_S2)
+    budget = FOLD_BUDGET_QUICK if quick else FOLD_BUDGET
+    t = time.perf_counter()
+    try:
+        plan_paper(cell, contour, fast, PlannerOptions(grid=11, budget=budget))
+        outcome = "planned (the budget did not run out)"
+    except InfeasibleError as err:
+        outcome = _short(str(err))
+    wall = time.perf_counter() - t
+    sec.add(f"folding back (S-curve at {FOLD_SPEED_M_S} m/s, grid 11, budget {budget}): node expansions per second",
+            budget / wall, "/s", fmt="{:.0f}")
+    sec.add(f"folding back: time for the default budget of {PlannerOptions().budget} at that rate",
+            PlannerOptions().budget * wall / budget, "s", fmt="{:.3g}")
+    sec.details["folding_back"] = {"speed_m_s": FOLD_SPEED_M_S, "grid": 11, "budget": budget, "wall_s": wall,
+                                   "expansions_per_s": budget / wall, "outcome": outcome}
 
     factors = GROWTH_FACTORS_QUICK if quick else GROWTH_FACTORS
     growth: dict[str, list[dict]] = {}
