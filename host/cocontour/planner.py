@@ -177,7 +177,7 @@ def _all(a: np.ndarray) -> bool:
     return bool(a[a.argmin()])
 
 
-@dataclass(eq=False)
+@dataclass(eq=False, slots=True)
 class _Level:
     """The knot-feasible children of one expanded node.
 
@@ -342,10 +342,11 @@ def plan_paper(cell: Cell, contour: Contour, profile, opts: PlannerOptions | Non
         feas = ok & (np.abs(qd0 - 2 * qd[0] + qd_prev[0]) / T2 <= acc_lim_d[0])
         feas &= np.abs(qd1 - 2 * qd[1] + qd_prev[1]) / T2 <= acc_lim_d[1]
         # the free robot must still be able to stop by the last knot
-        ok0, ok1 = np.abs(vf0) <= stop_f[i][0], np.abs(vf1) <= stop_f[i][1]
+        avf0, avf1 = np.abs(vf0), np.abs(vf1)
+        ok0, ok1 = avf0 <= stop_f[i][0], avf1 <= stop_f[i][1]
         if vlim is not None:
-            ok0 &= np.abs(vf0) <= vlim_f[0]
-            ok1 &= np.abs(vf1) <= vlim_f[1]
+            ok0 &= avf0 <= vlim_f[0]
+            ok1 &= avf1 <= vlim_f[1]
             feas &= np.abs((qd0 - qd[0]) / T) <= vlim_d[0]
             feas &= np.abs((qd1 - qd[1]) / T) <= vlim_d[1]
         if not _all(ok0):
@@ -362,7 +363,7 @@ def plan_paper(cell: Cell, contour: Contour, profile, opts: PlannerOptions | Non
         if hot[i] and idx.size:
             idx = idx[hot_ok(i, state, idx, hot[i])]
         # eq. (9), from the segment's joint velocities (A's from eq. 10, B's from its knots)
-        avf = np.maximum(np.abs(vf0)[M1[idx]], np.abs(vf1)[M2[idx]])
+        avf = np.maximum(avf0[M1[idx]], avf1[M2[idx]])
         avd = np.maximum(np.abs((qd0[idx] - qd[0]) / T), np.abs((qd1[idx] - qd[1]) / T))
         h = np.abs(avf - avd) if sigma > 0 else np.abs(avd - avf)
         kc = k_cost[idx]
@@ -442,10 +443,11 @@ def plan_paper(cell: Cell, contour: Contour, profile, opts: PlannerOptions | Non
         acc_ok = np.abs(step[..., 1:, :] - step[..., :-1, :]) / ts2 <= stream_acc_lim[hold]
         vel_ok = None if vlim is None else np.abs(step[..., 1:, :]) / ts <= stream_vel_lim[hold]
         # look-ahead: the derived robot's stream must still be able to come to rest by the end
-        stop_ok = (np.abs(step[..., n_sub, di[0]]) <= stop_d[i][0]) & (np.abs(step[..., n_sub, di[1]]) <= stop_d[i][1])
         if b == 1:
-            good = [_all(ok) and _all(acc_ok) and (vel_ok is None or _all(vel_ok)) and bool(stop_ok)]
+            stop_ok = abs(float(step[n_sub, di[0]])) <= stop_d[i][0] and abs(float(step[n_sub, di[1]])) <= stop_d[i][1]
+            good = [stop_ok and _all(ok) and _all(acc_ok) and (vel_ok is None or _all(vel_ok))]
         else:
+            stop_ok = (np.abs(step[:, n_sub, di[0]]) <= stop_d[i][0]) & (np.abs(step[:, n_sub, di[1]]) <= stop_d[i][1])
             g = ok.all(axis=1) & acc_ok.reshape(b, -1).all(axis=1) & stop_ok
             if vel_ok is not None:
                 g &= vel_ok.reshape(b, -1).all(axis=1)
