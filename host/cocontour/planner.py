@@ -156,8 +156,8 @@ class _Kin:
         y = (self.l2 * np.cos(a))[ia] + self.l3 * np.cos(ab)
         return (x if self.x0 is None else self.x0 - x), y
 
-    def ik(self, X, Y):
-        """Joints (alpha, beta) of global tool points (X, Y), and whether each is in reach."""
+    def ik_beta(self, X, Y):
+        """The first half of ik: (x in the arm's frame, beta, reachable)."""
         x = X if self.x0 is None else self.x0 - X
         c = (np.square(x) + np.square(Y) - self.l2sq - self.l3sq) / self.den
         ac = np.abs(c)
@@ -165,10 +165,16 @@ class _Kin:
         if ac.flat[ac.argmax()] > 1.0:  # clipped as there (points out of reach get some angle)
             c = np.minimum(np.maximum(c, -1.0), 1.0)
         beta = np.arccos(c)
-        if self.elbow < 0:
-            beta = -beta
-        alpha = np.arctan2(x, Y) - np.arctan2(self.l3 * np.sin(beta), self.l2 + self.l3 * np.cos(beta))
-        return alpha, beta, ok
+        return (x, beta, ok) if self.elbow > 0 else (x, -beta, ok)
+
+    def ik_alpha(self, x, Y, beta):
+        """The second half of ik: alpha, from ik_beta's x and beta."""
+        return np.arctan2(x, Y) - np.arctan2(self.l3 * np.sin(beta), self.l2 + self.l3 * np.cos(beta))
+
+    def ik(self, X, Y):
+        """Joints (alpha, beta) of global tool points (X, Y), and whether each is in reach."""
+        x, beta, ok = self.ik_beta(X, Y)
+        return self.ik_alpha(x, Y, beta), beta, ok
 
 
 def _all(a: np.ndarray) -> bool:
@@ -304,6 +310,7 @@ def plan_paper(cell: Cell, contour: Contour, profile, opts: PlannerOptions | Non
     akv = np.abs(kv)
     k_cost = akv[M1] + akv[M2]  # |k1| + |k2|
     dk0, dk1 = kv * (T * alim_f)[0], kv * (T * alim_f)[1]  # eq. (10)'s velocity steps
+    dk_max = (float(np.abs(dk0).max()), float(np.abs(dk1).max()))
     half0, half1 = 0.5 * (kv * alim_f[0]), 0.5 * (kv * alim_f[1])  # half the stream's accelerations
     tau = ts * np.arange(1, n_sub + 1)  # (N,) sample offsets within a segment
     tau2 = np.square(tau)
@@ -337,25 +344,29 @@ def plan_paper(cell: Cell, contour: Contour, profile, opts: PlannerOptions | Non
         # eq. (13): the derived robot makes up the rest of the relative motion
         Xd = pd[0] + (X - pf[0]) - sdc[i][0]
         Yd = pd[1] + (Y - pf[1]) - sdc[i][1]
-        qd0, qd1, ok = kin_d.ik(Xd, Yd)  # eq. (14)
+        # eq. (14), beta first: eq. (15)'s test on beta leaves few children to find alpha for
+        x_d, qd1, ok = kin_d.ik_beta(Xd, Yd)
         # eq. (15): derived robot's knot accelerations by second differences
-        feas = ok & (np.abs(qd0 - 2 * qd[0] + qd_prev[0]) / T2 <= acc_lim_d[0])
-        feas &= np.abs(qd1 - 2 * qd[1] + qd_prev[1]) / T2 <= acc_lim_d[1]
+        sub = (ok & (np.abs(qd1 - 2 * qd[1] + qd_prev[1]) / T2 <= acc_lim_d[1])).nonzero()[0]
+        qd0 = np.empty(n * n)
+        qd0[sub] = alpha = kin_d.ik_alpha(x_d[sub], Yd[sub], qd1[sub])
+        feas = np.abs(alpha - 2 * qd[0] + qd_prev[0]) / T2 <= acc_lim_d[0]
         # the free robot must still be able to stop by the last knot
         avf0, avf1 = np.abs(vf0), np.abs(vf1)
-        ok0, ok1 = avf0 <= stop_f[i][0], avf1 <= stop_f[i][1]
+        for j, (avf_j, M_j) in enumerate(((avf0, M1), (avf1, M2))):
+            if vlim is None and (abs(vf_prev[j]) + dk_max[j]) * (1 + 1e-12) <= stop_f[i][j]:
+                continue  # every |v| is below the bound, rounding included
+            ok_j = avf_j <= stop_f[i][j]
+            if vlim is not None:
+                ok_j &= avf_j <= vlim_f[j]
+            if not _all(ok_j):
+                feas &= ok_j[M_j[sub]]
         if vlim is not None:
-            ok0 &= avf0 <= vlim_f[0]
-            ok1 &= avf1 <= vlim_f[1]
-            feas &= np.abs((qd0 - qd[0]) / T) <= vlim_d[0]
-            feas &= np.abs((qd1 - qd[1]) / T) <= vlim_d[1]
-        if not _all(ok0):
-            feas &= ok0[M1]
-        if not _all(ok1):
-            feas &= ok1[M2]
-        if not ok[ok.argmax()]:
+            feas &= np.abs((alpha - qd[0]) / T) <= vlim_d[0]
+            feas &= np.abs((qd1[sub] - qd[1]) / T) <= vlim_d[1]
+        idx = sub[feas]
+        if not idx.size and not ok[ok.argmax()]:
             fail_reach["count"] += 1
-        idx = feas.nonzero()[0]
         before, last = state[6]
         near = max(abs(last[di[0]] - before[di[0]]) / stop_d[i][0], abs(last[di[1]] - before[di[1]]) / stop_d[i][1])
         if near > EAGER_STOP_FROM and idx.size:  # the derived robot's stopping bound may bind: apply it to all at once
