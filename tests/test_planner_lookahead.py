@@ -48,6 +48,7 @@ def eager_search(cell, c, prof, grid=11, mono=False, budget=50_000, lookahead=Fa
     else:
         free, der, fi, di, sigma, ks = rob_a, rob_b, slice(0, 2), slice(2, 4), 1.0, planner.k_grid(grid)
     alim_f, alim_d = cell.accel_limits[fi], cell.accel_limits[di]
+    vl = cell.vel_limits
     k_cost = np.abs(ks).sum(axis=1)
     tau = ts * np.arange(1, N + 1)
     stop_d = planner.derived_stop_bounds(M, N, ts, alim_d)
@@ -64,6 +65,8 @@ def eager_search(cell, c, prof, grid=11, mono=False, budget=50_000, lookahead=Fa
         feas = ok & np.all(np.abs(acc_knot) <= alim_d * (1 + RTOL), axis=1)
         feas &= np.all(np.abs(vf) <= (M - 1 - i) * T * alim_f * (1 + RTOL) + 1e-15, axis=1)
         vd = (qd_next - qd) / T
+        if vl is not None:
+            feas &= np.all(np.abs(vf) <= vl[fi] * (1 + RTOL), axis=1) & np.all(np.abs(vd) <= vl[di] * (1 + RTOL), axis=1)
         idx = np.flatnonzero(feas)
         acc = ks[idx] * alim_f
         sf_win = sf + vf_prev * tau[:, None] + 0.5 * acc[:, None, :] * np.square(tau)[:, None]
@@ -79,6 +82,9 @@ def eager_search(cell, c, prof, grid=11, mono=False, budget=50_000, lookahead=Fa
             good &= np.all(np.abs(np.diff(sf_ext, 2, axis=1)) / ts**2 <= alim_f * (1 + RTOL) + 1e-9, axis=(1, 2))
             if lookahead:
                 good &= np.all(np.abs(np.diff(sd_ext, axis=1)[:, N]) <= stop_d[i], axis=1)
+            if vl is not None:
+                good &= np.all(np.abs(np.diff(sd_ext[:, 1:], axis=1)) / ts <= vl[di] * (1 + RTOL), axis=(1, 2))
+                good &= np.all(np.abs(np.diff(sf_ext[:, 1:], axis=1)) / ts <= vl[fi] * (1 + RTOL), axis=(1, 2))
         window = np.empty((idx.size, N, 4))
         window[:, :, fi], window[:, :, di] = sf_win, sd_win
         idx, window = idx[good], window[good]
@@ -147,6 +153,19 @@ def test_grid7_the_same_plan_as_eager_with_the_lookahead(cell, s_curve, paper_pr
     ref = eager_search(cell, s_curve, paper_profile, grid=7, lookahead=True)
     same_plan(plan, ref)
     assert (plan.stats["nodes_expanded"], plan.stats["fold_backs"]) == (ref[4]["nodes_expanded"], ref[4]["fold_backs"])
+
+
+@pytest.mark.parametrize("va, vb", [((0.09, 0.14), (0.09, 0.14)), ((0.085, 0.15), (0.085, 0.15))])
+def test_velocity_limits_the_same_plan_as_eager(cell, s_curve, paper_profile, coop_plan, va, vb):
+    """Joint velocity limits that bind (the plan differs from the unlimited one)."""
+    cell = dataclasses.replace(cell, a=dataclasses.replace(cell.a, vel_limit_rad_s=va),
+                               b=dataclasses.replace(cell.b, vel_limit_rad_s=vb))
+    plan = planner.plan_paper(cell, s_curve, paper_profile, planner.PlannerOptions(grid=11))
+    ref = eager_search(cell, s_curve, paper_profile, grid=11, lookahead=True)
+    same_plan(plan, ref)
+    assert (plan.stats["nodes_expanded"], plan.stats["fold_backs"]) == (ref[4]["nodes_expanded"], ref[4]["fold_backs"])
+    assert np.all(np.abs(np.diff(plan.qs, axis=0)) / cell.ts_s <= cell.vel_limits * (1 + 1e-9))
+    assert not np.array_equal(plan.qs, coop_plan.qs)
 
 
 @pytest.mark.skipif(not os.environ.get("COCONTOUR_SLOW"), reason="about a minute: COCONTOUR_SLOW=1 runs it")
