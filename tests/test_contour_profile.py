@@ -8,6 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from cocontour import contour
+from cocontour.contour_files import ContourOptions, read_csv
 from cocontour.errors import InputError
 from cocontour.profile import Trapezoid
 
@@ -58,7 +59,7 @@ def test_distance_to_polyline_brute_force():
 def test_csv_contour(tmp_path):
     f = tmp_path / "c.csv"
     f.write_text("x,y\n0.1,0.2\n0.11,0.2\n0.11,0.21\n")
-    c = contour.read_contour_csv(f, corner_tol_m=1e-4)
+    c = read_csv(f, ContourOptions(corner_tol_m=1e-4))
     np.testing.assert_allclose(c.points([0.0])[0], [0, 0])  # shifted to start at 0
     np.testing.assert_allclose(c.points([c.length])[0], [0.01, 0.01], atol=1e-15)
     # the right-angle corner is rounded by an arc passing 0.1 mm from the vertex:
@@ -96,7 +97,7 @@ def test_csv_contour_errors(tmp_path, text, match):
     f = tmp_path / "bad.csv"
     f.write_text(text)
     with pytest.raises(InputError, match=match):
-        contour.read_contour_csv(f)
+        read_csv(f)
 
 
 @settings(max_examples=300, deadline=None)

@@ -24,7 +24,7 @@ from hypothesis import strategies as st
 
 from cocontour.cell import default_cell_text, load_cell
 from cocontour.cli import main
-from cocontour.contour import read_contour_csv
+from cocontour.contour_files import read_csv as read_contour_csv
 from cocontour.errors import InputError
 from cocontour.planio import read_plan, write_plan
 

@@ -10,6 +10,7 @@ import pytest
 from scipy.optimize import linprog
 
 from cocontour import contour as contours
+from cocontour.contour_files import read_csv
 from cocontour import speed
 from cocontour.cell import load_cell
 from cocontour.errors import InfeasibleError, UnreachableError
@@ -50,7 +51,7 @@ def fd_joint_accels(lam, contour, s_of_t, t, h=1e-4):
 @pytest.mark.parametrize("name", ["s-curve", "circle"])
 def test_mono_demand_is_robot_As_own_acceleration_over_its_limits(name):
     # with robot B still, robot A's joint accelerations are the only decomposition
-    c = contours.make(name, radius=0.01)
+    c = contours.s_curve(0.01) if name == "s-curve" else contours.circle(0.01)
     v, u = 0.03, 0.01
     t = np.linspace(0.2, 1.5, 40)
     s_of_t = lambda tt: 0.001 + v * tt + 0.5 * u * tt**2  # noqa: E731
@@ -93,7 +94,7 @@ def test_the_paper_case_passes_and_a_square_at_its_speed_is_refused_naming_the_c
     assert d.worst.max() < 0.2
     sq = tmp_path / "square.csv"
     sq.write_text("x,y\n0,0\n0.02,0\n0.02,0.02\n0,0.02\n0,0\n")
-    square = contours.make(str(sq))
+    square = read_csv(sq)
     with pytest.raises(InfeasibleError) as err:
         speed.check(CELL, square, Trapezoid(square.length, 0.02, 0.02))
     msg = str(err.value)
@@ -144,7 +145,7 @@ def test_limited_profile_keeps_its_caps_and_rates():
 def test_the_adaptive_profile_is_slower_where_the_contour_is_tight(tmp_path):
     sq = tmp_path / "square.csv"
     sq.write_text("x,y\n0,0\n0.02,0\n0.02,0.02\n0,0.02\n0,0\n")
-    square = contours.make(str(sq))
+    square = read_csv(sq)
     prof = speed.adaptive_profile(CELL, square, 0.02, 0.02)
     speed.check(CELL, square, prof)  # what it asks is within what the pair can do
     t = np.linspace(0, prof.duration_s, 20001)

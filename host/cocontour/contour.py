@@ -20,7 +20,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import cached_property
-from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
@@ -355,24 +354,24 @@ def _build_table(poly: np.ndarray) -> _SpanTable:
     # then fine enough for s -> tau by the Hermite interpolant alone: within 2e-13 m where checked
     # (a quarter, half and three quarters in), which the error's smooth shape makes the worst places
     sig = np.array([0.25, 0.5, 0.75])
-    for _ in range(16):
+
+    def rebuild(tab, si, t0, t1):
+        """The table on these sub-intervals, and each one's worst Hermite error (m) where checked."""
         ln = tab.arc(si, t0, t1)
         tab = _SpanTable(poly, si, t0, t1, np.concatenate([[0.0], np.cumsum(ln)]), ln,
                          tab.speed(si, t0), tab.speed(si, t1))
         m = np.repeat(np.arange(len(si)), 3)
         ds = np.tile(sig, len(si)) * ln[m]
-        err = np.abs(tab.arc(si[m], t0[m], tab.hermite(m, ds)) - ds).reshape(-1, 3).max(axis=1)
+        return tab, np.abs(tab.arc(si[m], t0[m], tab.hermite(m, ds)) - ds).reshape(-1, 3).max(axis=1)
+
+    for _ in range(16):
+        tab, err = rebuild(tab, si, t0, t1)
         bad = (err > 2e-13) & ((t1 - t0) > 1e-9)
         if not np.any(bad):
             break
         si, t0, t1 = _split(si, t0, t1, bad)
     else:
-        ln = tab.arc(si, t0, t1)
-        tab = _SpanTable(poly, si, t0, t1, np.concatenate([[0.0], np.cumsum(ln)]), ln,
-                         tab.speed(si, t0), tab.speed(si, t1))
-        m = np.repeat(np.arange(len(si)), 3)
-        ds = np.tile(sig, len(si)) * ln[m]
-        err = np.abs(tab.arc(si[m], t0[m], tab.hermite(m, ds)) - ds).reshape(-1, 3).max(axis=1)
+        tab, err = rebuild(tab, si, t0, t1)
     tab.newton = err > 2e-13
     tab.dsi, tab.dt0, tab.dt1 = dsi, dt0, dt1
     return tab
@@ -978,13 +977,6 @@ MAX_COORD_M = 10.0
 MIN_STEP_M = 1e-9
 
 
-def read_contour_csv(path: str | Path, corner_tol_m: float = DEFAULT_CORNER_TOL_M) -> Contour:
-    """A contour from a CSV file with header `x,y` (metres), first row = start (`contour_files.read_csv`)."""
-    from .contour_files import ContourOptions, read_csv
-
-    return read_csv(path, ContourOptions(corner_tol_m=corner_tol_m))
-
-
 def from_spec(spec: dict[str, Any]) -> Contour:
     """Rebuild a contour from the spec stored in a plan's metadata."""
     kind = spec.get("kind")
@@ -1055,13 +1047,6 @@ def _from_pieces_spec(spec: dict[str, Any]) -> Contour:
     if any(not (0 < x < c.length) for x in c.stops) or any(b <= a for a, b in zip(c.stops, c.stops[1:])):
         raise InputError("'stops_m' must be increasing arc lengths strictly inside the contour")
     return c
-
-
-def make(name: str, radius: float = 0.01, length: float = 0.04, corner_tol_m: float = DEFAULT_CORNER_TOL_M) -> Contour:
-    """A contour by CLI name: s-curve, circle, line, or a file path (`contour_files.load_contour`)."""
-    from .contour_files import ContourOptions, load_contour
-
-    return load_contour(name, ContourOptions(radius=radius, length=length, corner_tol_m=corner_tol_m))
 
 
 def _check_size(v: float, what: str) -> None:
