@@ -1,4 +1,4 @@
-"""Planner benchmark: the paper's case, a search that folds back, and growth with contour length.
+"""Planner benchmark: the paper's case, a search that folds back, growth with contour length, the corpus.
 
 The paper's case: the S-curve of radius 1 cm at v = 0.02 m/s, a = 0.02 m/s^2
 on the paper's cell, planned repeatedly in this process; the median wall
@@ -10,7 +10,7 @@ The grid-21 time is the figure the search is held to (at most 20 ms).
 Folding back: the same S-curve at 0.03 m/s cannot be followed through its
 inflection; the cooperative search (grid 11) folds back over it until its
 budget of 2000 node expansions is gone. Reported: the expansions per second
-of that search, which is how long an exhausted budget takes (50,000 by
+of that search, which is how long an exhausted budget takes (20,000 by
 default).
 
 Growth: the S-curve chained n times (n x its length 2 pi r, same radius,
@@ -24,6 +24,8 @@ length it cannot plan costs a bounded time; such a length is reported with
 where the search gave up. The exponent p of wall time ~ length^p is fitted
 (least squares in log-log) over the lengths that were planned; the time per
 node expansion is given beside it.
+
+The corpus: every file of tests/data/contours with every method (bench/corpus.py).
 """
 
 from __future__ import annotations
@@ -41,6 +43,7 @@ from cocontour.kinematics import fk_a
 from cocontour.planner import PlannerOptions, plan_paper, segment_count
 from cocontour.profile import Trapezoid
 
+from . import corpus
 from .report import Section
 
 RADIUS_M = 0.01
@@ -177,6 +180,7 @@ def run(quick: bool = False) -> Section:
                      "a 100x radius would be far outside the robots' reach. Mono: robot A's tool stays on the "
                      "figure-8 (within 4 r of its start). Cooperative: eq. (9) balances speeds only and nothing "
                      "holds the pair in place, so both tools wander together (the drift in each row)")
+    corpus.add_to(sec, quick)
     sec.wall_s = time.perf_counter() - t_start
     return sec
 

@@ -25,6 +25,7 @@ from .cell import default_cell_text, load_cell
 from .errors import CocontourError, InputError
 from .metrics import motion_metrics
 from .planio import meta_path, read_plan, write_plan, write_run
+from .planner import DEFAULT_BUDGET
 from .profile import KnotProfile, Trapezoid
 
 # The paper's "2 [rad/s]" and "2.0 [rad/s^2]" on its 1 cm S-curve, read as
@@ -193,7 +194,7 @@ def _plan_fastest(args: argparse.Namespace, cell, contour):
         raise InputError(f"--profile does not apply to --fastest: method {args.method} with --fastest uses "
                          + ("the paper's trapezoid" if args.method == "paper" else "its own time-optimal profile")
                          + "; leave --profile out")
-    unused = [("--accel", args.accel != DEFAULT_ACCEL_M_S2), ("--budget", args.budget != 50_000),
+    unused = [("--accel", args.accel != DEFAULT_ACCEL_M_S2), ("--budget", args.budget != DEFAULT_BUDGET),
               ("--jerk", args.jerk != DEFAULT_JERK_RAD_S3)]
     if args.method == "balanced":
         unused += [("--speed", args.speed != DEFAULT_SPEED_M_S), ("--grid", args.grid != 11)]
@@ -346,7 +347,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--mono", action="store_true", help="the paper's mono-robot baseline: robot B holds still")
     p.add_argument("--grid", type=int, default=11, help="k1 x k2 grid points per axis in [-1, 1] (default 11)")
-    p.add_argument("--budget", type=int, default=50_000, help="node expansions before the search gives up (default 50000)")
+    p.add_argument("--budget", type=int, default=DEFAULT_BUDGET,
+                   help=f"node expansions before the search gives up (default {DEFAULT_BUDGET})")
     p.add_argument(
         "--fastest", action="store_true",
         help="the shortest traversal within every joint limit: with --method paper (default) a search of the "

@@ -99,7 +99,7 @@ def within_limits(cell: Cell, qs: np.ndarray, rtol: float = CHECK_RTOL) -> bool:
 def cooperative_planner(grid: int = 11, budget_per_segment: int = 5, min_budget: int = 500) -> PlanFn:
     """The paper's tree search, with a budget of budget_per_segment node
     expansions per segment (at least min_budget): an infeasible (v, a) then
-    costs a bounded time instead of the CLI's 50,000 expansions."""
+    costs a bounded time instead of the CLI's 20,000 expansions."""
 
     def plan(cell: Cell, contour: Contour, profile: Trapezoid) -> Plan:
         budget = max(min_budget, budget_per_segment * segment_count(cell, profile))

@@ -72,6 +72,10 @@ from .contour import Contour
 from .errors import InfeasibleError, InputError, UnreachableError
 from .kinematics import _BOUNDARY_TOL, fk_arm_local, ik_arm_local_unchecked, relative
 
+# Node expansions before the search gives up: the corpus's hardest plan that
+# succeeds takes 15,455 (mixed.dxf, --profile adaptive); an exhausted budget
+# takes about 10 s at the 1,700-2,000 expansions/s measured here.
+DEFAULT_BUDGET = 20_000
 # Relative slack on limit checks, for rounding only.
 LIMIT_RTOL = 1e-9
 
@@ -91,7 +95,7 @@ HOT_SAMPLES = 3
 @dataclass
 class PlannerOptions:
     grid: int = 11  # k1 x k2 grid points per axis, in [-1, 1]
-    budget: int = 50_000  # node expansions before giving up
+    budget: int = DEFAULT_BUDGET  # node expansions before giving up
     mono: bool = False
     progress: Callable[[int, int, int], None] | None = None  # (depth, segments, expansions)
 
@@ -534,7 +538,8 @@ def plan_paper(cell: Cell, contour: Contour, profile, opts: PlannerOptions | Non
                 f"{len(levels)} of {n_seg} (deepest reached {stats['deepest_segment']}, best H there "
                 f"{_h_text(stats)}, {stats['fold_backs']} fold-backs) after {wall:.1f} s, "
                 f"{stats['nodes_expanded'] / max(wall, 1e-9):,.0f} expansions/s; "
-                "raise --budget, change --grid, or lower --speed/--accel"
+                "raise --budget, change --grid, lower --speed/--accel, or plan with --profile adaptive (slows "
+                "down where the contour is tight) or --method balanced"
             )
         levels.append(expand(len(levels), child(lvl, lvl.ptr)[1]))
         if opts.progress and stats["nodes_expanded"] % report_every == 0:
