@@ -17,6 +17,8 @@ PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 OUT := out
+# test-unit runs its tests on this many processes (pytest-xdist)
+TEST_JOBS ?= 2
 
 include firmware/firmware.mk
 
@@ -52,7 +54,7 @@ test-c: firmware-test firmware-asan-test fuzz-smoke
 # The bench's dependencies too: tests/test_topp.py checks our time-optimal
 # profile against TOPP-RA.
 test-unit: venv $(VENV)/.bench-stamp firmware
-	$(PY) -m pytest -m "not vcan" tests
+	$(PY) -m pytest -n $(TEST_JOBS) -m "not vcan" tests
 
 # The end-to-end tests need a real SocketCAN bus: vcan-run gives one.
 test-e2e: venv firmware firmware-asan
