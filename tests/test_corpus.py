@@ -169,7 +169,7 @@ def test_corpus_plans_hold_the_limits_and_the_input_or_are_refused(tmp_path, cap
         assert detail["method"] in ("paper", "balanced")
 
 
-@pytest.mark.parametrize("name,method", [("circle.csv", "fastest"), ("star.csv", "fastest"),
+@pytest.mark.parametrize("name,method", [("circle.csv", "fastest"), ("lemniscate.csv", "fastest"),
                                          ("circle.csv", "fastest-balanced")])
 def test_corpus_fastest(tmp_path, capsys, name, method):
     outcome, detail = check_outcome(tmp_path, name, FASTEST[method], capsys)
