@@ -150,11 +150,9 @@ def compensate(qds: np.ndarray, kp_1_s: float, kv_1_s: float, ts_s: float) -> Co
                 f"{settled:.3g} rad/s; plan with --no-compensation")
         vel = np.vstack([vel, tail[: done[0] + 1]])
         rs = np.vstack([targets, np.broadcast_to(end, (done[0] + 1, nj))])
-    # u[0] = r[0]; u[k] for k = 1 .. K - 1 (K = len(vel): the first settled sample); then the end itself
-    us = np.vstack([qds[:1], (rs[2:] - phi[0, 0] * rs[1:-1] - phi[0, 1] * vel[:-1]) / gamma[0]])
-    us = list(us)
-    us.append(end.copy())  # the last setpoint: the end position, held after the stream
-    us = np.array(us)
+    # u[0] = r[0]; u[k] for k = 1 .. K - 1 (K = len(vel): the first settled sample); then the end
+    # position itself, the last setpoint, held after the stream
+    us = np.vstack([qds[:1], (rs[2:] - phi[0, 0] * rs[1:-1] - phi[0, 1] * vel[:-1]) / gamma[0], end[None]])
     still = np.all(qds == qds[0], axis=0)
     us[:, still] = qds[0, still]  # a joint that holds still: exactly, not to the inversion's rounding
     qd_out = np.vstack([targets, np.broadcast_to(end, (len(us) - len(targets), nj))])
