@@ -20,9 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
-from cocontour import proto
-from cocontour.cell import Cell
-from cocontour.nodes import Nodes
+from cocontour.link import proto
+from cocontour.core.cell import Cell
+from cocontour.upload.nodes import Nodes
 
 CHANNEL = "vcan0"
 NODES = (1, 2)

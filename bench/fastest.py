@@ -1,9 +1,9 @@
-"""How fast can two robots go: cocontour.fastest and cocontour.topp against TOPP-RA's mono optimum.
+"""How fast can two robots go: cocontour.plan.fastest and cocontour.plan.topp against TOPP-RA's mono optimum.
 
 On the paper's case (S-curve r = 1 cm, the paper's cell, its joint
 acceleration limits), the fastest cooperative plan (the paper's tree search)
 and the fastest paper mono plan (robot B still) are searched over
-(v_lim^c, a_lim^c) by cocontour.fastest; cocontour.topp plans the pair's
+(v_lim^c, a_lim^c) by cocontour.plan.fastest; cocontour.plan.topp plans the pair's
 time-optimal traversal on a split chosen for time (`cocontour plan --fastest
 --method balanced`), and, for comparison, on the balanced method's split
 (chosen for the lowest peak acceleration) and on Λ = I (robot A alone);
@@ -19,12 +19,12 @@ import time
 
 import numpy as np
 
-from cocontour.cell import load_cell
-from cocontour.contour import s_curve
-from cocontour.balanced import BalancedOptions, plan_balanced
-from cocontour.fastest import cooperative_planner, fastest, mono_planner, stream_limit_ratios
-from cocontour.profile import Trapezoid
-from cocontour.topp import FastestOptions, plan_fastest
+from cocontour.files.cell_file import load_cell
+from cocontour.core.contour import s_curve
+from cocontour.plan.balanced import BalancedOptions, plan_balanced
+from cocontour.plan.fastest import cooperative_planner, fastest, mono_planner, stream_limit_ratios
+from cocontour.core.profile import Trapezoid
+from cocontour.plan.topp import FastestOptions, plan_fastest
 
 from .report import Section
 from .topp import topp_mono
@@ -118,7 +118,7 @@ def run(quick: bool = False) -> Section:
     on_mono = plan_fastest(cell, contour, FastestOptions(split=[[1.0, 0.0], [0.0, 1.0]], **fixed_kw))
     sec.add("time-optimal profile on the balanced split (chosen for peak acceleration): duration",
             on_bal.profile.duration_s, "s")
-    sec.add("time-optimal profile on robot A alone (split I, cocontour.topp): duration", on_mono.profile.duration_s, "s")
+    sec.add("time-optimal profile on robot A alone (split I, cocontour.plan.topp): duration", on_mono.profile.duration_s, "s")
     sec.details["time_optimal"] = {
         "options": topt_kw, "duration_s": topt.profile.duration_s, "wall_s": topt_wall,
         "stats": st, "peaks": _peaks(cell, topt.qs),
@@ -171,7 +171,7 @@ def run(quick: bool = False) -> Section:
     sec.add("ratio: time-optimal cooperative / TOPP-RA mono (within limits at Ts)",
             topt.profile.duration_s / topp.scaled_duration_s, fmt="{:.3f}")
     sec.add("ratio: time-optimal cooperative / TOPP-RA mono (its own duration)", ratio, fmt="{:.3f}")
-    sec.add("ratio: cocontour.topp on robot A alone / TOPP-RA mono (its own duration)",
+    sec.add("ratio: cocontour.plan.topp on robot A alone / TOPP-RA mono (its own duration)",
             on_mono.profile.duration_s / topp.duration_s, fmt="{:.4f}")
     sec.add(f"goal: time-optimal cooperative <= {GOAL} x TOPP-RA mono (its own duration)", bool(ratio <= GOAL))
     sec.details["goal"] = {"ratio": ratio, "goal": GOAL, "met": bool(ratio <= GOAL)}
@@ -188,7 +188,7 @@ def run(quick: bool = False) -> Section:
         "durations are the profile's (the contour's traversal time); a paper plan's stream runs on to "
         f"the end of its last segment of T = 50 ms. Velocity limits: {vel}.")
     sec.notes.append(
-        "time-optimal cooperative: cocontour.topp (plan --fastest --method balanced), its split (2 x 2) chosen "
+        "time-optimal cooperative: cocontour.plan.topp (plan --fastest --method balanced), its split (2 x 2) chosen "
         "by Nelder-Mead for the duration on a coarse grid, then the profile on the fine grid; at the optimum all "
         "four joints reach their acceleration limits. Its jerk is not bounded (bang-bang accelerations).")
     sec.notes.append(

@@ -163,7 +163,7 @@ def _read_counts(path: Path) -> list[dict]:
 
 def bus_part(sec: Section, quick: bool, work: Path, where: str) -> None:
     """The real cocontour-node's heap calls for a short and a long lockstep upload."""
-    from cocontour.cell import load_cell
+    from cocontour.files.cell_file import load_cell
 
     from . import bus
 

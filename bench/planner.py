@@ -36,12 +36,12 @@ import time
 
 import numpy as np
 
-from cocontour.cell import load_cell
-from cocontour.contour import Arc, Contour, s_curve
-from cocontour.errors import InfeasibleError, UnreachableError
-from cocontour.kinematics import fk_a
-from cocontour.planner import PlannerOptions, plan_paper, segment_count
-from cocontour.profile import Trapezoid
+from cocontour.files.cell_file import load_cell
+from cocontour.core.contour import Arc, Contour, s_curve
+from cocontour.core.errors import InfeasibleError, UnreachableError
+from cocontour.core.kinematics import fk_a
+from cocontour.plan.paper import PlannerOptions, plan_paper, segment_count
+from cocontour.core.profile import Trapezoid
 
 from . import corpus
 from .report import Section

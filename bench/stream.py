@@ -13,7 +13,7 @@ worst-case stuffing (55 + 10 n bits for n data bytes) are counted from the
 real-time run's candump log, beside the nominal figure of proto/README.md.
 
 Where there is no bus (this host), the host part still times the upload's
-own loop (cocontour.upload.stream_lockstep / stream_realtime) against an
+own loop (cocontour.upload.run.stream_lockstep / stream_realtime) against an
 in-process stand-in that answers like the two nodes: the ceiling the Python
 host sets, without kernel or firmware.
 """
@@ -26,12 +26,13 @@ from pathlib import Path
 
 import numpy as np
 
-from cocontour import proto, upload
-from cocontour.bus import Received
-from cocontour.cell import load_cell
-from cocontour.contour import s_curve
-from cocontour.planner import PlannerOptions, plan_paper
-from cocontour.profile import Trapezoid
+from cocontour.link import proto
+from cocontour.upload import run as upload
+from cocontour.link.bus import Received
+from cocontour.files.cell_file import load_cell
+from cocontour.core.contour import s_curve
+from cocontour.plan.paper import PlannerOptions, plan_paper
+from cocontour.core.profile import Trapezoid
 
 from . import bus
 from .report import Section
@@ -137,7 +138,7 @@ def host_part(quick: bool) -> Section:
     try:
         lock = loopback_run(qs, cell.ts_s, realtime=False)
         rt = loopback_run(qs, cell.ts_s, realtime=True)
-    except Exception as err:  # noqa: BLE001 - cocontour.upload's internals move; the bus part does not use them
+    except Exception as err:  # noqa: BLE001 - cocontour.upload.run's internals move; the bus part does not use them
         sec.not_run.append(f"host loop alone: {type(err).__name__}: {err}")
         return sec
     sec.add(f"host loop alone (in-process loopback, no kernel, no firmware): lockstep, {lock['cycles']} cycles",

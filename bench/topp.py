@@ -22,10 +22,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cocontour.cell import Cell
-from cocontour.contour import Contour
-from cocontour.fastest import CHECK_RTOL, worst_limit_ratio
-from cocontour.kinematics import fk_arm_local, ik_arm_local
+from cocontour.core.cell import Cell
+from cocontour.core.contour import Contour
+from cocontour.plan.fastest import CHECK_RTOL, worst_limit_ratio
+from cocontour.core.kinematics import fk_arm_local, ik_arm_local
 
 
 @dataclass

@@ -2,9 +2,10 @@
 
 import pytest
 
-from cocontour import contour, planner
-from cocontour.cell import load_cell
-from cocontour.profile import Trapezoid
+from cocontour.core import contour
+from cocontour.plan import paper as planner
+from cocontour.files.cell_file import load_cell
+from cocontour.core.profile import Trapezoid
 
 
 @pytest.fixture(scope="session")

@@ -16,11 +16,13 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from cocontour import balanced, collision, contour
-from cocontour import kinematics as K
+from cocontour.plan import balanced
+from cocontour.core import collision
+from cocontour.core import contour
+from cocontour.core import kinematics as K
 from cocontour.cli import main
-from cocontour.errors import CocontourError
-from cocontour.profile import Trapezoid
+from cocontour.core.errors import CocontourError
+from cocontour.core.profile import Trapezoid
 
 
 def d2_at_rest(qs, ts):
@@ -201,7 +203,7 @@ def test_a_tight_cell_is_kept_apart_where_the_paper_collides(tmp_path, capsys):
     assert main(["plan", "--method", "balanced", "--cell", str(cell_file), "-o", str(tmp_path / "bal.csv")]) == 0
     meta = json.loads((tmp_path / "bal.json").read_text())
     assert meta["clearance"]["ok"] and meta["clearance"]["min_m"] >= 0.009
-    from cocontour.planio import read_plan
+    from cocontour.files.planio import read_plan
 
     p = read_plan(tmp_path / "bal.csv")
     assert collision.min_clearance(p.cell, p.qs).min_m >= 0.009

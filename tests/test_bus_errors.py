@@ -20,10 +20,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cocontour import bus as busmod
-from cocontour import cia402, proto, upload
-from cocontour.errors import BusError, InputError
-from cocontour.planio import read_run
+from cocontour.link import bus as busmod
+from cocontour.link import cia402
+from cocontour.link import proto
+from cocontour.upload import run as upload
+from cocontour.core.errors import BusError, InputError
+from cocontour.files.planio import read_run
 
 CREATE = "sudo modprobe vcan; sudo ip link add dev {ch} type vcan; sudo ip link set up {ch}"
 
@@ -492,8 +494,8 @@ def test_progress_prints_every_two_seconds_when_slow(capsys):
 
 @pytest.fixture
 def plan_file(tmp_path, cell):
-    from cocontour import contour
-    from cocontour.planio import write_plan
+    from cocontour.core import contour
+    from cocontour.files.planio import write_plan
 
     n = 300
     ts = np.arange(n) * cell.ts_s
@@ -604,7 +606,7 @@ def test_run_cleans_up_on_ctrl_c(tmp_path, plan_file, monkeypatch):
 
 
 def test_run_refuses_an_out_of_range_plan_before_opening_the_bus(tmp_path, cell, monkeypatch):
-    from cocontour.planio import write_plan
+    from cocontour.files.planio import write_plan
 
     path = tmp_path / "plan.csv"
     qs = np.tile(cell.start_q_rad, (5, 1))
@@ -817,7 +819,7 @@ def test_window_collector_gives_the_same_rows_as_keeping_everything():
 
 
 def test_achieved_metrics_in_chunks_equal_motion_metrics(cell, s_curve):
-    from cocontour.metrics import motion_metrics
+    from cocontour.core.metrics import motion_metrics
 
     rng = np.random.default_rng(3)
     n = 2345
@@ -842,8 +844,8 @@ def test_achieved_metrics_in_chunks_equal_motion_metrics(cell, s_curve):
 
 
 def test_run_rows_reach_the_temporary_file_during_the_run(tmp_path, cell, monkeypatch):
-    from cocontour import contour
-    from cocontour.planio import write_plan
+    from cocontour.core import contour
+    from cocontour.files.planio import write_plan
 
     n = 6000
     path = tmp_path / "plan.csv"
@@ -875,7 +877,7 @@ def test_run_memory_does_not_grow_with_the_cycles(tmp_path, cell, monkeypatch):
     # run and still holds at the end: a RUN row kept per cycle would be >= 48 bytes a cycle.
     import tracemalloc
 
-    from cocontour.planio import write_plan
+    from cocontour.files.planio import write_plan
 
     n = 4000
     path = tmp_path / "plan.csv"

@@ -10,7 +10,7 @@ and read back, the PDO configuration is read, NMT states are switched, both
 axes are brought to operation enabled with canopen's BaseNode402 (axis 2 with
 a small subclass: BaseNode402 knows only 0x6040/0x6041, see SecondAxis402),
 and bad requests get the standard abort codes. Node 2 is driven by
-cocontour.cia402 over python-can, including the raw requests canopen cannot
+cocontour.link.cia402 over python-can, including the raw requests canopen cannot
 make (an unknown command specifier).
 """
 
@@ -30,9 +30,9 @@ from canopen.objectdictionary import ODArray, ODRecord, ODVariable  # noqa: E402
 from canopen.profiles.p402 import BaseNode402  # noqa: E402
 from canopen.sdo import SdoAbortedError, SdoCommunicationError  # noqa: E402
 
-from cocontour import cia402  # noqa: E402
-from cocontour.cell import load_cell  # noqa: E402
-from cocontour.nodes import Nodes  # noqa: E402
+from cocontour.link import cia402  # noqa: E402
+from cocontour.files.cell_file import load_cell  # noqa: E402
+from cocontour.upload.nodes import Nodes  # noqa: E402
 
 pytestmark = pytest.mark.vcan
 

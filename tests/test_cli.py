@@ -7,10 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from cocontour import kinematics as K
-from cocontour.cell import default_cell_text, load_cell
+from cocontour.core import kinematics as K
+from cocontour.files.cell_file import default_cell_text, load_cell
 from cocontour.cli import main
-from cocontour.servo import simulate
+from cocontour.core.servo import simulate
 
 JOINTS = ("alpha_A", "beta_A", "alpha_B", "beta_B")
 
@@ -164,7 +164,7 @@ def test_cell_command_prints_a_loadable_default(tmp_path, capsys):
 
 
 def test_metrics_never_difference_across_lost_cycles(cell, s_curve):
-    from cocontour.metrics import motion_metrics
+    from cocontour.core.metrics import motion_metrics
 
     qs = np.tile(np.array(cell.start_q_rad), (200, 1))
     qs[:, 0] += 1e-3 * np.arange(200) * cell.ts_s  # 1e-3 rad/s, no acceleration
@@ -177,7 +177,7 @@ def test_metrics_never_difference_across_lost_cycles(cell, s_curve):
 
 
 def test_strided_accelerations_see_through_quantisation(cell):
-    from cocontour.metrics import accelerations, quantised_stride
+    from cocontour.core.metrics import accelerations, quantised_stride
 
     ts, q = cell.ts_s, 5e-7
     t = np.arange(3000) * ts
@@ -194,7 +194,7 @@ def test_strided_accelerations_see_through_quantisation(cell):
 # --- plan --fastest ---------------------------------------------------------------------------
 
 def test_fastest_balanced_writes_a_time_optimal_plan_within_limits(tmp_path, capsys):
-    from cocontour.fastest import stream_limit_ratios
+    from cocontour.plan.fastest import stream_limit_ratios
 
     plan = tmp_path / "fast.csv"
     assert main(["plan", "--fastest", "--method", "balanced", "-o", str(plan)]) == 0
@@ -216,7 +216,7 @@ def test_fastest_balanced_writes_a_time_optimal_plan_within_limits(tmp_path, cap
 
 @pytest.mark.parametrize("args, mono", [(["--mono"], True), (["--grid", "5"], False)], ids=["mono", "cooperative"])
 def test_fastest_paper_searches_the_trapezoid(tmp_path, capsys, args, mono):
-    from cocontour.fastest import within_limits
+    from cocontour.plan.fastest import within_limits
 
     plan = tmp_path / "mono.csv"
     assert main(["plan", "--fastest", *args, "-o", str(plan)]) == 0
@@ -256,6 +256,6 @@ def test_plan_does_not_import_the_can_stack(tmp_path):
     code = ("import sys; from cocontour.cli import main; "
             f"rc = main(['plan', '--contour', 'line', '-o', {str(tmp_path / 'p.csv')!r}]); "
             "print(sorted(m for m in sys.modules if m.split('.')[0] in ('can', 'cantools', 'matplotlib') "
-            "or m == 'cocontour.upload')); sys.exit(rc)")
+            "or m == 'cocontour.upload.run')); sys.exit(rc)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip().splitlines()[-1] == "[]"

@@ -10,11 +10,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from cocontour import collision
-from cocontour.cell import (DEFAULT_LINK_RADIUS_M, DEFAULT_MIN_CLEARANCE_M, DEFAULT_TOOL_LENGTH_M,
-                            default_cell_text, load_cell)
+from cocontour.core import collision
+from cocontour.core.cell import DEFAULT_LINK_RADIUS_M, DEFAULT_MIN_CLEARANCE_M, DEFAULT_TOOL_LENGTH_M
+from cocontour.files.cell_file import default_cell_text, load_cell
 from cocontour.cli import main
-from cocontour.errors import CollisionError, InfeasibleError, InputError
+from cocontour.core.errors import CollisionError, InfeasibleError, InputError
 
 
 def brute_segment_distance(p0, p1, q0, q1, n=2001):
@@ -146,7 +146,7 @@ def test_collision_keys_default_when_absent():
     text = text.replace("[collision]", "")
     import tomllib
 
-    from cocontour.cell import cell_from_dict
+    from cocontour.files.cell_file import cell_from_dict
 
     c = cell_from_dict(tomllib.loads(text), "test")
     assert (c.a.link_radius_m, c.b.tool_length_m, c.min_clearance_m) == (
@@ -201,7 +201,7 @@ def test_plan_metadata_records_the_minimum_clearance(tmp_path):
     meta = json.loads(plan.with_suffix(".json").read_text())
     c = meta["clearance"]
     assert c["ok"] is True and c["required_m"] == 0.005 and c["links"] == {"A": 3, "B": 3}
-    from cocontour.planio import read_plan
+    from cocontour.files.planio import read_plan
 
     p = read_plan(plan)
     want = collision.min_clearance(p.cell, p.desired)  # the joint motion (compensated: not the setpoints)

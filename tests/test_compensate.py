@@ -11,13 +11,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cocontour import compensate as C
-from cocontour import contour as contours
+from cocontour.plan import compensate as C
+from cocontour.core import contour as contours
 from cocontour.cli import main
-from cocontour.errors import InputError
-from cocontour.metrics import contour_errors
-from cocontour.planio import read_plan
-from cocontour.servo import simulate
+from cocontour.core.errors import InputError
+from cocontour.core.metrics import contour_errors
+from cocontour.files.planio import read_plan
+from cocontour.core.servo import simulate
 
 ROOT = Path(__file__).resolve().parents[1]
 KP, KV, TS = 25.0, 150.0, 1e-3
@@ -192,9 +192,9 @@ def test_the_end_pad_settles_above_the_inversions_rounding_floor():
 
 @pytest.mark.parametrize("grid", [7, 9, 21])
 def test_paper_plans_at_other_grids_compensate(grid):
-    from cocontour.cell import load_cell
-    from cocontour.planner import PlannerOptions, plan_paper
-    from cocontour.profile import Trapezoid
+    from cocontour.files.cell_file import load_cell
+    from cocontour.plan.paper import PlannerOptions, plan_paper
+    from cocontour.core.profile import Trapezoid
 
     cell = load_cell(None)
     c = contours.s_curve(0.01)

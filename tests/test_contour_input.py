@@ -19,12 +19,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from cocontour import contour as geo
+from cocontour.core import contour as geo
 from cocontour.cli import main
-from cocontour.contour import Arc, Curve, Line
-from cocontour.contour_files import (DEFAULT_FIT_TOL_M, ContourOptions, dense_groups, describe, fit_curve,
+from cocontour.core.contour import Arc, Curve, Line
+from cocontour.files.contour_file import (DEFAULT_FIT_TOL_M, ContourOptions, dense_groups, describe, fit_curve,
                                      load_contour)
-from cocontour.errors import InputError
+from cocontour.core.errors import InputError
 
 DATA = Path(__file__).resolve().parent / "data" / "contours"
 DENSE = ["circle.csv", "ellipse.csv", "lemniscate.csv", "spiral.csv", "noisy_wave.csv"]

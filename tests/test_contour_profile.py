@@ -7,10 +7,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from cocontour import contour
-from cocontour.contour_files import ContourOptions, read_csv
-from cocontour.errors import InputError
-from cocontour.profile import Trapezoid
+from cocontour.core import contour
+from cocontour.files.contour_file import ContourOptions, read_csv
+from cocontour.core.errors import InputError
+from cocontour.core.profile import Trapezoid
 
 
 def test_s_curve_shape():

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cocontour.cell import load_cell
+from cocontour.files.cell_file import load_cell
 from cocontour.cli import main
 
 DATA = Path(__file__).resolve().parent / "data" / "contours"

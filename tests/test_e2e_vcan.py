@@ -17,13 +17,13 @@ import numpy as np
 import pytest
 
 from cocontour.cli import main
-from cocontour.nodes import DEFAULT_BINARY, Nodes
-from cocontour.cell import load_cell
-from cocontour.metrics import contour_errors
-from cocontour.planio import read_plan
-from cocontour import contour as contours
-from cocontour import proto
-from cocontour.servo import simulate
+from cocontour.upload.nodes import DEFAULT_BINARY, Nodes
+from cocontour.files.cell_file import load_cell
+from cocontour.core.metrics import contour_errors
+from cocontour.files.planio import read_plan
+from cocontour.core import contour as contours
+from cocontour.link import proto
+from cocontour.core.servo import simulate
 
 pytestmark = pytest.mark.vcan
 

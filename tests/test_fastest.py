@@ -1,13 +1,13 @@
-"""cocontour.fastest: the fastest traversal within the joint limits."""
+"""cocontour.plan.fastest: the fastest traversal within the joint limits."""
 
 import numpy as np
 import pytest
 
-from cocontour import contour as C
-from cocontour import fastest as F
-from cocontour.errors import InfeasibleError, InputError, UnreachableError
-from cocontour.planner import Plan
-from cocontour.profile import Trapezoid
+from cocontour.core import contour as C
+from cocontour.plan import fastest as F
+from cocontour.core.errors import InfeasibleError, InputError, UnreachableError
+from cocontour.plan.paper import Plan
+from cocontour.core.profile import Trapezoid
 
 # One shape and a 1 % bracket keep the searches here to a few dozen plans.
 SMALL = dict(rel_tol=0.01, phis=(0.25,), refine=0)

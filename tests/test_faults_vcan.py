@@ -37,12 +37,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cocontour import proto
-from cocontour.cell import load_cell
+from cocontour.link import proto
+from cocontour.files.cell_file import load_cell
 from cocontour.cli import main
-from cocontour.nodes import DEFAULT_BINARY, Nodes
-from cocontour.planio import write_plan
-from cocontour.servo import simulate
+from cocontour.upload.nodes import DEFAULT_BINARY, Nodes
+from cocontour.files.planio import write_plan
+from cocontour.core.servo import simulate
 
 pytestmark = pytest.mark.vcan
 

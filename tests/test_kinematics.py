@@ -7,8 +7,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from cocontour import kinematics as K
-from cocontour.errors import UnreachableError
+from cocontour.core import kinematics as K
+from cocontour.core.errors import UnreachableError
 
 
 @settings(max_examples=300, deadline=None)

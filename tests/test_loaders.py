@@ -22,11 +22,11 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from cocontour.cell import default_cell_text, load_cell
+from cocontour.files.cell_file import default_cell_text, load_cell
 from cocontour.cli import main
-from cocontour.contour_files import read_csv as read_contour_csv
-from cocontour.errors import InputError
-from cocontour.planio import read_plan, write_plan
+from cocontour.files.contour_file import read_csv as read_contour_csv
+from cocontour.core.errors import InputError
+from cocontour.files.planio import read_plan, write_plan
 
 PROPERTY = settings(max_examples=1000, deadline=None, derandomize=True,
                     suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture,
@@ -38,7 +38,7 @@ FAST_PLAN = ["--grid", "3", "--budget", "20"]        # a cell or contour that lo
 def no_fsync():
     """The outputs' fsync is for durability, not atomicity; 3,000 of them would only cost time."""
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr("cocontour.planio.os.fsync", lambda fd: None)
+        mp.setattr("cocontour.files.planio.os.fsync", lambda fd: None)
         yield
 
 

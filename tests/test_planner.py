@@ -9,10 +9,12 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from cocontour import contour, kinematics as K, planner
-from cocontour.cell import Arm
-from cocontour.errors import CocontourError, InfeasibleError, UnreachableError
-from cocontour.profile import Trapezoid
+from cocontour.core import contour
+from cocontour.core import kinematics as K
+from cocontour.plan import paper as planner
+from cocontour.core.cell import Arm
+from cocontour.core.errors import CocontourError, InfeasibleError, UnreachableError
+from cocontour.core.profile import Trapezoid
 
 
 def second_diff_at_rest(qs, ts):

@@ -20,10 +20,12 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from cocontour import contour, kinematics as K, planner
-from cocontour.balanced import SCurve
-from cocontour.errors import CocontourError, InfeasibleError
-from cocontour.profile import Trapezoid
+from cocontour.core import contour
+from cocontour.core import kinematics as K
+from cocontour.plan import paper as planner
+from cocontour.plan.balanced import SCurve
+from cocontour.core.errors import CocontourError, InfeasibleError
+from cocontour.core.profile import Trapezoid
 from test_planner import SMALL_CASES, brute_force, desired, second_diff_at_rest, small_case
 
 RTOL = planner.LIMIT_RTOL

@@ -19,8 +19,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from cocontour import proto
-from cocontour.errors import InputError
+from cocontour.link import proto
+from cocontour.core.errors import InputError
 
 REPO = Path(__file__).resolve().parents[1]
 VECTORS = REPO / "proto" / "vectors.txt"

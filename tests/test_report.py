@@ -1,4 +1,4 @@
-"""Tests of cocontour.report on real plans and runs made by the real CLI.
+"""Tests of cocontour.report.write on real plans and runs made by the real CLI.
 
 The oracle for summary.json is motion_metrics applied to the CSV files read
 here with the csv module (not planio), so a report that mislabels, mixes up
@@ -24,11 +24,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cocontour import cli, report
-from cocontour.cell import cell_from_dict
-from cocontour.contour import from_spec
-from cocontour.errors import InputError
-from cocontour.metrics import motion_metrics
+from cocontour import cli
+from cocontour.report import write as report
+from cocontour.files.cell_file import cell_from_dict
+from cocontour.core.contour import from_spec
+from cocontour.core.errors import InputError
+from cocontour.core.metrics import motion_metrics
 
 SINGLE_FILES = {
     "fig5_plan_joints.png",

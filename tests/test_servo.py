@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cocontour import servo
+from cocontour.core import servo
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -76,7 +76,7 @@ def test_firmware_servo_matches_reference_to_1e_9():
 def test_blocked_recurrence_equals_the_plain_loop():
     # the servo of eq. (8) stepped one sample at a time, as the firmware does, against
     # servo.simulate's blocked evaluation, at lengths around the block size and beyond
-    from cocontour.servo import BLOCK, simulate, zoh
+    from cocontour.core.servo import BLOCK, simulate, zoh
 
     phi, gamma = zoh(25.0, 150.0, 1e-3)
     rng = np.random.default_rng(3)

@@ -9,13 +9,13 @@ import numpy as np
 import pytest
 from scipy.optimize import linprog
 
-from cocontour import contour as contours
-from cocontour.contour_files import read_csv
-from cocontour import speed
-from cocontour.cell import load_cell
-from cocontour.errors import InfeasibleError, UnreachableError
-from cocontour.profile import Trapezoid, limited, trapezoids
-from cocontour.topp import SplitPath
+from cocontour.core import contour as contours
+from cocontour.files.contour_file import read_csv
+from cocontour.plan import speed
+from cocontour.files.cell_file import load_cell
+from cocontour.core.errors import InfeasibleError, UnreachableError
+from cocontour.core.profile import Trapezoid, limited, trapezoids
+from cocontour.plan.topp import SplitPath
 
 CELL = load_cell(None)
 

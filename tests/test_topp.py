@@ -1,15 +1,15 @@
-"""cocontour.topp: the time-optimal profile for the pair, against closed forms and independent checks."""
+"""cocontour.plan.topp: the time-optimal profile for the pair, against closed forms and independent checks."""
 
 import math
 
 import numpy as np
 import pytest
 
-from cocontour import contour as C
-from cocontour import fastest as F
-from cocontour import topp as T
-from cocontour.errors import InputError
-from cocontour.kinematics import relative
+from cocontour.core import contour as C
+from cocontour.plan import fastest as F
+from cocontour.plan import topp as T
+from cocontour.core.errors import InputError
+from cocontour.core.kinematics import relative
 
 
 def straight(n, L, qs_row, qss_row=None):
@@ -120,7 +120,7 @@ def test_piece_end_sides_see_the_curvature_jump(cell, s_curve):
 
 def test_mono_split_matches_toppra():
     from bench import topp as toppra_bench   # toppra: bench/requirements.txt, installed by make test-unit
-    from cocontour.cell import load_cell
+    from cocontour.files.cell_file import load_cell
 
     cell, curve = load_cell(), C.s_curve(0.01)
     ours = T.profile_for_path(T.SplitPath(cell, curve, np.eye(2)), 2000)
@@ -167,13 +167,13 @@ def test_plan_is_faster_than_the_trapezoid_searches_and_the_mono_optimum(cell, s
 
 
 def test_plan_keeps_the_arms_apart(cell, fast_plan):
-    from cocontour import collision
+    from cocontour.core import collision
 
     assert collision.min_clearance(cell, fast_plan.qs).ok
 
 
 def test_velocity_limits_bind_and_hold_on_the_stream(tmp_path, cell, s_curve, fast_plan):
-    from cocontour.cell import default_cell_text, load_cell
+    from cocontour.files.cell_file import default_cell_text, load_cell
 
     # the split of the fastest plan, with joint velocity limits below its peak joint speeds (0.08-0.14 rad/s)
     text = default_cell_text().replace("accel_limit_rad_s2 = [0.63, 0.63]",

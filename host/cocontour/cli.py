@@ -19,14 +19,14 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__
-from . import contour as contours
-from .balanced import DEFAULT_JERK_RAD_S3
-from .cell import default_cell_text, load_cell
-from .errors import CocontourError, InputError
-from .metrics import motion_metrics
-from .planio import meta_path, read_plan, write_plan, write_run
-from .planner import DEFAULT_BUDGET
-from .profile import KnotProfile, Trapezoid
+from .core import contour as contours
+from .plan.balanced import DEFAULT_JERK_RAD_S3
+from .files.cell_file import default_cell_text, load_cell
+from .core.errors import CocontourError, InputError
+from .core.metrics import motion_metrics
+from .files.planio import meta_path, read_plan, write_plan, write_run
+from .plan.paper import DEFAULT_BUDGET
+from .core.profile import KnotProfile, Trapezoid
 
 # The paper's "2 [rad/s]" and "2.0 [rad/s^2]" on its 1 cm S-curve, read as
 # angular rates along the arcs: v = 2 rad/s * 0.01 m, a = 2 rad/s^2 * 0.01 m.
@@ -49,14 +49,15 @@ def _progress_printer(label: str):
 
 
 def cmd_plan(args: argparse.Namespace) -> int:
-    from . import collision, speed
-    from . import profile as profiles
-    from .balanced import BalancedOptions, peak_jerks, plan_balanced
-    from .metrics import JOINTS
-    from .planner import PlannerOptions, plan_paper
+    from .core import collision
+    from .plan import speed
+    from .core import profile as profiles
+    from .plan.balanced import BalancedOptions, peak_jerks, plan_balanced
+    from .core.metrics import JOINTS
+    from .plan.paper import PlannerOptions, plan_paper
 
     cell = load_cell(args.cell)
-    from .contour_files import ContourOptions, describe, load_contour
+    from .files.contour_file import ContourOptions, describe, load_contour
 
     contour = load_contour(args.contour, ContourOptions.from_args(args))
     print(describe(contour))
@@ -127,7 +128,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
     }
     us, desired = plan.qs, None
     if args.compensation:
-        from .compensate import compensate_plan
+        from .plan.compensate import compensate_plan
 
         comp = compensate_plan(cell, plan.qs)
         us, desired = comp.us, comp.qds  # metrics stay those of the planned joint motion, plan.qs
@@ -183,9 +184,9 @@ FASTEST_METHODS = {
 
 def _plan_fastest(args: argparse.Namespace, cell, contour):
     """cocontour plan --fastest: the shortest traversal within every joint limit (FASTEST_METHODS)."""
-    from . import speed
-    from .fastest import cooperative_planner, fastest, mono_planner
-    from .topp import FastestOptions, plan_fastest
+    from .plan import speed
+    from .plan.fastest import cooperative_planner, fastest, mono_planner
+    from .plan.topp import FastestOptions, plan_fastest
 
     def say(msg: str) -> None:
         print(f"plan --fastest: {msg}", file=sys.stderr, flush=True)
@@ -248,7 +249,7 @@ def _print_metrics(title: str, m: dict, cell) -> None:
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
-    from .servo import simulate
+    from .core.servo import simulate
 
     plan = read_plan(args.plan)
     cell = plan.cell
@@ -274,7 +275,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def cmd_report(args: argparse.Namespace) -> int:
-    from .report import write_report
+    from .report.write import write_report
 
     written = write_report(args.run, plan_path=args.plan, compare_path=args.compare, out_dir=args.output)
     for p in written:
@@ -283,7 +284,7 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 
 def cmd_upload(args: argparse.Namespace) -> int:
-    from . import upload
+    from .upload import run as upload
 
     return upload.run(args)
 
@@ -300,7 +301,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("plan", help="plan a cooperative (or mono) contour motion")
     p.add_argument("--cell", type=Path, help="cell TOML file (default: the paper's cell; see `cocontour cell`)")
-    from .contour_files import CORNER_MODES, DEFAULT_CORNER_ANGLE_DEG, DEFAULT_FIT_TOL_M, UNITS
+    from .files.contour_file import CORNER_MODES, DEFAULT_CORNER_ANGLE_DEG, DEFAULT_FIT_TOL_M, UNITS
 
     p.add_argument("--contour", default="s-curve",
                    help="s-curve, circle, line, or a contour file: .csv (header x,y; metres unless --units), "
@@ -369,7 +370,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_simulate)
 
     p = sub.add_parser("upload", help="stream a plan to the two firmware nodes over SocketCAN")
-    from .upload_options import add_arguments
+    from .upload.options import add_arguments
 
     add_arguments(p)  # upload.py, with cantools and python-can, is imported only when it runs
     p.set_defaults(func=cmd_upload)

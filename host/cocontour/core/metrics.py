@@ -14,7 +14,7 @@ import numpy as np
 from .cell import Cell
 from .contour import Contour
 from .kinematics import relative
-from .planner import h_objective
+from ..plan.paper import h_objective
 
 JOINTS = ("alpha_A", "beta_A", "alpha_B", "beta_B")
 

@@ -19,10 +19,11 @@ import sys
 import time
 from pathlib import Path
 
-from .cell import Cell, load_cell
-from .errors import BusError, CocontourError
+from ..core.cell import Cell
+from ..files.cell_file import load_cell
+from ..core.errors import BusError, CocontourError
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 DEFAULT_BINARY = ROOT / "build" / "cocontour-node"
 
 
@@ -116,7 +117,7 @@ def main(argv: list[str] | None = None) -> int:
     cmd = args.command[1:] if args.command[:1] == ["--"] else args.command
     try:
         if args.plan:
-            from .planio import read_plan
+            from ..files.planio import read_plan
 
             cell = read_plan(args.plan).cell
         else:

@@ -55,15 +55,15 @@ from typing import Any
 
 import numpy as np
 
-from . import collision
-from . import contour as contours
-from .balanced import peak_jerks
-from .cell import Cell
-from .contour import Contour
-from .errors import InputError
-from .kinematics import relative
-from .metrics import JOINTS, accelerations, contour_errors, motion_metrics, velocities
-from .planio import PlanFile, RunFile, meta_path, read_plan, read_run
+from ..core import collision
+from ..core import contour as contours
+from ..plan.balanced import peak_jerks
+from ..core.cell import Cell
+from ..core.contour import Contour
+from ..core.errors import InputError
+from ..core.kinematics import relative
+from ..core.metrics import JOINTS, accelerations, contour_errors, motion_metrics, velocities
+from ..files.planio import PlanFile, RunFile, meta_path, read_plan, read_run
 
 FIG5 = "fig5_plan_joints.png"
 FIG6 = "fig6_run_joints.png"

@@ -28,7 +28,7 @@ from typing import Any, Union
 import cantools
 import numpy as np
 
-from .errors import InputError
+from ..core.errors import InputError
 
 _CANDUMP_LINE = re.compile(r"^\((\d+\.\d+)\)\s+\S+\s+([0-9A-Fa-f]{3,8})#([0-9A-Fa-f]*)")
 
@@ -44,7 +44,7 @@ def read_candump_log(path: str | Path) -> list[tuple[float, int, bytes]]:
     return out
 
 # The repo root is three levels up from this file: host/cocontour/proto.py.
-DBC_PATH = Path(__file__).resolve().parents[2] / "proto" / "cocontour.dbc"
+DBC_PATH = Path(__file__).resolve().parents[3] / "proto" / "cocontour.dbc"
 
 # --- COB-IDs (CiA 301 predefined connection set) -------------------------------
 NMT_COB_ID = 0x000

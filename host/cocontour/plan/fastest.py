@@ -44,11 +44,11 @@ from typing import Callable
 
 import numpy as np
 
-from .cell import Cell
-from .contour import Contour
-from .errors import InfeasibleError, InputError, UnreachableError
-from .planner import Plan, PlannerOptions, plan_paper, segment_count
-from .profile import KnotProfile, Trapezoid, trapezoids
+from ..core.cell import Cell
+from ..core.contour import Contour
+from ..core.errors import InfeasibleError, InputError, UnreachableError
+from .paper import Plan, PlannerOptions, plan_paper, segment_count
+from ..core.profile import KnotProfile, Trapezoid, trapezoids
 
 PlanFn = Callable[[Cell, Contour, Trapezoid | KnotProfile], Plan]
 

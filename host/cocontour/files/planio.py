@@ -36,9 +36,10 @@ from typing import Any, Iterator
 
 import numpy as np
 
-from .cell import Cell, cell_from_dict
-from .errors import InputError
-from .kinematics import relative
+from ..core.cell import Cell
+from .cell_file import cell_from_dict
+from ..core.errors import InputError
+from ..core.kinematics import relative
 
 PLAN_HEADER = ["t", "alpha_A", "beta_A", "alpha_B", "beta_B"]
 DESIRED_HEADER = ["alpha_A_desired", "beta_A_desired", "alpha_B_desired", "beta_B_desired"]
@@ -373,7 +374,7 @@ def read_plan(path: str | Path) -> PlanFile:
 
 def _check_contour_spec(where: Path, spec: Any) -> None:
     """A plan's contour spec must rebuild (report and upload measure the contour error with it)."""
-    from .contour import from_spec
+    from ..core.contour import from_spec
 
     try:
         if not isinstance(spec, dict):

@@ -40,7 +40,7 @@ from types import TracebackType
 import can
 
 from . import proto
-from .errors import BusError, InputError
+from ..core.errors import BusError, InputError
 
 CREATE_VCAN = "sudo modprobe vcan; sudo ip link add dev {ch} type vcan; sudo ip link set up {ch}"
 VCAN_RUN = ("run the command through tools/vcan-run -- <command>, which boots a kernel "

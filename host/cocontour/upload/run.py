@@ -62,10 +62,11 @@ from typing import Any, Callable
 
 import numpy as np
 
-from . import cia402, proto
-from .cia402 import BusLike, FrameLike
-from .errors import BusError, CocontourError, InputError
-from .upload_options import DEFAULT_BOOT_TIMEOUT_S, DEFAULT_NODE_TIMEOUT_S, DEFAULT_TIMEOUT_S, add_arguments
+from ..link import cia402
+from ..link import proto
+from ..link.cia402 import BusLike, FrameLike
+from ..core.errors import BusError, CocontourError, InputError
+from .options import DEFAULT_BOOT_TIMEOUT_S, DEFAULT_NODE_TIMEOUT_S, DEFAULT_TIMEOUT_S, add_arguments
 
 JOINTS = ("alpha_A", "beta_A", "alpha_B", "beta_B")
 ROBOTS = ("A", "B")
@@ -680,7 +681,7 @@ class AchievedMetrics:
         self.h_max, self.h_sum, self.h_n = 0.0, 0.0, 0
 
     def update(self, qs: np.ndarray) -> None:
-        from . import metrics
+        from ..core import metrics
 
         qs = np.asarray(qs, dtype=float)
         if len(qs) == 0:
@@ -721,7 +722,7 @@ class AchievedMetrics:
     def result(self) -> dict[str, Any] | None:
         if self.contour is None or self.finite < 3:
             return None
-        from .metrics import JOINTS as names
+        from ..core.metrics import JOINTS as names
 
         return {
             "samples": int(self.n),
@@ -885,7 +886,7 @@ def print_summary(s: dict[str, Any], col: Collector, ts_s: float, out=None) -> N
 
 def feedback_accel_stride(ts_s: float) -> int:
     """The acceleration stride for feedback quantised to 5e-7 rad (metrics.quantised_stride)."""
-    from .metrics import quantised_stride
+    from ..core.metrics import quantised_stride
 
     return quantised_stride(proto.QUANTUM_RAD, ts_s)
 
@@ -895,7 +896,7 @@ def achieved_metrics(plan: Any, qs: np.ndarray) -> dict[str, Any] | None:
     contour = plan_contour(plan)
     if contour is None or np.sum(np.all(np.isfinite(qs), axis=1)) < 3:
         return None
-    from .metrics import motion_metrics
+    from ..core.metrics import motion_metrics
 
     return motion_metrics(plan.cell, contour, qs, at_rest=False, accel_stride=feedback_accel_stride(plan.ts_s))
 
@@ -905,7 +906,7 @@ def plan_contour(plan: Any) -> Any | None:
     if "contour" not in plan.meta:
         return None
     try:
-        from . import contour as contours
+        from ..core import contour as contours
 
         return contours.from_spec(plan.meta["contour"])
     except (CocontourError, KeyError, ValueError, TypeError, AttributeError):
@@ -931,7 +932,7 @@ def _check_args(args: argparse.Namespace) -> tuple[int, int]:
 
 def run(args: argparse.Namespace) -> int:
     """`cocontour upload`: see the module docstring. Returns the exit status."""
-    from .planio import RunWriter, meta_path, read_plan
+    from ..files.planio import RunWriter, meta_path, read_plan
 
     nodes = _check_args(args)
     plan = read_plan(args.plan)
@@ -944,7 +945,7 @@ def run(args: argparse.Namespace) -> int:
     col = Collector(n_cycles, nodes, codec, keep_all=False)
     metrics = AchievedMetrics(plan.cell, plan_contour(plan), feedback_accel_stride(ts_s))
 
-    from .bus import CanBus                       # python-can only from here on
+    from ..link.bus import CanBus                       # python-can only from here on
 
     bus = CanBus(args.channel, log_path=args.log)
     failure: BaseException | None = None

@@ -76,13 +76,13 @@ from typing import Callable
 
 import numpy as np
 
-from . import collision
-from .cell import Cell
-from .contour import Contour
-from .errors import CollisionError, InfeasibleError, InputError, UnreachableError
-from .kinematics import jacobian, relative
-from .planner import Plan, _Robot, h_objective
-from .profile import PiecewiseProfile, Trapezoid
+from ..core import collision
+from ..core.cell import Cell
+from ..core.contour import Contour
+from ..core.errors import CollisionError, InfeasibleError, InputError, UnreachableError
+from ..core.kinematics import jacobian, relative
+from .paper import Plan, _Robot, h_objective
+from ..core.profile import PiecewiseProfile, Trapezoid
 
 DEFAULT_JERK_RAD_S3 = 20.0
 DEFAULT_BALANCE_TOL = 0.05

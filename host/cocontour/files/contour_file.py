@@ -63,9 +63,9 @@ from typing import Any
 
 import numpy as np
 
-from . import contour as geo
-from .contour import Arc, Contour, Curve, Line
-from .errors import InputError
+from ..core import contour as geo
+from ..core.contour import Arc, Contour, Curve, Line
+from ..core.errors import InputError
 
 # The fit tolerance: how far the smooth curve may pass from the points of a
 # dense polyline. 5 um is 5-50 times CAD/CAM export rounding (0.1-1 um), and

@@ -69,15 +69,15 @@ from typing import Callable
 
 import numpy as np
 
-from . import collision
+from ..core import collision
 from .balanced import _mirror_splits, _nelder_mead, _tie_break, peak_jerks
-from .cell import Arm, Cell
-from .contour import Contour
-from .errors import CollisionError, InfeasibleError, InputError, UnreachableError
+from ..core.cell import Arm, Cell
+from ..core.contour import Contour
+from ..core.errors import CollisionError, InfeasibleError, InputError, UnreachableError
 from .fastest import worst_limit_ratio
-from .kinematics import jacobian, relative
-from .planner import Plan, _Robot, h_objective
-from .profile import KnotProfile as ToppProfile
+from ..core.kinematics import jacobian, relative
+from .paper import Plan, _Robot, h_objective
+from ..core.profile import KnotProfile as ToppProfile
 
 # Grid intervals along the contour: for the split search, and for the plan.
 SEARCH_GRID = 300

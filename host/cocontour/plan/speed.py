@@ -45,11 +45,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .cell import Arm, Cell
-from .contour import Contour
-from .kinematics import jacobian
-from .errors import InfeasibleError, UnreachableError
-from .profile import KnotProfile, limited
+from ..core.cell import Arm, Cell
+from ..core.contour import Contour
+from ..core.kinematics import jacobian
+from ..core.errors import InfeasibleError, UnreachableError
+from ..core.profile import KnotProfile, limited
 from .topp import SplitPath, path_grid
 
 # Reference splits Λ = λ I: robot A takes λ of the relative motion.

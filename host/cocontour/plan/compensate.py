@@ -50,8 +50,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import InputError
-from .servo import linear_recurrence, simulate, zoh
+from ..core.errors import InputError
+from ..core.servo import linear_recurrence, simulate, zoh
 
 # Exact inversion is used only with a sampling zero at most this far from 0.
 MAX_ZERO_ABS = 0.99

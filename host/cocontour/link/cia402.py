@@ -30,7 +30,7 @@ import struct
 import time
 from typing import Any, Callable, Protocol
 
-from .errors import BusError
+from ..core.errors import BusError
 
 SDO_RX_BASE = 0x600          # requests to the node (its server receives)
 SDO_TX_BASE = 0x580          # the node's answers

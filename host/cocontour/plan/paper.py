@@ -67,10 +67,10 @@ from typing import Callable
 
 import numpy as np
 
-from .cell import Arm, Cell
-from .contour import Contour
-from .errors import InfeasibleError, InputError, UnreachableError
-from .kinematics import _BOUNDARY_TOL, fk_arm_local, ik_arm_local_unchecked, relative
+from ..core.cell import Arm, Cell
+from ..core.contour import Contour
+from ..core.errors import InfeasibleError, InputError, UnreachableError
+from ..core.kinematics import _BOUNDARY_TOL, fk_arm_local, ik_arm_local_unchecked, relative
 
 # Node expansions before the search gives up: the corpus's hardest plan that
 # succeeds takes 15,455 (mixed.dxf, --profile adaptive); an exhausted budget

@@ -1,0 +1,2 @@
+"""`cocontour report`: figures and summaries of plans and runs (matplotlib,
+imported lazily)."""
