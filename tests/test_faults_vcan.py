@@ -324,7 +324,6 @@ def test_a_killed_host_leaves_both_nodes_holding_and_a_new_upload_recovers(plan,
             frames = read_log(dump_path)
             syncs = [d[0] for _, cob, d in frames if cob == proto.SYNC_COB_ID]
             last_sp = [proto.decode(cob, d) for _, cob, d in frames if cob == proto.setpoint_cob_id(1)][-1]
-            last_fb = [proto.decode(cob, d) for _, cob, d in frames if cob == proto.feedback_cob_id(1)][-1]
             s = raw_socket("vcan0")
             c = syncs[-1]
             fbs = []

@@ -12,7 +12,6 @@ from hypothesis import strategies as st
 from cocontour.core import contour
 from cocontour.core import kinematics as K
 from cocontour.plan import paper as planner
-from cocontour.core.cell import Arm
 from cocontour.core.errors import CocontourError, InfeasibleError, UnreachableError
 from cocontour.core.profile import Trapezoid
 

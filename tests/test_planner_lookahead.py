@@ -24,7 +24,7 @@ from cocontour.core import contour
 from cocontour.core import kinematics as K
 from cocontour.plan import paper as planner
 from cocontour.plan.balanced import SCurve
-from cocontour.core.errors import CocontourError, InfeasibleError
+from cocontour.core.errors import InfeasibleError
 from cocontour.core.profile import Trapezoid
 from test_planner import SMALL_CASES, brute_force, desired, second_diff_at_rest, small_case
 

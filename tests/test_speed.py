@@ -3,7 +3,6 @@ the zonotope test, robot A's own joint accelerations by finite differences of
 inverse kinematics in the mono case (where the decomposition is unique), and
 every linear split's joint accelerations as one feasible decomposition."""
 
-import math
 
 import numpy as np
 import pytest

@@ -20,7 +20,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import cached_property
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -753,7 +753,6 @@ class _Evaluator:
         out = np.full(len(pts), np.nan)
         ok = np.flatnonzero(np.all(np.isfinite(pts), axis=1))
         pr = self.prims()
-        P = len(pr["kind"])
         chunk = 2048
         for lo in range(0, len(ok), chunk):
             sel = ok[lo : lo + chunk]

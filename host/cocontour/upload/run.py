@@ -66,7 +66,7 @@ from ..link import cia402
 from ..link import proto
 from ..link.cia402 import BusLike, FrameLike
 from ..core.errors import BusError, CocontourError, InputError
-from .options import DEFAULT_BOOT_TIMEOUT_S, DEFAULT_NODE_TIMEOUT_S, DEFAULT_TIMEOUT_S, add_arguments
+from .options import DEFAULT_NODE_TIMEOUT_S
 
 JOINTS = ("alpha_A", "beta_A", "alpha_B", "beta_B")
 ROBOTS = ("A", "B")
