@@ -22,6 +22,7 @@ from hypothesis import strategies as st
 
 from cocontour.core import contour
 from cocontour.core import kinematics as K
+from cocontour.core import metrics
 from cocontour.plan import paper as planner
 from cocontour.plan.balanced import SCurve
 from cocontour.core.errors import InfeasibleError
@@ -40,8 +41,8 @@ def eager_search(cell, c, prof, grid=11, mono=False, budget=50_000, lookahead=Fa
     robot's stopping bound on each stream's last step. Returns (qs, knot_qs, ks, hs, stats)
     or raises InfeasibleError("budget") / InfeasibleError("none")."""
     q0 = np.array(cell.start_q_rad, dtype=float)
-    rob_a = planner._Robot(cell.a, None, 1 if q0[1] >= 0 else -1)
-    rob_b = planner._Robot(cell.b, cell.x_b0_m, 1 if q0[3] >= 0 else -1)
+    rob_a = K.Robot(cell.a, None, 1 if q0[1] >= 0 else -1)
+    rob_b = K.Robot(cell.b, cell.x_b0_m, 1 if q0[3] >= 0 else -1)
     M, N = planner.segment_count(cell, prof), cell.segment_factor
     T, ts = cell.segment_s, cell.ts_s
     crel = planner.contour_samples(cell, c, prof, M * N + 1)
@@ -91,7 +92,7 @@ def eager_search(cell, c, prof, grid=11, mono=False, budget=50_000, lookahead=Fa
         window[:, :, fi], window[:, :, di] = sf_win, sd_win
         idx, window = idx[good], window[good]
         va, vb = (vf, vd) if sigma > 0 else (vd, vf)
-        h = planner.h_objective(va, vb)
+        h = metrics.h_objective(va, vb)
         rank = np.lexsort((k_cost[idx], h[idx]))
         o = idx[rank]
         return dict(qf=qf_next[o], vf=vf[o], qd=qd_next[o], qd_prev=qd, pd=pd_next[o], pf=pf_next[o],

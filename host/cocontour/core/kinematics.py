@@ -31,7 +31,7 @@ from .errors import UnreachableError
 
 # Points this close to the workspace boundary (|cos beta| > 1 by rounding
 # only) are clipped onto it instead of being declared unreachable.
-_BOUNDARY_TOL = 1e-12
+BOUNDARY_TOL = 1e-12
 
 
 def fk_arm_local(arm: Arm, alpha, beta):
@@ -63,7 +63,7 @@ def ik_arm_local_unchecked(arm: Arm, x, y, elbow: int):
     Unreachable points give NaN angles and reachable == False.
     """
     c = ik_cos_beta(arm, x, y)
-    reachable = np.abs(c) <= 1.0 + _BOUNDARY_TOL
+    reachable = np.abs(c) <= 1.0 + BOUNDARY_TOL
     with np.errstate(invalid="ignore"):
         beta = elbow * np.arccos(np.where(reachable, np.clip(c, -1.0, 1.0), np.nan))
         alpha = np.arctan2(x, y) - np.arctan2(arm.l3_m * np.sin(beta), arm.l2_m + arm.l3_m * np.cos(beta))
@@ -113,3 +113,21 @@ def relative(cell: Cell, qs):
     xa, ya = fk_a(cell, qs[..., 0], qs[..., 1])
     xb, yb = fk_b(cell, qs[..., 2], qs[..., 3])
     return xa - xb, ya - yb
+
+
+class Robot:
+    """One arm in global coordinates: robot A's frame is global, B's mirrored."""
+
+    def __init__(self, arm: Arm, x0: float | None, elbow: int):
+        self.arm, self.x0, self.elbow = arm, x0, elbow  # x0 None: robot A
+
+    def fk(self, q: np.ndarray) -> np.ndarray:
+        x, y = fk_arm_local(self.arm, q[..., 0], q[..., 1])
+        if self.x0 is not None:
+            x = self.x0 - x
+        return np.stack([x, y], axis=-1)
+
+    def ik(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        x = p[..., 0] if self.x0 is None else self.x0 - p[..., 0]
+        a, b, ok = ik_arm_local_unchecked(self.arm, x, p[..., 1], self.elbow)
+        return np.stack([a, b], axis=-1), ok

@@ -14,7 +14,6 @@ import numpy as np
 from .cell import Cell
 from .contour import Contour
 from .kinematics import relative
-from ..plan.paper import h_objective
 
 JOINTS = ("alpha_A", "beta_A", "alpha_B", "beta_B")
 
@@ -88,4 +87,21 @@ def motion_metrics(cell: Cell, contour: Contour, qs: np.ndarray, at_rest: bool =
 def _nanmax_abs(x: np.ndarray) -> np.ndarray:
     """Per-column max of |x| over the finite entries (0 where there are none)."""
     a = np.abs(x)
+    return np.max(np.where(np.isfinite(a), a, -np.inf), axis=0, initial=0.0)
+
+
+def h_objective(vel_a: np.ndarray, vel_b: np.ndarray) -> np.ndarray:
+    """Eq. (9): | max(|a1|, |a2|) - max(|b1|, |b2|) | over the last axis."""
+    return np.abs(np.max(np.abs(vel_a), axis=-1) - np.max(np.abs(vel_b), axis=-1))
+
+
+def jerks(qs: np.ndarray, ts_s: float, at_rest: bool = True) -> np.ndarray:
+    """Third differences at Ts (rad/s^3): (n+1, 4) for a commanded stream at rest before and after, else (n-3, 4)."""
+    ext = np.vstack([qs[:1], qs[:1], qs, qs[-1:], qs[-1:]]) if at_rest else qs
+    return np.diff(ext, 3, axis=0) / ts_s**3
+
+
+def peak_jerks(qs: np.ndarray, ts_s: float, at_rest: bool = True) -> np.ndarray:
+    """(4,) peak |third difference| per joint over the finite entries."""
+    a = np.abs(jerks(qs, ts_s, at_rest))
     return np.max(np.where(np.isfinite(a), a, -np.inf), axis=0, initial=0.0)

@@ -80,8 +80,10 @@ from ..core import collision
 from ..core.cell import Cell
 from ..core.contour import Contour
 from ..core.errors import CollisionError, InfeasibleError, InputError, UnreachableError
-from ..core.kinematics import jacobian, relative
-from .paper import Plan, _Robot, h_objective
+from ..core.kinematics import Robot, relative
+from ..core.metrics import h_objective, peak_jerks
+from .paper import Plan
+from .split import mirror_splits, nelder_mead, tie_break
 from ..core.profile import PiecewiseProfile, Trapezoid
 
 DEFAULT_JERK_RAD_S3 = 20.0
@@ -273,18 +275,6 @@ class SCurve(PiecewiseProfile):
 # --------------------------------------------------------------------------- metrics of a stream
 
 
-def jerks(qs: np.ndarray, ts_s: float, at_rest: bool = True) -> np.ndarray:
-    """Third differences at Ts (rad/s^3): (n+1, 4) for a commanded stream at rest before and after, else (n-3, 4)."""
-    ext = np.vstack([qs[:1], qs[:1], qs, qs[-1:], qs[-1:]]) if at_rest else qs
-    return np.diff(ext, 3, axis=0) / ts_s**3
-
-
-def peak_jerks(qs: np.ndarray, ts_s: float, at_rest: bool = True) -> np.ndarray:
-    """(4,) peak |third difference| per joint over the finite entries."""
-    a = np.abs(jerks(qs, ts_s, at_rest))
-    return np.max(np.where(np.isfinite(a), a, -np.inf), axis=0, initial=0.0)
-
-
 # --------------------------------------------------------------------------- the planner
 
 
@@ -302,8 +292,8 @@ class _Evaluator:
     def __init__(self, cell: Cell, contour: Contour, profile, step: int):
         self.cell, self.step = cell, step
         q0 = np.array(cell.start_q_rad, dtype=float)
-        self.ra = _Robot(cell.a, None, 1 if q0[1] >= 0 else -1)
-        self.rb = _Robot(cell.b, cell.x_b0_m, 1 if q0[3] >= 0 else -1)
+        self.ra = Robot(cell.a, None, 1 if q0[1] >= 0 else -1)
+        self.rb = Robot(cell.b, cell.x_b0_m, 1 if q0[3] >= 0 else -1)
         self.pa0 = self.ra.fk(q0[0:2])
         n_seg = max(1, math.ceil(profile.duration_s / cell.segment_s - 1e-9))
         self.n = n_seg * cell.segment_factor + 1  # samples at Ts
@@ -357,71 +347,6 @@ def _penalty(m: dict | None, cell: Cell) -> float:
     return 1e3 * m["vel_excess"] + 1e3 * short / 1e-3
 
 
-def _tie_break(x: np.ndarray) -> float:
-    """A tiny pull towards the even split Λ = I / 2: it settles the parts of Λ that the motion never
-    uses (a straight contour leaves one column free) without moving the optimum measurably."""
-    return 1e-7 * float(np.sum(np.square(x - np.array([0.5, 0.0, 0.0, 0.5]))))
-
-
-def _nelder_mead(f: Callable[[np.ndarray], float], x0: np.ndarray, step: float, iters: int) -> tuple[np.ndarray, float]:
-    """A plain Nelder-Mead simplex search (deterministic), minimising f from x0."""
-    n = len(x0)
-    pts = [np.array(x0, dtype=float)] + [np.array(x0, dtype=float) + step * np.eye(n)[i] for i in range(n)]
-    vals = [f(p) for p in pts]
-    for _ in range(iters):
-        order = np.argsort(vals)
-        pts, vals = [pts[i] for i in order], [vals[i] for i in order]
-        if np.max(np.abs(np.array(pts) - pts[0])) < 1e-7:  # the simplex has shrunk onto a point
-            break
-        centre = np.mean(pts[:-1], axis=0)
-        xr = centre + (centre - pts[-1])
-        fr = f(xr)
-        if fr < vals[0]:
-            xe = centre + 2.0 * (centre - pts[-1])
-            fe = f(xe)
-            pts[-1], vals[-1] = (xe, fe) if fe < fr else (xr, fr)
-        elif fr < vals[-2]:
-            pts[-1], vals[-1] = xr, fr
-        else:
-            xc = centre + 0.5 * (pts[-1] - centre)
-            fc = f(xc)
-            if fc < vals[-1]:
-                pts[-1], vals[-1] = xc, fc
-            else:
-                pts = [pts[0] + 0.5 * (p - pts[0]) for p in pts]
-                vals = [vals[0]] + [f(p) for p in pts[1:]]
-    i = int(np.argmin(vals))
-    return pts[i], float(vals[i])
-
-
-def _mirror_splits(cell: Cell) -> list[np.ndarray]:
-    """Splits under which robot B's joint motion is a signed permutation of A's, to first order.
-
-    With qdot_A = A Pdot_A and qdot_B = B Pdot_B at the start (A = J_A^-1, B = J_B^-1 M,
-    M the mirror of eq. 4), Λ = A^-1 (B A^-1 - P)^-1 B gives qdot_B = P qdot_A: the two
-    robots' peak joint speeds are then equal (H = 0 to first order). Starting points only.
-    """
-    q0 = cell.start_q_rad
-    try:
-        A = np.linalg.inv(jacobian(cell.a, q0[0], q0[1]))
-        B = np.linalg.inv(jacobian(cell.b, q0[2], q0[3])) @ np.diag([-1.0, 1.0])
-        G = B @ np.linalg.inv(A)
-    except np.linalg.LinAlgError:  # an arm starts stretched out or folded: no such start
-        return []
-    out = []
-    for perm in (np.eye(2), np.array([[0.0, 1.0], [1.0, 0.0]])):
-        for sg in ((1, 1), (1, -1), (-1, 1), (-1, -1)):
-            P = np.diag(sg) @ perm
-            with np.errstate(all="ignore"):
-                try:
-                    lam = np.linalg.solve(A, np.linalg.solve(G - P, B))
-                except np.linalg.LinAlgError:
-                    continue
-            if np.all(np.isfinite(lam)) and np.max(np.abs(lam)) < 10:
-                out.append(lam)
-    return out
-
-
 def _choose_split(ev: _Evaluator, cell: Cell, tol: float, starts: list[np.ndarray], n_starts: int) -> tuple[np.ndarray, dict]:
     """Stages 1 and 2 of the module docstring on one profile, from the n_starts best of starts.
 
@@ -440,13 +365,13 @@ def _choose_split(ev: _Evaluator, cell: Cell, tol: float, starts: list[np.ndarra
 def _search(ev: _Evaluator, cell: Cell, tol: float, starts: list[np.ndarray], n_starts: int) -> tuple[np.ndarray, dict]:
     def f1(x: np.ndarray) -> float:
         m = ev.measure(x.reshape(2, 2))
-        return (m["F"] if m else 0.0) + _penalty(m, cell) + _tie_break(x)
+        return (m["F"] if m else 0.0) + _penalty(m, cell) + tie_break(x)
 
     scored = sorted(((f1(s.ravel()), i, s.ravel()) for i, s in enumerate(starts)), key=lambda z: (z[0], z[1]))
     best_x, best_f = scored[0][2], scored[0][0]
     for _, _, s in scored[:n_starts]:
-        x, fx = _nelder_mead(f1, s, 0.05, 300)
-        x, fx = _nelder_mead(f1, x, 0.01, 150)  # a restart: the simplex stalls on the max of four peaks
+        x, fx = nelder_mead(f1, s, 0.05, 300)
+        x, fx = nelder_mead(f1, x, 0.01, 150)  # a restart: the simplex stalls on the max of four peaks
         if fx < best_f:
             best_x, best_f = x, fx
     if best_f >= 1e3:
@@ -457,12 +382,12 @@ def _search(ev: _Evaluator, cell: Cell, tol: float, starts: list[np.ndarray], n_
         m = ev.measure(x.reshape(2, 2))
         if m is None:
             return 1e6
-        return m["H_max"] + m["H_mean"] + 1e2 * max(0.0, m["F"] / cap - 1.0) + _penalty(m, cell) + _tie_break(x)
+        return m["H_max"] + m["H_mean"] + 1e2 * max(0.0, m["F"] / cap - 1.0) + _penalty(m, cell) + tie_break(x)
 
     m1 = ev.measure(best_x.reshape(2, 2))
     best2_x, best2_f = best_x, f2(best_x)
     for s in [best_x] + [z[2] for z in scored[: n_starts - 1]]:
-        x, fx = _nelder_mead(f2, s, 0.02, 300)
+        x, fx = nelder_mead(f2, s, 0.02, 300)
         if fx < best2_f:
             best2_x, best2_f = x, fx
     return best2_x.reshape(2, 2), {"stage1": best_x.reshape(2, 2), "stage1_F": best_f, "stage1_H_max": m1["H_max"],
@@ -570,7 +495,7 @@ def plan_balanced(cell: Cell, contour: Contour, limits: Trapezoid, opts: Balance
             f"balanced plan: the start configuration itself is too close: {collision.describe(start)}; "
             "move robot B's base (x_b0_m) or the start (meeting_point_m), or thin the links (link_radius_m)"
         )
-    starts = [lam * np.eye(2) for lam in np.linspace(0.1, 0.9, 9)] + _mirror_splits(cell)
+    starts = [lam * np.eye(2) for lam in np.linspace(0.1, 0.9, 9)] + mirror_splits(cell)
     lam = 0.5 * np.eye(2)
     profile = _make_profile(cell, contour, limits, opts, None, lam)
     evals, info = 0, {}

@@ -70,7 +70,7 @@ import numpy as np
 from ..core.cell import Arm, Cell
 from ..core.contour import Contour
 from ..core.errors import InfeasibleError, InputError, UnreachableError
-from ..core.kinematics import _BOUNDARY_TOL, fk_arm_local, ik_arm_local_unchecked, relative
+from ..core.kinematics import BOUNDARY_TOL, Robot, relative
 
 # Node expansions before the search gives up: the corpus's hardest plan that
 # succeeds takes 15,455 (mixed.dxf, --profile adaptive); an exhausted budget
@@ -118,24 +118,6 @@ class Plan:
     stats: dict = field(default_factory=dict)
 
 
-class _Robot:
-    """One arm in global coordinates: robot A's frame is global, B's mirrored."""
-
-    def __init__(self, arm: Arm, x0: float | None, elbow: int):
-        self.arm, self.x0, self.elbow = arm, x0, elbow  # x0 None: robot A
-
-    def fk(self, q: np.ndarray) -> np.ndarray:
-        x, y = fk_arm_local(self.arm, q[..., 0], q[..., 1])
-        if self.x0 is not None:
-            x = self.x0 - x
-        return np.stack([x, y], axis=-1)
-
-    def ik(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        x = p[..., 0] if self.x0 is None else self.x0 - p[..., 0]
-        a, b, ok = ik_arm_local_unchecked(self.arm, x, p[..., 1], self.elbow)
-        return np.stack([a, b], axis=-1), ok
-
-
 class _Kin:
     """Eqs. (12) and (14) for one arm on flat coordinate arrays, for the
     search's inner loop: the very floating-point operations of kinematics.py
@@ -165,7 +147,7 @@ class _Kin:
         x = X if self.x0 is None else self.x0 - X
         c = (np.square(x) + np.square(Y) - self.l2sq - self.l3sq) / self.den
         ac = np.abs(c)
-        ok = ac <= 1.0 + _BOUNDARY_TOL
+        ok = ac <= 1.0 + BOUNDARY_TOL
         if ac.flat[ac.argmax()] > 1.0:  # clipped as there (points out of reach get some angle)
             c = np.minimum(np.maximum(c, -1.0), 1.0)
         beta = np.arccos(c)
@@ -241,11 +223,6 @@ def k_grid(n: int) -> np.ndarray:
     return np.stack([k1.ravel(), k2.ravel()], axis=1)
 
 
-def h_objective(vel_a: np.ndarray, vel_b: np.ndarray) -> np.ndarray:
-    """Eq. (9): | max(|a1|, |a2|) - max(|b1|, |b2|) | over the last axis."""
-    return np.abs(np.max(np.abs(vel_a), axis=-1) - np.max(np.abs(vel_b), axis=-1))
-
-
 def segment_count(cell: Cell, profile) -> int:
     """Segments of length T covering the profile's duration."""
     return max(1, math.ceil(profile.duration_s / cell.segment_s - 1e-9))
@@ -281,7 +258,7 @@ def plan_paper(cell: Cell, contour: Contour, profile, opts: PlannerOptions | Non
     q0 = np.array(cell.start_q_rad, dtype=float)
     elbow_a = 1 if q0[1] >= 0 else -1
     elbow_b = 1 if q0[3] >= 0 else -1
-    rob_a, rob_b = _Robot(cell.a, None, elbow_a), _Robot(cell.b, cell.x_b0_m, elbow_b)
+    rob_a, rob_b = Robot(cell.a, None, elbow_a), Robot(cell.b, cell.x_b0_m, elbow_b)
     n_seg, n_sub = segment_count(cell, profile), cell.segment_factor
     T, ts = cell.segment_s, cell.ts_s
     T2, ts2 = T**2, ts**2
@@ -581,7 +558,7 @@ def plan_paper(cell: Cell, contour: Contour, profile, opts: PlannerOptions | Non
     )
 
 
-def _check_mono_reach(cell: Cell, rob_a: _Robot, rob_b: _Robot, q0: np.ndarray, crel: np.ndarray) -> None:
+def _check_mono_reach(cell: Cell, rob_a: Robot, rob_b: Robot, q0: np.ndarray, crel: np.ndarray) -> None:
     """Mono: robot A alone must reach B's still tool plus every contour point."""
     pa = rob_b.fk(q0[2:4]) + crel
     _, ok = rob_a.ik(pa)

@@ -70,13 +70,14 @@ from typing import Callable
 import numpy as np
 
 from ..core import collision
-from .balanced import _mirror_splits, _nelder_mead, _tie_break, peak_jerks
+from ..core.metrics import h_objective, peak_jerks
+from .split import mirror_splits, nelder_mead, tie_break
 from ..core.cell import Arm, Cell
 from ..core.contour import Contour
 from ..core.errors import CollisionError, InfeasibleError, InputError, UnreachableError
 from .fastest import worst_limit_ratio
-from ..core.kinematics import jacobian, relative
-from .paper import Plan, _Robot, h_objective
+from ..core.kinematics import Robot, jacobian, relative
+from .paper import Plan
 from ..core.profile import KnotProfile as ToppProfile
 
 # Grid intervals along the contour: for the split search, and for the plan.
@@ -125,8 +126,8 @@ class SplitPath:
         self.cell, self.contour = cell, contour
         self.lam = np.asarray(lam, dtype=float).reshape(2, 2)
         q0 = np.array(cell.start_q_rad, dtype=float)
-        self.ra = _Robot(cell.a, None, 1 if q0[1] >= 0 else -1)
-        self.rb = _Robot(cell.b, cell.x_b0_m, 1 if q0[3] >= 0 else -1)
+        self.ra = Robot(cell.a, None, 1 if q0[1] >= 0 else -1)
+        self.rb = Robot(cell.b, cell.x_b0_m, 1 if q0[3] >= 0 else -1)
         self.pa0 = self.ra.fk(q0[0:2])
         self.c0 = np.array(relative(cell, q0))  # the relative position at the start: C(0) placed here
 
@@ -350,17 +351,17 @@ def _search_split(cell: Cell, contour: Contour, opts: FastestOptions, say) -> tu
             short = max(0.0, cell.min_clearance_m + _CLEARANCE_SPARE_M - float(collision.clearances(cell, qs).min()))
             penalty = 1e3 * short
         shown[1] = min(shown[1], prof.duration_s + penalty)
-        return prof.duration_s + penalty + _tie_break(x)  # settles the parts of Λ the contour never uses
+        return prof.duration_s + penalty + tie_break(x)  # settles the parts of Λ the contour never uses
 
-    starts = [lam * np.eye(2) for lam in np.linspace(0.1, 0.9, 9)] + _mirror_splits(cell)
+    starts = [lam * np.eye(2) for lam in np.linspace(0.1, 0.9, 9)] + mirror_splits(cell)
     for attempt in (0, 1):  # without the clearance, then with it if the first result comes too close
         scored = sorted(((duration(s.ravel()), i, s.ravel()) for i, s in enumerate(starts)), key=lambda z: z[:2])
         best_x, best_f = scored[0][2], scored[0][0]
         for j, (_, _, s) in enumerate(scored[:2]):
             say(f"split search{' (with clearance)' if attempt else ''}: start {j + 1} of 2, "
                 f"best so far {best_f:.4g} s")
-            x, fx = _nelder_mead(duration, s, 0.05, opts.iterations)
-            x, fx = _nelder_mead(duration, x, 0.01, opts.iterations // 2)  # a restart
+            x, fx = nelder_mead(duration, s, 0.05, opts.iterations)
+            x, fx = nelder_mead(duration, x, 0.01, opts.iterations // 2)  # a restart
             if fx < best_f:
                 best_x, best_f = x, fx
         if best_f >= 1e6:
