@@ -45,7 +45,8 @@ def describe() -> dict:
         "loadavg_1min_at_start": round(os.getloadavg()[0], 2),
     }
     if guest:
-        d["note"] = "QEMU guest of tools/vcan-run: software emulation (TCG, no KVM), so everything runs several times slower than on the host"
+        d["note"] = ("QEMU guest of tools/vcan-run: software emulation (TCG, no KVM), "
+                     "so everything runs several times slower than on the host")
     return d
 
 

@@ -96,7 +96,7 @@ def print_table(sections: list[Section], machines: dict[str, dict], out=None) ->
     out = out or sys.stdout
     print("", file=out)
     print("Machines:", file=out)
-    for key, m in machines.items():
+    for m in machines.values():
         print(f"  {label(m)}", file=out)
     print("", file=out)
     print("| benchmark | figure | value | where | command |", file=out)

@@ -78,7 +78,8 @@ def test_other_built_in_contours(tmp_path, contour):
 
 def test_csv_contour_plan(tmp_path):
     c = tmp_path / "c.csv"
-    c.write_text("x,y\n" + "\n".join(f"{0.01 * math.sin(a):.6f},{0.01 * (1 - math.cos(a)):.6f}" for a in np.linspace(0, 2, 30)) + "\n")
+    rows = (f"{0.01 * math.sin(a):.6f},{0.01 * (1 - math.cos(a)):.6f}" for a in np.linspace(0, 2, 30))
+    c.write_text("x,y\n" + "\n".join(rows) + "\n")
     plan = tmp_path / "p.csv"
     assert main(["plan", "--contour", str(c), "-o", str(plan)]) == 0
     meta = json.loads((tmp_path / "p.json").read_text())

@@ -157,7 +157,8 @@ def test_collision_keys_default_when_absent():
 
 @pytest.mark.parametrize("edit, match", [
     (lambda t: t.replace("link_radius_m = 0.02 ", "link_radius_m = -0.01 ", 1), r"'link_radius_m' must be >= 0"),
-    (lambda t: t.replace("tool_length_m = 0.05 ", "tool_length_m = 0.3 ", 1), r"'tool_length_m' is 0.3 m, but must be shorter than link 3"),
+    (lambda t: t.replace("tool_length_m = 0.05 ", "tool_length_m = 0.3 ", 1),
+     r"'tool_length_m' is 0.3 m, but must be shorter than link 3"),
     (lambda t: t.replace("min_clearance_m = 0.005", "min_clearance_m = 0.005\nmargin = 1"), r"unknown key 'collision.margin'"),
     (lambda t: t.replace("min_clearance_m = 0.005", "min_clearance_m = \"5 mm\""), r"'min_clearance_m' must be a number"),
 ])

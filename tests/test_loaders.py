@@ -156,7 +156,8 @@ def cell_files(draw) -> bytes:
     (lambda t: t.replace("# vel_limit_rad_s = [1.0, 1.0]", "vel_limit_rad_s = [1.0, 0.0]"),
      r"\[robot_a\]: key 'vel_limit_rad_s' must be > 0"),
     (lambda t: t.replace("segment_factor = 50", "segment_factor = 0"), r"'segment_factor' must be a whole number >= 1"),
-    (lambda t: t.replace("segment_factor = 50", ""), r"'segment_factor' must be a whole number >= 1 \(at most 100000\), got nothing"),
+    (lambda t: t.replace("segment_factor = 50", ""),
+     r"'segment_factor' must be a whole number >= 1 \(at most 100000\), got nothing"),
     (lambda t: t.replace("l3_m = 0.23", "l3_m = \"0.23\""), r"\[robot_a\]: key 'l3_m' must be a number"),
     (lambda t: t.replace("[servo]", "[servo]\n[servo]"), r"not valid TOML"),
     (lambda t: t.replace("meeting_point_m = [0.30, 0.30]", "meeting_point_m = [0.30, 0.30]\n"

@@ -137,7 +137,7 @@ def test_cantools_cli_decodes_the_vectors(tmp_path):
                               str(proto.DBC_PATH)], stdin=f, capture_output=True, text=True,
                              check=True).stdout.splitlines()
     assert len(out) == len(ROWS)
-    for line, (_, name, cob, _, keys) in zip(out, ROWS):
+    for line, (_, name, _cob, _, keys) in zip(out, ROWS):
         message = line.split(" :: ")[1].split("(")[0]
         prefix = {"nmt": "NMT", "sync": "SYNC", "host_heartbeat": "HOST_HEARTBEAT"}.get(name)
         assert message == (prefix or f"{name.upper()}_{keys['node']}"), line

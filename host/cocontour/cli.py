@@ -87,6 +87,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
         if args.profile == "s-curve":
             raise InputError("--profile s-curve is for --method balanced; the paper's method uses trapezoid "
                              "(the default) or adaptive")
+        profile: Trapezoid | KnotProfile
         if args.profile == "adaptive":
             profile = speed.adaptive_profile(cell, contour, args.speed, args.accel, mono=args.mono)
             print(f"plan: adaptive profile, {profile.duration_s:.3f} s (the trapezoid would take "
@@ -229,8 +230,11 @@ def _plan_fastest(args: argparse.Namespace, cell, contour):
         return search(cell, contour, profile)
 
     say(f"searching the trapezoid for the {'mono baseline' if args.mono else f'tree search (grid {args.grid})'}")
-    result = fastest(cell, contour, planner, v0_m_s=args.speed,
-                     progress=lambda trial, best: (trials.append(trial), show(trial, best)))
+    def progress(trial, best) -> None:
+        trials.append(trial)
+        show(trial, best)
+
+    result = fastest(cell, contour, planner, v0_m_s=args.speed, progress=progress)
     plan = result.plan
     plan.stats["fastest"] = (f"trapezoid search: v_lim^c {result.v_m_s:.4g} m/s, a_lim^c {result.a_m_s2:.4g} m/s^2, "
                              f"{result.plans} plans, {result.feasible_plans} feasible"
@@ -330,7 +334,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "SVG: one user unit; default from its width/height)")
     p.add_argument("--path", type=int, help="contour files with several separate paths: take path N (from 1)")
     p.add_argument("--speed", type=float, default=DEFAULT_SPEED_M_S, help="cooperative speed limit v_lim^c, m/s (default 0.02)")
-    p.add_argument("--accel", type=float, default=DEFAULT_ACCEL_M_S2, help="cooperative acceleration limit a_lim^c, m/s^2 (default 0.02)")
+    p.add_argument("--accel", type=float, default=DEFAULT_ACCEL_M_S2,
+                   help="cooperative acceleration limit a_lim^c, m/s^2 (default 0.02)")
     p.add_argument(
         "--method", choices=["paper", "balanced"], default="paper",
         help="paper: the paper's tree search (default); balanced: a linear split that minimises the larger "

@@ -217,8 +217,8 @@ def trapezoids(length_m: float, stops_m, v_lim_m_s: float, a_lim_m_s2: float) ->
         else:
             knots += [0.5 * (s0 + s1), s1]
             xs += [x, 0.0]
-    k, x = np.array(knots), np.array(xs)
-    return KnotProfile(k, x, np.diff(x) / (2.0 * np.diff(k)), kind="trapezoids", v_lim_m_s=v_lim_m_s,
+    k, xk = np.array(knots), np.array(xs)
+    return KnotProfile(k, xk, np.diff(xk) / (2.0 * np.diff(k)), kind="trapezoids", v_lim_m_s=v_lim_m_s,
                        a_lim_m_s2=a_lim_m_s2)
 
 

@@ -72,7 +72,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import Any, Callable
 
 import numpy as np
 
@@ -385,6 +385,7 @@ def _search(ev: _Evaluator, cell: Cell, tol: float, starts: list[np.ndarray], n_
         return m["H_max"] + m["H_mean"] + 1e2 * max(0.0, m["F"] / cap - 1.0) + _penalty(m, cell) + tie_break(x)
 
     m1 = ev.measure(best_x.reshape(2, 2))
+    assert m1 is not None  # best_f < 1e3: the split's motion is in reach
     best2_x, best2_f = best_x, f2(best_x)
     for s in [best_x] + [z[2] for z in scored[: n_starts - 1]]:
         x, fx = nelder_mead(f2, s, 0.02, 300)
@@ -498,7 +499,8 @@ def plan_balanced(cell: Cell, contour: Contour, limits: Trapezoid, opts: Balance
     starts = [lam * np.eye(2) for lam in np.linspace(0.1, 0.9, 9)] + mirror_splits(cell)
     lam = 0.5 * np.eye(2)
     profile = _make_profile(cell, contour, limits, opts, None, lam)
-    evals, info = 0, {}
+    evals = 0
+    info: dict[str, Any] = {}
     rounds = 1 if opts.profile == "trapezoid" else 2
     for r in range(rounds):
         # round 1 on a first-guess profile from every start; round 2 on the profile capped for

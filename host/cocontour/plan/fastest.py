@@ -40,7 +40,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import Any, Callable
 
 import numpy as np
 
@@ -64,7 +64,7 @@ SCAN_STEP = math.sqrt(2.0)
 SCAN_POINTS = 19  # down to v0 / 64
 
 
-def stream_limit_ratios(cell: Cell, qs: np.ndarray) -> dict[str, np.ndarray | None]:
+def stream_limit_ratios(cell: Cell, qs: np.ndarray) -> dict[str, Any]:
     """Peak |joint acceleration| / limit and |velocity| / limit of a stream.
 
     qs (n, 4) rad sampled at cell.ts_s, at rest before and after. Returns
@@ -87,8 +87,9 @@ def worst_limit_ratio(cell: Cell, qs: np.ndarray) -> float:
     """The largest entry of stream_limit_ratios: <= 1 is within every limit."""
     r = stream_limit_ratios(cell, qs)
     worst = float(np.max(r["accel"]))
-    if r["vel"] is not None:
-        worst = max(worst, float(np.max(r["vel"])))
+    vel = r["vel"]
+    if vel is not None:
+        worst = max(worst, float(np.max(vel)))
     return worst
 
 
@@ -101,7 +102,7 @@ def cooperative_planner(grid: int = 11, budget_per_segment: int = 5, min_budget:
     expansions per segment (at least min_budget): an infeasible (v, a) then
     costs a bounded time instead of the CLI's 20,000 expansions."""
 
-    def plan(cell: Cell, contour: Contour, profile: Trapezoid) -> Plan:
+    def plan(cell: Cell, contour: Contour, profile: Trapezoid | KnotProfile) -> Plan:
         budget = max(min_budget, budget_per_segment * segment_count(cell, profile))
         return plan_paper(cell, contour, profile, PlannerOptions(grid=grid, budget=budget))
 
@@ -112,7 +113,7 @@ def cooperative_planner(grid: int = 11, budget_per_segment: int = 5, min_budget:
 def mono_planner() -> PlanFn:
     """The paper's mono baseline (robot B still); one child per node, so no budget matters."""
 
-    def plan(cell: Cell, contour: Contour, profile: Trapezoid) -> Plan:
+    def plan(cell: Cell, contour: Contour, profile: Trapezoid | KnotProfile) -> Plan:
         return plan_paper(cell, contour, profile, PlannerOptions(mono=True))
 
     plan.__name__ = "mono"
@@ -293,6 +294,8 @@ def fastest(
     phi = min(best, key=duration)
     v, plan = best[phi]
     prof = plan.profile
+    # the planners here are given trapezoids (one, or one between each pair of stops)
+    assert isinstance(prof, (Trapezoid, KnotProfile)) and prof.a_lim_m_s2 is not None
     return FastestResult(
         v_m_s=v,
         a_m_s2=prof.a_lim_m_s2,

@@ -71,6 +71,7 @@ from ..core.cell import Arm, Cell
 from ..core.contour import Contour
 from ..core.errors import InfeasibleError, InputError, UnreachableError
 from ..core.kinematics import BOUNDARY_TOL, Robot, relative
+from ..core.profile import KnotProfile, PiecewiseProfile, Trapezoid
 
 # Node expansions before the search gives up: the corpus's hardest plan that
 # succeeds takes 15,455 (mixed.dxf, --profile adaptive); an exhausted budget
@@ -106,7 +107,7 @@ class Plan:
 
     cell: Cell
     contour: Contour
-    profile: object  # Trapezoid, or any profile with duration_s and a vectorised s(t)
+    profile: Trapezoid | KnotProfile | PiecewiseProfile  # each has duration_s and a vectorised s(t)
     method: str
     mono: bool
     ts: np.ndarray  # (n,) s, sample times k * Ts
@@ -310,7 +311,8 @@ def plan_paper(cell: Cell, contour: Contour, profile, opts: PlannerOptions | Non
     stop_f = ((n_seg - 1 - np.arange(n_seg))[:, None] * T * alim_f[None, :] * (1 + LIMIT_RTOL) + 1e-15).tolist()
     stop_d = derived_stop_bounds(n_seg, n_sub, ts, alim_d).tolist()
 
-    stats = {"nodes_expanded": 0, "fold_backs": 0, "deepest_segment": 0, "best_h_at_deepest": math.inf}
+    stats: dict[str, int | float] = {"nodes_expanded": 0, "fold_backs": 0, "deepest_segment": 0,
+                                     "best_h_at_deepest": math.inf}
     fail_reach = {"count": 0}
     hot: list[list[int]] = [[] for _ in range(n_seg)]  # per segment: where streams broke the derived robot's limit
 
@@ -338,11 +340,11 @@ def plan_paper(cell: Cell, contour: Contour, profile, opts: PlannerOptions | Non
             if vlim is None and (abs(vf_prev[j]) + dk_max[j]) * (1 + 1e-12) <= stop_f[i][j]:
                 continue  # every |v| is below the bound, rounding included
             ok_j = avf_j <= stop_f[i][j]
-            if vlim is not None:
+            if vlim_f is not None:
                 ok_j &= avf_j <= vlim_f[j]
             if not _all(ok_j):
                 feas &= ok_j[M_j[sub]]
-        if vlim is not None:
+        if vlim_d is not None:
             feas &= np.abs((alpha - qd[0]) / T) <= vlim_d[0]
             feas &= np.abs((qd1[sub] - qd[1]) / T) <= vlim_d[1]
         idx = sub[feas]
@@ -520,7 +522,7 @@ def plan_paper(cell: Cell, contour: Contour, profile, opts: PlannerOptions | Non
             )
         levels.append(expand(len(levels), child(lvl, lvl.ptr)[1]))
         if opts.progress and stats["nodes_expanded"] % report_every == 0:
-            opts.progress(len(levels), n_seg, stats["nodes_expanded"])
+            opts.progress(len(levels), n_seg, int(stats["nodes_expanded"]))
 
     # the path: the chosen child at every level
     qs = np.empty((n_seg * n_sub + 1, 4))
@@ -541,7 +543,7 @@ def plan_paper(cell: Cell, contour: Contour, profile, opts: PlannerOptions | Non
         budget=opts.budget,
     )
     if opts.progress:
-        opts.progress(n_seg, n_seg, stats["nodes_expanded"])
+        opts.progress(n_seg, n_seg, int(stats["nodes_expanded"]))
     return Plan(
         cell=cell,
         contour=contour,

@@ -72,6 +72,12 @@ def _jacobians(arm: Arm, q: np.ndarray) -> np.ndarray:
     return jacobian(arm, q[:, 0], q[:, 1])
 
 
+def _image(jac_a: np.ndarray, jac_b: np.ndarray, dq: np.ndarray) -> np.ndarray:
+    """J_A dq_A - M J_B dq_B per sample: what joint rates (or accelerations) dq (n, 4) give the relative motion."""
+    return (jac_a[:, :, 0] * dq[:, 0:1] + jac_a[:, :, 1] * dq[:, 1:2]
+            - jac_b[:, :, 0] * dq[:, 2:3] - jac_b[:, :, 1] * dq[:, 3:4])
+
+
 def _generators(cell: Cell, q: np.ndarray, limits: np.ndarray, robots: str) -> np.ndarray:
     """(n, G, 2) the zonotope's generators in the global frame: Jacobian columns times the limits,
     of robot A, robot B or both (robots "A", "B", "AB")."""
@@ -146,19 +152,15 @@ def demand(cell: Cell, contour: Contour, s, v, u, mono: bool = False, side: str 
         jac_a = _jacobians(cell.a, q[:, 0:2])
         jac_b = _MIRROR @ _jacobians(cell.b, q[:, 2:4])
 
-        def image(dq: np.ndarray) -> np.ndarray:
-            return (jac_a[:, :, 0] * dq[:, 0:1] + jac_a[:, :, 1] * dq[:, 1:2]
-                    - jac_b[:, :, 0] * dq[:, 2:3] - jac_b[:, :, 1] * dq[:, 3:4])
-
-        curv = image(q_ss)  # per unit speed^2
-        acc = _demand(gens, image(q_s) * u[idx, None] + curv * np.square(v[idx])[:, None])
+        curv = _image(jac_a, jac_b, q_ss)  # per unit speed^2
+        acc = _demand(gens, _image(jac_a, jac_b, q_s) * u[idx, None] + curv * np.square(v[idx])[:, None])
         per_v2 = _demand(gens, curv)
         with np.errstate(divide="ignore"):
             cruise = np.where(per_v2 > 0, 1.0 / np.sqrt(per_v2), np.inf)
         vel = np.zeros(idx.size)
         if vlim is not None:
             vgens = _generators(cell, q, vlim, robots)
-            per_v = _demand(vgens, image(q_s))
+            per_v = _demand(vgens, _image(jac_a, jac_b, q_s))
             vel = per_v * np.abs(v[idx])
             with np.errstate(divide="ignore"):
                 cruise = np.minimum(cruise, np.where(per_v > 0, 1.0 / per_v, np.inf))

@@ -221,7 +221,7 @@ def time_optimal(knots_m: np.ndarray, qs_r: np.ndarray, qss_r: np.ndarray, qs_l:
     vlim = None if vel_limits is None else np.asarray(vel_limits, dtype=float)
     if np.any(alim <= 0) or (vlim is not None and np.any(vlim <= 0)):
         raise InputError("time-optimal profile: the limits must be > 0")
-    A, B, C = _rows(ds, *arrays, alim, vlim)
+    A, B, C = _rows(ds, arrays[0], arrays[1], arrays[2], arrays[3], alim, vlim)
     n = len(ds)
     scale = np.max(np.abs(A), axis=1, keepdims=True)
     zero = np.abs(A) <= _TINY * scale
