@@ -8,6 +8,7 @@
 #                over a real vcan bus
 #   make sim     both firmware nodes on vcan0 (see the README)
 #   make bench   benchmarks (print figures; not part of make test)
+#   make lint    ruff, mypy and clang-format checks (CI runs it before make test)
 #
 # Where this kernel has no CAN, the bus parts run inside a small QEMU guest
 # (tools/vcan-run); elsewhere directly on the host.
@@ -22,7 +23,7 @@ TEST_JOBS ?= 2
 
 include firmware/firmware.mk
 
-.PHONY: all venv demo test test-unit test-c test-e2e test-long test-bench sim bench clean
+.PHONY: all venv demo test test-unit test-c test-e2e test-long test-bench sim bench clean lint
 
 all: venv firmware
 
@@ -41,6 +42,16 @@ $(VENV)/.bench-stamp: bench/requirements.txt $(VENV)/.stamp
 	$(VENV)/bin/pip install --quiet --disable-pip-version-check -r bench/requirements.txt
 	touch $@
 
+# Lint, type and format checks, with the pinned tools of requirements-dev.txt.
+$(VENV)/.dev-stamp: requirements-dev.txt $(VENV)/.stamp
+	$(VENV)/bin/pip install --quiet --disable-pip-version-check -r requirements-dev.txt
+	touch $@
+
+lint: $(VENV)/.dev-stamp
+	$(VENV)/bin/ruff check host tests bench
+	$(VENV)/bin/mypy
+	$(MAKE) --no-print-directory firmware-format-check FW_CLANG_FORMAT=$(VENV)/bin/clang-format
+
 # --- Tests --------------------------------------------------------------------
 
 test: test-c test-unit test-e2e test-bench
@@ -58,7 +69,7 @@ test-unit: venv $(VENV)/.bench-stamp firmware
 
 # The end-to-end tests need a real SocketCAN bus: vcan-run gives one.
 test-e2e: venv firmware firmware-asan
-	tools/vcan-run --channels vcan0,vcan1 -- $(PY) -m pytest -m "vcan and not long" tests
+	tools/vcan-run --channels vcan0,vcan1 -- $(PY) -m pytest --durations=10 -m "vcan and not long" tests
 
 # The long run of issue 4 (outside make test): a lockstep upload of
 # COCONTOUR_LONG_CYCLES cycles (default 600000, 10 min of trajectory at 1 ms)
