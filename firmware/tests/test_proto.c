@@ -17,6 +17,47 @@
 
 /* ---- CRC ---------------------------------------------------------------- */
 
+/* The oracle: CRC-8 SAE J1850 bit by bit from its definition (poly 0x1D,
+ * MSB first, init 0xFF, xorout 0xFF), not proto.c's table. */
+static uint8_t crc8_bitwise(const uint8_t *data, size_t len)
+{
+    unsigned crc = 0xFFu;
+    for (size_t i = 0; i < len; i++) {
+        crc ^= data[i];
+        for (int bit = 0; bit < 8; bit++) {
+            crc = (crc & 0x80u) ? ((crc << 1) ^ 0x1Du) & 0xFFu : (crc << 1) & 0xFFu;
+        }
+    }
+    return (uint8_t)(crc ^ 0xFFu);
+}
+
+/* Every entry of the table (one byte after any register value: the CRC of
+ * two bytes covers each (register, byte) pair), and random setpoints. */
+static void test_crc_table(void)
+{
+    bool all = true;
+    for (unsigned a = 0; a < 256u; a++) {
+        for (unsigned b = 0; b < 256u; b++) {
+            const uint8_t two[2] = {(uint8_t)a, (uint8_t)b};
+            all = all && proto_crc8_j1850(two, 2) == crc8_bitwise(two, 2);
+        }
+    }
+    CHECK(all);
+    uint32_t x = 12345u;
+    for (int i = 0; i < 2000; i++) {
+        uint8_t d[9];
+        for (int k = 0; k < 9; k++) {
+            x = x * 1664525u + 1013904223u;
+            d[k] = (uint8_t)(x >> 24);
+        }
+        const uint16_t cob = (uint16_t)(0x200u + (x >> 8) % 128u);
+        const uint8_t with_id[9] = {(uint8_t)(cob & 0xFFu), (uint8_t)(cob >> 8), d[0], d[1],
+                                    d[2], d[3], d[4], d[5], d[6]};
+        all = all && proto_setpoint_crc(cob, d) == crc8_bitwise(with_id, 9);
+    }
+    CHECK(all);
+}
+
 static void test_crc(void)
 {
     const uint8_t check[] = "123456789";
@@ -221,6 +262,7 @@ static void test_round_trips(void)
 void test_proto(void)
 {
     test_crc();
+    test_crc_table();
     test_positions();
     test_round_trips();
 }
