@@ -36,16 +36,16 @@ FW_CPPFLAGS := -Ifirmware/src -MMD -MP
 FW_LDLIBS := -lm
 FW_ASAN_FLAGS := -fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=all
 
-FW_CORE_SRCS := firmware/src/servo.c firmware/src/proto.c firmware/src/cia402.c firmware/src/od.c \
-                firmware/src/node.c firmware/src/cli.c
+# The pure node: no sockets, no clock, no printing (bench/firmware.py builds
+# the same set: firmware/src/*.c but main.c, cli.c and the port).
+FW_PURE_SRCS := $(addprefix firmware/src/,servo.c proto.c cia402.c limit.c od.c node.c)
+FW_CORE_SRCS := $(FW_PURE_SRCS) firmware/src/cli.c
 FW_PORT_SRCS := firmware/src/port_socketcan.c
 FW_NODE_SRCS := $(FW_CORE_SRCS) $(FW_PORT_SRCS) firmware/src/main.c
-FW_REPLAY_SRCS := firmware/src/servo.c firmware/src/proto.c firmware/src/cia402.c firmware/src/od.c firmware/src/node.c \
-                  firmware/src/cli.c firmware/tools/servo_replay.c
+FW_REPLAY_SRCS := $(FW_CORE_SRCS) firmware/tools/servo_replay.c
 FW_TEST_SRCS := $(FW_CORE_SRCS) $(FW_PORT_SRCS) $(sort $(wildcard firmware/tests/*.c))
 FW_VECTORS := proto/vectors.txt
-FW_HARNESS_SRCS := firmware/src/servo.c firmware/src/proto.c firmware/src/cia402.c firmware/src/od.c firmware/src/node.c \
-                   firmware/fuzz/fuzz_node.c
+FW_HARNESS_SRCS := $(FW_PURE_SRCS) firmware/fuzz/fuzz_node.c
 FW_REPLAY_MAIN := firmware/fuzz/replay_main.c
 FW_SEEDS_SRCS := firmware/fuzz/make_seeds.c
 

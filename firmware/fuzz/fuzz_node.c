@@ -279,18 +279,23 @@ static void check_step(const before_t *b, const node_frame_t *frame, bool reset)
                   n->latch_counter <= PROTO_SYNC_COUNTER_MAX);
         INVARIANT(!n->sync_seen || n->latch_counter == proto_sync_next(n->last_sync_counter));
     }
-    INVARIANT(n->history_count <= NODE_LIMIT_HISTORY);
-    INVARIANT(n->sync_seen || (n->history_count == 0 && n->sync_index == 0));
-    INVARIANT(n->history_count == 0 || n->servo_seated);
-    for (uint32_t s = 0; s < n->history_count; s++) {
-        const node_sample_t *h =
-            &n->history[(n->history_head + NODE_LIMIT_HISTORY - s) % NODE_LIMIT_HISTORY];
+    const uint32_t history = limit_history_count(&n->limit);
+    INVARIANT(history <= NODE_LIMIT_HISTORY);
+    INVARIANT(n->sync_seen || (history == 0 && n->sync_index == 0));
+    INVARIANT(history == 0 || n->servo_seated);
+    for (uint32_t s = 0; s < history; s++) {
         for (int j = 0; j < NODE_JOINTS; j++) {
-            INVARIANT(isfinite(h->position_rad[j]));
+            INVARIANT(isfinite(limit_history_at(&n->limit, s, j)));
         }
     }
-    INVARIANT(n->servo_seated || n->hold_weight == 0.0);
-    INVARIANT(isfinite(n->hold_weight) && n->hold_weight >= 0.0);
+    if (history > 0) {  /* P_0 is where the servo is */
+        for (int j = 0; j < NODE_JOINTS; j++) {
+            INVARIANT(limit_history_at(&n->limit, 0, j) == servo_position_rad(&n->servo[j]));
+        }
+    }
+    const double w = limit_hold_weight(&n->limit);
+    INVARIANT(n->servo_seated || w == 0.0);
+    INVARIANT(isfinite(w) && w >= 0.0);
     INVARIANT(n->config.max_missed == 0 || n->missed_run <= n->config.max_missed);
     INVARIANT(n->missed_run <= n->missed_since_start);
     INVARIANT(n->missed_since_start <= n->counters.missed);
@@ -400,7 +405,7 @@ static void deliver(const node_frame_t *f, bool from_plan, bool sync_op)
             INVARIANT(n->counters.setpoint_limit == b.counters.setpoint_limit);
         }
     }
-    if (!n->servo_seated && !n->sync_seen && n->history_count == 0 && !n->latch_full) {
+    if (!n->servo_seated && !n->sync_seen && limit_history_count(&n->limit) == 0 && !n->latch_full) {
         /* reset node: the servo starts afresh where the next setpoint is (after
          * an NMT start it goes on moving as it did: the plan must too), and
          * at rest there: the plan starts at rest */

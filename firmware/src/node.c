@@ -39,7 +39,6 @@ static uint32_t own_cob(const node_t *n, uint32_t base)
 }
 
 static bool drive_enabled(const node_t *n);
-static void derive_hold_allowances(node_t *n);
 
 /* ---- outgoing queue ----------------------------------------------------- */
 
@@ -135,7 +134,7 @@ static void reset_application(node_t *n)
         n->axis[j].fe_timeout_ms = (uint16_t)n->config.following_error_timeout_ms;
     }
     n->servo_seated = false;
-    n->hold_weight = 0.0;  /* the servo's motion, not bookkeeping: kept over NMT start */
+    limit_reset(&n->limit);  /* the servo's motion, not bookkeeping: kept over NMT start */
 }
 
 /* The CiA 402 axes after a reset: switch on disabled, no following error. */
@@ -163,8 +162,7 @@ static void restart_cycle_bookkeeping(node_t *n)
     n->sync_index = 0;
     n->latch_full = false;
     n->missed_run = 0;
-    n->history_head = 0;
-    n->history_count = 0;
+    limit_restart(&n->limit);
     n->applied_index = 0;
     n->limit_active = false;
     n->status_pending = 0;
@@ -249,10 +247,8 @@ int node_init(node_t *n, const node_config_t *config)
         if (servo_init(&n->servo[j], config->kp_per_s, config->kv_per_s, ts_s) != 0) {
             return -EINVAL;
         }
-        n->accel_rad[j] = config->accel_limit_rad_s2[j] * ts_s * ts_s;
-        n->vel_rad[j] = config->vel_limit_rad_s[j] * ts_s;
     }
-    derive_hold_allowances(n);
+    limit_init(&n->limit, &n->servo[0], config->accel_limit_rad_s2, config->vel_limit_rad_s, ts_s);
     reset_application(n);
     reset_communication(n);
     return 0;
@@ -412,117 +408,11 @@ static void check_host_timeout(node_t *n, uint64_t now_us)
     queue_emcy(n, PROTO_EMCY_HEARTBEAT, PROTO_EMCY_JOINT_NODE);
 }
 
-/* ---- joint limit rule (node.h) ------------------------------------------ */
+/* ---- joint limit rule (limit.h) ----------------------------------------- */
 
-/* The s-th newest servo position, s = 0 (the current one) .. history_count - 1. */
-static double history_at(const node_t *n, uint32_t s, int j)
+static uint16_t limit_emcy_code(limit_verdict_t v)
 {
-    return n->history[(n->history_head + NODE_LIMIT_HISTORY - s) % NODE_LIMIT_HISTORY].position_rad[j];
-}
-
-static void history_push(node_t *n)
-{
-    n->history_head = (n->history_head + 1u) % NODE_LIMIT_HISTORY;
-    node_sample_t *h = &n->history[n->history_head];
-    for (int j = 0; j < NODE_JOINTS; j++) {
-        h->position_rad[j] = servo_position_rad(&n->servo[j]);
-    }
-    if (n->history_count < NODE_LIMIT_HISTORY) {
-        n->history_count++;
-    }
-}
-
-/* One servo step more: the hold weight decays, then grows by `events`:
- * the plan samples between a held setpoint and the SYNC it is held for, or
- * 1 for a step skipped by a lost SYNC. */
-static void holds_advance(node_t *n, double events)
-{
-    n->hold_weight = n->hold_decay * n->hold_weight + events;
-}
-
-/*
- * The allowances per unit hold weight (node.h): from the servo's unit
- * pulse response g (position n + 1 steps after a unit setpoint over one
- * step), T_s(a) = sum over n >= a of |g_n - 2 g_(n-s) + g_(n-2s)| (and of
- * |g_n - g_(n-s)| for the velocity), K_s = max over a of T_s(a) / r^a with
- * r = hold_decay = sqrt(the largest |pole|), then times the hold step.
- */
-static void derive_hold_allowances(node_t *n)
-{
-    enum { LEN = 2048 };
-    double g[LEN];
-    servo_t s = n->servo[0];
-    servo_reset(&s, 0.0);
-    for (uint32_t i = 0; i < LEN; i++) {
-        g[i] = servo_step(&s, i == 0 ? 1.0 : 0.0);
-    }
-    /* poles: eigenvalues of Phi; |largest| from trace and determinant */
-    const double tr = s.phi[0][0] + s.phi[1][1];
-    const double det = s.phi[0][0] * s.phi[1][1] - s.phi[0][1] * s.phi[1][0];
-    const double disc = tr * tr / 4.0 - det;
-    const double pole = disc >= 0.0 ? fabs(tr) / 2.0 + sqrt(disc) : sqrt(fmax(det, 0.0));
-    n->hold_decay = sqrt(fmin(pole, 1.0));
-    double sum = 0.0;
-    for (uint32_t i = 0; i < LEN; i++) {
-        sum += fabs(g[i]);
-    }
-    n->response_gain = fmax(1.0, sum);
-    for (uint32_t st = 1; st <= NODE_LIMIT_HISTORY; st++) {
-        double t2 = 0.0, t1 = 0.0, k2 = 0.0, k1 = 0.0;
-        double env = pow(n->hold_decay, (double)(LEN - 1u));
-        for (uint32_t i = LEN; i-- > 0;) {  /* tails from the end */
-            const double b = i >= st ? g[i - st] : 0.0;
-            const double c = i >= 2u * st ? g[i - 2u * st] : 0.0;
-            t2 += fabs(g[i] - 2.0 * b + c);
-            t1 += fabs(g[i] - b);
-            if (env > 0.0) {
-                k2 = fmax(k2, t2 / env);
-                k1 = fmax(k1, t1 / env);
-            }
-            env /= n->hold_decay;
-        }
-        n->hold_accel_rad[st - 1u] = k2 * NODE_LIMIT_HOLD_STEP_RAD;
-        n->hold_vel_rad[st - 1u] = k1 * NODE_LIMIT_HOLD_STEP_RAD;
-    }
-}
-
-/*
- * The EMCY code of the first limit that setpoint u (rad) for the next servo
- * step breaks, with its joint in *joint; 0 if it is within the limits.
- */
-static uint16_t limit_violation(const node_t *n, const double u_rad[NODE_JOINTS], uint8_t *joint)
-{
-    const double q = PROTO_POSITION_RAD_PER_LSB;
-    const double held = n->hold_weight;
-    const double gain = n->response_gain;
-    for (int j = 0; j < NODE_JOINTS; j++) {
-        *joint = (uint8_t)j;
-        if (n->history_count == 0) {
-            break;
-        }
-        const servo_t *sv = &n->servo[j];
-        const double p = sv->phi[0][0] * sv->position_rad + sv->phi[0][1] * sv->velocity_rad_s +
-                         sv->gamma[0] * u_rad[j];
-        for (uint32_t s = 1; s <= NODE_LIMIT_STRIDE_MAX && 2u * s <= n->history_count; s++) {
-            const double d2 = p - 2.0 * history_at(n, s - 1u, j) + history_at(n, 2u * s - 1u, j);
-            const double bound = ((double)(s * s) * n->accel_rad[j] + 2.0 * q) * gain +
-                                 held * n->hold_accel_rad[s - 1u];
-            if (fabs(d2) > bound * (1.0 + NODE_LIMIT_SLACK)) {
-                return PROTO_EMCY_SETPOINT_ACCEL;
-            }
-        }
-        if (n->vel_rad[j] > 0.0) {
-            for (uint32_t s = 1; s <= n->history_count; s++) {
-                const double d1 = p - history_at(n, s - 1u, j);
-                const double bound = ((double)s * n->vel_rad[j] + q) * gain + held * n->hold_vel_rad[s - 1u];
-                if (fabs(d1) > bound * (1.0 + NODE_LIMIT_SLACK)) {
-                    return PROTO_EMCY_SETPOINT_VEL;
-                }
-            }
-        }
-    }
-    *joint = PROTO_EMCY_JOINT_NODE;
-    return 0;
+    return v == LIMIT_ACCEL ? PROTO_EMCY_SETPOINT_ACCEL : PROTO_EMCY_SETPOINT_VEL;
 }
 
 /* ---- setpoints ---------------------------------------------------------- */
@@ -569,14 +459,14 @@ static void on_setpoint(node_t *n, const node_frame_t *f)
     for (int j = 0; j < NODE_JOINTS; j++) {
         u_rad[j] = proto_position_decode(sp.position_raw[j]);
     }
-    const uint16_t code = limit_violation(n, u_rad, &joint);
-    if (code != 0) {
+    const limit_verdict_t verdict = limit_check(&n->limit, n->servo, u_rad, &joint);
+    if (verdict != LIMIT_OK) {
         reject(n, &n->counters.setpoint_limit);
         n->status_pending |= PROTO_STATUS_LIMIT;
         if (!n->limit_active) {  /* one EMCY per run of refusals */
             n->limit_active = true;
             errors_changed(n);
-            queue_emcy(n, code, joint);
+            queue_emcy(n, limit_emcy_code(verdict), joint);
         }
         return;
     }
@@ -848,7 +738,7 @@ static void on_sync(node_t *n, const node_frame_t *f)
             n->applied_rad[j] = u_rad[j];
         }
         if (!n->servo_seated) {
-            history_push(n);  /* y_0, where the servo was seated */
+            limit_seat(&n->limit, n->servo);  /* y_0, where the servo was seated */
         }
         n->servo_seated = true;
         n->missed_run = 0;
@@ -878,15 +768,14 @@ static void on_sync(node_t *n, const node_frame_t *f)
     }
     if (n->servo_seated) {  /* the limit rule's history of the joint motion */
         for (unsigned i = 0; i < lost_syncs; i++) {
-            holds_advance(n, 1.0);  /* a step skipped: its setpoint never acted */
+            limit_lost_step(&n->limit);  /* a step skipped: its setpoint never acted */
         }
         const bool applied = have_setpoint && n->fault == 0 && drive_enabled(n);
         if (applied) {
             n->applied_index = n->sync_index;
         }
         const uint64_t since = n->sync_index > n->applied_index ? n->sync_index - n->applied_index : 1u;
-        holds_advance(n, applied ? 0.0 : (double)since);
-        history_push(n);
+        limit_step(&n->limit, n->servo, applied ? 0.0 : (double)since);
     }
     check_following_error(n, u_rad, y_rad);
 

@@ -81,67 +81,12 @@
  * The motion, not the setpoints: a plan compensated for the servo's lag
  * (host/cocontour/compensate.py) has setpoints that lead the joints and
  * step where the plan's acceleration does, while the joints stay within
- * the limits; a plan sent as it is passes as well (below).
+ * the limits; a plan sent as it is passes as well.
  *
- *   Notation: q = 5e-7 rad (one quantum), A_j = accel_limit_rad_s2[j] Ts^2,
- *   V_j = vel_limit_rad_s[j] Ts, D = NODE_LIMIT_HOLD_STEP_RAD = 1 mrad.
- *   The node keeps the servo's positions after each of its last
- *   NODE_LIMIT_HISTORY = 20 steps since NMT start, P_0 (the current
- *   position) .. P_19 (one per SYNC processed). A candidate u gives the
- *   predicted next position p = phi11 P_0 + phi12 v + gamma1 u (v the
- *   servo's velocity), i.e. exactly where the servo will be if u is applied.
- *
- *   Acceleration: for s = 1 .. NODE_LIMIT_STRIDE_MAX = 10 with P_(2s-1) kept:
- *       |p - 2 P_(s-1) + P_(2s-1)|  >  ((s^2 A_j + 2 q) G + w K_s D) (1 + 1e-6)
- *   refuses u. Velocity (vel_limit_rad_s[j] > 0): for s = 1 .. 20:
- *       |p - P_(s-1)|  >  ((s V_j + q) G + w K'_s D) (1 + 1e-6).
- *   G = sum |g_n| >= 1 over the servo's unit pulse response g (the position
- *   n + 1 steps after a unit setpoint over one step; 1 for the overdamped
- *   defaults, whose g >= 0 sums to the DC gain 1). w, the hold weight: each
- *   servo step multiplies it by r = sqrt(largest |pole| of Phi) (0.98428 at
- *   the defaults) and adds, for a held setpoint, the plan samples since the
- *   last applied one (1 for a single loss), for a step skipped by a lost
- *   SYNC, 1. K_s = max over a of T_s(a) / r^a, T_s(a) = sum over n >= a of
- *   |g_n - 2 g_(n-s) + g_(n-2s)| (K'_s with |g_n - g_(n-s)|); at the defaults
- *   K_1 D = 7.2 urad (11.5 A_j), K_10 D = 0.37 mrad (5.9 x 100 A_j). w is 0
- *   after a reset (node or application); it is kept over NMT start (it
- *   describes the servo's motion, which goes on).
- *
- *   Guaranteed: a valid plan is never refused. Let the host send u_k = the
- *   plan p_k, or its exact inversion (the setpoints whose response is p_k),
- *   rounded to the nearest quantum, with |p_k - 2 p_(k-1) + p_(k-2)| <= A_j,
- *   |p_k - p_(k-1)| <= V_j, and every setpoint step |u_k - u_(k-1)| <= D.
- *   (i) Nothing lost: the positions are g * u. Rounding r_k (|r_k| <= q/2)
- *   adds g * r, at most G q/2, so at most 2 q G to a second difference and
- *   q G to a first. Sent as it is, a strided difference of g * p is g * (the
- *   same difference of p), at most G s^2 A_j (a second difference at stride
- *   s is the sum of s^2 ones at stride 1, weighted); compensated, the
- *   response is p itself (host and node invert the same model; 1e-6 covers
- *   rounding). (ii) Lost frames: a held setpoint differs from the lost one
- *   by at most D times the samples since the last applied one, and adds that
- *   times a pulse response, whose strided difference a steps later is at
- *   most D T_s(a) <= D K_s r^a; a step skipped by a lost SYNC plays the rest
- *   of the plan one sample early, which is a valid plan plus the response to
- *   the earlier setpoint steps (each <= D), at most D T_s(a) too. The hold
- *   weight sums exactly these factors, so w K_s D bounds them all. Not
- *   covered: SYNCs lost across an NMT start (it restarts the counter rule,
- *   so the node cannot count them, and its servo is that many samples
- *   behind a plan that moved on; found by the fuzzer).
- *   The paper's plans have setpoint steps of at most 0.38 mrad compensated
- *   (method paper), 0.21 mrad (mono), 0.04 mrad (balanced), so D leaves a
- *   factor 2.6; a plan with larger steps may be refused after a loss.
- *   Caught: with w = 0 (nothing lost for about a second), a setpoint whose
- *   predicted position is more than (A_j + 2 q)(1 + 1e-6) off the line
- *   through the last two positions: at rest, a step of more than 0.91 mrad;
- *   just after one lost setpoint (w = 1) of more than 4.9 mrad; (stride 10) a
- *   joint motion with a constant acceleration above about a_lim + 2 q / (10
- *   Ts)^2 (0.64 rad/s^2 at the defaults) held over 21 samples. Not caught:
- *   the first setpoint since NMT start has nothing to be compared with (the
- *   servo then moves towards it, and the next setpoints are checked against
- *   that motion: one far from the servo is followed by refusals), the second
- *   only the velocity limit; for w > 0 steps up to the widened bound.
- *   Positions beyond the int24 range cannot be sent, and an int24 is
- *   always finite: there is no "not finite" check.
+ * The rule itself, its guarantee (a valid plan is never refused, whatever
+ * setpoints or SYNCs are lost) and what it catches: limit.h. The node
+ * records the servo positions of its SYNCs since NMT start for it (once
+ * the servo is seated) and tells it of lost setpoints and SYNCs.
  */
 #ifndef COCONTOUR_NODE_H
 #define COCONTOUR_NODE_H
@@ -151,6 +96,7 @@
 
 #include "cia402.h"
 #include "compiler.h"
+#include "limit.h"
 #include "proto.h"
 #include "servo.h"
 
@@ -160,10 +106,11 @@
 #define NODE_ID_MAX 126u                /* 127 is the host's heartbeat id */
 #define NODE_TIME_MS_MAX 65535u         /* CiA 301 heartbeat times are u16 ms */
 #define NODE_MAX_MISSED_MAX 65535u
-#define NODE_LIMIT_STRIDE_MAX 10u       /* longest stride of the acceleration check */
-#define NODE_LIMIT_HISTORY (2u * NODE_LIMIT_STRIDE_MAX)  /* servo positions kept for it */
-#define NODE_LIMIT_SLACK 1e-6           /* relative, for floating-point rounding */
-#define NODE_LIMIT_HOLD_STEP_RAD 1e-3   /* a lost setpoint is within this of the held one */
+/* The limit rule's constants (limit.h), by their older names. */
+#define NODE_LIMIT_STRIDE_MAX LIMIT_STRIDE_MAX
+#define NODE_LIMIT_HISTORY LIMIT_HISTORY
+#define NODE_LIMIT_SLACK LIMIT_SLACK
+#define NODE_LIMIT_HOLD_STEP_RAD LIMIT_HOLD_STEP_RAD
 
 /* ---- frames in and out -------------------------------------------------- */
 
@@ -300,11 +247,6 @@ typedef struct {
     uint8_t offset;
 } node_sdo_t;
 
-/* The servo's position after one step, for the limit rule. */
-typedef struct {
-    double position_rad[NODE_JOINTS];
-} node_sample_t;
-
 typedef enum {
     NODE_HOST_INACTIVE = 0,   /* no host heartbeat seen since reset */
     NODE_HOST_PRESENT,        /* heartbeats arriving */
@@ -332,18 +274,9 @@ typedef struct {
     int32_t latch_raw[NODE_JOINTS];
     uint32_t missed_run;                 /* consecutive SYNCs without a setpoint */
 
-    /* joint limit rule: servo positions since NMT start, holds, thresholds */
-    node_sample_t history[NODE_LIMIT_HISTORY];  /* ring, newest (current) at history_head */
-    uint32_t history_head;
-    uint32_t history_count;
-    double hold_weight;                  /* sum of hold_decay^age over holds (node.h) */
+    /* joint limit rule (limit.h): servo positions since NMT start, hold weight */
+    limit_t limit;
     uint64_t applied_index;              /* sync_index of the last applied setpoint */
-    double hold_decay;                   /* per servo step */
-    double accel_rad[NODE_JOINTS];       /* accel_limit Ts^2 */
-    double vel_rad[NODE_JOINTS];         /* vel_limit Ts, 0 = no limit */
-    double hold_accel_rad[NODE_LIMIT_HISTORY];  /* per hold, stride s at [s - 1] */
-    double hold_vel_rad[NODE_LIMIT_HISTORY];
-    double response_gain;                /* sum |g| of the pulse response, >= 1 */
     bool limit_active;                   /* the last setpoint was refused (LIMIT) */
     uint8_t status_pending;              /* REJECTED/LIMIT since the previous feedback */
     uint32_t syncs_to_status;            /* SYNCs left until the next TPDO2 */

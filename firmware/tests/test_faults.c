@@ -364,7 +364,7 @@ static void test_inert_frames(void)
     }
     rx_setpoint(0.03, -0.06, counter_of(30));
     drain();
-    CHECK(n.latch_full && n.servo_seated && n.history_count == 20);
+    CHECK(n.latch_full && n.servo_seated && limit_history_count(&n.limit) == 20);
     check_inert_frames("operational");
     /* the latched setpoint still applies at its SYNC */
     rx_sync(counter_of(30));
