@@ -1,7 +1,7 @@
 /*
  * cia402.h - the CiA 402 drive state machine of one axis (CiA 402-2,
  * "device control"), pure: the controlword and the drive's conditions in,
- * the state and the statusword out. node.c keeps one per joint.
+ * the state and the statusword out. drive.h wraps one per axis.
  *
  * States and their statusword bits (mask 0x6F; bit 9 "remote" is added by
  * the caller when the controlword is obeyed, bit 12 in operation enabled):

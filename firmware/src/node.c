@@ -12,6 +12,8 @@
 #define US_PER_MS 1000u
 #define US_PER_S 1e6
 
+_Static_assert(OD_FE_WINDOW_OFF == DRIVE_FE_WINDOW_OFF, "0x6065 off is the drive's off");
+
 /* ---- small helpers ------------------------------------------------------ */
 
 /* Counters saturate, never wrap. */
@@ -38,7 +40,7 @@ static uint32_t own_cob(const node_t *n, uint32_t base)
     return base + n->config.node_id;
 }
 
-static bool drive_enabled(const node_t *n);
+static bool drives_enabled(const node_t *n);
 
 /* ---- outgoing queue ----------------------------------------------------- */
 
@@ -106,13 +108,11 @@ static void errors_changed(node_t *n)
         reg |= PROTO_ERREG_GENERIC | PROTO_ERREG_MANUFACTURER;
     }
     for (int j = 0; j < NODE_JOINTS; j++) {
-        const cia402_state_t st = n->axis[j].state;
-        if (n->config.cia402 && (st == CIA402_FAULT_REACTION_ACTIVE || st == CIA402_FAULT)) {
+        if (drive_faulted(&n->axis[j])) {
             reg |= PROTO_ERREG_GENERIC | PROTO_ERREG_DEVICE_PROFILE;
         }
-        /* --cia402: a node FAULT is quick stop active for an enabled axis */
-        if (n->config.cia402 && n->fault != 0 && st == CIA402_OPERATION_ENABLED) {
-            n->axis[j].state = CIA402_QUICK_STOP_ACTIVE;
+        if (n->fault != 0) {
+            drive_node_fault(&n->axis[j]);  /* quick stop active for an enabled axis */
         }
     }
     n->error_register = reg;
@@ -129,9 +129,7 @@ static void reset_application(node_t *n)
     for (int j = 0; j < NODE_JOINTS; j++) {
         servo_reset(&n->servo[j], 0.0);
         n->applied_rad[j] = 0.0;
-        n->axis[j].mode = CIA402_MODE_CSP;
-        n->axis[j].fe_window = n->config.following_error_window;
-        n->axis[j].fe_timeout_ms = (uint16_t)n->config.following_error_timeout_ms;
+        drive_reset_application(&n->axis[j]);
     }
     n->servo_seated = false;
     limit_reset(&n->limit);  /* the servo's motion, not bookkeeping: kept over NMT start */
@@ -141,11 +139,7 @@ static void reset_application(node_t *n)
 static void reset_axes(node_t *n)
 {
     for (int j = 0; j < NODE_JOINTS; j++) {
-        node_axis_t *a = &n->axis[j];
-        a->state = CIA402_SWITCH_ON_DISABLED;
-        a->controlword = 0;
-        a->fe_actual = 0;
-        a->fe_beyond_us = 0;
+        drive_reset(&n->axis[j]);
         n->feedback_raw[j] = 0;
         n->setpoint_raw[j] = 0;
     }
@@ -249,6 +243,15 @@ int node_init(node_t *n, const node_config_t *config)
         }
     }
     limit_init(&n->limit, &n->servo[0], config->accel_limit_rad_s2, config->vel_limit_rad_s, ts_s);
+    const drive_config_t drive = {
+        .obey = config->cia402,
+        .fe_window = config->following_error_window,
+        .fe_timeout_ms = (uint16_t)config->following_error_timeout_ms,
+        .ts_us = config->ts_us,
+    };
+    for (int j = 0; j < NODE_JOINTS; j++) {
+        drive_init(&n->axis[j], &drive);
+    }
     reset_application(n);
     reset_communication(n);
     return 0;
@@ -432,7 +435,7 @@ static void on_setpoint(node_t *n, const node_frame_t *f)
         count(&n->counters.rx_ignored_fault);
         return;
     }
-    if (!drive_enabled(n)) {
+    if (!drives_enabled(n)) {
         count(&n->counters.rx_ignored_disabled);
         return;
     }
@@ -485,107 +488,40 @@ static void on_setpoint(node_t *n, const node_frame_t *f)
     }
 }
 
-/* ---- CiA 402 ------------------------------------------------------------ */
+/* ---- CiA 402 (drive.h) -------------------------------------------------- */
 
-static bool drive_enabled(const node_t *n)
+/* Every axis lets the node follow setpoints (always without --cia402). */
+static bool drives_enabled(const node_t *n)
 {
-    if (!n->config.cia402) {
-        return true;
-    }
     for (int j = 0; j < NODE_JOINTS; j++) {
-        if (n->axis[j].state != CIA402_OPERATION_ENABLED) {
+        if (!drive_enabled(&n->axis[j])) {
             return false;
         }
     }
     return true;
 }
 
-/* The state an axis shows: its own with --cia402, else derived from the node. */
-static cia402_state_t shown_state(const node_t *n, int j)
-{
-    if (n->config.cia402) {
-        return n->axis[j].state;
-    }
-    if (n->fault != 0) {
-        return CIA402_QUICK_STOP_ACTIVE;
-    }
-    return n->nmt_state == PROTO_STATE_OPERATIONAL ? CIA402_OPERATION_ENABLED
-                                                   : CIA402_SWITCH_ON_DISABLED;
-}
-
-static bool fe_beyond(const node_axis_t *a)
-{
-    if (a->fe_window == OD_FE_WINDOW_OFF) {
-        return false;
-    }
-    const int64_t fe = a->fe_actual;
-    return (fe < 0 ? -fe : fe) > (int64_t)a->fe_window;
-}
-
 uint16_t node_statusword(const node_t *n, int axis)
 {
-    const cia402_state_t st = shown_state(n, axis);
-    uint16_t sw = cia402_statusword(st);
-    if (n->config.cia402) {
-        sw |= CIA402_SW_REMOTE;
-    }
-    if (st == CIA402_OPERATION_ENABLED && n->fault == 0 && drive_enabled(n)) {
-        sw |= CIA402_SW_TARGET_FOLLOWED;
-    }
-    if (fe_beyond(&n->axis[axis])) {
-        sw |= CIA402_SW_FOLLOWING_ERROR;
-    }
-    return sw;
+    const bool following = n->fault == 0 && drives_enabled(n);
+    return drive_statusword(&n->axis[axis], n->fault != 0,
+                            n->nmt_state == PROTO_STATE_OPERATIONAL, following);
 }
 
 void node_controlword(node_t *n, int axis, uint16_t cw)
 {
-    node_axis_t *a = &n->axis[axis];
-    const uint16_t prev = a->controlword;
-    a->controlword = cw;
-    if (!n->config.cia402) {
-        return;  /* kept for reading back; the axis follows the node */
-    }
-    const cia402_state_t before = a->state;
-    cia402_state_t next = cia402_on_controlword(before, prev, cw);
-    if (next == CIA402_OPERATION_ENABLED && n->fault != 0) {
-        next = before;  /* not while the node is in FAULT (quick stop) */
-    }
-    a->state = next;
-    if (next != before) {
-        a->fe_beyond_us = 0;
-        if (before == CIA402_FAULT) {
-            errors_changed(n);
-        }
+    if (drive_controlword(&n->axis[axis], cw, n->fault != 0) == DRIVE_FAULT_RESET) {
+        errors_changed(n);
     }
 }
 
-/*
- * Following error (CiA 402 0x60F4, 0x6065, 0x6066): demand u minus actual y
- * at each SYNC, in increments; beyond the window for longer than the time
- * out while the axis is enabled (--cia402): fault, EMCY 0x8611.
- */
+/* At each SYNC: a following error beyond 0x6065 for longer than 0x6066
+ * trips the axis (--cia402): EMCY 0x8611. */
 static void check_following_error(node_t *n, const double u_rad[NODE_JOINTS],
                                   const double y_rad[NODE_JOINTS])
 {
     for (int j = 0; j < NODE_JOINTS; j++) {
-        node_axis_t *a = &n->axis[j];
-        const double fe = (u_rad[j] - y_rad[j]) / PROTO_POSITION_RAD_PER_LSB;
-        a->fe_actual = fe >= 2147483647.0 ? INT32_MAX
-                       : fe <= -2147483648.0 ? INT32_MIN
-                                             : (int32_t)lround(fe);
-        if (!fe_beyond(a)) {
-            a->fe_beyond_us = 0;
-            continue;
-        }
-        if (a->fe_beyond_us < UINT64_MAX - n->config.ts_us) {
-            a->fe_beyond_us += n->config.ts_us;
-        }
-        const bool enabled = a->state == CIA402_OPERATION_ENABLED ||
-                             a->state == CIA402_QUICK_STOP_ACTIVE;
-        if (n->config.cia402 && enabled &&
-            a->fe_beyond_us > (uint64_t)a->fe_timeout_ms * US_PER_MS) {
-            a->state = cia402_fault(a->state);
+        if (drive_following_error(&n->axis[j], u_rad[j], y_rad[j]) == DRIVE_TRIPPED) {
             count(&n->counters.following_errors);
             errors_changed(n);
             queue_emcy(n, PROTO_EMCY_FOLLOWING_ERROR, (uint8_t)j);
@@ -596,7 +532,7 @@ static void check_following_error(node_t *n, const double u_rad[NODE_JOINTS],
 static void step_axes(node_t *n)
 {
     for (int j = 0; j < NODE_JOINTS; j++) {
-        n->axis[j].state = cia402_step(n->axis[j].state);
+        drive_step(&n->axis[j]);
     }
 }
 
@@ -724,7 +660,7 @@ static void on_sync(node_t *n, const node_frame_t *f)
     }
     uint8_t status = 0;
     double u_rad[NODE_JOINTS];
-    if (n->fault != 0 || !drive_enabled(n)) {
+    if (n->fault != 0 || !drives_enabled(n)) {
         status |= PROTO_STATUS_FAULT;  /* not following setpoints */
         for (int j = 0; j < NODE_JOINTS; j++) {
             u_rad[j] = hold_rad(n, j);
@@ -770,7 +706,7 @@ static void on_sync(node_t *n, const node_frame_t *f)
         for (unsigned i = 0; i < lost_syncs; i++) {
             limit_lost_step(&n->limit);  /* a step skipped: its setpoint never acted */
         }
-        const bool applied = have_setpoint && n->fault == 0 && drive_enabled(n);
+        const bool applied = have_setpoint && n->fault == 0 && drives_enabled(n);
         if (applied) {
             n->applied_index = n->sync_index;
         }

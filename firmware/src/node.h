@@ -94,8 +94,8 @@
 #include <stdbool.h>
 #include <stdint.h>
 
-#include "cia402.h"
 #include "compiler.h"
+#include "drive.h"
 #include "limit.h"
 #include "proto.h"
 #include "servo.h"
@@ -227,17 +227,6 @@ typedef enum {
     NODE_MOTION_QUICK_STOP,     /* setpoints ignored, the last applied one held */
 } node_motion_t;
 
-/* One axis's CiA 402 state (od.h). */
-typedef struct {
-    cia402_state_t state;
-    uint16_t controlword;                /* 0x6040, last written */
-    int8_t mode;                         /* 0x6060 */
-    uint32_t fe_window;                  /* 0x6065, increments */
-    uint16_t fe_timeout_ms;              /* 0x6066 */
-    int32_t fe_actual;                   /* 0x60F4, demand - actual at the last SYNC */
-    uint64_t fe_beyond_us;               /* time |fe_actual| has been beyond the window */
-} node_axis_t;
-
 /* SDO server: the one segmented upload in progress (device name). */
 typedef struct {
     bool active;
@@ -289,7 +278,7 @@ typedef struct {
     uint16_t last_emcy_code;
 
     /* CiA 402 axes, SDO server, last PDO contents (od.c) */
-    node_axis_t axis[NODE_JOINTS];
+    drive_t axis[NODE_JOINTS];           /* CiA 402, one drive per joint (drive.h) */
     node_sdo_t sdo;
     int32_t feedback_raw[NODE_JOINTS];   /* 0x2000: the last TPDO1 */
     uint8_t feedback_byte;               /* 0x2001: its byte 6 */

@@ -215,7 +215,7 @@ static void ip_period(uint32_t ts_us, uint8_t *value, int8_t *index)
 
 static uint32_t value_of(const node_t *n, const od_entry_t *e, int axis)
 {
-    const node_axis_t *a = &n->axis[axis];
+    const drive_t *a = &n->axis[axis];
     uint8_t ipv = 0;
     int8_t ipi = 0;
     switch ((enum od_var)e->var) {
@@ -317,7 +317,7 @@ static uint32_t write_value(node_t *n, const od_entry_t *e, int axis, uint32_t v
     if (e->access == A_RPDO) {
         return OD_ABORT_STORE;
     }
-    node_axis_t *a = &n->axis[axis];
+    drive_t *a = &n->axis[axis];
     switch ((enum od_var)e->var) {
     case V_HEARTBEAT:
         if (v != 0 && v < OD_HEARTBEAT_MIN_MS) {
@@ -333,16 +333,16 @@ static uint32_t write_value(node_t *n, const od_entry_t *e, int axis, uint32_t v
         if ((int8_t)(uint8_t)v != CIA402_MODE_CSP) {
             return OD_ABORT_VALUE;
         }
-        a->mode = CIA402_MODE_CSP;
+        drive_set_mode(a, CIA402_MODE_CSP);
         return 0;
     case V_FE_WINDOW:
         if (v > OD_FE_WINDOW_MAX && v != OD_FE_WINDOW_OFF) {
             return OD_ABORT_VALUE_HIGH;
         }
-        a->fe_window = v;
+        drive_set_fe_window(a, v);
         return 0;
     case V_FE_TIMEOUT:
-        a->fe_timeout_ms = (uint16_t)v;
+        drive_set_fe_timeout(a, (uint16_t)v);
         return 0;
     default:
         return OD_ABORT_READ_ONLY;

@@ -32,6 +32,7 @@ void test_proto(void);
 void test_vectors(const char *path);
 void test_node(void);
 void test_limits(void);
+void test_drive(void);
 void test_faults(void);
 void test_cli(void);
 void test_port(void);

@@ -23,6 +23,7 @@ int main(int argc, char *argv[])
     test_vectors(vectors);
     test_node();
     test_limits();
+    test_drive();
     test_faults();
     test_cli();
     test_port();
