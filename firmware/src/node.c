@@ -3,7 +3,7 @@
  */
 #include "node.h"
 
-#include "od.h"
+#include "node_od.h"
 
 #include <errno.h>
 #include <math.h>
@@ -146,7 +146,7 @@ static void reset_axes(node_t *n)
     n->feedback_byte = 0;
     n->setpoint_counter = 0;
     n->setpoint_crc = 0;
-    od_sdo_reset(n);
+    od_sdo_reset(&n->sdo);
 }
 
 /* What an NMT start begins afresh ("since NMT start" in proto/). */
@@ -548,8 +548,13 @@ static void on_sdo(node_t *n, const node_frame_t *f)
         count(&n->counters.rx_not_operational);  /* CiA 301: no SDO in stopped */
         return;
     }
+    count(&n->counters.sdo_requests);
     uint8_t resp[PROTO_MAX_LEN];
-    if (od_sdo_request(n, f->data, resp)) {
+    const od_sdo_result_t r = od_sdo_request(&n->sdo, &node_od_app, n, f->data, resp);
+    if (r == OD_SDO_ABORTED) {
+        count(&n->counters.sdo_aborts);
+    }
+    if (r != OD_SDO_SILENT) {
         tx_push(n, own_cob(n, PROTO_COB_SDO_TX_BASE), resp, PROTO_MAX_LEN);
     }
 }

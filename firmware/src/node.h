@@ -97,12 +97,13 @@
 #include "compiler.h"
 #include "drive.h"
 #include "limit.h"
+#include "od.h"
 #include "proto.h"
 #include "servo.h"
 
 #define NODE_JOINTS PROTO_JOINTS
 #define NODE_TX_QUEUE_LEN 16u
-#define NODE_STATUS_PERIOD_SYNCS 100u   /* TPDO2 after every 100th SYNC */
+#define NODE_STATUS_PERIOD_SYNCS PROTO_STATUS_PERIOD_SYNCS  /* TPDO2 after every 100th SYNC */
 #define NODE_ID_MAX 126u                /* 127 is the host's heartbeat id */
 #define NODE_TIME_MS_MAX 65535u         /* CiA 301 heartbeat times are u16 ms */
 #define NODE_MAX_MISSED_MAX 65535u
@@ -227,22 +228,14 @@ typedef enum {
     NODE_MOTION_QUICK_STOP,     /* setpoints ignored, the last applied one held */
 } node_motion_t;
 
-/* SDO server: the one segmented upload in progress (device name). */
-typedef struct {
-    bool active;
-    uint8_t toggle;
-    uint16_t index;
-    uint8_t sub;
-    uint8_t offset;
-} node_sdo_t;
-
 typedef enum {
     NODE_HOST_INACTIVE = 0,   /* no host heartbeat seen since reset */
     NODE_HOST_PRESENT,        /* heartbeats arriving */
     NODE_HOST_LOST,           /* timed out; PRESENT again on the next one */
 } node_host_state_t;
 
-/* All fields are private to node.c except config and counters (read-only). */
+/* All fields are private to node.c (and node_od.c, its object dictionary
+ * side) except config and counters (read-only). */
 typedef struct {
     node_config_t config;
     node_counters_t counters;
@@ -277,9 +270,9 @@ typedef struct {
     uint8_t error_register;              /* object 0x1001 */
     uint16_t last_emcy_code;
 
-    /* CiA 402 axes, SDO server, last PDO contents (od.c) */
+    /* CiA 402 axes, SDO server, last PDO contents (objects 0x2000..0x2012) */
     drive_t axis[NODE_JOINTS];           /* CiA 402, one drive per joint (drive.h) */
-    node_sdo_t sdo;
+    od_sdo_t sdo;                        /* SDO server (od.h) */
     int32_t feedback_raw[NODE_JOINTS];   /* 0x2000: the last TPDO1 */
     uint8_t feedback_byte;               /* 0x2001: its byte 6 */
     int32_t setpoint_raw[NODE_JOINTS];   /* 0x2010: the last accepted RPDO1 */
@@ -320,7 +313,7 @@ uint64_t node_next_timer_us(const node_t *n, uint64_t now_us);
 /* Take the oldest queued outgoing frame. Returns false if the queue is empty. */
 bool node_pop_tx(node_t *n, node_frame_t *out);
 
-/* CiA 402 (od.c): an axis's statusword (0x6041/0x6841), and a controlword
+/* CiA 402: an axis's statusword (0x6041/0x6841), and a controlword
  * (0x6040/0x6840, by SDO or RPDO2) applied to it. axis is 0 or 1. */
 uint16_t node_statusword(const node_t *n, int axis);
 void node_controlword(node_t *n, int axis, uint16_t cw);

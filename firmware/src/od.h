@@ -1,10 +1,17 @@
 /*
  * od.h - the node's CANopen object dictionary and its expedited SDO server
  * (CiA 301), with segmented upload for the one object longer than 4 bytes
- * (0x1008 device name). Pure, like node.c: od_sdo_request() takes the 8
- * request bytes and fills the 8 response bytes; node.c sends them on
- * 0x580 + node id. proto/cocontour.eds describes the same dictionary (the
- * firmware test reads every object of the EDS through this server).
+ * (0x1008 device name). Pure: od_sdo_request() takes the 8 request bytes
+ * and fills the 8 response bytes; node.c sends them on 0x580 + node id.
+ * proto/cocontour.eds describes the same dictionary (the firmware test
+ * reads every object of the EDS through this server).
+ *
+ * The dictionary knows nothing of node_t (CANopenNode's OD extension
+ * pattern): it holds the object table, the constants and the SDO transfer
+ * state, and reads and writes every live value through the od_app_t its
+ * caller hands in, by od_var_t. The dependency runs one way: node.c ->
+ * od.c, and od.c calls back only through od_app_t (node_od.c implements
+ * it on the node).
  *
  * Two CiA 402 axes per node, by the multi-axis convention: joint 1 is
  * axis 1 at 0x6000.., joint 2 axis 2 at 0x6800.. (+0x800). This keeps the
@@ -63,8 +70,6 @@
 #include <stdbool.h>
 #include <stdint.h>
 
-#include "node.h"
-
 /* CiA 301 data types (EDS DataType). */
 #define OD_INTEGER8 0x0002u
 #define OD_INTEGER16 0x0003u
@@ -100,19 +105,82 @@
 #define OD_FE_WINDOW_MAX 0x00FFFFFFu
 
 /*
- * Answer one SDO request (the 8 data bytes of a frame on 0x600 + node id).
- * Fills resp and returns true if a response is to be sent (always, except
- * for a client's abort, which just ends a transfer). Writes act on the node
- * at once (controlword: node.c).
+ * The application's values behind the objects. "axis" is the axis (0 or 1)
+ * of a CiA 402 object, or the joint of 0x2000/0x2010, else 0. Values are
+ * the object's bits, little-endian on the bus: signed ones as two's
+ * complement, counts already saturated to the object's size.
  */
-bool od_sdo_request(node_t *n, const uint8_t req[8], uint8_t resp[8]);
+typedef enum {
+    OD_VAR_NODE_ID = 0,         /* 1..126 (the COB-ID objects add it) */
+    OD_VAR_CYCLE_US,            /* Ts: 0x1006, and 0x60C2 derived from it */
+    OD_VAR_HOST_TIMEOUT_MS,     /* 0x1016:1 (its low word) */
+    OD_VAR_ERROR_REGISTER,      /* 0x1001 */
+    OD_VAR_HEARTBEAT_MS,        /* 0x1017, writable (od.c checks 0 or >= 10) */
+    OD_VAR_FEEDBACK_POSITION,   /* 0x2000:1..2 (joint), int24 */
+    OD_VAR_FEEDBACK_BYTE,       /* 0x2001; 0x2020:2 is its status nibble */
+    OD_VAR_SETPOINT_POSITION,   /* 0x2010:1..2 (joint), int24 */
+    OD_VAR_SETPOINT_COUNTER,    /* 0x2011 */
+    OD_VAR_SETPOINT_CRC,        /* 0x2012 */
+    OD_VAR_NMT_STATE,           /* 0x2020:1 */
+    OD_VAR_REJECTED,            /* 0x2020:3 */
+    OD_VAR_MISSED,              /* 0x2020:4 */
+    OD_VAR_LAST_EMCY,           /* 0x2020:5 */
+    OD_VAR_CONTROLWORD,         /* 0x6040 (axis), writable */
+    OD_VAR_STATUSWORD,          /* 0x6041 */
+    OD_VAR_MODE,                /* 0x6060, writable (od.c checks 8), and 0x6061 */
+    OD_VAR_POSITION_ACTUAL,     /* 0x6064, increments */
+    OD_VAR_FE_WINDOW,           /* 0x6065, writable (od.c checks the range) */
+    OD_VAR_FE_TIMEOUT,          /* 0x6066 ms, writable */
+    OD_VAR_VELOCITY_ACTUAL,     /* 0x606C, increments per second */
+    OD_VAR_TARGET,              /* 0x607A, increments */
+    OD_VAR_FE_ACTUAL,           /* 0x60F4, increments */
+    OD_VAR_COUNT
+} od_var_t;
+
+/* The application's side (CANopenNode: the OD extension's read and write),
+ * called with the ctx given to od_sdo_request(). */
+typedef struct {
+    uint32_t (*read)(const void *ctx, od_var_t var, int axis);
+    /* Called for writable variables only, with a value od.c has checked;
+     * returns 0 or an SDO abort code. Acts at once. */
+    uint32_t (*write)(void *ctx, od_var_t var, int axis, uint32_t value);
+} od_app_t;
+
+/* The SDO server's state: the one segmented upload in progress. */
+typedef struct {
+    bool active;
+    uint8_t toggle;
+    uint16_t index;
+    uint8_t sub;
+    uint8_t offset;
+} od_sdo_t;
+
+typedef enum {
+    OD_SDO_SILENT = 0,   /* no response (a client's abort: the transfer ends) */
+    OD_SDO_RESPONSE,     /* resp holds the response */
+    OD_SDO_ABORTED,      /* resp holds an abort */
+} od_sdo_result_t;
+
+/*
+ * Answer one SDO request (the 8 data bytes of a frame on 0x600 + node id):
+ * fills resp unless OD_SDO_SILENT. Writes act on the application at once,
+ * through app->write.
+ */
+od_sdo_result_t od_sdo_request(od_sdo_t *sdo, const od_app_t *app, void *ctx, const uint8_t req[8],
+                               uint8_t resp[8]);
 
 /* Read one object as the SDO server would: returns 0 and the value's
  * little-endian bytes in buf (*len bytes, at most size), or the abort code. */
-uint32_t od_read(const node_t *n, uint16_t index, uint8_t sub, uint8_t *buf, uint8_t size,
-                 uint8_t *len);
+uint32_t od_read(const od_app_t *app, const void *ctx, uint16_t index, uint8_t sub, uint8_t *buf,
+                 uint8_t size, uint8_t *len);
 
 /* Reset the SDO server (a transfer in progress is dropped). */
-void od_sdo_reset(node_t *n);
+void od_sdo_reset(od_sdo_t *sdo);
+
+/* Positions and velocities in the dictionary's units: increments of 5e-7
+ * rad, rounded; positions within the int24 range (0 for NaN), velocities
+ * within int32. */
+int32_t od_increments(double rad);
+int32_t od_increments_per_s(double rad_s);
 
 #endif /* COCONTOUR_OD_H */

@@ -117,6 +117,7 @@ enum proto_nmt_state {
 #define PROTO_SYNC_COUNTER_MIN 1u
 #define PROTO_SYNC_COUNTER_MAX 240u
 #define PROTO_CYCLE_MODULUS 16u        /* TPDO1 cycle = SYNC counter mod 16 */
+#define PROTO_STATUS_PERIOD_SYNCS 100u /* TPDO2 after every 100th SYNC (transmission type 100) */
 
 /* Positions: signed 24-bit, 5e-7 rad per quantum. */
 #define PROTO_POSITION_RAD_PER_LSB 5e-7

@@ -5,7 +5,10 @@
  * The EDS check parses proto/cocontour.eds (independent of od.c's table)
  * and reads every object it lists: the answer must have the EDS's size
  * (expedited, or segmented for strings) and its default value, on a node
- * just booted with --cia402 and default options.
+ * just booted with --cia402 and default options. And od.c alone, on a fake
+ * application: which od_var_t and axis each object reaches, what od.c
+ * derives itself, and that a write reaches the application only once its
+ * access and range are checked.
  */
 #include <stdio.h>
 #include <stdlib.h>
@@ -549,8 +552,116 @@ static void test_following_error(void)
     CHECK_EQ(statusword(1) & 0x6F, 0x21);
 }
 
+/* ---- od.c by itself, on a fake application --------------------------------- */
+
+/* The application's values, and every read and write od.c makes. */
+typedef struct {
+    uint32_t value[OD_VAR_COUNT][2];
+} fake_app_t;
+
+static struct {
+    int reads, writes;
+    od_var_t var;
+    int axis;
+    uint32_t value;
+} seen;
+
+static uint32_t fake_read(const void *ctx, od_var_t var, int axis)
+{
+    const fake_app_t *f = ctx;
+    seen.reads++;
+    seen.var = var;
+    seen.axis = axis;
+    return f->value[var][axis];
+}
+
+static uint32_t fake_write(void *ctx, od_var_t var, int axis, uint32_t value)
+{
+    fake_app_t *f = ctx;
+    seen.writes++;
+    seen.var = var;
+    seen.axis = axis;
+    seen.value = value;
+    f->value[var][axis] = value;
+    return 0;
+}
+
+static const od_app_t fake_app = {.read = fake_read, .write = fake_write};
+
+static od_sdo_result_t fake_sdo(fake_app_t *f, od_sdo_t *sdo, uint8_t cmd, uint16_t index,
+                                uint8_t sub, uint32_t v, uint8_t resp[8])
+{
+    const uint8_t req[8] = {cmd, (uint8_t)index, (uint8_t)(index >> 8), sub,
+                            (uint8_t)v, (uint8_t)(v >> 8), (uint8_t)(v >> 16), (uint8_t)(v >> 24)};
+    return od_sdo_request(sdo, &fake_app, f, req, resp);
+}
+
+static void test_od_alone(void)
+{
+    static fake_app_t f;
+    memset(&f, 0, sizeof(f));
+    memset(&seen, 0, sizeof(seen));
+    od_sdo_t sdo;
+    od_sdo_reset(&sdo);
+    uint8_t r[8];
+    /* the joint of 0x2000:2 and the axis of 0x6861 reach the application */
+    f.value[OD_VAR_FEEDBACK_POSITION][1] = 0x123456u;
+    CHECK_EQ(fake_sdo(&f, &sdo, 0x40, 0x2000, 2, 0, r), OD_SDO_RESPONSE);
+    CHECK(r[0] == 0x47 && le32(&r[4]) == 0x123456u);
+    CHECK(seen.var == OD_VAR_FEEDBACK_POSITION && seen.axis == 1);
+    f.value[OD_VAR_MODE][1] = 8;
+    CHECK_EQ(fake_sdo(&f, &sdo, 0x40, 0x6861, 0, 0, r), OD_SDO_RESPONSE);
+    CHECK(r[0] == 0x4F && r[4] == 8 && seen.var == OD_VAR_MODE && seen.axis == 1);
+    /* derived by od.c: COB-IDs from the node id, 0x60C2 from Ts, the consumer */
+    f.value[OD_VAR_NODE_ID][0] = 7;
+    CHECK_EQ(fake_sdo(&f, &sdo, 0x40, 0x1800, 1, 0, r), OD_SDO_RESPONSE);
+    CHECK_EQ(le32(&r[4]), 0x187u);
+    f.value[OD_VAR_CYCLE_US][0] = 250;
+    CHECK_EQ(fake_sdo(&f, &sdo, 0x40, 0x60C2, 1, 0, r), OD_SDO_RESPONSE);
+    CHECK_EQ(r[4], 25);  /* 25 x 10^-5 s */
+    CHECK_EQ(fake_sdo(&f, &sdo, 0x40, 0x60C2, 2, 0, r), OD_SDO_RESPONSE);
+    CHECK_EQ((int8_t)r[4], -5);
+    f.value[OD_VAR_HOST_TIMEOUT_MS][0] = 0x12345u;  /* only its low word fits */
+    CHECK_EQ(fake_sdo(&f, &sdo, 0x40, 0x1016, 1, 0, r), OD_SDO_RESPONSE);
+    CHECK_EQ(le32(&r[4]), 0x007F2345u);
+    f.value[OD_VAR_FEEDBACK_BYTE][0] = 0xA3;
+    CHECK_EQ(fake_sdo(&f, &sdo, 0x40, 0x2020, 2, 0, r), OD_SDO_RESPONSE);
+    CHECK_EQ(r[4], 0x0A);
+    /* constants read nothing */
+    const int reads = seen.reads;
+    CHECK_EQ(fake_sdo(&f, &sdo, 0x40, 0x1000, 0, 0, r), OD_SDO_RESPONSE);
+    CHECK(le32(&r[4]) == OD_DEVICE_TYPE && seen.reads == reads);
+    /* writes reach the application only once checked */
+    CHECK_EQ(fake_sdo(&f, &sdo, 0x2B, 0x1017, 0, 5, r), OD_SDO_ABORTED);
+    CHECK_EQ(le32(&r[4]), OD_ABORT_VALUE_LOW);
+    CHECK_EQ(fake_sdo(&f, &sdo, 0x2F, 0x6860, 0, 1, r), OD_SDO_ABORTED);
+    CHECK_EQ(fake_sdo(&f, &sdo, 0x23, 0x6065, 0, 0x01000000u, r), OD_SDO_ABORTED);
+    CHECK_EQ(fake_sdo(&f, &sdo, 0x2B, 0x6041, 0, 6, r), OD_SDO_ABORTED);
+    CHECK_EQ(fake_sdo(&f, &sdo, 0x27, 0x2010, 1, 6, r), OD_SDO_ABORTED);  /* RPDO only */
+    CHECK_EQ(le32(&r[4]), OD_ABORT_STORE);
+    CHECK_EQ(seen.writes, 0);
+    CHECK_EQ(fake_sdo(&f, &sdo, 0x2B, 0x6840, 0, 0x000F, r), OD_SDO_RESPONSE);
+    CHECK(r[0] == 0x60 && seen.writes == 1 && seen.var == OD_VAR_CONTROLWORD && seen.axis == 1 &&
+          seen.value == 0x000F);
+    CHECK_EQ(fake_sdo(&f, &sdo, 0x2B, 0x1017, 0, 10, r), OD_SDO_RESPONSE);
+    CHECK(seen.writes == 2 && seen.var == OD_VAR_HEARTBEAT_MS && seen.value == 10);
+    /* a segmented upload of the device name; a client abort is silent */
+    CHECK_EQ(fake_sdo(&f, &sdo, 0x40, 0x1008, 0, 0, r), OD_SDO_RESPONSE);
+    CHECK(r[0] == 0x41 && r[4] == sizeof(OD_DEVICE_NAME) - 1);
+    CHECK_EQ(fake_sdo(&f, &sdo, 0x60, 0, 0, 0, r), OD_SDO_RESPONSE);
+    CHECK(r[0] == 0x00 && memcmp(&r[1], "cocont", 6) == 0);
+    CHECK_EQ(fake_sdo(&f, &sdo, 0x80, 0x1008, 0, 0, r), OD_SDO_SILENT);
+    CHECK_EQ(fake_sdo(&f, &sdo, 0x70, 0, 0, 0, r), OD_SDO_ABORTED);  /* no transfer any more */
+    /* the units */
+    CHECK_EQ(od_increments(0.5), 1000000);
+    CHECK_EQ(od_increments(5.0), 8388607);  /* int24 */
+    CHECK_EQ(od_increments_per_s(-1.0), -2000000);
+    CHECK_EQ(od_increments_per_s(2000.0), INT32_MAX);
+}
+
 void test_od(const char *eds_path)
 {
+    test_od_alone();
     test_state_machine_pure();
     test_eds(eds_path);
     test_aborts();

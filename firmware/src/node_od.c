@@ -1,0 +1,102 @@
+/*
+ * node_od.c - od.h's application side on a node_t (node_od.h): each
+ * od_var_t is a field of the node, its drives or its servos, in the
+ * dictionary's units. Part of the node: it reads node_t's fields, which are
+ * private to node.c and this file; writes go through node.h and drive.h.
+ */
+#include "node_od.h"
+
+#include "node.h"
+
+static uint32_t saturate_u16(uint32_t v)
+{
+    return v > 0xFFFFu ? 0xFFFFu : v;
+}
+
+static uint32_t node_od_read(const void *ctx, od_var_t var, int axis)
+{
+    const node_t *n = ctx;
+    const drive_t *d = &n->axis[axis];
+    switch (var) {
+    case OD_VAR_NODE_ID:
+        return n->config.node_id;
+    case OD_VAR_CYCLE_US:
+        return n->config.ts_us;
+    case OD_VAR_HOST_TIMEOUT_MS:
+        return n->config.host_timeout_ms;
+    case OD_VAR_ERROR_REGISTER:
+        return n->error_register;
+    case OD_VAR_HEARTBEAT_MS:
+        return n->heartbeat_ms;
+    case OD_VAR_FEEDBACK_POSITION:
+        return (uint32_t)n->feedback_raw[axis];
+    case OD_VAR_FEEDBACK_BYTE:
+        return n->feedback_byte;
+    case OD_VAR_SETPOINT_POSITION:
+        return (uint32_t)n->setpoint_raw[axis];
+    case OD_VAR_SETPOINT_COUNTER:
+        return n->setpoint_counter;
+    case OD_VAR_SETPOINT_CRC:
+        return n->setpoint_crc;
+    case OD_VAR_NMT_STATE:
+        return n->nmt_state;
+    case OD_VAR_REJECTED:
+        return saturate_u16(n->rejected_since_start);
+    case OD_VAR_MISSED:
+        return saturate_u16(n->missed_since_start);
+    case OD_VAR_LAST_EMCY:
+        return n->last_emcy_code;
+    case OD_VAR_CONTROLWORD:
+        return d->controlword;
+    case OD_VAR_STATUSWORD:
+        return node_statusword(n, axis);
+    case OD_VAR_MODE:
+        return (uint32_t)(uint8_t)d->mode;
+    case OD_VAR_POSITION_ACTUAL:
+        return (uint32_t)od_increments(servo_position_rad(&n->servo[axis]));
+    case OD_VAR_FE_WINDOW:
+        return d->fe_window;
+    case OD_VAR_FE_TIMEOUT:
+        return d->fe_timeout_ms;
+    case OD_VAR_VELOCITY_ACTUAL:
+        return (uint32_t)od_increments_per_s(n->servo[axis].velocity_rad_s);
+    case OD_VAR_TARGET:
+        return (uint32_t)od_increments(n->applied_rad[axis]);
+    case OD_VAR_FE_ACTUAL:
+        return (uint32_t)d->fe_actual;
+    case OD_VAR_COUNT:
+    default:
+        return 0;
+    }
+}
+
+static uint32_t node_od_write(void *ctx, od_var_t var, int axis, uint32_t value)
+{
+    node_t *n = ctx;
+    drive_t *d = &n->axis[axis];
+    switch (var) {
+    case OD_VAR_HEARTBEAT_MS:
+        n->heartbeat_ms = value;
+        n->heartbeat_armed = false;  /* the next node_process() starts the period */
+        return 0;
+    case OD_VAR_CONTROLWORD:
+        node_controlword(n, axis, (uint16_t)value);
+        return 0;
+    case OD_VAR_MODE:
+        drive_set_mode(d, (int8_t)(uint8_t)value);
+        return 0;
+    case OD_VAR_FE_WINDOW:
+        drive_set_fe_window(d, value);
+        return 0;
+    case OD_VAR_FE_TIMEOUT:
+        drive_set_fe_timeout(d, (uint16_t)value);
+        return 0;
+    default:
+        return OD_ABORT_READ_ONLY;
+    }
+}
+
+const od_app_t node_od_app = {
+    .read = node_od_read,
+    .write = node_od_write,
+};
