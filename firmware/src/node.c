@@ -1,9 +1,13 @@
 /*
- * node.c - the node state machine; behaviour summarised in node.h.
+ * node.c - the node state machine; behaviour summarised in node.h. This
+ * file: init and resets, NMT, the heartbeats, EMCY and the error register,
+ * the transmit queue, SDO and the frame dispatch; the servo cycle is in
+ * node_cycle.c (node_priv.h), the object dictionary's view in node_od.c.
  */
 #include "node.h"
 
 #include "node_od.h"
+#include "node_priv.h"
 
 #include <errno.h>
 #include <math.h>
@@ -16,39 +20,19 @@ _Static_assert(OD_FE_WINDOW_OFF == DRIVE_FE_WINDOW_OFF, "0x6065 off is the drive
 
 /* ---- small helpers ------------------------------------------------------ */
 
-/* Counters saturate, never wrap. */
-static void count(uint32_t *c)
-{
-    if (*c < UINT32_MAX) {
-        (*c)++;
-    }
-}
-
-static uint16_t saturate_u16(uint32_t v)
-{
-    return v > UINT16_MAX ? (uint16_t)UINT16_MAX : (uint16_t)v;
-}
-
 /* now - since, 0 if the clock appears to go backwards. */
 static uint64_t elapsed_us(uint64_t now_us, uint64_t since_us)
 {
     return now_us > since_us ? now_us - since_us : 0u;
 }
 
-static uint32_t own_cob(const node_t *n, uint32_t base)
-{
-    return base + n->config.node_id;
-}
-
-static bool drives_enabled(const node_t *n);
-
 /* ---- outgoing queue ----------------------------------------------------- */
 
 /* Queue a frame whose data was packed into data with pack result len. */
-static void tx_push(node_t *n, uint32_t id, const uint8_t *data, int len)
+void node_tx_push(node_t *n, uint32_t id, const uint8_t *data, int len)
 {
     if (len < 0 || len > PROTO_MAX_LEN || n->tx_count >= NODE_TX_QUEUE_LEN) {
-        count(&n->counters.tx_overflow);
+        node_count(&n->counters.tx_overflow);
         return;
     }
     node_frame_t *f = &n->tx[(n->tx_head + n->tx_count) % NODE_TX_QUEUE_LEN];
@@ -57,7 +41,7 @@ static void tx_push(node_t *n, uint32_t id, const uint8_t *data, int len)
     f->len = (uint8_t)len;
     memcpy(f->data, data, (size_t)len);
     n->tx_count++;
-    count(&n->counters.tx_frames);
+    node_count(&n->counters.tx_frames);
 }
 
 static void tx_clear(node_t *n)
@@ -70,12 +54,12 @@ static void queue_heartbeat(node_t *n, uint8_t state)
 {
     uint8_t data[PROTO_MAX_LEN];
     const proto_heartbeat_t hb = {.state = state};
-    tx_push(n, own_cob(n, PROTO_COB_HEARTBEAT_BASE), data,
+    node_tx_push(n, node_own_cob(n, PROTO_COB_HEARTBEAT_BASE), data,
             proto_heartbeat_pack(data, &hb, sizeof(data)));
 }
 
 /* EMCY with the current error register; none in stopped (CiA 301). */
-static void queue_emcy(node_t *n, uint16_t code, uint8_t joint)
+void node_queue_emcy(node_t *n, uint16_t code, uint8_t joint)
 {
     if (n->nmt_state == PROTO_STATE_STOPPED) {
         return;
@@ -87,9 +71,9 @@ static void queue_emcy(node_t *n, uint16_t code, uint8_t joint)
         .joint = joint,
         .sync_counter = n->last_sync_counter,
     };
-    tx_push(n, own_cob(n, PROTO_COB_EMCY_BASE), data, proto_emcy_pack(data, &emcy, sizeof(data)));
+    node_tx_push(n, node_own_cob(n, PROTO_COB_EMCY_BASE), data, proto_emcy_pack(data, &emcy, sizeof(data)));
     n->last_emcy_code = code;
-    count(&n->counters.emcy_sent);
+    node_count(&n->counters.emcy_sent);
 }
 
 /*
@@ -97,7 +81,7 @@ static void queue_emcy(node_t *n, uint16_t code, uint8_t joint)
  * FAULT -> generic + communication, LIMIT -> generic + manufacturer-specific.
  * When the last error goes, send EMCY 0x0000 "error reset" (CiA 301).
  */
-static void errors_changed(node_t *n)
+void node_errors_changed(node_t *n)
 {
     const uint8_t before = n->error_register;
     uint8_t reg = 0;
@@ -117,7 +101,7 @@ static void errors_changed(node_t *n)
     }
     n->error_register = reg;
     if (before != 0 && reg == 0) {
-        queue_emcy(n, PROTO_EMCY_ERROR_RESET, PROTO_EMCY_JOINT_NODE);
+        node_queue_emcy(n, PROTO_EMCY_ERROR_RESET, PROTO_EMCY_JOINT_NODE);
     }
 }
 
@@ -260,11 +244,11 @@ int node_init(node_t *n, const node_config_t *config)
 /* ---- rejection ---------------------------------------------------------- */
 
 /* A frame this node consumes was refused: count it by reason and in total. */
-static void reject(node_t *n, uint32_t *reason)
+void node_reject(node_t *n, uint32_t *reason)
 {
-    count(reason);
-    count(&n->counters.rejected);
-    count(&n->rejected_since_start);
+    node_count(reason);
+    node_count(&n->counters.rejected);
+    node_count(&n->rejected_since_start);
     n->status_pending |= PROTO_STATUS_REJECTED;
 }
 
@@ -272,8 +256,8 @@ static void reject(node_t *n, uint32_t *reason)
 static bool is_consumed_id(const node_t *n, uint32_t id)
 {
     return id == PROTO_COB_NMT || id == PROTO_COB_SYNC || id == PROTO_COB_HOST_HEARTBEAT ||
-           id == own_cob(n, PROTO_COB_RPDO1_BASE) || id == own_cob(n, PROTO_COB_RPDO2_BASE) ||
-           id == own_cob(n, PROTO_COB_SDO_RX_BASE);
+           id == node_own_cob(n, PROTO_COB_RPDO1_BASE) || id == node_own_cob(n, PROTO_COB_RPDO2_BASE) ||
+           id == node_own_cob(n, PROTO_COB_SDO_RX_BASE);
 }
 
 /* Everything not consumed: sort by CANopen function code and node id. */
@@ -300,17 +284,17 @@ static void classify_other(node_t *n, uint32_t id)
         tx_function = false;
         break;
     default:
-        count(&n->counters.rx_unknown);
+        node_count(&n->counters.rx_unknown);
         return;
     }
     if (id > PROTO_COB_ID_MAX || node_id == 0) {
-        count(&n->counters.rx_unknown);
+        node_count(&n->counters.rx_unknown);
     } else if (node_id != n->config.node_id) {
-        count(&n->counters.rx_foreign);
+        node_count(&n->counters.rx_foreign);
     } else if (tx_function) {
-        count(&n->counters.rx_own_cob_id);
+        node_count(&n->counters.rx_own_cob_id);
     } else {
-        count(&n->counters.rx_unsupported);  /* unreachable: RPDO2 and SDO are consumed */
+        node_count(&n->counters.rx_unsupported);  /* unreachable: RPDO2 and SDO are consumed */
     }
 }
 
@@ -325,18 +309,18 @@ static void enter_operational(node_t *n)
     if (n->host_state == NODE_HOST_PRESENT) {
         n->fault &= (uint8_t)~NODE_FAULT_HOST_LOST;
     }
-    errors_changed(n);
+    node_errors_changed(n);
 }
 
 static void on_nmt(node_t *n, const node_frame_t *f)
 {
     proto_nmt_t nmt;
     if (proto_nmt_unpack(&nmt, f->data, f->len) != 0) {
-        reject(n, &n->counters.rx_bad_length);
+        node_reject(n, &n->counters.rx_bad_length);
         return;
     }
     if (nmt.node_id != PROTO_NMT_ALL_NODES && nmt.node_id != n->config.node_id) {
-        count(&n->counters.rx_foreign);
+        node_count(&n->counters.rx_foreign);
         return;
     }
     switch (nmt.command) {
@@ -359,11 +343,11 @@ static void on_nmt(node_t *n, const node_frame_t *f)
         reset_communication(n);
         break;
     default:
-        reject(n, &n->counters.rx_bad_value);
+        node_reject(n, &n->counters.rx_bad_value);
         return;
     }
     /* After a reset the counters start again from this command. */
-    count(&n->counters.nmt_commands);
+    node_count(&n->counters.nmt_commands);
 }
 
 /* ---- host heartbeat consumer -------------------------------------------- */
@@ -378,14 +362,14 @@ static void on_host_heartbeat(node_t *n, const node_frame_t *f, uint64_t now_us)
 {
     proto_heartbeat_t hb;
     if (proto_heartbeat_unpack(&hb, f->data, f->len) != 0) {
-        reject(n, &n->counters.rx_bad_length);
+        node_reject(n, &n->counters.rx_bad_length);
         return;
     }
     if (!is_nmt_state(hb.state)) {
-        reject(n, &n->counters.rx_bad_value);
+        node_reject(n, &n->counters.rx_bad_value);
         return;
     }
-    count(&n->counters.host_heartbeats);
+    node_count(&n->counters.host_heartbeats);
     n->host_state = NODE_HOST_PRESENT;
     n->host_last_us = now_us;
 }
@@ -404,329 +388,33 @@ static void check_host_timeout(node_t *n, uint64_t now_us)
         return;
     }
     n->host_state = NODE_HOST_LOST;
-    count(&n->counters.host_timeouts);
+    node_count(&n->counters.host_timeouts);
     n->fault |= NODE_FAULT_HOST_LOST;
-    errors_changed(n);
+    node_errors_changed(n);
     n->latch_full = false;  /* hold position: the pending setpoint is not applied */
-    queue_emcy(n, PROTO_EMCY_HEARTBEAT, PROTO_EMCY_JOINT_NODE);
+    node_queue_emcy(n, PROTO_EMCY_HEARTBEAT, PROTO_EMCY_JOINT_NODE);
 }
 
-/* ---- joint limit rule (limit.h) ----------------------------------------- */
-
-static uint16_t limit_emcy_code(limit_verdict_t v)
-{
-    return v == LIMIT_ACCEL ? PROTO_EMCY_SETPOINT_ACCEL : PROTO_EMCY_SETPOINT_VEL;
-}
-
-/* ---- setpoints ---------------------------------------------------------- */
-
-static void on_setpoint(node_t *n, const node_frame_t *f)
-{
-    proto_setpoint_t sp;
-    if (proto_setpoint_unpack(&sp, f->data, f->len) != 0) {
-        reject(n, &n->counters.rx_bad_length);
-        return;
-    }
-    if (n->nmt_state != PROTO_STATE_OPERATIONAL) {
-        count(&n->counters.rx_not_operational);
-        return;
-    }
-    if (n->fault != 0) {
-        count(&n->counters.rx_ignored_fault);
-        return;
-    }
-    if (!drives_enabled(n)) {
-        count(&n->counters.rx_ignored_disabled);
-        return;
-    }
-    /* CRC first: the counter of a corrupted frame is not to be trusted. */
-    if (!proto_setpoint_crc_ok((uint16_t)f->id, f->data, f->len)) {
-        reject(n, &n->counters.setpoint_crc);
-        return;
-    }
-    if (n->latch_full) {
-        reject(n, sp.counter == n->latch_counter ? &n->counters.setpoint_repeat
-                                                  : &n->counters.setpoint_stale);
-        return;
-    }
-    const bool counter_valid =
-        sp.counter >= PROTO_SYNC_COUNTER_MIN && sp.counter <= PROTO_SYNC_COUNTER_MAX;
-    const bool counter_expected =
-        !n->sync_seen || sp.counter == proto_sync_next(n->last_sync_counter);
-    if (!counter_valid || !counter_expected) {
-        reject(n, &n->counters.setpoint_stale);
-        return;
-    }
-    uint8_t joint = 0;
-    double u_rad[NODE_JOINTS];
-    for (int j = 0; j < NODE_JOINTS; j++) {
-        u_rad[j] = proto_position_decode(sp.position_raw[j]);
-    }
-    const limit_verdict_t verdict = limit_check(&n->limit, n->servo, u_rad, &joint);
-    if (verdict != LIMIT_OK) {
-        reject(n, &n->counters.setpoint_limit);
-        n->status_pending |= PROTO_STATUS_LIMIT;
-        if (!n->limit_active) {  /* one EMCY per run of refusals */
-            n->limit_active = true;
-            errors_changed(n);
-            queue_emcy(n, limit_emcy_code(verdict), joint);
-        }
-        return;
-    }
-    n->latch_full = true;
-    n->latch_counter = sp.counter;
-    for (int j = 0; j < NODE_JOINTS; j++) {
-        n->latch_raw[j] = sp.position_raw[j];
-        n->setpoint_raw[j] = sp.position_raw[j];
-    }
-    n->setpoint_counter = sp.counter;
-    n->setpoint_crc = f->data[7];
-    count(&n->counters.setpoint_accepted);
-    if (n->limit_active) {
-        n->limit_active = false;
-        errors_changed(n);
-    }
-}
-
-/* ---- CiA 402 (drive.h) -------------------------------------------------- */
-
-/* Every axis lets the node follow setpoints (always without --cia402). */
-static bool drives_enabled(const node_t *n)
-{
-    for (int j = 0; j < NODE_JOINTS; j++) {
-        if (!drive_enabled(&n->axis[j])) {
-            return false;
-        }
-    }
-    return true;
-}
-
-uint16_t node_statusword(const node_t *n, int axis)
-{
-    const bool following = n->fault == 0 && drives_enabled(n);
-    return drive_statusword(&n->axis[axis], n->fault != 0,
-                            n->nmt_state == PROTO_STATE_OPERATIONAL, following);
-}
-
-void node_controlword(node_t *n, int axis, uint16_t cw)
-{
-    if (drive_controlword(&n->axis[axis], cw, n->fault != 0) == DRIVE_FAULT_RESET) {
-        errors_changed(n);
-    }
-}
-
-/* At each SYNC: a following error beyond 0x6065 for longer than 0x6066
- * trips the axis (--cia402): EMCY 0x8611. */
-static void check_following_error(node_t *n, const double u_rad[NODE_JOINTS],
-                                  const double y_rad[NODE_JOINTS])
-{
-    for (int j = 0; j < NODE_JOINTS; j++) {
-        if (drive_following_error(&n->axis[j], u_rad[j], y_rad[j]) == DRIVE_TRIPPED) {
-            count(&n->counters.following_errors);
-            errors_changed(n);
-            queue_emcy(n, PROTO_EMCY_FOLLOWING_ERROR, (uint8_t)j);
-        }
-    }
-}
-
-static void step_axes(node_t *n)
-{
-    for (int j = 0; j < NODE_JOINTS; j++) {
-        drive_step(&n->axis[j]);
-    }
-}
-
-/* ---- SDO and RPDO2 ------------------------------------------------------ */
+/* ---- SDO (od.h; node_od.c is the node's side) --------------------------- */
 
 static void on_sdo(node_t *n, const node_frame_t *f)
 {
     if (f->len != PROTO_MAX_LEN) {
-        reject(n, &n->counters.rx_bad_length);
+        node_reject(n, &n->counters.rx_bad_length);
         return;
     }
     if (n->nmt_state == PROTO_STATE_STOPPED) {
-        count(&n->counters.rx_not_operational);  /* CiA 301: no SDO in stopped */
+        node_count(&n->counters.rx_not_operational);  /* CiA 301: no SDO in stopped */
         return;
     }
-    count(&n->counters.sdo_requests);
+    node_count(&n->counters.sdo_requests);
     uint8_t resp[PROTO_MAX_LEN];
     const od_sdo_result_t r = od_sdo_request(&n->sdo, &node_od_app, n, f->data, resp);
     if (r == OD_SDO_ABORTED) {
-        count(&n->counters.sdo_aborts);
+        node_count(&n->counters.sdo_aborts);
     }
     if (r != OD_SDO_SILENT) {
-        tx_push(n, own_cob(n, PROTO_COB_SDO_TX_BASE), resp, PROTO_MAX_LEN);
-    }
-}
-
-static void on_controlwords(node_t *n, const node_frame_t *f)
-{
-    if (f->len != PROTO_CONTROLWORDS_LEN) {
-        reject(n, &n->counters.rx_bad_length);
-        return;
-    }
-    if (n->nmt_state != PROTO_STATE_OPERATIONAL) {
-        count(&n->counters.rx_not_operational);
-        return;
-    }
-    count(&n->counters.controlwords);
-    for (int j = 0; j < NODE_JOINTS; j++) {
-        node_controlword(n, j, (uint16_t)(f->data[2 * j] | (uint16_t)(f->data[2 * j + 1] << 8)));
-    }
-}
-
-/* ---- SYNC: one servo cycle ---------------------------------------------- */
-
-/* The setpoint held when none is applied: the last applied one, or where
- * the servo is if none was applied since reset. */
-static double hold_rad(const node_t *n, int j)
-{
-    return n->servo_seated ? n->applied_rad[j] : servo_position_rad(&n->servo[j]);
-}
-
-static void queue_feedback(node_t *n, const double y_rad[NODE_JOINTS], uint8_t counter,
-                           uint8_t status)
-{
-    proto_feedback_t fb = {.cycle = (uint8_t)(counter % PROTO_CYCLE_MODULUS), .status = status};
-    for (int j = 0; j < NODE_JOINTS; j++) {
-        fb.position_raw[j] = 0;
-        if (proto_position_encode(y_rad[j], &fb.position_raw[j]) != 0) {
-            count(&n->counters.feedback_saturated);
-        }
-    }
-    uint8_t data[PROTO_MAX_LEN];
-    const int len = proto_feedback_pack(data, &fb, sizeof(data));
-    tx_push(n, own_cob(n, PROTO_COB_TPDO1_BASE), data, len);
-    if (len == PROTO_FEEDBACK_LEN) {
-        for (int j = 0; j < NODE_JOINTS; j++) {
-            n->feedback_raw[j] = fb.position_raw[j];
-        }
-        n->feedback_byte = data[6];
-    }
-}
-
-static void queue_status(node_t *n, uint8_t flags)
-{
-    const proto_status_t st = {
-        .nmt_state = n->nmt_state,
-        .flags = flags,
-        .rejected = saturate_u16(n->rejected_since_start),
-        .missed = saturate_u16(n->missed_since_start),
-        .last_emcy = n->last_emcy_code,
-    };
-    uint8_t data[PROTO_MAX_LEN];
-    tx_push(n, own_cob(n, PROTO_COB_TPDO2_BASE), data, proto_status_pack(data, &st, sizeof(data)));
-}
-
-static void on_sync(node_t *n, const node_frame_t *f)
-{
-    proto_sync_t sync;
-    if (proto_sync_unpack(&sync, f->data, f->len) != 0) {
-        reject(n, &n->counters.rx_bad_length);
-        return;
-    }
-    if (n->nmt_state != PROTO_STATE_OPERATIONAL) {
-        count(&n->counters.rx_not_operational);
-        return;
-    }
-    const uint8_t counter = sync.counter;
-    unsigned lost_syncs = 0;  /* SYNCs lost since the last one */
-    if (counter < PROTO_SYNC_COUNTER_MIN || counter > PROTO_SYNC_COUNTER_MAX) {
-        reject(n, &n->counters.rx_bad_value);
-        return;
-    }
-    if (n->sync_seen) {
-        if (counter != proto_sync_next(n->last_sync_counter)) {
-            count(&n->counters.sync_gaps);
-        }
-        /* SYNCs since the last one: the counter distance, 1..240 (240 for
-         * the same counter again; lost runs of 240 or more look shorter). */
-        const unsigned distance =
-            ((unsigned)counter + PROTO_SYNC_COUNTER_MAX - n->last_sync_counter - 1u) %
-                PROTO_SYNC_COUNTER_MAX + 1u;
-        n->sync_index += distance;
-        lost_syncs = distance - 1u;
-    } else {
-        n->sync_index = 0;
-    }
-    n->sync_seen = true;
-    n->last_sync_counter = counter;
-    count(&n->counters.syncs);
-
-    /* Which setpoint acts over this sample. */
-    bool have_setpoint = false;
-    if (n->latch_full) {
-        if (n->latch_counter == counter) {
-            have_setpoint = true;
-        } else {
-            count(&n->counters.setpoint_unused);
-        }
-        n->latch_full = false;
-    }
-    uint8_t status = 0;
-    double u_rad[NODE_JOINTS];
-    if (n->fault != 0 || !drives_enabled(n)) {
-        status |= PROTO_STATUS_FAULT;  /* not following setpoints */
-        for (int j = 0; j < NODE_JOINTS; j++) {
-            u_rad[j] = hold_rad(n, j);
-        }
-    } else if (have_setpoint) {
-        for (int j = 0; j < NODE_JOINTS; j++) {
-            u_rad[j] = proto_position_decode(n->latch_raw[j]);
-            if (!n->servo_seated) {
-                servo_reset(&n->servo[j], u_rad[j]);  /* y_0 = u_0 */
-            }
-            n->applied_rad[j] = u_rad[j];
-        }
-        if (!n->servo_seated) {
-            limit_seat(&n->limit, n->servo);  /* y_0, where the servo was seated */
-        }
-        n->servo_seated = true;
-        n->missed_run = 0;
-    } else {
-        status |= PROTO_STATUS_MISSED;
-        count(&n->counters.missed);
-        count(&n->missed_since_start);
-        count(&n->missed_run);
-        for (int j = 0; j < NODE_JOINTS; j++) {
-            u_rad[j] = hold_rad(n, j);
-        }
-        if (n->config.max_missed != 0 && n->missed_run >= n->config.max_missed) {
-            /* Setpoint timeout: quick stop, holding where it is told to. */
-            n->fault |= NODE_FAULT_SETPOINT_TIMEOUT;
-            count(&n->counters.setpoint_timeouts);
-            errors_changed(n);
-            queue_emcy(n, PROTO_EMCY_RPDO_TIMEOUT, PROTO_EMCY_JOINT_NODE);
-            status |= PROTO_STATUS_FAULT;
-        }
-    }
-
-    /* y_k is sampled at this SYNC, before u_k acts. */
-    double y_rad[NODE_JOINTS];
-    for (int j = 0; j < NODE_JOINTS; j++) {
-        y_rad[j] = servo_position_rad(&n->servo[j]);
-        (void)servo_step(&n->servo[j], u_rad[j]);
-    }
-    if (n->servo_seated) {  /* the limit rule's history of the joint motion */
-        for (unsigned i = 0; i < lost_syncs; i++) {
-            limit_lost_step(&n->limit);  /* a step skipped: its setpoint never acted */
-        }
-        const bool applied = have_setpoint && n->fault == 0 && drives_enabled(n);
-        if (applied) {
-            n->applied_index = n->sync_index;
-        }
-        const uint64_t since = n->sync_index > n->applied_index ? n->sync_index - n->applied_index : 1u;
-        limit_step(&n->limit, n->servo, applied ? 0.0 : (double)since);
-    }
-    check_following_error(n, u_rad, y_rad);
-
-    status |= n->status_pending;
-    n->status_pending = 0;
-    queue_feedback(n, y_rad, counter, status);
-
-    if (--n->syncs_to_status == 0) {
-        n->syncs_to_status = NODE_STATUS_PERIOD_SYNCS;
-        queue_status(n, status);
+        node_tx_push(n, node_own_cob(n, PROTO_COB_SDO_TX_BASE), resp, PROTO_MAX_LEN);
     }
 }
 
@@ -734,16 +422,16 @@ static void on_sync(node_t *n, const node_frame_t *f)
 
 void node_on_frame(node_t *n, const node_frame_t *f, uint64_t now_us)
 {
-    count(&n->counters.rx_frames);
+    node_count(&n->counters.rx_frames);
     /* A frame arriving after the host deadline finds the fault already set. */
     check_host_timeout(n, now_us);
 
     if (f->flags & NODE_FRAME_ERR) {
-        count(&n->counters.rx_error_frames);
+        node_count(&n->counters.rx_error_frames);
         return;
     }
     if (f->flags & NODE_FRAME_EFF) {
-        count(&n->counters.rx_extended);
+        node_count(&n->counters.rx_extended);
         return;
     }
     const bool consumed = is_consumed_id(n, f->id);
@@ -751,9 +439,9 @@ void node_on_frame(node_t *n, const node_frame_t *f, uint64_t now_us)
         uint32_t *reason = (f->flags & NODE_FRAME_FD) ? &n->counters.rx_fd_frames
                                                       : &n->counters.rx_rtr_frames;
         if (consumed) {
-            reject(n, reason);
+            node_reject(n, reason);
         } else {
-            count(reason);
+            node_count(reason);
         }
         return;
     }
@@ -761,15 +449,15 @@ void node_on_frame(node_t *n, const node_frame_t *f, uint64_t now_us)
     if (f->id == PROTO_COB_NMT) {
         on_nmt(n, f);
     } else if (f->id == PROTO_COB_SYNC) {
-        on_sync(n, f);
+        node_on_sync(n, f);
     } else if (f->id == PROTO_COB_HOST_HEARTBEAT) {
         on_host_heartbeat(n, f, now_us);
-    } else if (f->id == own_cob(n, PROTO_COB_RPDO1_BASE)) {
-        on_setpoint(n, f);
-    } else if (f->id == own_cob(n, PROTO_COB_SDO_RX_BASE)) {
+    } else if (f->id == node_own_cob(n, PROTO_COB_RPDO1_BASE)) {
+        node_on_setpoint(n, f);
+    } else if (f->id == node_own_cob(n, PROTO_COB_SDO_RX_BASE)) {
         on_sdo(n, f);
-    } else if (f->id == own_cob(n, PROTO_COB_RPDO2_BASE)) {
-        on_controlwords(n, f);
+    } else if (f->id == node_own_cob(n, PROTO_COB_RPDO2_BASE)) {
+        node_on_controlwords(n, f);
     } else {
         classify_other(n, f->id);
     }
@@ -778,7 +466,7 @@ void node_on_frame(node_t *n, const node_frame_t *f, uint64_t now_us)
 void node_process(node_t *n, uint64_t now_us)
 {
     check_host_timeout(n, now_us);
-    step_axes(n);  /* fault reaction active -> fault */
+    node_step_drives(n);  /* fault reaction active -> fault */
 
     const uint64_t period_us = (uint64_t)n->heartbeat_ms * US_PER_MS;
     if (period_us == 0) {
