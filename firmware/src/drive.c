@@ -58,11 +58,6 @@ void drive_node_fault(drive_t *d)
     }
 }
 
-void drive_step(drive_t *d)
-{
-    d->state = cia402_step(d->state);
-}
-
 static bool fe_beyond(const drive_t *d)
 {
     if (d->fe_window == DRIVE_FE_WINDOW_OFF) {
@@ -94,17 +89,6 @@ drive_event_t drive_following_error(drive_t *d, double demand_rad, double actual
     }
     d->state = cia402_fault(d->state);
     return DRIVE_TRIPPED;
-}
-
-bool drive_enabled(const drive_t *d)
-{
-    return !d->config.obey || d->state == CIA402_OPERATION_ENABLED;
-}
-
-bool drive_faulted(const drive_t *d)
-{
-    return d->config.obey &&
-           (d->state == CIA402_FAULT_REACTION_ACTIVE || d->state == CIA402_FAULT);
 }
 
 /* The state the axis shows: its own when obeying, else the node's. */

@@ -79,7 +79,10 @@ drive_event_t drive_controlword(drive_t *d, uint16_t cw, bool node_fault);
 void drive_node_fault(drive_t *d);
 
 /* The node's cycle: fault reaction active becomes fault. */
-void drive_step(drive_t *d);
+static inline void drive_step(drive_t *d)
+{
+    d->state = cia402_step(d->state);
+}
 
 /*
  * At a SYNC: demand_rad (the setpoint acting over the sample) minus
@@ -89,10 +92,17 @@ void drive_step(drive_t *d);
 drive_event_t drive_following_error(drive_t *d, double demand_rad, double actual_rad);
 
 /* The axis lets the node follow setpoints: in operation enabled, or not obeying. */
-bool drive_enabled(const drive_t *d);
+static inline bool drive_enabled(const drive_t *d)
+{
+    return !d->config.obey || d->state == CIA402_OPERATION_ENABLED;
+}
 
 /* The axis is in fault reaction active or fault (error register bit 5). */
-bool drive_faulted(const drive_t *d);
+static inline bool drive_faulted(const drive_t *d)
+{
+    return d->config.obey &&
+           (d->state == CIA402_FAULT_REACTION_ACTIVE || d->state == CIA402_FAULT);
+}
 
 /* 0x6041. node_fault: the node is in FAULT; operational: NMT operational;
  * following: the node follows setpoints (no FAULT, every axis enabled). */

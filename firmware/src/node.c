@@ -466,7 +466,9 @@ void node_on_frame(node_t *n, const node_frame_t *f, uint64_t now_us)
 void node_process(node_t *n, uint64_t now_us)
 {
     check_host_timeout(n, now_us);
-    node_step_drives(n);  /* fault reaction active -> fault */
+    for (int j = 0; j < NODE_JOINTS; j++) {
+        drive_step(&n->axis[j]);  /* fault reaction active -> fault */
+    }
 
     const uint64_t period_us = (uint64_t)n->heartbeat_ms * US_PER_MS;
     if (period_us == 0) {

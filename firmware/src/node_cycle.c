@@ -132,13 +132,6 @@ static void check_following_error(node_t *n, const double u_rad[NODE_JOINTS],
     }
 }
 
-void node_step_drives(node_t *n)
-{
-    for (int j = 0; j < NODE_JOINTS; j++) {
-        drive_step(&n->axis[j]);
-    }
-}
-
 /* ---- RPDO2 -------------------------------------------------------------- */
 
 void node_on_controlwords(node_t *n, const node_frame_t *f)

@@ -54,7 +54,4 @@ void node_on_controlwords(node_t *n, const node_frame_t *f);
 /* Every drive lets the node follow setpoints (always without --cia402). */
 bool node_drives_enabled(const node_t *n);
 
-/* The node's cycle for the drives: fault reaction active -> fault. */
-void node_step_drives(node_t *n);
-
 #endif /* COCONTOUR_NODE_PRIV_H */
