@@ -19,6 +19,8 @@
 #include "port.h"
 
 #define PROG "cocontour-node"
+
+_Static_assert(NODE_RX_FILTERS <= PORT_FILTER_MAX, "the port takes every filter of the node");
 #define PENDING_BATCH_MAX 64     /* frames handled before the timers run */
 #define RECV_TIMEOUT_MAX_MS 100  /* bounds the wait when a signal races the poll */
 
@@ -158,6 +160,14 @@ static int run(const cli_node_options_t *opt)
     port_t port;
     if (port_open(&port, opt->channel) != 0) {
         fprintf(stderr, PROG ": error: %s\n", port.error);
+        return 1;
+    }
+    /* Other nodes' traffic does not wake it (node.h, node_rx_filters()). */
+    node_rx_filter_t filters[NODE_RX_FILTERS];
+    if (port_set_filter(&port, filters, node_rx_filters(&node, filters)) != 0) {
+        fprintf(stderr, PROG ": error: %s\n", port.error);
+        const int closed = port_close(&port);  /* the first error is the one reported */
+        (void)closed;
         return 1;
     }
     const node_config_t *c = &node.config;

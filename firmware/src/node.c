@@ -260,6 +260,18 @@ static bool is_consumed_id(const node_t *n, uint32_t id)
            id == node_own_cob(n, PROTO_COB_SDO_RX_BASE);
 }
 
+size_t node_rx_filters(const node_t *n, node_rx_filter_t filters[NODE_RX_FILTERS])
+{
+    const node_rx_filter_t all[NODE_RX_FILTERS] = {
+        {PROTO_COB_NMT, PROTO_COB_ID_MAX},
+        {PROTO_COB_SYNC, PROTO_COB_ID_MAX},
+        {PROTO_COB_HOST_HEARTBEAT, PROTO_COB_ID_MAX},
+        {n->config.node_id, 0x07Fu},  /* any function code of this node id */
+    };
+    memcpy(filters, all, sizeof(all));
+    return NODE_RX_FILTERS;
+}
+
 /* Everything not consumed: sort by CANopen function code and node id. */
 static void classify_other(node_t *n, uint32_t id)
 {

@@ -92,6 +92,7 @@
 #define COCONTOUR_NODE_H
 
 #include <stdbool.h>
+#include <stddef.h>
 #include <stdint.h>
 
 #include "compiler.h"
@@ -312,6 +313,25 @@ uint64_t node_next_timer_us(const node_t *n, uint64_t now_us);
 
 /* Take the oldest queued outgoing frame. Returns false if the queue is empty. */
 bool node_pop_tx(node_t *n, node_frame_t *out);
+
+/*
+ * A receive filter for the port: the frames with 11-bit ids that
+ * node_on_frame() can do more with than count them as another node's or
+ * unknown (rx_foreign, rx_unknown). An id passes a filter when
+ * (id & mask) == filter.id. They are NMT 0x000, SYNC 0x080, the host
+ * heartbeat 0x77F, and every id of this node's node id (its RPDO1, RPDO2
+ * and SDO requests, which it acts on, and the ids it sends on, on which
+ * another sender counts in rx_own_cob_id: a duplicate node id). 29-bit
+ * frames are only counted (rx_extended) and need not pass. Fills filters[]
+ * and returns how many (NODE_RX_FILTERS).
+ */
+typedef struct {
+    uint32_t id;
+    uint32_t mask;
+} node_rx_filter_t;
+
+#define NODE_RX_FILTERS 4u
+size_t node_rx_filters(const node_t *n, node_rx_filter_t filters[NODE_RX_FILTERS]);
 
 /* CiA 402: an axis's statusword (0x6041/0x6841), and a controlword
  * (0x6040/0x6840, by SDO or RPDO2) applied to it. axis is 0 or 1. */

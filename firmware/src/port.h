@@ -11,6 +11,7 @@
 #define COCONTOUR_PORT_H
 
 #include <stdbool.h>
+#include <stddef.h>
 
 #include "compiler.h"
 #include "node.h"
@@ -34,6 +35,17 @@ typedef struct {
  * p is always initialised, so port_close() is safe after a failure.
  */
 COCO_NODISCARD int port_open(port_t *p, const char *ifname);
+
+/*
+ * Receive only frames with 11-bit ids that pass one of filters[0 .. count-1]
+ * (node_rx_filters()), and error frames still: a kernel filter
+ * (CAN_RAW_FILTER), so that other nodes' traffic neither wakes the process
+ * nor reaches the node. RTR and CAN FD frames that pass still arrive (the
+ * node counts them); 29-bit frames do not. Returns 0 or -1; count is 1 to
+ * PORT_FILTER_MAX.
+ */
+#define PORT_FILTER_MAX 16u
+COCO_NODISCARD int port_set_filter(port_t *p, const node_rx_filter_t *filters, size_t count);
 
 /*
  * Wait up to timeout_ms (0 = do not wait) for one frame. Returns 1 with

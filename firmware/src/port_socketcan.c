@@ -129,6 +129,32 @@ fail:
     return -1;
 }
 
+int port_set_filter(port_t *p, const node_rx_filter_t *filters, size_t count)
+{
+    if (count == 0 || count > PORT_FILTER_MAX) {
+        set_error(p, "receive filter on %s: %zu filters, must be 1 to %u", p->ifname, count,
+                  PORT_FILTER_MAX);
+        return -1;
+    }
+    struct can_filter cf[PORT_FILTER_MAX];
+    for (size_t i = 0; i < count; i++) {
+        if (filters[i].id > CAN_SFF_MASK || filters[i].mask > CAN_SFF_MASK) {
+            set_error(p, "receive filter on %s: id 0x%x mask 0x%x is not an 11-bit filter",
+                      p->ifname, (unsigned)filters[i].id, (unsigned)filters[i].mask);
+            return -1;
+        }
+        /* EFF in the mask but not in the id: 11-bit frames only; any RTR bit */
+        cf[i].can_id = filters[i].id;
+        cf[i].can_mask = filters[i].mask | CAN_EFF_FLAG;
+    }
+    if (setsockopt(p->fd, SOL_CAN_RAW, CAN_RAW_FILTER, cf, (socklen_t)(count * sizeof(cf[0]))) !=
+        0) {
+        set_errno_error(p, "setsockopt CAN_RAW_FILTER", errno);
+        return -1;
+    }
+    return 0;
+}
+
 int port_recv(port_t *p, node_frame_t *frame, int timeout_ms)
 {
     struct pollfd pfd = {.fd = p->fd, .events = POLLIN, .revents = 0};

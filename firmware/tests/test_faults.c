@@ -3,7 +3,8 @@
  * a valid setpoint: quick stop, EMCY 0x8250, recovery by NMT start or reset),
  * and frames the node must not act on: for each one, the whole node is
  * unchanged but for rx_frames and the one counter that says why (and the
- * rejected count where it is a rejection).
+ * rejected count where it is a rejection); and that every frame the
+ * port's receive filter (node_rx_filters) drops is one of those.
  */
 #include <stddef.h>
 #include <string.h>
@@ -387,8 +388,100 @@ static void test_inert_frames(void)
     check_inert_frames("stopped");
 }
 
+/* ---- the receive filter (node_rx_filters) ------------------------------- */
+
+static bool passes(const node_rx_filter_t *f, size_t count, uint32_t id)
+{
+    for (size_t i = 0; i < count; i++) {
+        if ((id & f[i].mask) == f[i].id) {
+            return true;
+        }
+    }
+    return false;
+}
+
+/* Over every 11-bit id, in the state the node is in: a frame the filter
+ * drops, of any length, changes nothing but rx_frames and rx_foreign or
+ * rx_unknown; every id the node consumes (an RTR frame on it is rejected)
+ * or counts as its own TX id passes. */
+static void check_rx_filters(const char *state)
+{
+    static node_t before, expected;
+    node_rx_filter_t f[NODE_RX_FILTERS];
+    const size_t count = node_rx_filters(&n, f);
+    CHECK_EQ(count, NODE_RX_FILTERS);
+    int dropped_ok = 0, dropped = 0, missing = 0, passed = 0;
+    static const uint8_t lens[] = {0, 1, 2, 4, 7, 8};
+    const uint8_t data[8] = {0x01, 0x01, 0x05, 0x7F, 0x11, 0x22, 0x01, 0x5A};
+    for (uint32_t id = 0; id <= PROTO_COB_ID_MAX; id++) {
+        memcpy(&before, &n, sizeof(n));
+        rx_raw(id, 0, NULL, NODE_FRAME_RTR);
+        const bool consumed = n.counters.rejected == before.counters.rejected + 1;
+        memcpy(&n, &before, sizeof(n));
+        rx_raw(id, 0, NULL, 0);
+        const bool own = n.counters.rx_own_cob_id == before.counters.rx_own_cob_id + 1;
+        memcpy(&n, &before, sizeof(n));
+        if (passes(f, count, id)) {
+            passed++;
+            continue;
+        }
+        missing += consumed || own;
+        for (size_t l = 0; l < sizeof(lens); l++) {
+            rx_raw(id, lens[l], data, 0);
+            dropped++;
+            for (int c = 0; c < 2; c++) {
+                memcpy(&expected, &before, sizeof(before));
+                expected.counters.rx_frames++;
+                if (c == 0) {
+                    expected.counters.rx_foreign++;
+                } else {
+                    expected.counters.rx_unknown++;
+                }
+                dropped_ok += memcmp(&expected, &n, sizeof(n)) == 0;
+            }
+            memcpy(&n, &before, sizeof(n));
+        }
+    }
+    CHECK_MSG(missing == 0, "%s: %d ids the node acts on are filtered out", state, missing);
+    CHECK_MSG(dropped_ok == dropped, "%s: %d of %d frames filtered out only counted", state,
+              dropped_ok, dropped);
+    CHECK_MSG(passed == 3 + 16, "%s: %d ids pass", state, passed);  /* 3 + 16 function codes */
+}
+
+static void test_rx_filters(void)
+{
+    start(20);
+    for (int k = 0; k < 30; k++) {
+        rx_setpoint(0.001 * k, -0.002 * k, counter_of(k));
+        rx_sync(counter_of(k));
+    }
+    rx_setpoint(0.03, -0.06, counter_of(30));
+    drain();
+    check_rx_filters("operational");
+    rx_nmt(PROTO_NMT_ENTER_PRE_OPERATIONAL, 1);
+    drain();
+    check_rx_filters("pre-operational");
+    rx_nmt(PROTO_NMT_STOP, 1);
+    drain();
+    check_rx_filters("stopped");
+    /* node 126: its SDO request and heartbeat pass, node 1's and 127's not */
+    node_config_t c;
+    node_config_default(&c);
+    c.node_id = 126;
+    CHECK_EQ(node_init(&n, &c), 0);
+    node_rx_filter_t f[NODE_RX_FILTERS];
+    CHECK_EQ(node_rx_filters(&n, f), NODE_RX_FILTERS);
+    CHECK(passes(f, NODE_RX_FILTERS, 0x67E) && passes(f, NODE_RX_FILTERS, 0x77E) &&
+          passes(f, NODE_RX_FILTERS, 0x77F) && passes(f, NODE_RX_FILTERS, 0x000) &&
+          passes(f, NODE_RX_FILTERS, 0x080));
+    CHECK(!passes(f, NODE_RX_FILTERS, 0x601) && !passes(f, NODE_RX_FILTERS, 0x201) &&
+          !passes(f, NODE_RX_FILTERS, 0x07F) && !passes(f, NODE_RX_FILTERS, 0x081));
+    check_rx_filters("node 126");
+}
+
 void test_faults(void)
 {
+    test_rx_filters();
     test_setpoint_timeout();
     test_missed_run();
     test_setpoint_timeout_recovery();
