@@ -319,7 +319,7 @@ static void check_step(const before_t *b, const node_frame_t *frame, bool reset)
         if (frame == NULL) {  /* timers only */
             INVARIANT(c->host_timeouts <= b->counters.host_timeouts + 1u);
         } else {
-            /* at most one reason: the ignored and malformed ones, and the setpoint ones */
+            /* at most one reason: ignored, malformed, setpoint */
             const uint32_t moved =
                 (c->rx_error_frames - b->counters.rx_error_frames) +
                 (c->rx_extended - b->counters.rx_extended) +
@@ -394,8 +394,8 @@ static void deliver(const node_frame_t *f, bool from_plan, bool sync_op)
         if (n->counters.syncs != b.counters.syncs && !sync_op) {
             r.plan_valid = false;  /* a SYNC the host did not count */
         }
-        if (sync_op && n->counters.syncs == b.counters.syncs && b.nmt_state != PROTO_STATE_OPERATIONAL &&
-            n->servo_seated) {
+        if (sync_op && n->counters.syncs == b.counters.syncs &&
+            b.nmt_state != PROTO_STATE_OPERATIONAL && n->servo_seated) {
             /* the host counted a SYNC the node ignored (not operational): its
              * servo did not step, and the NMT start after it forgets the gap,
              * so the plan no longer runs on the servo's time */
@@ -405,7 +405,8 @@ static void deliver(const node_frame_t *f, bool from_plan, bool sync_op)
             INVARIANT(n->counters.setpoint_limit == b.counters.setpoint_limit);
         }
     }
-    if (!n->servo_seated && !n->sync_seen && limit_history_count(&n->limit) == 0 && !n->latch_full) {
+    if (!n->servo_seated && !n->sync_seen && limit_history_count(&n->limit) == 0 &&
+        !n->latch_full) {
         /* reset node: the servo starts afresh where the next setpoint is (after
          * an NMT start it goes on moving as it did: the plan must too), and
          * at rest there: the plan starts at rest */

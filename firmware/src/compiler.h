@@ -11,4 +11,11 @@
 #define COCO_NODISCARD
 #endif
 
+/* printf-style format checking: the format is argument fmt, the values from first. */
+#if defined(__GNUC__) || defined(__clang__)
+#define COCO_PRINTF(fmt, first) __attribute__((format(printf, fmt, first)))
+#else
+#define COCO_PRINTF(fmt, first)
+#endif
+
 #endif /* COCONTOUR_COMPILER_H */

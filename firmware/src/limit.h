@@ -91,7 +91,7 @@
 #define LIMIT_STRIDE_MAX 10u                     /* longest stride of the acceleration check */
 #define LIMIT_HISTORY (2u * LIMIT_STRIDE_MAX)    /* servo positions kept, P_0 .. P_19 */
 #define LIMIT_SLACK 1e-6                         /* relative, for floating-point rounding */
-#define LIMIT_HOLD_STEP_RAD 1e-3                 /* D: a lost setpoint is within this of the held one */
+#define LIMIT_HOLD_STEP_RAD 1e-3                 /* D: a lost setpoint is near the held one */
 
 typedef enum {
     LIMIT_OK = 0,
@@ -105,8 +105,8 @@ typedef enum {
  * read-only for users (tests read them); use the functions.
  */
 typedef struct {
-    double accel_bound_rad[LIMIT_JOINTS][LIMIT_STRIDE_MAX];  /* (s^2 A_j + 2 q) G at [j][s - 1] */
-    double vel_bound_rad[LIMIT_JOINTS][LIMIT_HISTORY];       /* (s V_j + q) G at [j][s - 1] */
+    double accel_bound_rad[LIMIT_JOINTS][LIMIT_STRIDE_MAX];  /* (s^2 A_j + 2 q) G, [j][s - 1] */
+    double vel_bound_rad[LIMIT_JOINTS][LIMIT_HISTORY];       /* (s V_j + q) G, [j][s - 1] */
     bool vel_limited[LIMIT_JOINTS];                          /* V_j > 0 */
     double hold_accel_rad[LIMIT_STRIDE_MAX];                 /* K_s D at [s - 1] */
     double hold_vel_rad[LIMIT_HISTORY];                      /* K'_s D at [s - 1] */

@@ -135,8 +135,9 @@ static void print_summary(const node_t *node, const char *channel, uint32_t tx_d
             (unsigned)c->syncs, (unsigned)c->missed, (unsigned)c->rejected,
             (unsigned)c->setpoint_timeouts, (unsigned)c->setpoint_accepted,
             (unsigned)c->setpoint_crc, (unsigned)c->setpoint_stale, (unsigned)c->setpoint_repeat,
-            (unsigned)c->setpoint_limit, (unsigned)c->setpoint_unused, (unsigned)c->rx_ignored_fault, (unsigned)c->rx_frames,
-            (unsigned)c->rx_bad_length, (unsigned)c->rx_bad_value, (unsigned)c->rx_rtr_frames,
+            (unsigned)c->setpoint_limit, (unsigned)c->setpoint_unused,
+            (unsigned)c->rx_ignored_fault, (unsigned)c->rx_frames, (unsigned)c->rx_bad_length,
+            (unsigned)c->rx_bad_value, (unsigned)c->rx_rtr_frames,
             (unsigned)c->rx_fd_frames, (unsigned)c->rx_error_frames, (unsigned)c->rx_extended,
             (unsigned)c->rx_foreign, (unsigned)c->rx_own_cob_id, (unsigned)c->rx_unknown,
             (unsigned)c->rx_unsupported, (unsigned)c->rx_not_operational,
@@ -178,7 +179,8 @@ static int run(const cli_node_options_t *opt)
             (unsigned)c->node_id, port.ifname, c->kp_per_s, c->kv_per_s, (unsigned)c->ts_us,
             c->accel_limit_rad_s2[0], c->accel_limit_rad_s2[1], c->vel_limit_rad_s[0],
             c->vel_limit_rad_s[1], (unsigned)c->heartbeat_period_ms, (unsigned)c->host_timeout_ms,
-            (unsigned)c->max_missed, c->cia402 ? "on" : "off", port.fd_frames ? "" : " (no CAN FD reception)");
+            (unsigned)c->max_missed, c->cia402 ? "on" : "off",
+            port.fd_frames ? "" : " (no CAN FD reception)");
 
     uint32_t tx_dropped = 0;
     int status = 0;
@@ -197,7 +199,8 @@ static int run(const cli_node_options_t *opt)
          * so that a flood of frames cannot starve the timers. */
         node_frame_t frame;
         int rc = 0;
-        for (int batch = 0; batch < PENDING_BATCH_MAX && (rc = port_recv(&port, &frame, 0)) > 0; batch++) {
+        for (int batch = 0; batch < PENDING_BATCH_MAX && (rc = port_recv(&port, &frame, 0)) > 0;
+             batch++) {
             node_on_frame(&node, &frame, now_us);
             if (drain(&node, &port, &tx_dropped) != 0) {
                 rc = -2;

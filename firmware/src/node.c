@@ -55,7 +55,7 @@ static void queue_heartbeat(node_t *n, uint8_t state)
     uint8_t data[PROTO_MAX_LEN];
     const proto_heartbeat_t hb = {.state = state};
     node_tx_push(n, node_own_cob(n, PROTO_COB_HEARTBEAT_BASE), data,
-            proto_heartbeat_pack(data, &hb, sizeof(data)));
+                 proto_heartbeat_pack(data, &hb, sizeof(data)));
 }
 
 /* EMCY with the current error register; none in stopped (CiA 301). */
@@ -71,7 +71,8 @@ void node_queue_emcy(node_t *n, uint16_t code, uint8_t joint)
         .joint = joint,
         .sync_counter = n->last_sync_counter,
     };
-    node_tx_push(n, node_own_cob(n, PROTO_COB_EMCY_BASE), data, proto_emcy_pack(data, &emcy, sizeof(data)));
+    node_tx_push(n, node_own_cob(n, PROTO_COB_EMCY_BASE), data,
+                 proto_emcy_pack(data, &emcy, sizeof(data)));
     n->last_emcy_code = code;
     node_count(&n->counters.emcy_sent);
 }
@@ -256,7 +257,8 @@ void node_reject(node_t *n, uint32_t *reason)
 static bool is_consumed_id(const node_t *n, uint32_t id)
 {
     return id == PROTO_COB_NMT || id == PROTO_COB_SYNC || id == PROTO_COB_HOST_HEARTBEAT ||
-           id == node_own_cob(n, PROTO_COB_RPDO1_BASE) || id == node_own_cob(n, PROTO_COB_RPDO2_BASE) ||
+           id == node_own_cob(n, PROTO_COB_RPDO1_BASE) ||
+           id == node_own_cob(n, PROTO_COB_RPDO2_BASE) ||
            id == node_own_cob(n, PROTO_COB_SDO_RX_BASE);
 }
 

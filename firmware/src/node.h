@@ -180,7 +180,7 @@ typedef struct {
     uint32_t rx_unsupported;        /* kept for the layout; no id is unsupported any more */
     uint32_t rx_not_operational;    /* SYNC/RPDO1 outside operational (CiA 301: ignored) */
     uint32_t rx_ignored_fault;      /* setpoints ignored while FAULT */
-    uint32_t rx_ignored_disabled;   /* setpoints ignored (--cia402): an axis not operation enabled */
+    uint32_t rx_ignored_disabled;   /* setpoints ignored (--cia402): an axis not enabled */
     /* malformed: rejected when on an id this node consumes */
     uint32_t rx_fd_frames;          /* CAN FD frames */
     uint32_t rx_rtr_frames;         /* remote requests */

@@ -49,7 +49,7 @@ void node_on_setpoint(node_t *n, const node_frame_t *f)
     }
     if (n->latch_full) {
         node_reject(n, sp.counter == n->latch_counter ? &n->counters.setpoint_repeat
-                                                  : &n->counters.setpoint_stale);
+                                                       : &n->counters.setpoint_stale);
         return;
     }
     const bool counter_valid =
@@ -190,7 +190,8 @@ static void queue_status(node_t *n, uint8_t flags)
         .last_emcy = n->last_emcy_code,
     };
     uint8_t data[PROTO_MAX_LEN];
-    node_tx_push(n, node_own_cob(n, PROTO_COB_TPDO2_BASE), data, proto_status_pack(data, &st, sizeof(data)));
+    node_tx_push(n, node_own_cob(n, PROTO_COB_TPDO2_BASE), data,
+                 proto_status_pack(data, &st, sizeof(data)));
 }
 
 void node_on_sync(node_t *n, const node_frame_t *f)
@@ -216,9 +217,8 @@ void node_on_sync(node_t *n, const node_frame_t *f)
         }
         /* SYNCs since the last one: the counter distance, 1..240 (240 for
          * the same counter again; lost runs of 240 or more look shorter). */
-        const unsigned distance =
-            ((unsigned)counter + PROTO_SYNC_COUNTER_MAX - n->last_sync_counter - 1u) %
-                PROTO_SYNC_COUNTER_MAX + 1u;
+        const unsigned ahead = (unsigned)counter + PROTO_SYNC_COUNTER_MAX - n->last_sync_counter;
+        const unsigned distance = (ahead - 1u) % PROTO_SYNC_COUNTER_MAX + 1u;
         n->sync_index += distance;
         lost_syncs = distance - 1u;
     } else {
@@ -290,7 +290,8 @@ void node_on_sync(node_t *n, const node_frame_t *f)
         if (applied) {
             n->applied_index = n->sync_index;
         }
-        const uint64_t since = n->sync_index > n->applied_index ? n->sync_index - n->applied_index : 1u;
+        const uint64_t since =
+            n->sync_index > n->applied_index ? n->sync_index - n->applied_index : 1u;
         limit_step(&n->limit, n->servo, applied ? 0.0 : (double)since);
     }
     check_following_error(n, u_rad, y_rad);

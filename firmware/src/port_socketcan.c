@@ -29,9 +29,7 @@ _Static_assert(sizeof(((node_frame_t *)0)->data) == CAN_MAX_DLEN,
     "create it: sudo ip link add dev %s type vcan && sudo ip link set up %s "         \
     "(or run through tools/vcan-run where the kernel has no CAN)"
 
-#if defined(__GNUC__) || defined(__clang__)
-__attribute__((format(printf, 2, 3)))
-#endif
+COCO_PRINTF(2, 3)
 static void set_error(port_t *p, const char *fmt, ...)
 {
     va_list ap;

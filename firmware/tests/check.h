@@ -23,8 +23,11 @@ extern unsigned long checks_passed, checks_failed;
     } while (0)
 
 #define CHECK(cond) CHECK_MSG(cond, "%s", "")
-#define CHECK_EQ(a, b) CHECK_MSG((long long)(a) == (long long)(b), "%lld != %lld", (long long)(a), (long long)(b))
-#define CHECK_NEAR(a, b, tol) CHECK_MSG(fabs((double)(a) - (double)(b)) <= (tol), "%.17g vs %.17g (tol %g)", (double)(a), (double)(b), (double)(tol))
+#define CHECK_EQ(a, b)                                                                             \
+    CHECK_MSG((long long)(a) == (long long)(b), "%lld != %lld", (long long)(a), (long long)(b))
+#define CHECK_NEAR(a, b, tol)                                                                      \
+    CHECK_MSG(fabs((double)(a) - (double)(b)) <= (tol), "%.17g vs %.17g (tol %g)", (double)(a),    \
+              (double)(b), (double)(tol))
 
 /* The suites, run by test_main.c. */
 void test_servo(void);

@@ -48,7 +48,7 @@ static void test_drive_trip(void)
     CHECK(drive_faulted(&d) && !drive_enabled(&d));
     drive_step(&d);
     CHECK_EQ(d.state, CIA402_FAULT);
-    CHECK_EQ(drive_statusword(&d, false, true, false), 0x2208);  /* fault, remote, following error */
+    CHECK_EQ(drive_statusword(&d, false, true, false), 0x2208);  /* fault, remote, beyond */
     /* a fault trips once: in fault the error goes on, no second event */
     CHECK_EQ(drive_following_error(&d, 0.3 + beyond, 0.3), DRIVE_NO_EVENT);
     /* fault reset: the rising edge of bit 7 */

@@ -293,7 +293,7 @@ static const inert_frame_t inert[] = {
     {0x701, 1, 0, {5}, C(rx_own_cob_id), false, "heartbeat of node 1", false},
     /* RPDO2 (controlwords, 4 bytes) and SDO requests (8 bytes) of this node, malformed */
     {0x301, 2, 0, {0x0F, 0}, C(rx_bad_length), true, "RPDO2 of node 1, 2 bytes", false},
-    {0x601, 7, 0, {0x40, 0x00, 0x10}, C(rx_bad_length), true, "SDO request to node 1, 7 bytes", false},
+    {0x601, 7, 0, {0x40, 0x00, 0x10}, C(rx_bad_length), true, "SDO request, 7 bytes", false},
     {0x301, 4, NODE_FRAME_RTR, {0}, C(rx_rtr_frames), true, "RTR RPDO2 of node 1", false},
     {0x601, 8, NODE_FRAME_FD, {0x40}, C(rx_fd_frames), true, "FD SDO request to node 1", false},
     /* RTR: rejected on consumed ids */
@@ -307,12 +307,12 @@ static const inert_frame_t inert[] = {
     {0x000, 2, NODE_FRAME_FD, {1, 1}, C(rx_fd_frames), true, "FD NMT start, 2 bytes", false},
     {0x080, 64, NODE_FRAME_FD, {2}, C(rx_fd_frames), true, "FD SYNC, 64 bytes", false},
     {0x201, 12, NODE_FRAME_FD, {0}, C(rx_fd_frames), true, "FD setpoint, 12 bytes", false},
-    {0x201, 8, NODE_FRAME_FD | NODE_FRAME_RTR, {0}, C(rx_fd_frames), true, "FD + RTR setpoint", false},
+    {0x201, 8, NODE_FRAME_FD | NODE_FRAME_RTR, {0}, C(rx_fd_frames), true, "FD RTR", false},
     {0x77F, 1, NODE_FRAME_FD, {5}, C(rx_fd_frames), true, "FD host heartbeat", false},
     {0x555, 48, NODE_FRAME_FD, {0}, C(rx_fd_frames), false, "FD 0x555, 48 bytes", false},
     /* error frames: the id is the error class */
-    {0x004, 8, NODE_FRAME_ERR, {0, 0x04}, C(rx_error_frames), false, "error frame, controller", false},
-    {0x080, 1, NODE_FRAME_ERR, {2}, C(rx_error_frames), false, "error frame with the SYNC id", false},
+    {0x004, 8, NODE_FRAME_ERR, {0, 0x04}, C(rx_error_frames), false, "error, controller", false},
+    {0x080, 1, NODE_FRAME_ERR, {2}, C(rx_error_frames), false, "error frame, SYNC id", false},
     {0x000, 2, NODE_FRAME_ERR | NODE_FRAME_RTR | NODE_FRAME_FD, {1, 1}, C(rx_error_frames), false,
      "error + RTR + FD", false},
     /* 29-bit identifiers */

@@ -78,7 +78,8 @@ static zoh_t zoh_oracle(double ts_s)
             m[i][j] /= 1024.0;
         }
     }
-    double e[3][3] = {{1, 0, 0}, {0, 1, 0}, {0, 0, 1}}, term[3][3] = {{1, 0, 0}, {0, 1, 0}, {0, 0, 1}};
+    double e[3][3] = {{1, 0, 0}, {0, 1, 0}, {0, 0, 1}};
+    double term[3][3] = {{1, 0, 0}, {0, 1, 0}, {0, 0, 1}};
     for (int t = 1; t <= 20; t++) {
         double nt[3][3] = {{0}};
         for (int i = 0; i < 3; i++) {
@@ -135,7 +136,7 @@ static double plan_next(plan_t *pl)
     if (pl->left-- <= 0) {
         const double r = uniform();
         pl->d2 = r < 0.3 ? pl->a_max : r < 0.6 ? -pl->a_max : (2.0 * uniform() - 1.0) * pl->a_max;
-        pl->left = 30 + (int)(uniform() * 40.0);  /* as a planner's segments (50): 30 .. 70 samples */
+        pl->left = 30 + (int)(uniform() * 40.0);  /* as a planner's segments: 30 .. 70 */
     }
     /* stay in the int24 range: head back at full acceleration beyond 3 rad */
     if (p > 3.0) {
@@ -223,11 +224,12 @@ static void check_valid_plans(double accel_rad_s2, double vel_rad_s, uint32_t ts
         drain();
     }
     CHECK_MSG(n.counters.setpoint_limit == 0,
-              "a_lim %g, v_lim %g, Ts %u us, loss %g, %s: %u of %d refused", accel_rad_s2, vel_rad_s,
-              (unsigned)ts_us, loss, compensated ? "compensated" : "as planned",
+              "a_lim %g, v_lim %g, Ts %u us, loss %g, %s: %u of %d refused", accel_rad_s2,
+              vel_rad_s, (unsigned)ts_us, loss, compensated ? "compensated" : "as planned",
               (unsigned)n.counters.setpoint_limit, samples);
     /* the allowance for a lost setpoint covers these plans' setpoint steps */
-    CHECK_MSG(loss == 0.0 || max_step <= NODE_LIMIT_HOLD_STEP_RAD, "largest setpoint step %g rad", max_step);
+    CHECK_MSG(loss == 0.0 || max_step <= NODE_LIMIT_HOLD_STEP_RAD, "largest setpoint step %g rad",
+              max_step);
     CHECK(loss == 0.0 ? n.counters.missed == 0 : lost > 0 && n.counters.missed > 0);
     CHECK(!node_in_fault(&n));
 }
@@ -243,7 +245,7 @@ static void test_valid_plans_pass(void)
         check_valid_plans(0.63, 0.0, 1000, 0.05, 20000, comp);
         check_valid_plans(0.63, 0.05, 1000, 0.05, 20000, comp);
         check_valid_plans(0.63, 0.0, 250, 0.0, 20000, comp);  /* A = 0.08 q: rounding rules */
-        /* compensated, these setpoints step by up to 0.05 rad: beyond the allowance for a hold */
+        /* compensated, these step by up to 0.05 rad: beyond the allowance for a hold */
         check_valid_plans(100.0, 0.5, 1000, comp ? 0.0 : 0.01, 20000, comp);
         check_valid_plans(0.01, 0.0, 10000, 0.0, 5000, comp);
     }
@@ -311,8 +313,9 @@ static void test_step_after_a_loss(void)
     rx_sync(counter_of(k++));  /* no setpoint: a hold */
     drain();
     CHECK(limit_hold_weight(&n.limit) == 1.0);
+    const double w1 = limit_hold_weight(&n.limit);
     const double wide =
-        ((a + 2.0 * Q) + limit_hold_weight(&n.limit) * n.limit.hold_accel_rad[0]) * (1.0 + NODE_LIMIT_SLACK) / g1;
+        ((a + 2.0 * Q) + w1 * n.limit.hold_accel_rad[0]) * (1.0 + NODE_LIMIT_SLACK) / g1;
     CHECK_MSG(wide > 4.9e-3 && wide < 5.0e-3, "%g", wide);
     CHECK(!cycle_raw(k++, 0, raw_of(0.99 * wide)));
     CHECK(cycle_raw(k++, 0, raw_of(0.99 * wide + 6e-3)));
@@ -353,7 +356,7 @@ static void test_sustained_acceleration(void)
             }
         }
         if (c == 0) {
-            /* stride 9 guarantees it by about sample 20: 81 (0.66 - 0.63) > 2 q gain */
+            /* stride 9 guarantees it by sample 20: 81 (0.66 - 0.63) > 2 q gain */
             CHECK_MSG(refused_at >= 3 && refused_at <= 22, "refused at sample %d", refused_at);
             proto_emcy_t e;
             CHECK(emcy(&e) && e.code == 0xFF01 && e.joint == 0);
@@ -431,7 +434,8 @@ static void test_against_oracle(void)
         }
     }
     /* hold decay: sqrt of the largest pole, from the characteristic polynomial */
-    const double tr = z.phi[0][0] + z.phi[1][1], det = z.phi[0][0] * z.phi[1][1] - z.phi[0][1] * z.phi[1][0];
+    const double tr = z.phi[0][0] + z.phi[1][1];
+    const double det = z.phi[0][0] * z.phi[1][1] - z.phi[0][1] * z.phi[1][0];
     const double r = sqrt(tr / 2.0 + sqrt(tr * tr / 4.0 - det));  /* real poles here */
     double c2[H + 1], c1[H + 1];
     for (int s = 1; s <= H; s++) {
@@ -481,7 +485,8 @@ static void test_against_oracle(void)
                 const int have = steps + 1 < H ? steps + 1 : H;  /* positions kept */
                 for (int s = 1; s <= 10 && 2 * s <= have; s++) {
                     const double d2 = p - 2.0 * pos[steps + 1 - s][j] + pos[steps + 1 - 2 * s][j];
-                    const double bound = (s * s * a_lim + 2.0 * Q + held * c2[s] * 1e-3) * (1.0 + 1e-6);
+                    const double bound =
+                        (s * s * a_lim + 2.0 * Q + held * c2[s] * 1e-3) * (1.0 + 1e-6);
                     refuse = refuse || fabs(d2) > bound;
                     near = near || fabs(fabs(d2) - bound) < 1e-9 * bound;
                 }
@@ -536,7 +541,8 @@ static void test_against_oracle(void)
         CHECK_MSG(fabs(servo_position_rad(&n.servo[0]) - sp[0]) < 1e-12, "k %d", k);
     }
     CHECK_EQ(agreed, compared);
-    CHECK_MSG(compared > N / 2 && refusals > 30 && refusals < N / 4 && close < 10 && holds_seen > 20,
+    CHECK_MSG(compared > N / 2 && refusals > 30 && refusals < N / 4 && close < 10 &&
+                  holds_seen > 20,
               "%d compared, %d refused, %d too close to call, %d holds", compared, refusals, close,
               holds_seen);
 }
