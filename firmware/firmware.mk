@@ -14,6 +14,10 @@
 #                       or FUZZ_RUNS executions, corpus build/fuzz-corpus seeded
 #                       by firmware/fuzz/make_seeds.c, crashes in build/fuzz/artifacts
 #   fuzz-smoke          the same for CI: 20000 executions or 20 s, fresh corpus
+#   firmware-format-check  clang-format --dry-run --Werror over the firmware's
+#                       sources (.clang-format at the root; FW_CLANG_FORMAT,
+#                       default clang-format, pinned in requirements-dev.txt)
+#   firmware-format     format them in place with the same clang-format
 #
 # Every variable is prefixed FW_ so as not to collide with the includer's,
 # except the fuzz knobs FUZZ_SECONDS and FUZZ_RUNS.
@@ -49,6 +53,9 @@ FW_VECTORS := proto/vectors.txt
 FW_HARNESS_SRCS := $(FW_PURE_SRCS) firmware/fuzz/fuzz_node.c
 FW_REPLAY_MAIN := firmware/fuzz/replay_main.c
 FW_SEEDS_SRCS := firmware/fuzz/make_seeds.c
+FW_FORMAT_SRCS := $(sort $(wildcard firmware/src/*.[ch] firmware/tests/*.[ch] firmware/fuzz/*.[ch] \
+                                    firmware/tools/*.[ch]))
+FW_CLANG_FORMAT ?= clang-format
 
 # $(call fw_objs,TREE,SOURCES): the objects of SOURCES under TREE/obj/
 fw_objs = $(patsubst firmware/%.c,$(1)/obj/firmware/%.o,$(2))
@@ -74,7 +81,7 @@ FW_DEPS := $(patsubst %.o,%.d,$(call fw_objs,build,$(FW_ALL_SRCS)) \
                                $(call fw_objs,build/asan,$(FW_ALL_SRCS)))
 
 .PHONY: firmware firmware-test firmware-asan firmware-asan-test firmware-clean fuzz fuzz-smoke \
-        fw-fuzz-seeds
+        fw-fuzz-seeds firmware-format-check firmware-format
 
 firmware: build/cocontour-node build/servo-replay
 
@@ -88,6 +95,15 @@ firmware-asan-test: build/asan/firmware-tests build/asan/fuzz-replay fw-fuzz-see
 		build/asan/firmware-tests $(FW_VECTORS)
 	ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1 \
 		build/asan/fuzz-replay $(FW_FUZZ_SEEDS) $(FW_FUZZ_REGRESSIONS)
+
+# The version first: another clang-format may format differently.
+firmware-format-check:
+	@$(FW_CLANG_FORMAT) --version
+	$(FW_CLANG_FORMAT) --dry-run --Werror $(FW_FORMAT_SRCS)
+
+firmware-format:
+	@$(FW_CLANG_FORMAT) --version
+	$(FW_CLANG_FORMAT) -i $(FW_FORMAT_SRCS)
 
 firmware-clean:
 	rm -rf build/obj/firmware build/asan/obj/firmware $(FW_BINS) $(FW_ASAN_BINS) build/fuzz
