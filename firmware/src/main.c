@@ -119,6 +119,9 @@ static void print_summary(const node_t *node, const char *channel, uint32_t tx_d
     const node_counters_t *c = &node->counters;
     char fault[96];
     describe_fault(node, fault, sizeof(fault));
+    /* one line of the summary per line here (clang-format would pack PROG onto the
+     * previous literal) */
+    /* clang-format off */
     fprintf(stderr,
             PROG ": node %u on %s exiting (%s%s): syncs %u, missed %u, rejected %u, "
             "setpoint timeouts %u\n"
@@ -146,6 +149,7 @@ static void print_summary(const node_t *node, const char *channel, uint32_t tx_d
             (unsigned)c->tx_frames, (unsigned)c->tx_overflow, (unsigned)tx_dropped,
             (unsigned)c->sdo_requests, (unsigned)c->sdo_aborts, (unsigned)c->controlwords,
             (unsigned)c->following_errors, (unsigned)c->rx_ignored_disabled);
+    /* clang-format on */
 }
 
 static int run(const cli_node_options_t *opt)
@@ -172,6 +176,7 @@ static int run(const cli_node_options_t *opt)
         return 1;
     }
     const node_config_t *c = &node.config;
+    /* clang-format off */
     fprintf(stderr,
             PROG ": node %u on %s: Kp %g 1/s, Kv %g 1/s, Ts %u us, accel limits %g,%g rad/s^2, "
             "vel limits %g,%g rad/s (0 = none), heartbeat %u ms, host timeout %u ms, "
@@ -181,6 +186,7 @@ static int run(const cli_node_options_t *opt)
             c->vel_limit_rad_s[1], (unsigned)c->heartbeat_period_ms, (unsigned)c->host_timeout_ms,
             (unsigned)c->max_missed, c->cia402 ? "on" : "off",
             port.fd_frames ? "" : " (no CAN FD reception)");
+    /* clang-format on */
 
     uint32_t tx_dropped = 0;
     int status = 0;
