@@ -53,13 +53,13 @@
 
 int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size);
 
-#define INVARIANT(cond)                                                                 \
-    do {                                                                                \
-        if (!(cond)) {                                                                  \
-            fprintf(stderr, "fuzz_node: invariant failed: %s (%s:%d)\n", #cond, __FILE__, \
-                    __LINE__);                                                          \
-            abort();                                                                    \
-        }                                                                               \
+#define INVARIANT(cond)                                                                            \
+    do {                                                                                           \
+        if (!(cond)) {                                                                             \
+            fprintf(stderr, "fuzz_node: invariant failed: %s (%s:%d)\n", #cond, __FILE__,          \
+                    __LINE__);                                                                     \
+            abort();                                                                               \
+        }                                                                                          \
     } while (0)
 
 #define N_COUNTERS (sizeof(node_counters_t) / sizeof(uint32_t))
@@ -208,10 +208,9 @@ static void check_sent(const node_frame_t *f, const before_t *b, bool reset)
             const uint32_t code = (uint32_t)f->data[4] | (uint32_t)f->data[5] << 8 |
                                   (uint32_t)f->data[6] << 16 | (uint32_t)f->data[7] << 24;
             static const uint32_t known[] = {
-                OD_ABORT_TOGGLE,      OD_ABORT_COMMAND,     OD_ABORT_READ_ONLY,
-                OD_ABORT_NO_OBJECT,   OD_ABORT_LENGTH,      OD_ABORT_LENGTH_HIGH,
-                OD_ABORT_LENGTH_LOW,  OD_ABORT_NO_SUB,      OD_ABORT_VALUE,
-                OD_ABORT_VALUE_HIGH,  OD_ABORT_VALUE_LOW,   OD_ABORT_STORE};
+                OD_ABORT_TOGGLE, OD_ABORT_COMMAND,     OD_ABORT_READ_ONLY,  OD_ABORT_NO_OBJECT,
+                OD_ABORT_LENGTH, OD_ABORT_LENGTH_HIGH, OD_ABORT_LENGTH_LOW, OD_ABORT_NO_SUB,
+                OD_ABORT_VALUE,  OD_ABORT_VALUE_HIGH,  OD_ABORT_VALUE_LOW,  OD_ABORT_STORE};
             bool ok = false;
             for (size_t i = 0; i < sizeof(known) / sizeof(known[0]); i++) {
                 ok = ok || code == known[i];
@@ -320,25 +319,24 @@ static void check_step(const before_t *b, const node_frame_t *frame, bool reset)
             INVARIANT(c->host_timeouts <= b->counters.host_timeouts + 1u);
         } else {
             /* at most one reason: ignored, malformed, setpoint */
-            const uint32_t moved =
-                (c->rx_error_frames - b->counters.rx_error_frames) +
-                (c->rx_extended - b->counters.rx_extended) +
-                (c->rx_foreign - b->counters.rx_foreign) +
-                (c->rx_own_cob_id - b->counters.rx_own_cob_id) +
-                (c->rx_unknown - b->counters.rx_unknown) +
-                (c->rx_unsupported - b->counters.rx_unsupported) +
-                (c->rx_not_operational - b->counters.rx_not_operational) +
-                (c->rx_ignored_fault - b->counters.rx_ignored_fault) +
-                (c->rx_ignored_disabled - b->counters.rx_ignored_disabled) +
-                (c->rx_fd_frames - b->counters.rx_fd_frames) +
-                (c->rx_rtr_frames - b->counters.rx_rtr_frames) +
-                (c->rx_bad_length - b->counters.rx_bad_length) +
-                (c->rx_bad_value - b->counters.rx_bad_value) +
-                (c->setpoint_accepted - b->counters.setpoint_accepted) +
-                (c->setpoint_crc - b->counters.setpoint_crc) +
-                (c->setpoint_stale - b->counters.setpoint_stale) +
-                (c->setpoint_repeat - b->counters.setpoint_repeat) +
-                (c->setpoint_limit - b->counters.setpoint_limit);
+            const uint32_t moved = (c->rx_error_frames - b->counters.rx_error_frames) +
+                                   (c->rx_extended - b->counters.rx_extended) +
+                                   (c->rx_foreign - b->counters.rx_foreign) +
+                                   (c->rx_own_cob_id - b->counters.rx_own_cob_id) +
+                                   (c->rx_unknown - b->counters.rx_unknown) +
+                                   (c->rx_unsupported - b->counters.rx_unsupported) +
+                                   (c->rx_not_operational - b->counters.rx_not_operational) +
+                                   (c->rx_ignored_fault - b->counters.rx_ignored_fault) +
+                                   (c->rx_ignored_disabled - b->counters.rx_ignored_disabled) +
+                                   (c->rx_fd_frames - b->counters.rx_fd_frames) +
+                                   (c->rx_rtr_frames - b->counters.rx_rtr_frames) +
+                                   (c->rx_bad_length - b->counters.rx_bad_length) +
+                                   (c->rx_bad_value - b->counters.rx_bad_value) +
+                                   (c->setpoint_accepted - b->counters.setpoint_accepted) +
+                                   (c->setpoint_crc - b->counters.setpoint_crc) +
+                                   (c->setpoint_stale - b->counters.setpoint_stale) +
+                                   (c->setpoint_repeat - b->counters.setpoint_repeat) +
+                                   (c->setpoint_limit - b->counters.setpoint_limit);
             INVARIANT(moved <= 1u);
             INVARIANT(c->rejected - b->counters.rejected <= 1u);
             INVARIANT(c->syncs - b->counters.syncs <= 1u);
@@ -716,12 +714,22 @@ static void record(input_t *in, uint8_t op_byte)
         if (!take(in, hdr, 2)) {
             return;
         }
-        const uint32_t ids[16] = {
-            PROTO_COB_NMT, PROTO_COB_SYNC, own(PROTO_COB_RPDO1_BASE), PROTO_COB_HOST_HEARTBEAT,
-            own(PROTO_COB_EMCY_BASE), own(PROTO_COB_TPDO1_BASE), own(PROTO_COB_TPDO2_BASE),
-            own(PROTO_COB_HEARTBEAT_BASE), PROTO_COB_RPDO1_BASE + other_node(),
-            own(PROTO_COB_RPDO2_BASE), own(PROTO_COB_SDO_RX_BASE), own(PROTO_COB_SDO_TX_BASE),
-            PROTO_COB_HEARTBEAT_BASE + other_node(), 0x100u, 0x7E5u, PROTO_COB_ID_MAX};
+        const uint32_t ids[16] = {PROTO_COB_NMT,
+                                  PROTO_COB_SYNC,
+                                  own(PROTO_COB_RPDO1_BASE),
+                                  PROTO_COB_HOST_HEARTBEAT,
+                                  own(PROTO_COB_EMCY_BASE),
+                                  own(PROTO_COB_TPDO1_BASE),
+                                  own(PROTO_COB_TPDO2_BASE),
+                                  own(PROTO_COB_HEARTBEAT_BASE),
+                                  PROTO_COB_RPDO1_BASE + other_node(),
+                                  own(PROTO_COB_RPDO2_BASE),
+                                  own(PROTO_COB_SDO_RX_BASE),
+                                  own(PROTO_COB_SDO_TX_BASE),
+                                  PROTO_COB_HEARTBEAT_BASE + other_node(),
+                                  0x100u,
+                                  0x7E5u,
+                                  PROTO_COB_ID_MAX};
         const uint8_t len = (uint8_t)(hdr[0] % 65u);
         uint8_t payload[8] = {0};
         if (!take(in, payload, len < 8 ? len : 8)) {

@@ -35,8 +35,8 @@ cia402_state_t cia402_on_controlword(cia402_state_t s, uint16_t prev_cw, uint16_
         return s;
     }
     if (s == CIA402_FAULT) {
-        const bool rising = (cw & CIA402_CW_FAULT_RESET) != 0 &&
-                            (prev_cw & CIA402_CW_FAULT_RESET) == 0;
+        const bool rising =
+            (cw & CIA402_CW_FAULT_RESET) != 0 && (prev_cw & CIA402_CW_FAULT_RESET) == 0;
         return rising ? CIA402_SWITCH_ON_DISABLED : s;
     }
     if (cw & CIA402_CW_FAULT_RESET) {
@@ -103,8 +103,8 @@ uint16_t cia402_statusword(cia402_state_t s)
         return CIA402_SW_QUICK_STOP | CIA402_SW_OPERATION_ENABLED | CIA402_SW_SWITCHED_ON |
                CIA402_SW_READY_TO_SWITCH_ON | CIA402_SW_VOLTAGE_ENABLED;
     case CIA402_QUICK_STOP_ACTIVE:
-        return CIA402_SW_OPERATION_ENABLED | CIA402_SW_SWITCHED_ON |
-               CIA402_SW_READY_TO_SWITCH_ON | CIA402_SW_VOLTAGE_ENABLED;
+        return CIA402_SW_OPERATION_ENABLED | CIA402_SW_SWITCHED_ON | CIA402_SW_READY_TO_SWITCH_ON |
+               CIA402_SW_VOLTAGE_ENABLED;
     case CIA402_FAULT_REACTION_ACTIVE:
         return CIA402_SW_FAULT | CIA402_SW_OPERATION_ENABLED | CIA402_SW_SWITCHED_ON |
                CIA402_SW_READY_TO_SWITCH_ON | CIA402_SW_VOLTAGE_ENABLED;

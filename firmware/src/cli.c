@@ -74,8 +74,8 @@ int cli_parse_positive(const char *option, const char *text, bool allow_zero, do
     return 0;
 }
 
-int cli_parse_uint(const char *option, const char *text, uint32_t min, uint32_t max,
-                   uint32_t *out, char *err, size_t err_size)
+int cli_parse_uint(const char *option, const char *text, uint32_t min, uint32_t max, uint32_t *out,
+                   char *err, size_t err_size)
 {
     if (!isdigit((unsigned char)text[0])) {
         (void)snprintf(err, err_size, "%s: expected an integer %u..%u, got '%s'", option,

@@ -50,7 +50,7 @@ COCO_NODISCARD int cli_parse_positive(const char *option, const char *text, bool
                                       double *out, char *err, size_t err_size);
 
 /* A decimal integer in [min, max] filling all of text. */
-COCO_NODISCARD int cli_parse_uint(const char *option, const char *text, uint32_t min,
-                                  uint32_t max, uint32_t *out, char *err, size_t err_size);
+COCO_NODISCARD int cli_parse_uint(const char *option, const char *text, uint32_t min, uint32_t max,
+                                  uint32_t *out, char *err, size_t err_size);
 
 #endif /* COCONTOUR_CLI_H */

@@ -83,8 +83,7 @@ drive_event_t drive_following_error(drive_t *d, double demand_rad, double actual
     }
     const bool enabled =
         d->state == CIA402_OPERATION_ENABLED || d->state == CIA402_QUICK_STOP_ACTIVE;
-    if (!d->config.obey || !enabled ||
-        d->fe_beyond_us <= (uint64_t)d->fe_timeout_ms * US_PER_MS) {
+    if (!d->config.obey || !enabled || d->fe_beyond_us <= (uint64_t)d->fe_timeout_ms * US_PER_MS) {
         return DRIVE_NO_EVENT;
     }
     d->state = cia402_fault(d->state);

@@ -100,8 +100,7 @@ static inline bool drive_enabled(const drive_t *d)
 /* The axis is in fault reaction active or fault (error register bit 5). */
 static inline bool drive_faulted(const drive_t *d)
 {
-    return d->config.obey &&
-           (d->state == CIA402_FAULT_REACTION_ACTIVE || d->state == CIA402_FAULT);
+    return d->config.obey && (d->state == CIA402_FAULT_REACTION_ACTIVE || d->state == CIA402_FAULT);
 }
 
 /* 0x6041. node_fault: the node is in FAULT; operational: NMT operational;

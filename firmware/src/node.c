@@ -368,8 +368,8 @@ static void on_nmt(node_t *n, const node_frame_t *f)
 
 static bool is_nmt_state(uint8_t s)
 {
-    return s == PROTO_STATE_BOOT_UP || s == PROTO_STATE_STOPPED ||
-           s == PROTO_STATE_OPERATIONAL || s == PROTO_STATE_PRE_OPERATIONAL;
+    return s == PROTO_STATE_BOOT_UP || s == PROTO_STATE_STOPPED || s == PROTO_STATE_OPERATIONAL ||
+           s == PROTO_STATE_PRE_OPERATIONAL;
 }
 
 static void on_host_heartbeat(node_t *n, const node_frame_t *f, uint64_t now_us)
@@ -450,8 +450,8 @@ void node_on_frame(node_t *n, const node_frame_t *f, uint64_t now_us)
     }
     const bool consumed = is_consumed_id(n, f->id);
     if (f->flags & (NODE_FRAME_FD | NODE_FRAME_RTR)) {
-        uint32_t *reason = (f->flags & NODE_FRAME_FD) ? &n->counters.rx_fd_frames
-                                                      : &n->counters.rx_rtr_frames;
+        uint32_t *reason =
+            (f->flags & NODE_FRAME_FD) ? &n->counters.rx_fd_frames : &n->counters.rx_rtr_frames;
         if (consumed) {
             node_reject(n, reason);
         } else {

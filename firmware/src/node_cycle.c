@@ -49,7 +49,7 @@ void node_on_setpoint(node_t *n, const node_frame_t *f)
     }
     if (n->latch_full) {
         node_reject(n, sp.counter == n->latch_counter ? &n->counters.setpoint_repeat
-                                                       : &n->counters.setpoint_stale);
+                                                      : &n->counters.setpoint_stale);
         return;
     }
     const bool counter_valid =
@@ -107,8 +107,8 @@ bool node_drives_enabled(const node_t *n)
 uint16_t node_statusword(const node_t *n, int axis)
 {
     const bool following = n->fault == 0 && node_drives_enabled(n);
-    return drive_statusword(&n->axis[axis], n->fault != 0,
-                            n->nmt_state == PROTO_STATE_OPERATIONAL, following);
+    return drive_statusword(&n->axis[axis], n->fault != 0, n->nmt_state == PROTO_STATE_OPERATIONAL,
+                            following);
 }
 
 void node_controlword(node_t *n, int axis, uint16_t cw)
@@ -305,4 +305,3 @@ void node_on_sync(node_t *n, const node_frame_t *f)
         queue_status(n, status);
     }
 }
-

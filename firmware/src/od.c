@@ -382,8 +382,8 @@ static od_sdo_result_t download_initiate(od_sdo_t *sdo, const od_app_t *app, voi
     const bool size_given = (req[0] & 0x01u) != 0;
     const uint8_t sz = type_size(e->type);
     if (!expedited) {
-        const uint32_t total = (uint32_t)req[4] | (uint32_t)req[5] << 8 |
-                               (uint32_t)req[6] << 16 | (uint32_t)req[7] << 24;
+        const uint32_t total = (uint32_t)req[4] | (uint32_t)req[5] << 8 | (uint32_t)req[6] << 16 |
+                               (uint32_t)req[7] << 24;
         return put_abort(sdo, resp, index, sub,
                          size_given && total != sz ? OD_ABORT_LENGTH : OD_ABORT_COMMAND);
     }

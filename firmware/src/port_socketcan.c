@@ -25,8 +25,8 @@ _Static_assert(sizeof(((node_frame_t *)0)->data) == CAN_MAX_DLEN,
                "node frames carry a classical CAN payload");
 
 /* What to do when there is no CAN interface; takes the interface name twice. */
-#define HOW_TO_CREATE                                                                 \
-    "create it: sudo ip link add dev %s type vcan && sudo ip link set up %s "         \
+#define HOW_TO_CREATE                                                                              \
+    "create it: sudo ip link add dev %s type vcan && sudo ip link set up %s "                      \
     "(or run through tools/vcan-run where the kernel has no CAN)"
 
 COCO_PRINTF(2, 3)

@@ -10,16 +10,16 @@
 
 extern unsigned long checks_passed, checks_failed;
 
-#define CHECK_MSG(cond, ...)                                                   \
-    do {                                                                       \
-        if (cond) {                                                            \
-            checks_passed++;                                                   \
-        } else {                                                               \
-            checks_failed++;                                                   \
-            fprintf(stderr, "%s:%d: check failed: %s: ", __FILE__, __LINE__, #cond); \
-            fprintf(stderr, __VA_ARGS__);                                      \
-            fputc('\n', stderr);                                               \
-        }                                                                      \
+#define CHECK_MSG(cond, ...)                                                                       \
+    do {                                                                                           \
+        if (cond) {                                                                                \
+            checks_passed++;                                                                       \
+        } else {                                                                                   \
+            checks_failed++;                                                                       \
+            fprintf(stderr, "%s:%d: check failed: %s: ", __FILE__, __LINE__, #cond);               \
+            fprintf(stderr, __VA_ARGS__);                                                          \
+            fputc('\n', stderr);                                                                   \
+        }                                                                                          \
     } while (0)
 
 #define CHECK(cond) CHECK_MSG(cond, "%s", "")

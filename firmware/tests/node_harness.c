@@ -56,8 +56,7 @@ void rx_host_heartbeat(void)
 }
 
 /* A setpoint sent on cob, with the CRC computed for crc_cob. */
-void pack_setpoint(uint8_t d[8], double j1_rad, double j2_rad, uint8_t counter,
-                          uint16_t crc_cob)
+void pack_setpoint(uint8_t d[8], double j1_rad, double j2_rad, uint8_t counter, uint16_t crc_cob)
 {
     proto_setpoint_t sp = {.counter = counter};
     CHECK_EQ(proto_position_encode(j1_rad, &sp.position_raw[0]), 0);
@@ -141,7 +140,6 @@ void boot_unlimited(void)
     c.accel_limit_rad_s2[0] = c.accel_limit_rad_s2[1] = 1e6;
     boot(&c);
 }
-
 
 void ref_init(reference_t *r)
 {

@@ -46,10 +46,25 @@ static void test_node_defaults(void)
 
 static void test_node_options(void)
 {
-    const char *argv[] = {"cocontour-node", "--node-id", "2", "--channel=can1", "--kp", "30.5",
-                    "--kv=120", "--ts-us", "500", "--accel-limit", "0.5,0.75",
-                    "--vel-limit=1,2.5", "--heartbeat-ms", "0", "--host-timeout-ms", "1000",
-                    "--max-missed", "5", "--cia402"};
+    const char *argv[] = {"cocontour-node",
+                          "--node-id",
+                          "2",
+                          "--channel=can1",
+                          "--kp",
+                          "30.5",
+                          "--kv=120",
+                          "--ts-us",
+                          "500",
+                          "--accel-limit",
+                          "0.5,0.75",
+                          "--vel-limit=1,2.5",
+                          "--heartbeat-ms",
+                          "0",
+                          "--host-timeout-ms",
+                          "1000",
+                          "--max-missed",
+                          "5",
+                          "--cia402"};
     cli_node_options_t opt;
     CHECK_EQ(parse_node(&opt, ARGC(argv), argv), 0);
     CHECK(opt.node.cia402);

@@ -313,8 +313,14 @@ static const inert_frame_t inert[] = {
     /* error frames: the id is the error class */
     {0x004, 8, NODE_FRAME_ERR, {0, 0x04}, C(rx_error_frames), false, "error, controller", false},
     {0x080, 1, NODE_FRAME_ERR, {2}, C(rx_error_frames), false, "error frame, SYNC id", false},
-    {0x000, 2, NODE_FRAME_ERR | NODE_FRAME_RTR | NODE_FRAME_FD, {1, 1}, C(rx_error_frames), false,
-     "error + RTR + FD", false},
+    {0x000,
+     2,
+     NODE_FRAME_ERR | NODE_FRAME_RTR | NODE_FRAME_FD,
+     {1, 1},
+     C(rx_error_frames),
+     false,
+     "error + RTR + FD",
+     false},
     /* 29-bit identifiers */
     {0x000, 2, NODE_FRAME_EFF, {1, 1}, C(rx_extended), false, "29-bit id 0 (NMT start)", false},
     {0x201, 8, NODE_FRAME_EFF, {0}, C(rx_extended), false, "29-bit id 0x201", false},
@@ -346,8 +352,8 @@ static void check_inert_frames(const char *state)
         }
         CHECK_MSG(memcmp(&expected, &n, sizeof(n)) == 0, "%s: %s changed more than its counter",
                   state, t->what);
-        CHECK_MSG(*counter_at(&n, reason) == *counter_at(&before, reason) + 1, "%s: %s",
-                  state, t->what);
+        CHECK_MSG(*counter_at(&n, reason) == *counter_at(&before, reason) + 1, "%s: %s", state,
+                  t->what);
         /* compare the next frame with a clean slate */
         memcpy(&n, &before, sizeof(n));
     }

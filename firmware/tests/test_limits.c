@@ -276,8 +276,8 @@ static void test_step_threshold(void)
     settle(&k, 1000, -2000);
     CHECK(cycle_raw(k++, 1000, -2000 + raw_of(1.005 * threshold)));
     proto_feedback_t fb;
-    CHECK(feedback(&fb) && fb.status == (PROTO_STATUS_MISSED | PROTO_STATUS_REJECTED |
-                                         PROTO_STATUS_LIMIT));
+    CHECK(feedback(&fb) &&
+          fb.status == (PROTO_STATUS_MISSED | PROTO_STATUS_REJECTED | PROTO_STATUS_LIMIT));
     proto_emcy_t e;
     CHECK(emcy(&e) && e.code == 0xFF01 && e.error_register == 0x81 && e.joint == 1 &&
           e.sync_counter == counter_of(k - 2));

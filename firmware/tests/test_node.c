@@ -190,8 +190,7 @@ static void test_cycle(void)
         all_cycles = all_cycles && fb.cycle == c % 16 && fb.cycle == (k + 1) % 16;
         all_status = all_status && fb.status == 0;
         /* the node's servo is the reference's, bit for bit */
-        all_positions = all_positions &&
-                        n.servo[0].position_rad == servo_position_rad(&ref.s[0]) &&
+        all_positions = all_positions && n.servo[0].position_rad == servo_position_rad(&ref.s[0]) &&
                         n.servo[1].velocity_rad_s == ref.s[1].velocity_rad_s;
         const node_frame_t *st = find(0x281);
         if ((k + 1) % 100 == 0) {

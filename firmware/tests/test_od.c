@@ -72,9 +72,14 @@ static uint32_t sdo_read(uint16_t index, uint8_t sub, uint32_t *value, uint8_t *
 /* Expedited download of len bytes: 0 or the abort code. */
 static uint32_t sdo_write(uint16_t index, uint8_t sub, uint32_t value, uint8_t len)
 {
-    const uint8_t req[8] = {(uint8_t)(0x23 | ((4 - len) << 2)), (uint8_t)index,
-                            (uint8_t)(index >> 8), sub, (uint8_t)value, (uint8_t)(value >> 8),
-                            (uint8_t)(value >> 16), (uint8_t)(value >> 24)};
+    const uint8_t req[8] = {(uint8_t)(0x23 | ((4 - len) << 2)),
+                            (uint8_t)index,
+                            (uint8_t)(index >> 8),
+                            sub,
+                            (uint8_t)value,
+                            (uint8_t)(value >> 8),
+                            (uint8_t)(value >> 16),
+                            (uint8_t)(value >> 24)};
     uint8_t r[8];
     if (!sdo(req, r)) {
         return 0xFFFFFFFFu;
@@ -165,10 +170,9 @@ static void check_eds_object(const eds_obj_t *o, int *n_checked)
     uint8_t len = 0;
     const uint32_t code = sdo_read((uint16_t)o->index, (uint8_t)o->sub, &v, &len);
     CHECK_MSG(code == 0, "0x%04X:%u: abort 0x%08X", o->index, o->sub, (unsigned)code);
-    CHECK_MSG(len == bytes, "0x%04X:%u: %u bytes, EDS type 0x%04X", o->index, o->sub, len,
-              o->type);
-    CHECK_MSG(v == ((uint32_t)want & mask), "0x%04X:%u: 0x%X, EDS default %s", o->index,
-              o->sub, (unsigned)v, o->def);
+    CHECK_MSG(len == bytes, "0x%04X:%u: %u bytes, EDS type 0x%04X", o->index, o->sub, len, o->type);
+    CHECK_MSG(v == ((uint32_t)want & mask), "0x%04X:%u: 0x%X, EDS default %s", o->index, o->sub,
+              (unsigned)v, o->def);
     /* access: a write to ro/const is refused as read-only */
     if (strcmp(o->access, "ro") == 0 || strcmp(o->access, "const") == 0) {
         CHECK_MSG(sdo_write((uint16_t)o->index, (uint8_t)o->sub, v, (uint8_t)bytes) ==
@@ -235,8 +239,14 @@ static void test_eds(const char *path)
 
 static uint32_t raw_request(uint8_t b0, uint16_t index, uint8_t sub, uint32_t data)
 {
-    const uint8_t req[8] = {b0, (uint8_t)index, (uint8_t)(index >> 8), sub, (uint8_t)data,
-                            (uint8_t)(data >> 8), (uint8_t)(data >> 16), (uint8_t)(data >> 24)};
+    const uint8_t req[8] = {b0,
+                            (uint8_t)index,
+                            (uint8_t)(index >> 8),
+                            sub,
+                            (uint8_t)data,
+                            (uint8_t)(data >> 8),
+                            (uint8_t)(data >> 16),
+                            (uint8_t)(data >> 24)};
     uint8_t r[8];
     if (!sdo(req, r)) {
         return 0xFFFFFFFFu;
@@ -379,9 +389,12 @@ static void test_state_machine_pure(void)
         cia402_state_t s;
         uint16_t mask, value;
     } sw[] = {
-        {CIA402_SWITCH_ON_DISABLED, 0x4F, 0x40}, {CIA402_READY_TO_SWITCH_ON, 0x6F, 0x21},
-        {CIA402_SWITCHED_ON, 0x6F, 0x23},        {CIA402_OPERATION_ENABLED, 0x6F, 0x27},
-        {CIA402_QUICK_STOP_ACTIVE, 0x6F, 0x07},  {CIA402_FAULT_REACTION_ACTIVE, 0x4F, 0x0F},
+        {CIA402_SWITCH_ON_DISABLED, 0x4F, 0x40},
+        {CIA402_READY_TO_SWITCH_ON, 0x6F, 0x21},
+        {CIA402_SWITCHED_ON, 0x6F, 0x23},
+        {CIA402_OPERATION_ENABLED, 0x6F, 0x27},
+        {CIA402_QUICK_STOP_ACTIVE, 0x6F, 0x07},
+        {CIA402_FAULT_REACTION_ACTIVE, 0x4F, 0x0F},
         {CIA402_FAULT, 0x4F, 0x08},
     };
     for (size_t i = 0; i < sizeof(sw) / sizeof(sw[0]); i++) {
@@ -591,8 +604,9 @@ static const od_app_t fake_app = {.read = fake_read, .write = fake_write};
 static od_sdo_result_t fake_sdo(fake_app_t *f, od_sdo_t *sdo, uint8_t cmd, uint16_t index,
                                 uint8_t sub, uint32_t v, uint8_t resp[8])
 {
-    const uint8_t req[8] = {cmd, (uint8_t)index, (uint8_t)(index >> 8), sub,
-                            (uint8_t)v, (uint8_t)(v >> 8), (uint8_t)(v >> 16), (uint8_t)(v >> 24)};
+    const uint8_t req[8] = {
+        cmd,        (uint8_t)index,    (uint8_t)(index >> 8), sub,
+        (uint8_t)v, (uint8_t)(v >> 8), (uint8_t)(v >> 16),    (uint8_t)(v >> 24)};
     return od_sdo_request(sdo, &fake_app, f, req, resp);
 }
 

@@ -51,8 +51,8 @@ static void test_crc_table(void)
             d[k] = (uint8_t)(x >> 24);
         }
         const uint16_t cob = (uint16_t)(0x200u + (x >> 8) % 128u);
-        const uint8_t with_id[9] = {(uint8_t)(cob & 0xFFu), (uint8_t)(cob >> 8), d[0], d[1],
-                                    d[2], d[3], d[4], d[5], d[6]};
+        const uint8_t with_id[9] = {
+            (uint8_t)(cob & 0xFFu), (uint8_t)(cob >> 8), d[0], d[1], d[2], d[3], d[4], d[5], d[6]};
         all = all && proto_setpoint_crc(cob, d) == crc8_bitwise(with_id, 9);
     }
     CHECK(all);
@@ -169,8 +169,8 @@ static void test_round_trips(void)
     CHECK_EQ(proto_sync_next(240), 1);
 
     memset(buf, 0xAA, sizeof(buf));
-    const proto_emcy_t emcy = {.code = 0x8130, .error_register = 0x11, .joint = 0xFF,
-                               .sync_counter = 17};
+    const proto_emcy_t emcy = {
+        .code = 0x8130, .error_register = 0x11, .joint = 0xFF, .sync_counter = 17};
     proto_emcy_t emcy2;
     CHECK_EQ(proto_emcy_pack(buf, &emcy, sizeof(buf)), 8);
     const uint8_t emcy_bytes[8] = {0x30, 0x81, 0x11, 0xff, 0x11, 0, 0, 0};
@@ -182,7 +182,8 @@ static void test_round_trips(void)
     CHECK_EQ(proto_emcy_pack(buf, &emcy, 7), -EINVAL);
 
     proto_feedback_t fb = {.position_raw = {PROTO_POSITION_RAW_MIN, PROTO_POSITION_RAW_MAX},
-                           .cycle = 15, .status = 0xF};
+                           .cycle = 15,
+                           .status = 0xF};
     proto_feedback_t fb2;
     CHECK_EQ(proto_feedback_pack(buf, &fb, sizeof(buf)), 7);
     CHECK_EQ(buf[6], 0xFF);
@@ -208,8 +209,8 @@ static void test_round_trips(void)
     fb.position_raw[1] = 0;
     CHECK_EQ(proto_feedback_pack(buf, &fb, 6), -EINVAL);
 
-    const proto_status_t st = {.nmt_state = 5, .flags = 3, .rejected = 256, .missed = 513,
-                               .last_emcy = 0x8210};
+    const proto_status_t st = {
+        .nmt_state = 5, .flags = 3, .rejected = 256, .missed = 513, .last_emcy = 0x8210};
     proto_status_t st2;
     CHECK_EQ(proto_status_pack(buf, &st, sizeof(buf)), 8);
     CHECK_EQ(proto_status_unpack(&st2, buf, 8), 0);
