@@ -34,6 +34,7 @@ void test_servo(void);
 void test_proto(void);
 void test_vectors(const char *path);
 void test_node(void);
+void test_limit(void);
 void test_limits(void);
 void test_drive(void);
 void test_faults(void);

@@ -22,6 +22,7 @@ int main(int argc, char *argv[])
     test_proto();
     test_vectors(vectors);
     test_node();
+    test_limit();
     test_limits();
     test_drive();
     test_faults();
