@@ -2,7 +2,7 @@
  * drive.h - one axis of the node as a CiA 402 drive: the state machine of
  * cia402.h, its controlword, modes of operation, following error (0x60F4,
  * window 0x6065, time out 0x6066) and statusword, and how the node's own
- * state shows in them. Pure; node.c keeps one drive_t per joint and acts on
+ * state shows in them. Pure; the node keeps one drive_t per joint and acts on
  * what the calls return (drive_event_t), e.g. sends EMCY 0x8611 when an
  * axis trips; it needs no 402 state of its own.
  *

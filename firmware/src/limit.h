@@ -2,7 +2,7 @@
  * limit.h - the joint limit rule: is a setpoint within the acceleration and
  * velocity limits, judged on the *motion* it would make the servo model
  * (servo.h) do, given the servo's recent positions? Pure; no allocation.
- * node.c keeps one limit_t and asks limit_check() about every setpoint
+ * The node keeps one limit_t and asks limit_check() about every setpoint
  * that passed the CRC and counter checks (what a refusal does: node.h).
  *
  * Use:

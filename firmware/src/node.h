@@ -166,7 +166,7 @@ void node_config_default(node_config_t *config);
  * Counters since the last reset node / reset communication, saturating at
  * UINT32_MAX. Every frame given to node_on_frame() counts in rx_frames and,
  * unless it was acted on, in exactly one reason counter below; `rejected`
- * sums the reasons that are rejections (see reject() in node.c). Not in
+ * sums the reasons that are rejections (see node_reject() in node.c). Not in
  * the object dictionary yet (the exit summary prints them).
  */
 typedef struct {
@@ -235,8 +235,8 @@ typedef enum {
     NODE_HOST_LOST,           /* timed out; PRESENT again on the next one */
 } node_host_state_t;
 
-/* All fields are private to node.c (and node_od.c, its object dictionary
- * side) except config and counters (read-only). */
+/* All fields are private to the node's files (node.c, node_cycle.c,
+ * node_od.c) except config and counters (read-only). */
 typedef struct {
     node_config_t config;
     node_counters_t counters;
