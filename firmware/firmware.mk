@@ -14,6 +14,10 @@
 #                       or FUZZ_RUNS executions, corpus build/fuzz-corpus seeded
 #                       by firmware/fuzz/make_seeds.c, crashes in build/fuzz/artifacts
 #   fuzz-smoke          the same for CI: 20000 executions or 20 s, fresh corpus
+#   firmware-format-check  clang-format --dry-run --Werror over the firmware's
+#                       sources (.clang-format at the root; FW_CLANG_FORMAT,
+#                       default clang-format, pinned in requirements-dev.txt)
+#   firmware-format     format them in place with the same clang-format
 #
 # Every variable is prefixed FW_ so as not to collide with the includer's,
 # except the fuzz knobs FUZZ_SECONDS and FUZZ_RUNS.
@@ -36,18 +40,22 @@ FW_CPPFLAGS := -Ifirmware/src -MMD -MP
 FW_LDLIBS := -lm
 FW_ASAN_FLAGS := -fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=all
 
-FW_CORE_SRCS := firmware/src/servo.c firmware/src/proto.c firmware/src/cia402.c firmware/src/od.c \
-                firmware/src/node.c firmware/src/cli.c
+# The pure node: no sockets, no clock, no printing (bench/firmware.py builds
+# the same set: firmware/src/*.c but main.c, cli.c and the port).
+FW_PURE_SRCS := $(addprefix firmware/src/,servo.c proto.c cia402.c drive.c limit.c od.c node_od.c node.c \
+                                           node_cycle.c)
+FW_CORE_SRCS := $(FW_PURE_SRCS) firmware/src/cli.c
 FW_PORT_SRCS := firmware/src/port_socketcan.c
 FW_NODE_SRCS := $(FW_CORE_SRCS) $(FW_PORT_SRCS) firmware/src/main.c
-FW_REPLAY_SRCS := firmware/src/servo.c firmware/src/proto.c firmware/src/cia402.c firmware/src/od.c firmware/src/node.c \
-                  firmware/src/cli.c firmware/tools/servo_replay.c
+FW_REPLAY_SRCS := $(FW_CORE_SRCS) firmware/tools/servo_replay.c
 FW_TEST_SRCS := $(FW_CORE_SRCS) $(FW_PORT_SRCS) $(sort $(wildcard firmware/tests/*.c))
 FW_VECTORS := proto/vectors.txt
-FW_HARNESS_SRCS := firmware/src/servo.c firmware/src/proto.c firmware/src/cia402.c firmware/src/od.c firmware/src/node.c \
-                   firmware/fuzz/fuzz_node.c
+FW_HARNESS_SRCS := $(FW_PURE_SRCS) firmware/fuzz/fuzz_node.c
 FW_REPLAY_MAIN := firmware/fuzz/replay_main.c
 FW_SEEDS_SRCS := firmware/fuzz/make_seeds.c
+FW_FORMAT_SRCS := $(sort $(wildcard firmware/src/*.[ch] firmware/tests/*.[ch] firmware/fuzz/*.[ch] \
+                                    firmware/tools/*.[ch]))
+FW_CLANG_FORMAT ?= clang-format
 
 # $(call fw_objs,TREE,SOURCES): the objects of SOURCES under TREE/obj/
 fw_objs = $(patsubst firmware/%.c,$(1)/obj/firmware/%.o,$(2))
@@ -73,7 +81,7 @@ FW_DEPS := $(patsubst %.o,%.d,$(call fw_objs,build,$(FW_ALL_SRCS)) \
                                $(call fw_objs,build/asan,$(FW_ALL_SRCS)))
 
 .PHONY: firmware firmware-test firmware-asan firmware-asan-test firmware-clean fuzz fuzz-smoke \
-        fw-fuzz-seeds
+        fw-fuzz-seeds firmware-format-check firmware-format
 
 firmware: build/cocontour-node build/servo-replay
 
@@ -87,6 +95,15 @@ firmware-asan-test: build/asan/firmware-tests build/asan/fuzz-replay fw-fuzz-see
 		build/asan/firmware-tests $(FW_VECTORS)
 	ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1 \
 		build/asan/fuzz-replay $(FW_FUZZ_SEEDS) $(FW_FUZZ_REGRESSIONS)
+
+# The version first: another clang-format may format differently.
+firmware-format-check:
+	@$(FW_CLANG_FORMAT) --version
+	$(FW_CLANG_FORMAT) --dry-run --Werror $(FW_FORMAT_SRCS)
+
+firmware-format:
+	@$(FW_CLANG_FORMAT) --version
+	$(FW_CLANG_FORMAT) -i $(FW_FORMAT_SRCS)
 
 firmware-clean:
 	rm -rf build/obj/firmware build/asan/obj/firmware $(FW_BINS) $(FW_ASAN_BINS) build/fuzz

@@ -19,6 +19,8 @@
 #include "port.h"
 
 #define PROG "cocontour-node"
+
+_Static_assert(NODE_RX_FILTERS <= PORT_FILTER_MAX, "the port takes every filter of the node");
 #define PENDING_BATCH_MAX 64     /* frames handled before the timers run */
 #define RECV_TIMEOUT_MAX_MS 100  /* bounds the wait when a signal races the poll */
 
@@ -117,6 +119,9 @@ static void print_summary(const node_t *node, const char *channel, uint32_t tx_d
     const node_counters_t *c = &node->counters;
     char fault[96];
     describe_fault(node, fault, sizeof(fault));
+    /* one line of the summary per line here (clang-format would pack PROG onto the
+     * previous literal) */
+    /* clang-format off */
     fprintf(stderr,
             PROG ": node %u on %s exiting (%s%s): syncs %u, missed %u, rejected %u, "
             "setpoint timeouts %u\n"
@@ -133,8 +138,9 @@ static void print_summary(const node_t *node, const char *channel, uint32_t tx_d
             (unsigned)c->syncs, (unsigned)c->missed, (unsigned)c->rejected,
             (unsigned)c->setpoint_timeouts, (unsigned)c->setpoint_accepted,
             (unsigned)c->setpoint_crc, (unsigned)c->setpoint_stale, (unsigned)c->setpoint_repeat,
-            (unsigned)c->setpoint_limit, (unsigned)c->setpoint_unused, (unsigned)c->rx_ignored_fault, (unsigned)c->rx_frames,
-            (unsigned)c->rx_bad_length, (unsigned)c->rx_bad_value, (unsigned)c->rx_rtr_frames,
+            (unsigned)c->setpoint_limit, (unsigned)c->setpoint_unused,
+            (unsigned)c->rx_ignored_fault, (unsigned)c->rx_frames, (unsigned)c->rx_bad_length,
+            (unsigned)c->rx_bad_value, (unsigned)c->rx_rtr_frames,
             (unsigned)c->rx_fd_frames, (unsigned)c->rx_error_frames, (unsigned)c->rx_extended,
             (unsigned)c->rx_foreign, (unsigned)c->rx_own_cob_id, (unsigned)c->rx_unknown,
             (unsigned)c->rx_unsupported, (unsigned)c->rx_not_operational,
@@ -143,6 +149,7 @@ static void print_summary(const node_t *node, const char *channel, uint32_t tx_d
             (unsigned)c->tx_frames, (unsigned)c->tx_overflow, (unsigned)tx_dropped,
             (unsigned)c->sdo_requests, (unsigned)c->sdo_aborts, (unsigned)c->controlwords,
             (unsigned)c->following_errors, (unsigned)c->rx_ignored_disabled);
+    /* clang-format on */
 }
 
 static int run(const cli_node_options_t *opt)
@@ -160,7 +167,16 @@ static int run(const cli_node_options_t *opt)
         fprintf(stderr, PROG ": error: %s\n", port.error);
         return 1;
     }
+    /* Other nodes' traffic does not wake it (node.h, node_rx_filters()). */
+    node_rx_filter_t filters[NODE_RX_FILTERS];
+    if (port_set_filter(&port, filters, node_rx_filters(&node, filters)) != 0) {
+        fprintf(stderr, PROG ": error: %s\n", port.error);
+        const int closed = port_close(&port);  /* the first error is the one reported */
+        (void)closed;
+        return 1;
+    }
     const node_config_t *c = &node.config;
+    /* clang-format off */
     fprintf(stderr,
             PROG ": node %u on %s: Kp %g 1/s, Kv %g 1/s, Ts %u us, accel limits %g,%g rad/s^2, "
             "vel limits %g,%g rad/s (0 = none), heartbeat %u ms, host timeout %u ms, "
@@ -168,7 +184,9 @@ static int run(const cli_node_options_t *opt)
             (unsigned)c->node_id, port.ifname, c->kp_per_s, c->kv_per_s, (unsigned)c->ts_us,
             c->accel_limit_rad_s2[0], c->accel_limit_rad_s2[1], c->vel_limit_rad_s[0],
             c->vel_limit_rad_s[1], (unsigned)c->heartbeat_period_ms, (unsigned)c->host_timeout_ms,
-            (unsigned)c->max_missed, c->cia402 ? "on" : "off", port.fd_frames ? "" : " (no CAN FD reception)");
+            (unsigned)c->max_missed, c->cia402 ? "on" : "off",
+            port.fd_frames ? "" : " (no CAN FD reception)");
+    /* clang-format on */
 
     uint32_t tx_dropped = 0;
     int status = 0;
@@ -187,7 +205,8 @@ static int run(const cli_node_options_t *opt)
          * so that a flood of frames cannot starve the timers. */
         node_frame_t frame;
         int rc = 0;
-        for (int batch = 0; batch < PENDING_BATCH_MAX && (rc = port_recv(&port, &frame, 0)) > 0; batch++) {
+        for (int batch = 0; batch < PENDING_BATCH_MAX && (rc = port_recv(&port, &frame, 0)) > 0;
+             batch++) {
             node_on_frame(&node, &frame, now_us);
             if (drain(&node, &port, &tx_dropped) != 0) {
                 rc = -2;

@@ -1,9 +1,13 @@
 /*
- * node.c - the node state machine; behaviour summarised in node.h.
+ * node.c - the node state machine; behaviour summarised in node.h. This
+ * file: init and resets, NMT, the heartbeats, EMCY and the error register,
+ * the transmit queue, SDO and the frame dispatch; the servo cycle is in
+ * node_cycle.c (node_priv.h), the object dictionary's view in node_od.c.
  */
 #include "node.h"
 
-#include "od.h"
+#include "node_od.h"
+#include "node_priv.h"
 
 #include <errno.h>
 #include <math.h>
@@ -12,20 +16,9 @@
 #define US_PER_MS 1000u
 #define US_PER_S 1e6
 
+_Static_assert(OD_FE_WINDOW_OFF == DRIVE_FE_WINDOW_OFF, "0x6065 off is the drive's off");
+
 /* ---- small helpers ------------------------------------------------------ */
-
-/* Counters saturate, never wrap. */
-static void count(uint32_t *c)
-{
-    if (*c < UINT32_MAX) {
-        (*c)++;
-    }
-}
-
-static uint16_t saturate_u16(uint32_t v)
-{
-    return v > UINT16_MAX ? (uint16_t)UINT16_MAX : (uint16_t)v;
-}
 
 /* now - since, 0 if the clock appears to go backwards. */
 static uint64_t elapsed_us(uint64_t now_us, uint64_t since_us)
@@ -33,21 +26,13 @@ static uint64_t elapsed_us(uint64_t now_us, uint64_t since_us)
     return now_us > since_us ? now_us - since_us : 0u;
 }
 
-static uint32_t own_cob(const node_t *n, uint32_t base)
-{
-    return base + n->config.node_id;
-}
-
-static bool drive_enabled(const node_t *n);
-static void derive_hold_allowances(node_t *n);
-
 /* ---- outgoing queue ----------------------------------------------------- */
 
 /* Queue a frame whose data was packed into data with pack result len. */
-static void tx_push(node_t *n, uint32_t id, const uint8_t *data, int len)
+void node_tx_push(node_t *n, uint32_t id, const uint8_t *data, int len)
 {
     if (len < 0 || len > PROTO_MAX_LEN || n->tx_count >= NODE_TX_QUEUE_LEN) {
-        count(&n->counters.tx_overflow);
+        node_count(&n->counters.tx_overflow);
         return;
     }
     node_frame_t *f = &n->tx[(n->tx_head + n->tx_count) % NODE_TX_QUEUE_LEN];
@@ -56,7 +41,7 @@ static void tx_push(node_t *n, uint32_t id, const uint8_t *data, int len)
     f->len = (uint8_t)len;
     memcpy(f->data, data, (size_t)len);
     n->tx_count++;
-    count(&n->counters.tx_frames);
+    node_count(&n->counters.tx_frames);
 }
 
 static void tx_clear(node_t *n)
@@ -69,12 +54,12 @@ static void queue_heartbeat(node_t *n, uint8_t state)
 {
     uint8_t data[PROTO_MAX_LEN];
     const proto_heartbeat_t hb = {.state = state};
-    tx_push(n, own_cob(n, PROTO_COB_HEARTBEAT_BASE), data,
-            proto_heartbeat_pack(data, &hb, sizeof(data)));
+    node_tx_push(n, node_own_cob(n, PROTO_COB_HEARTBEAT_BASE), data,
+                 proto_heartbeat_pack(data, &hb, sizeof(data)));
 }
 
 /* EMCY with the current error register; none in stopped (CiA 301). */
-static void queue_emcy(node_t *n, uint16_t code, uint8_t joint)
+void node_queue_emcy(node_t *n, uint16_t code, uint8_t joint)
 {
     if (n->nmt_state == PROTO_STATE_STOPPED) {
         return;
@@ -86,9 +71,10 @@ static void queue_emcy(node_t *n, uint16_t code, uint8_t joint)
         .joint = joint,
         .sync_counter = n->last_sync_counter,
     };
-    tx_push(n, own_cob(n, PROTO_COB_EMCY_BASE), data, proto_emcy_pack(data, &emcy, sizeof(data)));
+    node_tx_push(n, node_own_cob(n, PROTO_COB_EMCY_BASE), data,
+                 proto_emcy_pack(data, &emcy, sizeof(data)));
     n->last_emcy_code = code;
-    count(&n->counters.emcy_sent);
+    node_count(&n->counters.emcy_sent);
 }
 
 /*
@@ -96,7 +82,7 @@ static void queue_emcy(node_t *n, uint16_t code, uint8_t joint)
  * FAULT -> generic + communication, LIMIT -> generic + manufacturer-specific.
  * When the last error goes, send EMCY 0x0000 "error reset" (CiA 301).
  */
-static void errors_changed(node_t *n)
+void node_errors_changed(node_t *n)
 {
     const uint8_t before = n->error_register;
     uint8_t reg = 0;
@@ -107,18 +93,16 @@ static void errors_changed(node_t *n)
         reg |= PROTO_ERREG_GENERIC | PROTO_ERREG_MANUFACTURER;
     }
     for (int j = 0; j < NODE_JOINTS; j++) {
-        const cia402_state_t st = n->axis[j].state;
-        if (n->config.cia402 && (st == CIA402_FAULT_REACTION_ACTIVE || st == CIA402_FAULT)) {
+        if (drive_faulted(&n->axis[j])) {
             reg |= PROTO_ERREG_GENERIC | PROTO_ERREG_DEVICE_PROFILE;
         }
-        /* --cia402: a node FAULT is quick stop active for an enabled axis */
-        if (n->config.cia402 && n->fault != 0 && st == CIA402_OPERATION_ENABLED) {
-            n->axis[j].state = CIA402_QUICK_STOP_ACTIVE;
+        if (n->fault != 0) {
+            drive_node_fault(&n->axis[j]);  /* quick stop active for an enabled axis */
         }
     }
     n->error_register = reg;
     if (before != 0 && reg == 0) {
-        queue_emcy(n, PROTO_EMCY_ERROR_RESET, PROTO_EMCY_JOINT_NODE);
+        node_queue_emcy(n, PROTO_EMCY_ERROR_RESET, PROTO_EMCY_JOINT_NODE);
     }
 }
 
@@ -130,30 +114,24 @@ static void reset_application(node_t *n)
     for (int j = 0; j < NODE_JOINTS; j++) {
         servo_reset(&n->servo[j], 0.0);
         n->applied_rad[j] = 0.0;
-        n->axis[j].mode = CIA402_MODE_CSP;
-        n->axis[j].fe_window = n->config.following_error_window;
-        n->axis[j].fe_timeout_ms = (uint16_t)n->config.following_error_timeout_ms;
+        drive_reset_application(&n->axis[j]);
     }
     n->servo_seated = false;
-    n->hold_weight = 0.0;  /* the servo's motion, not bookkeeping: kept over NMT start */
+    limit_reset(&n->limit);  /* the servo's motion, not bookkeeping: kept over NMT start */
 }
 
 /* The CiA 402 axes after a reset: switch on disabled, no following error. */
 static void reset_axes(node_t *n)
 {
     for (int j = 0; j < NODE_JOINTS; j++) {
-        node_axis_t *a = &n->axis[j];
-        a->state = CIA402_SWITCH_ON_DISABLED;
-        a->controlword = 0;
-        a->fe_actual = 0;
-        a->fe_beyond_us = 0;
+        drive_reset(&n->axis[j]);
         n->feedback_raw[j] = 0;
         n->setpoint_raw[j] = 0;
     }
     n->feedback_byte = 0;
     n->setpoint_counter = 0;
     n->setpoint_crc = 0;
-    od_sdo_reset(n);
+    od_sdo_reset(&n->sdo);
 }
 
 /* What an NMT start begins afresh ("since NMT start" in proto/). */
@@ -163,8 +141,7 @@ static void restart_cycle_bookkeeping(node_t *n)
     n->sync_index = 0;
     n->latch_full = false;
     n->missed_run = 0;
-    n->history_head = 0;
-    n->history_count = 0;
+    limit_restart(&n->limit);
     n->applied_index = 0;
     n->limit_active = false;
     n->status_pending = 0;
@@ -249,10 +226,17 @@ int node_init(node_t *n, const node_config_t *config)
         if (servo_init(&n->servo[j], config->kp_per_s, config->kv_per_s, ts_s) != 0) {
             return -EINVAL;
         }
-        n->accel_rad[j] = config->accel_limit_rad_s2[j] * ts_s * ts_s;
-        n->vel_rad[j] = config->vel_limit_rad_s[j] * ts_s;
     }
-    derive_hold_allowances(n);
+    limit_init(&n->limit, &n->servo[0], config->accel_limit_rad_s2, config->vel_limit_rad_s, ts_s);
+    const drive_config_t drive = {
+        .obey = config->cia402,
+        .fe_window = config->following_error_window,
+        .fe_timeout_ms = (uint16_t)config->following_error_timeout_ms,
+        .ts_us = config->ts_us,
+    };
+    for (int j = 0; j < NODE_JOINTS; j++) {
+        drive_init(&n->axis[j], &drive);
+    }
     reset_application(n);
     reset_communication(n);
     return 0;
@@ -261,11 +245,11 @@ int node_init(node_t *n, const node_config_t *config)
 /* ---- rejection ---------------------------------------------------------- */
 
 /* A frame this node consumes was refused: count it by reason and in total. */
-static void reject(node_t *n, uint32_t *reason)
+void node_reject(node_t *n, uint32_t *reason)
 {
-    count(reason);
-    count(&n->counters.rejected);
-    count(&n->rejected_since_start);
+    node_count(reason);
+    node_count(&n->counters.rejected);
+    node_count(&n->rejected_since_start);
     n->status_pending |= PROTO_STATUS_REJECTED;
 }
 
@@ -273,8 +257,21 @@ static void reject(node_t *n, uint32_t *reason)
 static bool is_consumed_id(const node_t *n, uint32_t id)
 {
     return id == PROTO_COB_NMT || id == PROTO_COB_SYNC || id == PROTO_COB_HOST_HEARTBEAT ||
-           id == own_cob(n, PROTO_COB_RPDO1_BASE) || id == own_cob(n, PROTO_COB_RPDO2_BASE) ||
-           id == own_cob(n, PROTO_COB_SDO_RX_BASE);
+           id == node_own_cob(n, PROTO_COB_RPDO1_BASE) ||
+           id == node_own_cob(n, PROTO_COB_RPDO2_BASE) ||
+           id == node_own_cob(n, PROTO_COB_SDO_RX_BASE);
+}
+
+size_t node_rx_filters(const node_t *n, node_rx_filter_t filters[NODE_RX_FILTERS])
+{
+    const node_rx_filter_t all[NODE_RX_FILTERS] = {
+        {PROTO_COB_NMT, PROTO_COB_ID_MAX},
+        {PROTO_COB_SYNC, PROTO_COB_ID_MAX},
+        {PROTO_COB_HOST_HEARTBEAT, PROTO_COB_ID_MAX},
+        {n->config.node_id, 0x07Fu},  /* any function code of this node id */
+    };
+    memcpy(filters, all, sizeof(all));
+    return NODE_RX_FILTERS;
 }
 
 /* Everything not consumed: sort by CANopen function code and node id. */
@@ -301,17 +298,17 @@ static void classify_other(node_t *n, uint32_t id)
         tx_function = false;
         break;
     default:
-        count(&n->counters.rx_unknown);
+        node_count(&n->counters.rx_unknown);
         return;
     }
     if (id > PROTO_COB_ID_MAX || node_id == 0) {
-        count(&n->counters.rx_unknown);
+        node_count(&n->counters.rx_unknown);
     } else if (node_id != n->config.node_id) {
-        count(&n->counters.rx_foreign);
+        node_count(&n->counters.rx_foreign);
     } else if (tx_function) {
-        count(&n->counters.rx_own_cob_id);
+        node_count(&n->counters.rx_own_cob_id);
     } else {
-        count(&n->counters.rx_unsupported);  /* unreachable: RPDO2 and SDO are consumed */
+        node_count(&n->counters.rx_unsupported);  /* unreachable: RPDO2 and SDO are consumed */
     }
 }
 
@@ -326,18 +323,18 @@ static void enter_operational(node_t *n)
     if (n->host_state == NODE_HOST_PRESENT) {
         n->fault &= (uint8_t)~NODE_FAULT_HOST_LOST;
     }
-    errors_changed(n);
+    node_errors_changed(n);
 }
 
 static void on_nmt(node_t *n, const node_frame_t *f)
 {
     proto_nmt_t nmt;
     if (proto_nmt_unpack(&nmt, f->data, f->len) != 0) {
-        reject(n, &n->counters.rx_bad_length);
+        node_reject(n, &n->counters.rx_bad_length);
         return;
     }
     if (nmt.node_id != PROTO_NMT_ALL_NODES && nmt.node_id != n->config.node_id) {
-        count(&n->counters.rx_foreign);
+        node_count(&n->counters.rx_foreign);
         return;
     }
     switch (nmt.command) {
@@ -360,33 +357,33 @@ static void on_nmt(node_t *n, const node_frame_t *f)
         reset_communication(n);
         break;
     default:
-        reject(n, &n->counters.rx_bad_value);
+        node_reject(n, &n->counters.rx_bad_value);
         return;
     }
     /* After a reset the counters start again from this command. */
-    count(&n->counters.nmt_commands);
+    node_count(&n->counters.nmt_commands);
 }
 
 /* ---- host heartbeat consumer -------------------------------------------- */
 
 static bool is_nmt_state(uint8_t s)
 {
-    return s == PROTO_STATE_BOOT_UP || s == PROTO_STATE_STOPPED ||
-           s == PROTO_STATE_OPERATIONAL || s == PROTO_STATE_PRE_OPERATIONAL;
+    return s == PROTO_STATE_BOOT_UP || s == PROTO_STATE_STOPPED || s == PROTO_STATE_OPERATIONAL ||
+           s == PROTO_STATE_PRE_OPERATIONAL;
 }
 
 static void on_host_heartbeat(node_t *n, const node_frame_t *f, uint64_t now_us)
 {
     proto_heartbeat_t hb;
     if (proto_heartbeat_unpack(&hb, f->data, f->len) != 0) {
-        reject(n, &n->counters.rx_bad_length);
+        node_reject(n, &n->counters.rx_bad_length);
         return;
     }
     if (!is_nmt_state(hb.state)) {
-        reject(n, &n->counters.rx_bad_value);
+        node_reject(n, &n->counters.rx_bad_value);
         return;
     }
-    count(&n->counters.host_heartbeats);
+    node_count(&n->counters.host_heartbeats);
     n->host_state = NODE_HOST_PRESENT;
     n->host_last_us = now_us;
 }
@@ -405,498 +402,33 @@ static void check_host_timeout(node_t *n, uint64_t now_us)
         return;
     }
     n->host_state = NODE_HOST_LOST;
-    count(&n->counters.host_timeouts);
+    node_count(&n->counters.host_timeouts);
     n->fault |= NODE_FAULT_HOST_LOST;
-    errors_changed(n);
+    node_errors_changed(n);
     n->latch_full = false;  /* hold position: the pending setpoint is not applied */
-    queue_emcy(n, PROTO_EMCY_HEARTBEAT, PROTO_EMCY_JOINT_NODE);
+    node_queue_emcy(n, PROTO_EMCY_HEARTBEAT, PROTO_EMCY_JOINT_NODE);
 }
 
-/* ---- joint limit rule (node.h) ------------------------------------------ */
-
-/* The s-th newest servo position, s = 0 (the current one) .. history_count - 1. */
-static double history_at(const node_t *n, uint32_t s, int j)
-{
-    return n->history[(n->history_head + NODE_LIMIT_HISTORY - s) % NODE_LIMIT_HISTORY].position_rad[j];
-}
-
-static void history_push(node_t *n)
-{
-    n->history_head = (n->history_head + 1u) % NODE_LIMIT_HISTORY;
-    node_sample_t *h = &n->history[n->history_head];
-    for (int j = 0; j < NODE_JOINTS; j++) {
-        h->position_rad[j] = servo_position_rad(&n->servo[j]);
-    }
-    if (n->history_count < NODE_LIMIT_HISTORY) {
-        n->history_count++;
-    }
-}
-
-/* One servo step more: the hold weight decays, then grows by `events`:
- * the plan samples between a held setpoint and the SYNC it is held for, or
- * 1 for a step skipped by a lost SYNC. */
-static void holds_advance(node_t *n, double events)
-{
-    n->hold_weight = n->hold_decay * n->hold_weight + events;
-}
-
-/*
- * The allowances per unit hold weight (node.h): from the servo's unit
- * pulse response g (position n + 1 steps after a unit setpoint over one
- * step), T_s(a) = sum over n >= a of |g_n - 2 g_(n-s) + g_(n-2s)| (and of
- * |g_n - g_(n-s)| for the velocity), K_s = max over a of T_s(a) / r^a with
- * r = hold_decay = sqrt(the largest |pole|), then times the hold step.
- */
-static void derive_hold_allowances(node_t *n)
-{
-    enum { LEN = 2048 };
-    double g[LEN];
-    servo_t s = n->servo[0];
-    servo_reset(&s, 0.0);
-    for (uint32_t i = 0; i < LEN; i++) {
-        g[i] = servo_step(&s, i == 0 ? 1.0 : 0.0);
-    }
-    /* poles: eigenvalues of Phi; |largest| from trace and determinant */
-    const double tr = s.phi[0][0] + s.phi[1][1];
-    const double det = s.phi[0][0] * s.phi[1][1] - s.phi[0][1] * s.phi[1][0];
-    const double disc = tr * tr / 4.0 - det;
-    const double pole = disc >= 0.0 ? fabs(tr) / 2.0 + sqrt(disc) : sqrt(fmax(det, 0.0));
-    n->hold_decay = sqrt(fmin(pole, 1.0));
-    double sum = 0.0;
-    for (uint32_t i = 0; i < LEN; i++) {
-        sum += fabs(g[i]);
-    }
-    n->response_gain = fmax(1.0, sum);
-    for (uint32_t st = 1; st <= NODE_LIMIT_HISTORY; st++) {
-        double t2 = 0.0, t1 = 0.0, k2 = 0.0, k1 = 0.0;
-        double env = pow(n->hold_decay, (double)(LEN - 1u));
-        for (uint32_t i = LEN; i-- > 0;) {  /* tails from the end */
-            const double b = i >= st ? g[i - st] : 0.0;
-            const double c = i >= 2u * st ? g[i - 2u * st] : 0.0;
-            t2 += fabs(g[i] - 2.0 * b + c);
-            t1 += fabs(g[i] - b);
-            if (env > 0.0) {
-                k2 = fmax(k2, t2 / env);
-                k1 = fmax(k1, t1 / env);
-            }
-            env /= n->hold_decay;
-        }
-        n->hold_accel_rad[st - 1u] = k2 * NODE_LIMIT_HOLD_STEP_RAD;
-        n->hold_vel_rad[st - 1u] = k1 * NODE_LIMIT_HOLD_STEP_RAD;
-    }
-}
-
-/*
- * The EMCY code of the first limit that setpoint u (rad) for the next servo
- * step breaks, with its joint in *joint; 0 if it is within the limits.
- */
-static uint16_t limit_violation(const node_t *n, const double u_rad[NODE_JOINTS], uint8_t *joint)
-{
-    const double q = PROTO_POSITION_RAD_PER_LSB;
-    const double held = n->hold_weight;
-    const double gain = n->response_gain;
-    for (int j = 0; j < NODE_JOINTS; j++) {
-        *joint = (uint8_t)j;
-        if (n->history_count == 0) {
-            break;
-        }
-        const servo_t *sv = &n->servo[j];
-        const double p = sv->phi[0][0] * sv->position_rad + sv->phi[0][1] * sv->velocity_rad_s +
-                         sv->gamma[0] * u_rad[j];
-        for (uint32_t s = 1; s <= NODE_LIMIT_STRIDE_MAX && 2u * s <= n->history_count; s++) {
-            const double d2 = p - 2.0 * history_at(n, s - 1u, j) + history_at(n, 2u * s - 1u, j);
-            const double bound = ((double)(s * s) * n->accel_rad[j] + 2.0 * q) * gain +
-                                 held * n->hold_accel_rad[s - 1u];
-            if (fabs(d2) > bound * (1.0 + NODE_LIMIT_SLACK)) {
-                return PROTO_EMCY_SETPOINT_ACCEL;
-            }
-        }
-        if (n->vel_rad[j] > 0.0) {
-            for (uint32_t s = 1; s <= n->history_count; s++) {
-                const double d1 = p - history_at(n, s - 1u, j);
-                const double bound = ((double)s * n->vel_rad[j] + q) * gain + held * n->hold_vel_rad[s - 1u];
-                if (fabs(d1) > bound * (1.0 + NODE_LIMIT_SLACK)) {
-                    return PROTO_EMCY_SETPOINT_VEL;
-                }
-            }
-        }
-    }
-    *joint = PROTO_EMCY_JOINT_NODE;
-    return 0;
-}
-
-/* ---- setpoints ---------------------------------------------------------- */
-
-static void on_setpoint(node_t *n, const node_frame_t *f)
-{
-    proto_setpoint_t sp;
-    if (proto_setpoint_unpack(&sp, f->data, f->len) != 0) {
-        reject(n, &n->counters.rx_bad_length);
-        return;
-    }
-    if (n->nmt_state != PROTO_STATE_OPERATIONAL) {
-        count(&n->counters.rx_not_operational);
-        return;
-    }
-    if (n->fault != 0) {
-        count(&n->counters.rx_ignored_fault);
-        return;
-    }
-    if (!drive_enabled(n)) {
-        count(&n->counters.rx_ignored_disabled);
-        return;
-    }
-    /* CRC first: the counter of a corrupted frame is not to be trusted. */
-    if (!proto_setpoint_crc_ok((uint16_t)f->id, f->data, f->len)) {
-        reject(n, &n->counters.setpoint_crc);
-        return;
-    }
-    if (n->latch_full) {
-        reject(n, sp.counter == n->latch_counter ? &n->counters.setpoint_repeat
-                                                  : &n->counters.setpoint_stale);
-        return;
-    }
-    const bool counter_valid =
-        sp.counter >= PROTO_SYNC_COUNTER_MIN && sp.counter <= PROTO_SYNC_COUNTER_MAX;
-    const bool counter_expected =
-        !n->sync_seen || sp.counter == proto_sync_next(n->last_sync_counter);
-    if (!counter_valid || !counter_expected) {
-        reject(n, &n->counters.setpoint_stale);
-        return;
-    }
-    uint8_t joint = 0;
-    double u_rad[NODE_JOINTS];
-    for (int j = 0; j < NODE_JOINTS; j++) {
-        u_rad[j] = proto_position_decode(sp.position_raw[j]);
-    }
-    const uint16_t code = limit_violation(n, u_rad, &joint);
-    if (code != 0) {
-        reject(n, &n->counters.setpoint_limit);
-        n->status_pending |= PROTO_STATUS_LIMIT;
-        if (!n->limit_active) {  /* one EMCY per run of refusals */
-            n->limit_active = true;
-            errors_changed(n);
-            queue_emcy(n, code, joint);
-        }
-        return;
-    }
-    n->latch_full = true;
-    n->latch_counter = sp.counter;
-    for (int j = 0; j < NODE_JOINTS; j++) {
-        n->latch_raw[j] = sp.position_raw[j];
-        n->setpoint_raw[j] = sp.position_raw[j];
-    }
-    n->setpoint_counter = sp.counter;
-    n->setpoint_crc = f->data[7];
-    count(&n->counters.setpoint_accepted);
-    if (n->limit_active) {
-        n->limit_active = false;
-        errors_changed(n);
-    }
-}
-
-/* ---- CiA 402 ------------------------------------------------------------ */
-
-static bool drive_enabled(const node_t *n)
-{
-    if (!n->config.cia402) {
-        return true;
-    }
-    for (int j = 0; j < NODE_JOINTS; j++) {
-        if (n->axis[j].state != CIA402_OPERATION_ENABLED) {
-            return false;
-        }
-    }
-    return true;
-}
-
-/* The state an axis shows: its own with --cia402, else derived from the node. */
-static cia402_state_t shown_state(const node_t *n, int j)
-{
-    if (n->config.cia402) {
-        return n->axis[j].state;
-    }
-    if (n->fault != 0) {
-        return CIA402_QUICK_STOP_ACTIVE;
-    }
-    return n->nmt_state == PROTO_STATE_OPERATIONAL ? CIA402_OPERATION_ENABLED
-                                                   : CIA402_SWITCH_ON_DISABLED;
-}
-
-static bool fe_beyond(const node_axis_t *a)
-{
-    if (a->fe_window == OD_FE_WINDOW_OFF) {
-        return false;
-    }
-    const int64_t fe = a->fe_actual;
-    return (fe < 0 ? -fe : fe) > (int64_t)a->fe_window;
-}
-
-uint16_t node_statusword(const node_t *n, int axis)
-{
-    const cia402_state_t st = shown_state(n, axis);
-    uint16_t sw = cia402_statusword(st);
-    if (n->config.cia402) {
-        sw |= CIA402_SW_REMOTE;
-    }
-    if (st == CIA402_OPERATION_ENABLED && n->fault == 0 && drive_enabled(n)) {
-        sw |= CIA402_SW_TARGET_FOLLOWED;
-    }
-    if (fe_beyond(&n->axis[axis])) {
-        sw |= CIA402_SW_FOLLOWING_ERROR;
-    }
-    return sw;
-}
-
-void node_controlword(node_t *n, int axis, uint16_t cw)
-{
-    node_axis_t *a = &n->axis[axis];
-    const uint16_t prev = a->controlword;
-    a->controlword = cw;
-    if (!n->config.cia402) {
-        return;  /* kept for reading back; the axis follows the node */
-    }
-    const cia402_state_t before = a->state;
-    cia402_state_t next = cia402_on_controlword(before, prev, cw);
-    if (next == CIA402_OPERATION_ENABLED && n->fault != 0) {
-        next = before;  /* not while the node is in FAULT (quick stop) */
-    }
-    a->state = next;
-    if (next != before) {
-        a->fe_beyond_us = 0;
-        if (before == CIA402_FAULT) {
-            errors_changed(n);
-        }
-    }
-}
-
-/*
- * Following error (CiA 402 0x60F4, 0x6065, 0x6066): demand u minus actual y
- * at each SYNC, in increments; beyond the window for longer than the time
- * out while the axis is enabled (--cia402): fault, EMCY 0x8611.
- */
-static void check_following_error(node_t *n, const double u_rad[NODE_JOINTS],
-                                  const double y_rad[NODE_JOINTS])
-{
-    for (int j = 0; j < NODE_JOINTS; j++) {
-        node_axis_t *a = &n->axis[j];
-        const double fe = (u_rad[j] - y_rad[j]) / PROTO_POSITION_RAD_PER_LSB;
-        a->fe_actual = fe >= 2147483647.0 ? INT32_MAX
-                       : fe <= -2147483648.0 ? INT32_MIN
-                                             : (int32_t)lround(fe);
-        if (!fe_beyond(a)) {
-            a->fe_beyond_us = 0;
-            continue;
-        }
-        if (a->fe_beyond_us < UINT64_MAX - n->config.ts_us) {
-            a->fe_beyond_us += n->config.ts_us;
-        }
-        const bool enabled = a->state == CIA402_OPERATION_ENABLED ||
-                             a->state == CIA402_QUICK_STOP_ACTIVE;
-        if (n->config.cia402 && enabled &&
-            a->fe_beyond_us > (uint64_t)a->fe_timeout_ms * US_PER_MS) {
-            a->state = cia402_fault(a->state);
-            count(&n->counters.following_errors);
-            errors_changed(n);
-            queue_emcy(n, PROTO_EMCY_FOLLOWING_ERROR, (uint8_t)j);
-        }
-    }
-}
-
-static void step_axes(node_t *n)
-{
-    for (int j = 0; j < NODE_JOINTS; j++) {
-        n->axis[j].state = cia402_step(n->axis[j].state);
-    }
-}
-
-/* ---- SDO and RPDO2 ------------------------------------------------------ */
+/* ---- SDO (od.h; node_od.c is the node's side) --------------------------- */
 
 static void on_sdo(node_t *n, const node_frame_t *f)
 {
     if (f->len != PROTO_MAX_LEN) {
-        reject(n, &n->counters.rx_bad_length);
+        node_reject(n, &n->counters.rx_bad_length);
         return;
     }
     if (n->nmt_state == PROTO_STATE_STOPPED) {
-        count(&n->counters.rx_not_operational);  /* CiA 301: no SDO in stopped */
+        node_count(&n->counters.rx_not_operational);  /* CiA 301: no SDO in stopped */
         return;
     }
+    node_count(&n->counters.sdo_requests);
     uint8_t resp[PROTO_MAX_LEN];
-    if (od_sdo_request(n, f->data, resp)) {
-        tx_push(n, own_cob(n, PROTO_COB_SDO_TX_BASE), resp, PROTO_MAX_LEN);
+    const od_sdo_result_t r = od_sdo_request(&n->sdo, &node_od_app, n, f->data, resp);
+    if (r == OD_SDO_ABORTED) {
+        node_count(&n->counters.sdo_aborts);
     }
-}
-
-static void on_controlwords(node_t *n, const node_frame_t *f)
-{
-    if (f->len != PROTO_CONTROLWORDS_LEN) {
-        reject(n, &n->counters.rx_bad_length);
-        return;
-    }
-    if (n->nmt_state != PROTO_STATE_OPERATIONAL) {
-        count(&n->counters.rx_not_operational);
-        return;
-    }
-    count(&n->counters.controlwords);
-    for (int j = 0; j < NODE_JOINTS; j++) {
-        node_controlword(n, j, (uint16_t)(f->data[2 * j] | (uint16_t)(f->data[2 * j + 1] << 8)));
-    }
-}
-
-/* ---- SYNC: one servo cycle ---------------------------------------------- */
-
-/* The setpoint held when none is applied: the last applied one, or where
- * the servo is if none was applied since reset. */
-static double hold_rad(const node_t *n, int j)
-{
-    return n->servo_seated ? n->applied_rad[j] : servo_position_rad(&n->servo[j]);
-}
-
-static void queue_feedback(node_t *n, const double y_rad[NODE_JOINTS], uint8_t counter,
-                           uint8_t status)
-{
-    proto_feedback_t fb = {.cycle = (uint8_t)(counter % PROTO_CYCLE_MODULUS), .status = status};
-    for (int j = 0; j < NODE_JOINTS; j++) {
-        fb.position_raw[j] = 0;
-        if (proto_position_encode(y_rad[j], &fb.position_raw[j]) != 0) {
-            count(&n->counters.feedback_saturated);
-        }
-    }
-    uint8_t data[PROTO_MAX_LEN];
-    const int len = proto_feedback_pack(data, &fb, sizeof(data));
-    tx_push(n, own_cob(n, PROTO_COB_TPDO1_BASE), data, len);
-    if (len == PROTO_FEEDBACK_LEN) {
-        for (int j = 0; j < NODE_JOINTS; j++) {
-            n->feedback_raw[j] = fb.position_raw[j];
-        }
-        n->feedback_byte = data[6];
-    }
-}
-
-static void queue_status(node_t *n, uint8_t flags)
-{
-    const proto_status_t st = {
-        .nmt_state = n->nmt_state,
-        .flags = flags,
-        .rejected = saturate_u16(n->rejected_since_start),
-        .missed = saturate_u16(n->missed_since_start),
-        .last_emcy = n->last_emcy_code,
-    };
-    uint8_t data[PROTO_MAX_LEN];
-    tx_push(n, own_cob(n, PROTO_COB_TPDO2_BASE), data, proto_status_pack(data, &st, sizeof(data)));
-}
-
-static void on_sync(node_t *n, const node_frame_t *f)
-{
-    proto_sync_t sync;
-    if (proto_sync_unpack(&sync, f->data, f->len) != 0) {
-        reject(n, &n->counters.rx_bad_length);
-        return;
-    }
-    if (n->nmt_state != PROTO_STATE_OPERATIONAL) {
-        count(&n->counters.rx_not_operational);
-        return;
-    }
-    const uint8_t counter = sync.counter;
-    unsigned lost_syncs = 0;  /* SYNCs lost since the last one */
-    if (counter < PROTO_SYNC_COUNTER_MIN || counter > PROTO_SYNC_COUNTER_MAX) {
-        reject(n, &n->counters.rx_bad_value);
-        return;
-    }
-    if (n->sync_seen) {
-        if (counter != proto_sync_next(n->last_sync_counter)) {
-            count(&n->counters.sync_gaps);
-        }
-        /* SYNCs since the last one: the counter distance, 1..240 (240 for
-         * the same counter again; lost runs of 240 or more look shorter). */
-        const unsigned distance =
-            ((unsigned)counter + PROTO_SYNC_COUNTER_MAX - n->last_sync_counter - 1u) %
-                PROTO_SYNC_COUNTER_MAX + 1u;
-        n->sync_index += distance;
-        lost_syncs = distance - 1u;
-    } else {
-        n->sync_index = 0;
-    }
-    n->sync_seen = true;
-    n->last_sync_counter = counter;
-    count(&n->counters.syncs);
-
-    /* Which setpoint acts over this sample. */
-    bool have_setpoint = false;
-    if (n->latch_full) {
-        if (n->latch_counter == counter) {
-            have_setpoint = true;
-        } else {
-            count(&n->counters.setpoint_unused);
-        }
-        n->latch_full = false;
-    }
-    uint8_t status = 0;
-    double u_rad[NODE_JOINTS];
-    if (n->fault != 0 || !drive_enabled(n)) {
-        status |= PROTO_STATUS_FAULT;  /* not following setpoints */
-        for (int j = 0; j < NODE_JOINTS; j++) {
-            u_rad[j] = hold_rad(n, j);
-        }
-    } else if (have_setpoint) {
-        for (int j = 0; j < NODE_JOINTS; j++) {
-            u_rad[j] = proto_position_decode(n->latch_raw[j]);
-            if (!n->servo_seated) {
-                servo_reset(&n->servo[j], u_rad[j]);  /* y_0 = u_0 */
-            }
-            n->applied_rad[j] = u_rad[j];
-        }
-        if (!n->servo_seated) {
-            history_push(n);  /* y_0, where the servo was seated */
-        }
-        n->servo_seated = true;
-        n->missed_run = 0;
-    } else {
-        status |= PROTO_STATUS_MISSED;
-        count(&n->counters.missed);
-        count(&n->missed_since_start);
-        count(&n->missed_run);
-        for (int j = 0; j < NODE_JOINTS; j++) {
-            u_rad[j] = hold_rad(n, j);
-        }
-        if (n->config.max_missed != 0 && n->missed_run >= n->config.max_missed) {
-            /* Setpoint timeout: quick stop, holding where it is told to. */
-            n->fault |= NODE_FAULT_SETPOINT_TIMEOUT;
-            count(&n->counters.setpoint_timeouts);
-            errors_changed(n);
-            queue_emcy(n, PROTO_EMCY_RPDO_TIMEOUT, PROTO_EMCY_JOINT_NODE);
-            status |= PROTO_STATUS_FAULT;
-        }
-    }
-
-    /* y_k is sampled at this SYNC, before u_k acts. */
-    double y_rad[NODE_JOINTS];
-    for (int j = 0; j < NODE_JOINTS; j++) {
-        y_rad[j] = servo_position_rad(&n->servo[j]);
-        (void)servo_step(&n->servo[j], u_rad[j]);
-    }
-    if (n->servo_seated) {  /* the limit rule's history of the joint motion */
-        for (unsigned i = 0; i < lost_syncs; i++) {
-            holds_advance(n, 1.0);  /* a step skipped: its setpoint never acted */
-        }
-        const bool applied = have_setpoint && n->fault == 0 && drive_enabled(n);
-        if (applied) {
-            n->applied_index = n->sync_index;
-        }
-        const uint64_t since = n->sync_index > n->applied_index ? n->sync_index - n->applied_index : 1u;
-        holds_advance(n, applied ? 0.0 : (double)since);
-        history_push(n);
-    }
-    check_following_error(n, u_rad, y_rad);
-
-    status |= n->status_pending;
-    n->status_pending = 0;
-    queue_feedback(n, y_rad, counter, status);
-
-    if (--n->syncs_to_status == 0) {
-        n->syncs_to_status = NODE_STATUS_PERIOD_SYNCS;
-        queue_status(n, status);
+    if (r != OD_SDO_SILENT) {
+        node_tx_push(n, node_own_cob(n, PROTO_COB_SDO_TX_BASE), resp, PROTO_MAX_LEN);
     }
 }
 
@@ -904,26 +436,26 @@ static void on_sync(node_t *n, const node_frame_t *f)
 
 void node_on_frame(node_t *n, const node_frame_t *f, uint64_t now_us)
 {
-    count(&n->counters.rx_frames);
+    node_count(&n->counters.rx_frames);
     /* A frame arriving after the host deadline finds the fault already set. */
     check_host_timeout(n, now_us);
 
     if (f->flags & NODE_FRAME_ERR) {
-        count(&n->counters.rx_error_frames);
+        node_count(&n->counters.rx_error_frames);
         return;
     }
     if (f->flags & NODE_FRAME_EFF) {
-        count(&n->counters.rx_extended);
+        node_count(&n->counters.rx_extended);
         return;
     }
     const bool consumed = is_consumed_id(n, f->id);
     if (f->flags & (NODE_FRAME_FD | NODE_FRAME_RTR)) {
-        uint32_t *reason = (f->flags & NODE_FRAME_FD) ? &n->counters.rx_fd_frames
-                                                      : &n->counters.rx_rtr_frames;
+        uint32_t *reason =
+            (f->flags & NODE_FRAME_FD) ? &n->counters.rx_fd_frames : &n->counters.rx_rtr_frames;
         if (consumed) {
-            reject(n, reason);
+            node_reject(n, reason);
         } else {
-            count(reason);
+            node_count(reason);
         }
         return;
     }
@@ -931,15 +463,15 @@ void node_on_frame(node_t *n, const node_frame_t *f, uint64_t now_us)
     if (f->id == PROTO_COB_NMT) {
         on_nmt(n, f);
     } else if (f->id == PROTO_COB_SYNC) {
-        on_sync(n, f);
+        node_on_sync(n, f);
     } else if (f->id == PROTO_COB_HOST_HEARTBEAT) {
         on_host_heartbeat(n, f, now_us);
-    } else if (f->id == own_cob(n, PROTO_COB_RPDO1_BASE)) {
-        on_setpoint(n, f);
-    } else if (f->id == own_cob(n, PROTO_COB_SDO_RX_BASE)) {
+    } else if (f->id == node_own_cob(n, PROTO_COB_RPDO1_BASE)) {
+        node_on_setpoint(n, f);
+    } else if (f->id == node_own_cob(n, PROTO_COB_SDO_RX_BASE)) {
         on_sdo(n, f);
-    } else if (f->id == own_cob(n, PROTO_COB_RPDO2_BASE)) {
-        on_controlwords(n, f);
+    } else if (f->id == node_own_cob(n, PROTO_COB_RPDO2_BASE)) {
+        node_on_controlwords(n, f);
     } else {
         classify_other(n, f->id);
     }
@@ -948,7 +480,9 @@ void node_on_frame(node_t *n, const node_frame_t *f, uint64_t now_us)
 void node_process(node_t *n, uint64_t now_us)
 {
     check_host_timeout(n, now_us);
-    step_axes(n);  /* fault reaction active -> fault */
+    for (int j = 0; j < NODE_JOINTS; j++) {
+        drive_step(&n->axis[j]);  /* fault reaction active -> fault */
+    }
 
     const uint64_t period_us = (uint64_t)n->heartbeat_ms * US_PER_MS;
     if (period_us == 0) {

@@ -81,89 +81,38 @@
  * The motion, not the setpoints: a plan compensated for the servo's lag
  * (host/cocontour/compensate.py) has setpoints that lead the joints and
  * step where the plan's acceleration does, while the joints stay within
- * the limits; a plan sent as it is passes as well (below).
+ * the limits; a plan sent as it is passes as well.
  *
- *   Notation: q = 5e-7 rad (one quantum), A_j = accel_limit_rad_s2[j] Ts^2,
- *   V_j = vel_limit_rad_s[j] Ts, D = NODE_LIMIT_HOLD_STEP_RAD = 1 mrad.
- *   The node keeps the servo's positions after each of its last
- *   NODE_LIMIT_HISTORY = 20 steps since NMT start, P_0 (the current
- *   position) .. P_19 (one per SYNC processed). A candidate u gives the
- *   predicted next position p = phi11 P_0 + phi12 v + gamma1 u (v the
- *   servo's velocity), i.e. exactly where the servo will be if u is applied.
- *
- *   Acceleration: for s = 1 .. NODE_LIMIT_STRIDE_MAX = 10 with P_(2s-1) kept:
- *       |p - 2 P_(s-1) + P_(2s-1)|  >  ((s^2 A_j + 2 q) G + w K_s D) (1 + 1e-6)
- *   refuses u. Velocity (vel_limit_rad_s[j] > 0): for s = 1 .. 20:
- *       |p - P_(s-1)|  >  ((s V_j + q) G + w K'_s D) (1 + 1e-6).
- *   G = sum |g_n| >= 1 over the servo's unit pulse response g (the position
- *   n + 1 steps after a unit setpoint over one step; 1 for the overdamped
- *   defaults, whose g >= 0 sums to the DC gain 1). w, the hold weight: each
- *   servo step multiplies it by r = sqrt(largest |pole| of Phi) (0.98428 at
- *   the defaults) and adds, for a held setpoint, the plan samples since the
- *   last applied one (1 for a single loss), for a step skipped by a lost
- *   SYNC, 1. K_s = max over a of T_s(a) / r^a, T_s(a) = sum over n >= a of
- *   |g_n - 2 g_(n-s) + g_(n-2s)| (K'_s with |g_n - g_(n-s)|); at the defaults
- *   K_1 D = 7.2 urad (11.5 A_j), K_10 D = 0.37 mrad (5.9 x 100 A_j). w is 0
- *   after a reset (node or application); it is kept over NMT start (it
- *   describes the servo's motion, which goes on).
- *
- *   Guaranteed: a valid plan is never refused. Let the host send u_k = the
- *   plan p_k, or its exact inversion (the setpoints whose response is p_k),
- *   rounded to the nearest quantum, with |p_k - 2 p_(k-1) + p_(k-2)| <= A_j,
- *   |p_k - p_(k-1)| <= V_j, and every setpoint step |u_k - u_(k-1)| <= D.
- *   (i) Nothing lost: the positions are g * u. Rounding r_k (|r_k| <= q/2)
- *   adds g * r, at most G q/2, so at most 2 q G to a second difference and
- *   q G to a first. Sent as it is, a strided difference of g * p is g * (the
- *   same difference of p), at most G s^2 A_j (a second difference at stride
- *   s is the sum of s^2 ones at stride 1, weighted); compensated, the
- *   response is p itself (host and node invert the same model; 1e-6 covers
- *   rounding). (ii) Lost frames: a held setpoint differs from the lost one
- *   by at most D times the samples since the last applied one, and adds that
- *   times a pulse response, whose strided difference a steps later is at
- *   most D T_s(a) <= D K_s r^a; a step skipped by a lost SYNC plays the rest
- *   of the plan one sample early, which is a valid plan plus the response to
- *   the earlier setpoint steps (each <= D), at most D T_s(a) too. The hold
- *   weight sums exactly these factors, so w K_s D bounds them all. Not
- *   covered: SYNCs lost across an NMT start (it restarts the counter rule,
- *   so the node cannot count them, and its servo is that many samples
- *   behind a plan that moved on; found by the fuzzer).
- *   The paper's plans have setpoint steps of at most 0.38 mrad compensated
- *   (method paper), 0.21 mrad (mono), 0.04 mrad (balanced), so D leaves a
- *   factor 2.6; a plan with larger steps may be refused after a loss.
- *   Caught: with w = 0 (nothing lost for about a second), a setpoint whose
- *   predicted position is more than (A_j + 2 q)(1 + 1e-6) off the line
- *   through the last two positions: at rest, a step of more than 0.91 mrad;
- *   just after one lost setpoint (w = 1) of more than 4.9 mrad; (stride 10) a
- *   joint motion with a constant acceleration above about a_lim + 2 q / (10
- *   Ts)^2 (0.64 rad/s^2 at the defaults) held over 21 samples. Not caught:
- *   the first setpoint since NMT start has nothing to be compared with (the
- *   servo then moves towards it, and the next setpoints are checked against
- *   that motion: one far from the servo is followed by refusals), the second
- *   only the velocity limit; for w > 0 steps up to the widened bound.
- *   Positions beyond the int24 range cannot be sent, and an int24 is
- *   always finite: there is no "not finite" check.
+ * The rule itself, its guarantee (a valid plan is never refused, whatever
+ * setpoints or SYNCs are lost) and what it catches: limit.h. The node
+ * records the servo positions of its SYNCs since NMT start for it (once
+ * the servo is seated) and tells it of lost setpoints and SYNCs.
  */
 #ifndef COCONTOUR_NODE_H
 #define COCONTOUR_NODE_H
 
 #include <stdbool.h>
+#include <stddef.h>
 #include <stdint.h>
 
-#include "cia402.h"
 #include "compiler.h"
+#include "drive.h"
+#include "limit.h"
+#include "od.h"
 #include "proto.h"
 #include "servo.h"
 
 #define NODE_JOINTS PROTO_JOINTS
 #define NODE_TX_QUEUE_LEN 16u
-#define NODE_STATUS_PERIOD_SYNCS 100u   /* TPDO2 after every 100th SYNC */
+#define NODE_STATUS_PERIOD_SYNCS PROTO_STATUS_PERIOD_SYNCS  /* TPDO2 after every 100th SYNC */
 #define NODE_ID_MAX 126u                /* 127 is the host's heartbeat id */
 #define NODE_TIME_MS_MAX 65535u         /* CiA 301 heartbeat times are u16 ms */
 #define NODE_MAX_MISSED_MAX 65535u
-#define NODE_LIMIT_STRIDE_MAX 10u       /* longest stride of the acceleration check */
-#define NODE_LIMIT_HISTORY (2u * NODE_LIMIT_STRIDE_MAX)  /* servo positions kept for it */
-#define NODE_LIMIT_SLACK 1e-6           /* relative, for floating-point rounding */
-#define NODE_LIMIT_HOLD_STEP_RAD 1e-3   /* a lost setpoint is within this of the held one */
+/* The limit rule's constants (limit.h), by their older names. */
+#define NODE_LIMIT_STRIDE_MAX LIMIT_STRIDE_MAX
+#define NODE_LIMIT_HISTORY LIMIT_HISTORY
+#define NODE_LIMIT_SLACK LIMIT_SLACK
+#define NODE_LIMIT_HOLD_STEP_RAD LIMIT_HOLD_STEP_RAD
 
 /* ---- frames in and out -------------------------------------------------- */
 
@@ -217,7 +166,7 @@ void node_config_default(node_config_t *config);
  * Counters since the last reset node / reset communication, saturating at
  * UINT32_MAX. Every frame given to node_on_frame() counts in rx_frames and,
  * unless it was acted on, in exactly one reason counter below; `rejected`
- * sums the reasons that are rejections (see reject() in node.c). Not in
+ * sums the reasons that are rejections (see node_reject() in node.c). Not in
  * the object dictionary yet (the exit summary prints them).
  */
 typedef struct {
@@ -231,7 +180,7 @@ typedef struct {
     uint32_t rx_unsupported;        /* kept for the layout; no id is unsupported any more */
     uint32_t rx_not_operational;    /* SYNC/RPDO1 outside operational (CiA 301: ignored) */
     uint32_t rx_ignored_fault;      /* setpoints ignored while FAULT */
-    uint32_t rx_ignored_disabled;   /* setpoints ignored (--cia402): an axis not operation enabled */
+    uint32_t rx_ignored_disabled;   /* setpoints ignored (--cia402): an axis not enabled */
     /* malformed: rejected when on an id this node consumes */
     uint32_t rx_fd_frames;          /* CAN FD frames */
     uint32_t rx_rtr_frames;         /* remote requests */
@@ -280,38 +229,14 @@ typedef enum {
     NODE_MOTION_QUICK_STOP,     /* setpoints ignored, the last applied one held */
 } node_motion_t;
 
-/* One axis's CiA 402 state (od.h). */
-typedef struct {
-    cia402_state_t state;
-    uint16_t controlword;                /* 0x6040, last written */
-    int8_t mode;                         /* 0x6060 */
-    uint32_t fe_window;                  /* 0x6065, increments */
-    uint16_t fe_timeout_ms;              /* 0x6066 */
-    int32_t fe_actual;                   /* 0x60F4, demand - actual at the last SYNC */
-    uint64_t fe_beyond_us;               /* time |fe_actual| has been beyond the window */
-} node_axis_t;
-
-/* SDO server: the one segmented upload in progress (device name). */
-typedef struct {
-    bool active;
-    uint8_t toggle;
-    uint16_t index;
-    uint8_t sub;
-    uint8_t offset;
-} node_sdo_t;
-
-/* The servo's position after one step, for the limit rule. */
-typedef struct {
-    double position_rad[NODE_JOINTS];
-} node_sample_t;
-
 typedef enum {
     NODE_HOST_INACTIVE = 0,   /* no host heartbeat seen since reset */
     NODE_HOST_PRESENT,        /* heartbeats arriving */
     NODE_HOST_LOST,           /* timed out; PRESENT again on the next one */
 } node_host_state_t;
 
-/* All fields are private to node.c except config and counters (read-only). */
+/* All fields are private to the node's files (node.c, node_cycle.c,
+ * node_od.c) except config and counters (read-only). */
 typedef struct {
     node_config_t config;
     node_counters_t counters;
@@ -332,18 +257,9 @@ typedef struct {
     int32_t latch_raw[NODE_JOINTS];
     uint32_t missed_run;                 /* consecutive SYNCs without a setpoint */
 
-    /* joint limit rule: servo positions since NMT start, holds, thresholds */
-    node_sample_t history[NODE_LIMIT_HISTORY];  /* ring, newest (current) at history_head */
-    uint32_t history_head;
-    uint32_t history_count;
-    double hold_weight;                  /* sum of hold_decay^age over holds (node.h) */
+    /* joint limit rule (limit.h): servo positions since NMT start, hold weight */
+    limit_t limit;
     uint64_t applied_index;              /* sync_index of the last applied setpoint */
-    double hold_decay;                   /* per servo step */
-    double accel_rad[NODE_JOINTS];       /* accel_limit Ts^2 */
-    double vel_rad[NODE_JOINTS];         /* vel_limit Ts, 0 = no limit */
-    double hold_accel_rad[NODE_LIMIT_HISTORY];  /* per hold, stride s at [s - 1] */
-    double hold_vel_rad[NODE_LIMIT_HISTORY];
-    double response_gain;                /* sum |g| of the pulse response, >= 1 */
     bool limit_active;                   /* the last setpoint was refused (LIMIT) */
     uint8_t status_pending;              /* REJECTED/LIMIT since the previous feedback */
     uint32_t syncs_to_status;            /* SYNCs left until the next TPDO2 */
@@ -355,9 +271,9 @@ typedef struct {
     uint8_t error_register;              /* object 0x1001 */
     uint16_t last_emcy_code;
 
-    /* CiA 402 axes, SDO server, last PDO contents (od.c) */
-    node_axis_t axis[NODE_JOINTS];
-    node_sdo_t sdo;
+    /* CiA 402 axes, SDO server, last PDO contents (objects 0x2000..0x2012) */
+    drive_t axis[NODE_JOINTS];           /* CiA 402, one drive per joint (drive.h) */
+    od_sdo_t sdo;                        /* SDO server (od.h) */
     int32_t feedback_raw[NODE_JOINTS];   /* 0x2000: the last TPDO1 */
     uint8_t feedback_byte;               /* 0x2001: its byte 6 */
     int32_t setpoint_raw[NODE_JOINTS];   /* 0x2010: the last accepted RPDO1 */
@@ -398,7 +314,26 @@ uint64_t node_next_timer_us(const node_t *n, uint64_t now_us);
 /* Take the oldest queued outgoing frame. Returns false if the queue is empty. */
 bool node_pop_tx(node_t *n, node_frame_t *out);
 
-/* CiA 402 (od.c): an axis's statusword (0x6041/0x6841), and a controlword
+/*
+ * A receive filter for the port: the frames with 11-bit ids that
+ * node_on_frame() can do more with than count them as another node's or
+ * unknown (rx_foreign, rx_unknown). An id passes a filter when
+ * (id & mask) == filter.id. They are NMT 0x000, SYNC 0x080, the host
+ * heartbeat 0x77F, and every id of this node's node id (its RPDO1, RPDO2
+ * and SDO requests, which it acts on, and the ids it sends on, on which
+ * another sender counts in rx_own_cob_id: a duplicate node id). 29-bit
+ * frames are only counted (rx_extended) and need not pass. Fills filters[]
+ * and returns how many (NODE_RX_FILTERS).
+ */
+typedef struct {
+    uint32_t id;
+    uint32_t mask;
+} node_rx_filter_t;
+
+#define NODE_RX_FILTERS 4u
+size_t node_rx_filters(const node_t *n, node_rx_filter_t filters[NODE_RX_FILTERS]);
+
+/* CiA 402: an axis's statusword (0x6041/0x6841), and a controlword
  * (0x6040/0x6840, by SDO or RPDO2) applied to it. axis is 0 or 1. */
 uint16_t node_statusword(const node_t *n, int axis);
 void node_controlword(node_t *n, int axis, uint16_t cw);

@@ -25,13 +25,11 @@ _Static_assert(sizeof(((node_frame_t *)0)->data) == CAN_MAX_DLEN,
                "node frames carry a classical CAN payload");
 
 /* What to do when there is no CAN interface; takes the interface name twice. */
-#define HOW_TO_CREATE                                                                 \
-    "create it: sudo ip link add dev %s type vcan && sudo ip link set up %s "         \
+#define HOW_TO_CREATE                                                                              \
+    "create it: sudo ip link add dev %s type vcan && sudo ip link set up %s "                      \
     "(or run through tools/vcan-run where the kernel has no CAN)"
 
-#if defined(__GNUC__) || defined(__clang__)
-__attribute__((format(printf, 2, 3)))
-#endif
+COCO_PRINTF(2, 3)
 static void set_error(port_t *p, const char *fmt, ...)
 {
     va_list ap;
@@ -127,6 +125,32 @@ fail:
     (void)close(fd);  /* the first error is the one reported */
     p->fd = -1;
     return -1;
+}
+
+int port_set_filter(port_t *p, const node_rx_filter_t *filters, size_t count)
+{
+    if (count == 0 || count > PORT_FILTER_MAX) {
+        set_error(p, "receive filter on %s: %zu filters, must be 1 to %u", p->ifname, count,
+                  PORT_FILTER_MAX);
+        return -1;
+    }
+    struct can_filter cf[PORT_FILTER_MAX];
+    for (size_t i = 0; i < count; i++) {
+        if (filters[i].id > CAN_SFF_MASK || filters[i].mask > CAN_SFF_MASK) {
+            set_error(p, "receive filter on %s: id 0x%x mask 0x%x is not an 11-bit filter",
+                      p->ifname, (unsigned)filters[i].id, (unsigned)filters[i].mask);
+            return -1;
+        }
+        /* EFF in the mask but not in the id: 11-bit frames only; any RTR bit */
+        cf[i].can_id = filters[i].id;
+        cf[i].can_mask = filters[i].mask | CAN_EFF_FLAG;
+    }
+    if (setsockopt(p->fd, SOL_CAN_RAW, CAN_RAW_FILTER, cf, (socklen_t)(count * sizeof(cf[0]))) !=
+        0) {
+        set_errno_error(p, "setsockopt CAN_RAW_FILTER", errno);
+        return -1;
+    }
+    return 0;
 }
 
 int port_recv(port_t *p, node_frame_t *frame, int timeout_ms)

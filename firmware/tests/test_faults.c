@@ -3,7 +3,8 @@
  * a valid setpoint: quick stop, EMCY 0x8250, recovery by NMT start or reset),
  * and frames the node must not act on: for each one, the whole node is
  * unchanged but for rx_frames and the one counter that says why (and the
- * rejected count where it is a rejection).
+ * rejected count where it is a rejection); and that every frame the
+ * port's receive filter (node_rx_filters) drops is one of those.
  */
 #include <stddef.h>
 #include <string.h>
@@ -292,7 +293,7 @@ static const inert_frame_t inert[] = {
     {0x701, 1, 0, {5}, C(rx_own_cob_id), false, "heartbeat of node 1", false},
     /* RPDO2 (controlwords, 4 bytes) and SDO requests (8 bytes) of this node, malformed */
     {0x301, 2, 0, {0x0F, 0}, C(rx_bad_length), true, "RPDO2 of node 1, 2 bytes", false},
-    {0x601, 7, 0, {0x40, 0x00, 0x10}, C(rx_bad_length), true, "SDO request to node 1, 7 bytes", false},
+    {0x601, 7, 0, {0x40, 0x00, 0x10}, C(rx_bad_length), true, "SDO request, 7 bytes", false},
     {0x301, 4, NODE_FRAME_RTR, {0}, C(rx_rtr_frames), true, "RTR RPDO2 of node 1", false},
     {0x601, 8, NODE_FRAME_FD, {0x40}, C(rx_fd_frames), true, "FD SDO request to node 1", false},
     /* RTR: rejected on consumed ids */
@@ -306,14 +307,20 @@ static const inert_frame_t inert[] = {
     {0x000, 2, NODE_FRAME_FD, {1, 1}, C(rx_fd_frames), true, "FD NMT start, 2 bytes", false},
     {0x080, 64, NODE_FRAME_FD, {2}, C(rx_fd_frames), true, "FD SYNC, 64 bytes", false},
     {0x201, 12, NODE_FRAME_FD, {0}, C(rx_fd_frames), true, "FD setpoint, 12 bytes", false},
-    {0x201, 8, NODE_FRAME_FD | NODE_FRAME_RTR, {0}, C(rx_fd_frames), true, "FD + RTR setpoint", false},
+    {0x201, 8, NODE_FRAME_FD | NODE_FRAME_RTR, {0}, C(rx_fd_frames), true, "FD RTR", false},
     {0x77F, 1, NODE_FRAME_FD, {5}, C(rx_fd_frames), true, "FD host heartbeat", false},
     {0x555, 48, NODE_FRAME_FD, {0}, C(rx_fd_frames), false, "FD 0x555, 48 bytes", false},
     /* error frames: the id is the error class */
-    {0x004, 8, NODE_FRAME_ERR, {0, 0x04}, C(rx_error_frames), false, "error frame, controller", false},
-    {0x080, 1, NODE_FRAME_ERR, {2}, C(rx_error_frames), false, "error frame with the SYNC id", false},
-    {0x000, 2, NODE_FRAME_ERR | NODE_FRAME_RTR | NODE_FRAME_FD, {1, 1}, C(rx_error_frames), false,
-     "error + RTR + FD", false},
+    {0x004, 8, NODE_FRAME_ERR, {0, 0x04}, C(rx_error_frames), false, "error, controller", false},
+    {0x080, 1, NODE_FRAME_ERR, {2}, C(rx_error_frames), false, "error frame, SYNC id", false},
+    {0x000,
+     2,
+     NODE_FRAME_ERR | NODE_FRAME_RTR | NODE_FRAME_FD,
+     {1, 1},
+     C(rx_error_frames),
+     false,
+     "error + RTR + FD",
+     false},
     /* 29-bit identifiers */
     {0x000, 2, NODE_FRAME_EFF, {1, 1}, C(rx_extended), false, "29-bit id 0 (NMT start)", false},
     {0x201, 8, NODE_FRAME_EFF, {0}, C(rx_extended), false, "29-bit id 0x201", false},
@@ -345,8 +352,8 @@ static void check_inert_frames(const char *state)
         }
         CHECK_MSG(memcmp(&expected, &n, sizeof(n)) == 0, "%s: %s changed more than its counter",
                   state, t->what);
-        CHECK_MSG(*counter_at(&n, reason) == *counter_at(&before, reason) + 1, "%s: %s",
-                  state, t->what);
+        CHECK_MSG(*counter_at(&n, reason) == *counter_at(&before, reason) + 1, "%s: %s", state,
+                  t->what);
         /* compare the next frame with a clean slate */
         memcpy(&n, &before, sizeof(n));
     }
@@ -364,7 +371,7 @@ static void test_inert_frames(void)
     }
     rx_setpoint(0.03, -0.06, counter_of(30));
     drain();
-    CHECK(n.latch_full && n.servo_seated && n.history_count == 20);
+    CHECK(n.latch_full && n.servo_seated && limit_history_count(&n.limit) == 20);
     check_inert_frames("operational");
     /* the latched setpoint still applies at its SYNC */
     rx_sync(counter_of(30));
@@ -387,8 +394,100 @@ static void test_inert_frames(void)
     check_inert_frames("stopped");
 }
 
+/* ---- the receive filter (node_rx_filters) ------------------------------- */
+
+static bool passes(const node_rx_filter_t *f, size_t count, uint32_t id)
+{
+    for (size_t i = 0; i < count; i++) {
+        if ((id & f[i].mask) == f[i].id) {
+            return true;
+        }
+    }
+    return false;
+}
+
+/* Over every 11-bit id, in the state the node is in: a frame the filter
+ * drops, of any length, changes nothing but rx_frames and rx_foreign or
+ * rx_unknown; every id the node consumes (an RTR frame on it is rejected)
+ * or counts as its own TX id passes. */
+static void check_rx_filters(const char *state)
+{
+    static node_t before, expected;
+    node_rx_filter_t f[NODE_RX_FILTERS];
+    const size_t count = node_rx_filters(&n, f);
+    CHECK_EQ(count, NODE_RX_FILTERS);
+    int dropped_ok = 0, dropped = 0, missing = 0, passed = 0;
+    static const uint8_t lens[] = {0, 1, 2, 4, 7, 8};
+    const uint8_t data[8] = {0x01, 0x01, 0x05, 0x7F, 0x11, 0x22, 0x01, 0x5A};
+    for (uint32_t id = 0; id <= PROTO_COB_ID_MAX; id++) {
+        memcpy(&before, &n, sizeof(n));
+        rx_raw(id, 0, NULL, NODE_FRAME_RTR);
+        const bool consumed = n.counters.rejected == before.counters.rejected + 1;
+        memcpy(&n, &before, sizeof(n));
+        rx_raw(id, 0, NULL, 0);
+        const bool own = n.counters.rx_own_cob_id == before.counters.rx_own_cob_id + 1;
+        memcpy(&n, &before, sizeof(n));
+        if (passes(f, count, id)) {
+            passed++;
+            continue;
+        }
+        missing += consumed || own;
+        for (size_t l = 0; l < sizeof(lens); l++) {
+            rx_raw(id, lens[l], data, 0);
+            dropped++;
+            for (int c = 0; c < 2; c++) {
+                memcpy(&expected, &before, sizeof(before));
+                expected.counters.rx_frames++;
+                if (c == 0) {
+                    expected.counters.rx_foreign++;
+                } else {
+                    expected.counters.rx_unknown++;
+                }
+                dropped_ok += memcmp(&expected, &n, sizeof(n)) == 0;
+            }
+            memcpy(&n, &before, sizeof(n));
+        }
+    }
+    CHECK_MSG(missing == 0, "%s: %d ids the node acts on are filtered out", state, missing);
+    CHECK_MSG(dropped_ok == dropped, "%s: %d of %d frames filtered out only counted", state,
+              dropped_ok, dropped);
+    CHECK_MSG(passed == 3 + 16, "%s: %d ids pass", state, passed);  /* 3 + 16 function codes */
+}
+
+static void test_rx_filters(void)
+{
+    start(20);
+    for (int k = 0; k < 30; k++) {
+        rx_setpoint(0.001 * k, -0.002 * k, counter_of(k));
+        rx_sync(counter_of(k));
+    }
+    rx_setpoint(0.03, -0.06, counter_of(30));
+    drain();
+    check_rx_filters("operational");
+    rx_nmt(PROTO_NMT_ENTER_PRE_OPERATIONAL, 1);
+    drain();
+    check_rx_filters("pre-operational");
+    rx_nmt(PROTO_NMT_STOP, 1);
+    drain();
+    check_rx_filters("stopped");
+    /* node 126: its SDO request and heartbeat pass, node 1's and 127's not */
+    node_config_t c;
+    node_config_default(&c);
+    c.node_id = 126;
+    CHECK_EQ(node_init(&n, &c), 0);
+    node_rx_filter_t f[NODE_RX_FILTERS];
+    CHECK_EQ(node_rx_filters(&n, f), NODE_RX_FILTERS);
+    CHECK(passes(f, NODE_RX_FILTERS, 0x67E) && passes(f, NODE_RX_FILTERS, 0x77E) &&
+          passes(f, NODE_RX_FILTERS, 0x77F) && passes(f, NODE_RX_FILTERS, 0x000) &&
+          passes(f, NODE_RX_FILTERS, 0x080));
+    CHECK(!passes(f, NODE_RX_FILTERS, 0x601) && !passes(f, NODE_RX_FILTERS, 0x201) &&
+          !passes(f, NODE_RX_FILTERS, 0x07F) && !passes(f, NODE_RX_FILTERS, 0x081));
+    check_rx_filters("node 126");
+}
+
 void test_faults(void)
 {
+    test_rx_filters();
     test_setpoint_timeout();
     test_missed_run();
     test_setpoint_timeout_recovery();
