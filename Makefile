@@ -68,8 +68,11 @@ test-unit: venv $(VENV)/.bench-stamp firmware
 	$(PY) -m pytest -n $(TEST_JOBS) -m "not vcan" tests
 
 # The end-to-end tests need a real SocketCAN bus: vcan-run gives one.
+# Their plans are made here first: planning in the guest's emulated CPU costs minutes.
 test-e2e: venv firmware firmware-asan
-	tools/vcan-run --channels vcan0,vcan1 -- $(PY) -m pytest --durations=10 -m "vcan and not long" tests
+	$(PY) tests/e2e_plans.py $(OUT)/e2e-plans
+	COCONTOUR_E2E_PLANS=$(CURDIR)/$(OUT)/e2e-plans \
+	    tools/vcan-run --channels vcan0,vcan1 -- $(PY) -m pytest --durations=10 -m "vcan and not long" tests
 
 # The long run of issue 4 (outside make test): a lockstep upload of
 # COCONTOUR_LONG_CYCLES cycles (default 600000, 10 min of trajectory at 1 ms)

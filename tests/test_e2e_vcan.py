@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import e2e_plans
 from cocontour.cli import main
 from cocontour.upload.nodes import DEFAULT_BINARY, Nodes
 from cocontour.files.cell_file import load_cell
@@ -43,12 +44,8 @@ def test_the_bus_is_real_socketcan():
 
 @pytest.fixture(scope="module")
 def plans(tmp_path_factory):
-    d = tmp_path_factory.mktemp("plans")
-    assert main(["plan", "-o", str(d / "coop.csv")]) == 0  # compensated for the servo lag (the default)
-    assert main(["plan", "--mono", "-o", str(d / "mono.csv")]) == 0
-    assert main(["plan", "--method", "balanced", "-o", str(d / "balanced.csv")]) == 0
-    assert main(["plan", "--no-compensation", "-o", str(d / "coop-uncompensated.csv")]) == 0
-    return d
+    # made by the real CLI; by make test-e2e on the host before the guest boots (see e2e_plans.py)
+    return e2e_plans.provide(tmp_path_factory.mktemp("plans"), list(e2e_plans.PLANS))
 
 
 def read_rows(path):

@@ -39,6 +39,7 @@ import pytest
 
 from cocontour.link import proto
 from cocontour.files.cell_file import load_cell
+import e2e_plans
 from cocontour.cli import main
 from cocontour.upload.nodes import DEFAULT_BINARY, Nodes
 from cocontour.files.planio import write_plan
@@ -76,9 +77,8 @@ def cell():
 
 @pytest.fixture(scope="module")
 def plan(tmp_path_factory):
-    d = tmp_path_factory.mktemp("plans")
-    assert main(["plan", "-o", str(d / "coop.csv")]) == 0
-    return d / "coop.csv"
+    # made by the real CLI; by make test-e2e on the host before the guest boots (see e2e_plans.py)
+    return e2e_plans.provide(tmp_path_factory.mktemp("plans"), ["coop.csv"]) / "coop.csv"
 
 
 def read_run(path: Path):
