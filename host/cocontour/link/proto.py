@@ -148,6 +148,24 @@ def setpoint_crc(cob_id: int, payload7: bytes) -> int:
     return crc8_j1850(bytes((cob_id & 0xFF, (cob_id >> 8) & 0xFF)) + bytes(payload7))
 
 
+_CRC8_ARRAY = np.array(_CRC8_TABLE, dtype=np.uint8)
+
+
+def setpoint_crcs(cob_id: int, payloads7: np.ndarray) -> np.ndarray:
+    """setpoint_crc of every row of an (n, 7) uint8 array at once, with numpy: (n,) uint8.
+
+    For packing a whole plan's setpoints (upload.setpoints); the same CRC,
+    table and byte order as setpoint_crc.
+    """
+    data = np.asarray(payloads7, dtype=np.uint8)
+    if data.ndim != 2 or data.shape[1] != 7:
+        raise ValueError(f"setpoint CRCs cover (n, 7) data bytes, got shape {data.shape}")
+    crc = np.full(len(data), 0xFF, dtype=np.uint8)
+    for col in [np.uint8(cob_id & 0xFF), np.uint8((cob_id >> 8) & 0xFF)] + [data[:, b] for b in range(7)]:
+        crc = _CRC8_ARRAY[crc ^ col]
+    return crc ^ 0xFF
+
+
 # --- COB-IDs and counters ---------------------------------------------------------
 
 def check_node_id(node: int) -> int:

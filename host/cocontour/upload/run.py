@@ -410,18 +410,13 @@ class SetpointFrames(Sequence):
         self.nodes = nodes
         self.data = np.zeros((n, 2, 8), dtype=np.uint8)
         counters = (np.arange(n) % proto.SYNC_COUNTER_MAX + 1).astype(np.uint8)
-        table = np.array(proto._CRC8_TABLE, dtype=np.uint8)
         for slot in (0, 1):
             for j in (0, 1):
                 v = raws[:, 2 * slot + j] & 0xFFFFFF
                 for b in range(3):
                     self.data[:, slot, 3 * j + b] = (v >> (8 * b)) & 0xFF
             self.data[:, slot, 6] = counters
-            cob = proto.setpoint_cob_id(nodes[slot])
-            crc = np.full(n, 0xFF, dtype=np.uint8)
-            for col in [np.uint8(cob & 0xFF), np.uint8(cob >> 8)] + [self.data[:, slot, b] for b in range(7)]:
-                crc = table[crc ^ col]
-            self.data[:, slot, 7] = crc ^ 0xFF
+            self.data[:, slot, 7] = proto.setpoint_crcs(proto.setpoint_cob_id(nodes[slot]), self.data[:, slot, :7])
         check = sorted({0, n - 1, *np.linspace(0, n - 1, num=min(n, 32)).astype(int).tolist()}) if n else []
         if any(self._encoded(codec, raws, k) != self[k] for k in check):
             for k in range(n):                    # the DBC changed its layout: trust cantools
