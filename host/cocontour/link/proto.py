@@ -23,7 +23,7 @@ import math
 import re
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any, Union
+from typing import Any, Union, cast
 
 import cantools
 import numpy as np
@@ -390,7 +390,7 @@ class Codec:
 
     def __init__(self, path: Path = DBC_PATH) -> None:
         try:
-            self.db = cantools.database.load_file(str(path), strict=True)
+            db = cantools.database.load_file(str(path), strict=True)
         except FileNotFoundError as err:
             raise InputError(
                 f"protocol file {path} is missing: it lives in proto/ of the cocontour "
@@ -399,6 +399,9 @@ class Codec:
             raise InputError(f"cannot read protocol file {path}: {err.strerror}") from err
         except cantools.database.UnsupportedDatabaseFormatError as err:
             raise InputError(f"protocol file {path} is not a valid DBC: {err}") from err
+        if not isinstance(db, cantools.database.can.Database):   # load_file also reads diagnostics files
+            raise InputError(f"protocol file {path} is not a CAN database (DBC): it holds no CAN messages")
+        self.db = db
         self.path = path
         names = {m.name for m in self.db.messages}
         wanted = [name for name, _ in _FIXED_KINDS.values()] + [
@@ -492,7 +495,7 @@ class Codec:
         if len(data) != msg.length:
             raise InputError(f"frame 0x{cob_id:03X} has {len(data)} data bytes, "
                              f"{msg.name} has {msg.length}")
-        s = msg.decode(bytes(data), decode_choices=False, scaling=False)
+        s = _raw_signals(msg, bytes(data))
         if kind is Nmt:
             return Nmt(s["Command"], s["NodeId"])
         if kind is Sync:
@@ -513,11 +516,25 @@ class Codec:
                         s["Counter"], s["Crc"])
 
 
+def _raw_signals(msg: cantools.database.can.Message, data: bytes) -> dict[str, int]:
+    """msg.decode narrowed to what it gives for this protocol: {signal: raw integer}.
+
+    cantools types a decode as a mapping to int | float | str | named value,
+    or a list for container messages. Unscaled and without choices, a DBC
+    of plain (non-float) integer signals and no containers, as this one,
+    gives ints only: narrowed here, where the values enter.
+    """
+    decoded = msg.decode(data, decode_choices=False, scaling=False)
+    if not isinstance(decoded, dict):
+        raise InputError(f"{msg.name} decodes as a container message: the protocol has none")
+    return cast(dict[str, int], decoded)
+
+
 def _status_signals(nibble: int) -> dict[str, int]:
     return {name: (nibble >> bit) & 1 for bit, name in enumerate(_STATUS_SIGNALS)}
 
 
-def _status_nibble(signals: dict[str, Any]) -> int:
+def _status_nibble(signals: dict[str, int]) -> int:
     return sum(int(signals[name]) << bit for bit, name in enumerate(_STATUS_SIGNALS))
 
 
