@@ -2,10 +2,11 @@
 drive state machine of both axes (firmware/src/od.h, proto/cocontour.eds).
 
 Talks to any `bus` with send(cob_id, data) and recv(timeout_s) -> frame with
-.cob_id and .data, or None (BusLike below, which upload uses too; bus.CanBus is the real one), so
+.cob_id and .data, or None (port.BusLike; bus.CanBus is the real one), so
 it needs no python-can. Frames that are not the awaited SDO answer go to the
 `on_other(cob_id, data)` callback when one is given (upload's
-Collector.on_frame), else they are dropped.
+Collector.on_frame), else they are dropped. SDO deadlines are on `clock`
+(time.monotonic unless one is given: port.Clock).
 
     read(bus, node, 0x6041)                     -> int (expedited, or segmented for strings)
     write(bus, node, 0x6040, 0x000F, size=2)
@@ -28,9 +29,10 @@ from __future__ import annotations
 
 import struct
 import time
-from typing import Any, Callable, Protocol
+from typing import Any, Callable
 
 from ..core.errors import BusError
+from .port import BusLike, Clock
 
 SDO_RX_BASE = 0x600          # requests to the node (its server receives)
 SDO_TX_BASE = 0x580          # the node's answers
@@ -84,16 +86,6 @@ _HEADER = struct.Struct("<BHB")     # command, index, sub-index
 _U32 = struct.Struct("<I")
 
 
-class FrameLike(Protocol):
-    cob_id: int
-    data: bytes
-
-
-class BusLike(Protocol):
-    def send(self, cob_id: int, data: bytes) -> None: ...
-    def recv(self, timeout_s: float) -> FrameLike | None: ...
-
-
 class SdoError(BusError):
     """The node aborted an SDO transfer."""
 
@@ -138,12 +130,14 @@ def state_name(statusword: int) -> str:
 
 
 def _exchange(bus: BusLike, node: int, request: bytes, index: int, sub: int, action: str,
-              timeout_s: float, on_other: Callable[[int, bytes], Any] | None) -> bytes:
+              timeout_s: float, on_other: Callable[[int, bytes], Any] | None,
+              clock: Clock | None = None) -> bytes:
     """Send one SDO request, return the answer's 8 bytes (raises on abort or silence)."""
+    clock = clock or time.monotonic
     bus.send(SDO_RX_BASE + node, request)
-    deadline = time.monotonic() + timeout_s
+    deadline = clock() + timeout_s
     while True:
-        left = deadline - time.monotonic()
+        left = deadline - clock()
         if left <= 0:
             raise SdoTimeout(node, index, sub, action, timeout_s)
         frame = bus.recv(left)
@@ -163,10 +157,11 @@ def _exchange(bus: BusLike, node: int, request: bytes, index: int, sub: int, act
 
 def read_bytes(bus: BusLike, node: int, index: int, sub: int = 0,
                timeout_s: float = DEFAULT_TIMEOUT_S,
-               on_other: Callable[[int, bytes], Any] | None = None) -> bytes:
+               on_other: Callable[[int, bytes], Any] | None = None,
+               clock: Clock | None = None) -> bytes:
     """Upload an object: expedited, or segmented when the node says so."""
     data = _exchange(bus, node, _HEADER.pack(0x40, index, sub) + bytes(4), index, sub, "read",
-                     timeout_s, on_other)
+                     timeout_s, on_other, clock)
     scs = data[0] >> 5
     if scs != 2 or _HEADER.unpack_from(data)[1:] != (index, sub):
         raise BusError(f"node {node}: unexpected answer {data.hex()} to the SDO read of "
@@ -179,7 +174,7 @@ def read_bytes(bus: BusLike, node: int, index: int, sub: int = 0,
     toggle = 0
     while True:
         seg = _exchange(bus, node, bytes([0x60 | toggle << 4]) + bytes(7), index, sub, "read",
-                        timeout_s, on_other)
+                        timeout_s, on_other, clock)
         if seg[0] >> 5 != 0 or (seg[0] >> 4) & 1 != toggle:
             raise BusError(f"node {node}: bad segment {seg.hex()} in the SDO read of "
                            f"0x{index:04X}:{sub}")
@@ -195,21 +190,23 @@ def read_bytes(bus: BusLike, node: int, index: int, sub: int = 0,
 
 def read(bus: BusLike, node: int, index: int, sub: int = 0, signed: bool = False,
          timeout_s: float = DEFAULT_TIMEOUT_S,
-         on_other: Callable[[int, bytes], Any] | None = None) -> int:
+         on_other: Callable[[int, bytes], Any] | None = None,
+         clock: Clock | None = None) -> int:
     """Upload an integer object (little-endian, of the size the node gives)."""
-    return int.from_bytes(read_bytes(bus, node, index, sub, timeout_s, on_other), "little",
+    return int.from_bytes(read_bytes(bus, node, index, sub, timeout_s, on_other, clock), "little",
                           signed=signed)
 
 
 def write(bus: BusLike, node: int, index: int, value: int, size: int, sub: int = 0,
           timeout_s: float = DEFAULT_TIMEOUT_S,
-          on_other: Callable[[int, bytes], Any] | None = None) -> None:
+          on_other: Callable[[int, bytes], Any] | None = None,
+          clock: Clock | None = None) -> None:
     """Expedited download of an integer of `size` bytes (1..4), size indicated."""
     if size not in (1, 2, 3, 4):
         raise ValueError(f"size must be 1..4 bytes, got {size}")
     payload = (value % (1 << (8 * size))).to_bytes(size, "little") + bytes(4 - size)
     request = _HEADER.pack(0x23 | (4 - size) << 2, index, sub) + payload
-    data = _exchange(bus, node, request, index, sub, "write", timeout_s, on_other)
+    data = _exchange(bus, node, request, index, sub, "write", timeout_s, on_other, clock)
     if data[0] != 0x60 or _HEADER.unpack_from(data)[1:] != (index, sub):
         raise BusError(f"node {node}: unexpected answer {data.hex()} to the SDO write of "
                        f"0x{index:04X}:{sub}")
@@ -220,10 +217,10 @@ def statusword(bus: BusLike, node: int, axis: int, **kw: Any) -> int:
 
 
 def _command(bus: BusLike, node: int, axis: int, cw: int, want: str, timeout_s: float,
-             on_other: Callable[[int, bytes], Any] | None) -> None:
+             on_other: Callable[[int, bytes], Any] | None, clock: Clock | None = None) -> None:
     write(bus, node, axis_index(CONTROLWORD, axis), cw, 2, timeout_s=timeout_s,
-          on_other=on_other)
-    sw = statusword(bus, node, axis, timeout_s=timeout_s, on_other=on_other)
+          on_other=on_other, clock=clock)
+    sw = statusword(bus, node, axis, timeout_s=timeout_s, on_other=on_other, clock=clock)
     if state_name(sw) != want:
         raise DriveStateError(
             f"node {node} axis {axis}: controlword 0x{cw:04X} left the drive in "
@@ -233,7 +230,8 @@ def _command(bus: BusLike, node: int, axis: int, cw: int, want: str, timeout_s: 
 
 def enable_operation(bus: BusLike, node: int, axes: tuple[int, ...] = AXES,
                      timeout_s: float = DEFAULT_TIMEOUT_S,
-                     on_other: Callable[[int, bytes], Any] | None = None) -> None:
+                     on_other: Callable[[int, bytes], Any] | None = None,
+                     clock: Clock | None = None) -> None:
     """Bring the axes to 'operation enabled': shutdown, switch on, enable operation.
 
     An axis in fault is not reset here (that is the operator's decision):
@@ -241,7 +239,7 @@ def enable_operation(bus: BusLike, node: int, axes: tuple[int, ...] = AXES,
     disabled first.
     """
     for axis in axes:
-        sw = statusword(bus, node, axis, timeout_s=timeout_s, on_other=on_other)
+        sw = statusword(bus, node, axis, timeout_s=timeout_s, on_other=on_other, clock=clock)
         state = state_name(sw)
         if state in ("fault", "fault reaction active"):
             raise DriveStateError(f"node {node} axis {axis} is in {state} (statusword "
@@ -250,37 +248,40 @@ def enable_operation(bus: BusLike, node: int, axes: tuple[int, ...] = AXES,
             continue
         if state == "quick stop active":
             _command(bus, node, axis, CW_DISABLE_VOLTAGE, "switch on disabled", timeout_s,
-                     on_other)
-        _command(bus, node, axis, CW_SHUTDOWN, "ready to switch on", timeout_s, on_other)
-        _command(bus, node, axis, CW_SWITCH_ON, "switched on", timeout_s, on_other)
-        _command(bus, node, axis, CW_ENABLE_OPERATION, "operation enabled", timeout_s, on_other)
+                     on_other, clock)
+        _command(bus, node, axis, CW_SHUTDOWN, "ready to switch on", timeout_s, on_other, clock)
+        _command(bus, node, axis, CW_SWITCH_ON, "switched on", timeout_s, on_other, clock)
+        _command(bus, node, axis, CW_ENABLE_OPERATION, "operation enabled", timeout_s, on_other, clock)
 
 
 def switch_on_disabled(bus: BusLike, node: int, axes: tuple[int, ...] = AXES,
                        timeout_s: float = DEFAULT_TIMEOUT_S,
-                       on_other: Callable[[int, bytes], Any] | None = None) -> None:
+                       on_other: Callable[[int, bytes], Any] | None = None,
+                       clock: Clock | None = None) -> None:
     """The safe state: disable voltage on every axis (from any state but fault)."""
     for axis in axes:
-        sw = statusword(bus, node, axis, timeout_s=timeout_s, on_other=on_other)
+        sw = statusword(bus, node, axis, timeout_s=timeout_s, on_other=on_other, clock=clock)
         if state_name(sw) in ("fault", "fault reaction active", "switch on disabled"):
             continue                                 # already holding, or a fault to report
         _command(bus, node, axis, CW_DISABLE_VOLTAGE, "switch on disabled", timeout_s,
-                 on_other)
+                 on_other, clock)
 
 
 def reset_fault(bus: BusLike, node: int, axis: int, timeout_s: float = DEFAULT_TIMEOUT_S,
-                on_other: Callable[[int, bytes], Any] | None = None) -> None:
+                on_other: Callable[[int, bytes], Any] | None = None,
+                clock: Clock | None = None) -> None:
     """Fault reset: controlword 0x00 then 0x80 (the rising edge of bit 7)."""
     write(bus, node, axis_index(CONTROLWORD, axis), CW_DISABLE_VOLTAGE, 2, timeout_s=timeout_s,
-          on_other=on_other)
-    _command(bus, node, axis, CW_FAULT_RESET, "switch on disabled", timeout_s, on_other)
+          on_other=on_other, clock=clock)
+    _command(bus, node, axis, CW_FAULT_RESET, "switch on disabled", timeout_s, on_other, clock)
 
 
 def enable_all(bus: BusLike, nodes: tuple[int, ...], timeout_s: float = DEFAULT_TIMEOUT_S,
-               on_other: Callable[[int, bytes], Any] | None = None) -> None:
+               on_other: Callable[[int, bytes], Any] | None = None,
+               clock: Clock | None = None) -> None:
     """Both axes of every node to operation enabled (after NMT start, before streaming)."""
     for node in nodes:
-        enable_operation(bus, node, timeout_s=timeout_s, on_other=on_other)
+        enable_operation(bus, node, timeout_s=timeout_s, on_other=on_other, clock=clock)
 
 
 def disable_all_now(bus: BusLike, nodes: tuple[int, ...]) -> None:
@@ -292,7 +293,8 @@ def disable_all_now(bus: BusLike, nodes: tuple[int, ...]) -> None:
 
 
 def disable_all(bus: BusLike, nodes: tuple[int, ...], timeout_s: float = DEFAULT_TIMEOUT_S,
-                on_other: Callable[[int, bytes], Any] | None = None) -> list[BusError]:
+                on_other: Callable[[int, bytes], Any] | None = None,
+                clock: Clock | None = None) -> list[BusError]:
     """Every node's axes to switch on disabled; never raises (for a `finally:`).
 
     Each node is tried, also after another failed (a dead node must not keep
@@ -301,7 +303,7 @@ def disable_all(bus: BusLike, nodes: tuple[int, ...], timeout_s: float = DEFAULT
     errors: list[BusError] = []
     for node in nodes:
         try:
-            switch_on_disabled(bus, node, timeout_s=timeout_s, on_other=on_other)
+            switch_on_disabled(bus, node, timeout_s=timeout_s, on_other=on_other, clock=clock)
         except BusError as err:
             errors.append(err)
     return errors

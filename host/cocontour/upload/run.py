@@ -64,7 +64,7 @@ import numpy as np
 
 from ..link import cia402
 from ..link import proto
-from ..link.cia402 import BusLike, FrameLike
+from ..link.port import BusLike, FrameLike
 from ..core.errors import BusError, CocontourError, InputError
 from .options import DEFAULT_NODE_TIMEOUT_S
 
