@@ -13,7 +13,7 @@ worst-case stuffing (55 + 10 n bits for n data bytes) are counted from the
 real-time run's candump log, beside the nominal figure of proto/README.md.
 
 Where there is no bus (this host), the host part still times the upload's
-own loop (cocontour.upload.run.stream_lockstep / stream_realtime) against an
+own loop (cocontour.upload.stream.stream_lockstep / stream_realtime) against an
 in-process stand-in that answers like the two nodes: the ceiling the Python
 host sets, without kernel or firmware.
 """
@@ -27,7 +27,9 @@ from pathlib import Path
 import numpy as np
 
 from cocontour.link import proto
-from cocontour.upload import run as upload
+from cocontour.upload.collector import Collector
+from cocontour.upload.setpoints import JOINTS, build_setpoints
+from cocontour.upload.stream import stream_lockstep, stream_realtime
 from cocontour.link.bus import Received
 from cocontour.files.cell_file import load_cell
 from cocontour.core.contour import s_curve
@@ -90,16 +92,16 @@ def loopback_run(qs: np.ndarray, ts_s: float, realtime: bool) -> dict:
     """The upload loop on LoopbackNodes: wall time, and the SYNC send-time periods."""
     nodes = (1, 2)
     codec = proto.codec()
-    raws = proto.quantise_array(np.asarray(qs, float), upload.JOINTS)
-    setpoints = upload.build_setpoints(codec, raws, nodes)
-    col = upload.Collector(len(setpoints), nodes, codec)
+    raws = proto.quantise_array(np.asarray(qs, float), JOINTS)
+    setpoints = build_setpoints(codec, raws, nodes)
+    col = Collector(len(setpoints), nodes, codec)
     b = LoopbackNodes(codec, nodes)
     t0 = time.perf_counter()
     late = 0
     if realtime:
-        late = upload.stream_realtime(b, col, setpoints, ts_s, 1.0, clock=time.perf_counter)
+        late = stream_realtime(b, col, setpoints, ts_s, 1.0, clock=time.perf_counter)
     else:
-        upload.stream_lockstep(b, col, setpoints, 1.0, "loopback", clock=time.perf_counter)
+        stream_lockstep(b, col, setpoints, 1.0, "loopback", clock=time.perf_counter)
     wall = time.perf_counter() - t0
     periods = np.diff(np.array(b.sync_times))
     jit = np.abs(periods - ts_s)
@@ -138,7 +140,7 @@ def host_part(quick: bool) -> Section:
     try:
         lock = loopback_run(qs, cell.ts_s, realtime=False)
         rt = loopback_run(qs, cell.ts_s, realtime=True)
-    except Exception as err:  # noqa: BLE001 - cocontour.upload.run's internals move; the bus part does not use them
+    except Exception as err:  # noqa: BLE001 - cocontour.upload's internals move; the bus part does not use them
         sec.not_run.append(f"host loop alone: {type(err).__name__}: {err}")
         return sec
     sec.add(f"host loop alone (in-process loopback, no kernel, no firmware): lockstep, {lock['cycles']} cycles",

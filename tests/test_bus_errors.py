@@ -14,6 +14,7 @@ import errno
 import json
 import subprocess
 import sys
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -23,7 +24,15 @@ import pytest
 from cocontour.link import bus as busmod
 from cocontour.link import cia402
 from cocontour.link import proto
-from cocontour.upload import run as upload
+from cocontour.upload.collector import Collector, WINDOW
+from cocontour.upload.options import add_arguments
+from cocontour.upload.record import AchievedMetrics, feedback_accel_stride, ROW_CHUNK
+from cocontour.upload.setpoints import build_setpoints
+from cocontour.upload.stops import FeedbackTimeout, NodeFault, NodeLost, NodeReset
+from cocontour.upload.stream import Progress, stream_lockstep, stream_realtime
+from cocontour.upload.summary import bus_load, nominal_bus_load, print_summary, summary
+from cocontour.upload.watch import NodeWatch, start_nodes, wait_for_nodes
+from cocontour.upload import run as upload_run
 from cocontour.core.errors import BusError, InputError
 from cocontour.files.planio import read_run
 
@@ -137,7 +146,7 @@ class FakeNodes:
     default: an expedited SDO server for the controlwords 0x6040/0x6840
     (0x00 -> switch on disabled, 0x06 -> ready to switch on, 0x07 -> switched
     on, 0x0F -> operation enabled) and the statuswords 0x6041/0x6841 (the
-    standard values of those states). With gated (set for upload.run, which
+    standard values of those states). With gated (set for upload.run.run, which
     drives the state machine) setpoints are followed only while both axes
     are operation enabled: otherwise the feedback holds and says MISSED.
     """
@@ -294,15 +303,15 @@ def plan_raws(n: int) -> np.ndarray:
 def streamed(fake: FakeNodes, n: int, realtime: bool = False, timeout_s: float = 1.0, ts_s: float = 0.001):
     codec = proto.codec()
     raws = plan_raws(n)
-    col = upload.Collector(n, (1, 2), codec)
-    states = upload.wait_for_nodes(fake, col, 5.0, "vcan0", clock=fake.clock)
-    upload.start_nodes(fake, col, states)
-    sps = upload.build_setpoints(codec, raws, (1, 2))
+    col = Collector(n, (1, 2), codec)
+    states = wait_for_nodes(fake, col, 5.0, "vcan0", clock=fake.clock)
+    start_nodes(fake, col, states)
+    sps = build_setpoints(codec, raws, (1, 2))
     late = 0
     if realtime:
-        late = upload.stream_realtime(fake, col, sps, ts_s, timeout_s, clock=fake.clock)
+        late = stream_realtime(fake, col, sps, ts_s, timeout_s, clock=fake.clock)
     else:
-        upload.stream_lockstep(fake, col, sps, timeout_s, "vcan0", clock=fake.clock)
+        stream_lockstep(fake, col, sps, timeout_s, "vcan0", clock=fake.clock)
     return col, raws, late
 
 
@@ -342,10 +351,10 @@ def test_lockstep_timeout_names_the_node_and_cycle():
 def test_lockstep_partial_run_keeps_what_came():
     fake = FakeNodes(silent_from={1: 30})
     codec = proto.codec()
-    col = upload.Collector(100, (1, 2), codec)
-    upload.start_nodes(fake, col, upload.wait_for_nodes(fake, col, 1.0, "vcan0", clock=fake.clock))
+    col = Collector(100, (1, 2), codec)
+    start_nodes(fake, col, wait_for_nodes(fake, col, 1.0, "vcan0", clock=fake.clock))
     with pytest.raises(BusError, match="node 1 \\(robot A\\) for cycle 30"):
-        upload.stream_lockstep(fake, col, upload.build_setpoints(codec, plan_raws(100), (1, 2)),
+        stream_lockstep(fake, col, build_setpoints(codec, plan_raws(100), (1, 2)),
                                0.1, "vcan0", clock=fake.clock)
     assert col.sent == 31 and col.received == [30, 31] and col.lost() == 1
     assert np.all(col.statuses[30] == [-1, 0])
@@ -362,29 +371,29 @@ def test_late_and_repeated_feedback_is_not_taken_for_the_current_cycle():
 
 
 def test_feedback_before_any_sync_is_a_stray():
-    col = upload.Collector(3, (1, 2), proto.codec())
+    col = Collector(3, (1, 2), proto.codec())
     col.on_frame(*proto.encode(proto.Feedback(1, 0, 0, 1, 0)))
     assert col.strays == 1 and col.received == [0, 0]
 
 
 def test_status_bits_are_counted_per_node():
-    col = upload.Collector(16, (1, 2), proto.codec())
+    col = Collector(16, (1, 2), proto.codec())
     col.sent = 16
     for k in range(16):
         c = proto.feedback_cycle(proto.sync_counter(k))
         col.on_frame(*proto.encode(proto.Feedback(1, 0, 0, c, k)))        # every nibble 0..15
         col.on_frame(*proto.encode(proto.Feedback(2, 0, 0, c, 0)))
     assert col.flag_counts.tolist() == [[8, 8, 8, 8], [0, 0, 0, 0]]
-    s = upload.summary(col, 0.001, False, 0, None)
+    s = summary(col, 0.001, False, 0, None)
     assert s["status_flags"]["node_1"] == {"MISSED": 8, "REJECTED": 8, "LIMIT": 8, "FAULT": 8}
 
 
 def test_missed_setpoint_is_flagged():
     fake = FakeNodes()
     codec = proto.codec()
-    col = upload.Collector(3, (1, 2), codec)
-    upload.start_nodes(fake, col, upload.wait_for_nodes(fake, col, 1.0, "vcan0", clock=fake.clock))
-    sps = upload.build_setpoints(codec, plan_raws(3), (1, 2))
+    col = Collector(3, (1, 2), codec)
+    start_nodes(fake, col, wait_for_nodes(fake, col, 1.0, "vcan0", clock=fake.clock))
+    sps = build_setpoints(codec, plan_raws(3), (1, 2))
     sps[1] = (sps[1][0], sps[1][1][:7] + bytes([sps[1][1][7] ^ 0xFF]))   # corrupt B's CRC...
     orig_send = fake.send
 
@@ -395,31 +404,31 @@ def test_missed_setpoint_is_flagged():
         orig_send(cob, data)
 
     fake.send = send
-    upload.stream_lockstep(fake, col, sps, 1.0, "vcan0", clock=fake.clock)
+    stream_lockstep(fake, col, sps, 1.0, "vcan0", clock=fake.clock)
     assert col.statuses.tolist() == [[0, 0], [0, 1], [0, 0]]
-    assert upload.summary(col, 0.001, False, 0, None)["status_flags"]["node_2"]["MISSED"] == 1
+    assert summary(col, 0.001, False, 0, None)["status_flags"]["node_2"]["MISSED"] == 1
 
 
 # --- upload: waiting for the nodes, starting them -------------------------------------------
 
 def test_boot_up_and_pre_operational_count_as_present():
     fake = FakeNodes(boot_states=(0,))
-    col = upload.Collector(1, (1, 2), proto.codec())
-    assert upload.wait_for_nodes(fake, col, 1.0, "vcan0", clock=fake.clock) == {1: 0, 2: 0}
+    col = Collector(1, (1, 2), proto.codec())
+    assert wait_for_nodes(fake, col, 1.0, "vcan0", clock=fake.clock) == {1: 0, 2: 0}
 
 
 def test_a_node_that_never_appears_is_named():
     fake = FakeNodes(nodes=(1,))
-    col = upload.Collector(1, (1, 2), proto.codec())
+    col = Collector(1, (1, 2), proto.codec())
     with pytest.raises(BusError, match=r"node 2 \(robot B\) sent no heartbeat \(0x702\) on vcan0 within 2 s"):
-        upload.wait_for_nodes(fake, col, 2.0, "vcan0", clock=fake.clock)
+        wait_for_nodes(fake, col, 2.0, "vcan0", clock=fake.clock)
 
 
 def test_nodes_are_reset_and_booted_before_start():
     # a node keeps its servo state across stop and start: every upload resets it first
     fake = FakeNodes(boot_states=(5,))
-    col = upload.Collector(1, (1, 2), proto.codec())
-    upload.start_nodes(fake, col, upload.wait_for_nodes(fake, col, 1.0, "vcan0", clock=fake.clock), clock=fake.clock)
+    col = Collector(1, (1, 2), proto.codec())
+    start_nodes(fake, col, wait_for_nodes(fake, col, 1.0, "vcan0", clock=fake.clock), clock=fake.clock)
     cmds = [(f.command, f.node) for f in fake.sent_frames()]
     assert cmds == [(0x81, 1), (0x81, 2), (1, 1), (1, 2)]
     assert col.boot_ups == {1, 2}
@@ -427,10 +436,10 @@ def test_nodes_are_reset_and_booted_before_start():
 
 def test_a_node_that_never_boots_after_reset_is_named():
     fake = FakeNodes(boot_states=(0x7F,), nodes=(1,))
-    col = upload.Collector(1, (1, 2), proto.codec())
+    col = Collector(1, (1, 2), proto.codec())
     col.heartbeats.update({1: 0x7F, 2: 0x7F})
-    with pytest.raises(upload.BusError, match=r"node 2 \(robot B\) sent no boot-up heartbeat"):
-        upload.start_nodes(fake, col, {1: 0x7F, 2: 0x7F}, timeout_s=1.0, clock=fake.clock)
+    with pytest.raises(BusError, match=r"node 2 \(robot B\) sent no boot-up heartbeat"):
+        start_nodes(fake, col, {1: 0x7F, 2: 0x7F}, timeout_s=1.0, clock=fake.clock)
 
 
 # --- upload: real time ---------------------------------------------------------------------
@@ -455,24 +464,24 @@ def test_realtime_counts_lost_cycles():
 # --- upload: bus load, progress -------------------------------------------------------------
 
 def test_bus_load_counts_the_cycle_frames_and_what_else_was_seen():
-    col = upload.Collector(1000, (1, 2), proto.codec())
+    col = Collector(1000, (1, 2), proto.codec())
     col.sent = 1000
-    assert upload.bus_load(col, 0.001) == pytest.approx((5.0, 0.585))
+    assert bus_load(col, 0.001) == pytest.approx((5.0, 0.585))
     col.streaming = True
     for _ in range(10):                       # 10 TPDO2s per node, 3 heartbeats per 100 ms
         for n in (1, 2):
             col.on_frame(*proto.encode(proto.Status(n, 5, 0, 0, 0, 0)))
             col.on_frame(*proto.encode(proto.Heartbeat(n, 5)))
         col.on_frame(*proto.encode(proto.HostHeartbeat()))
-    frames, load = upload.bus_load(col, 0.001)
+    frames, load = bus_load(col, 0.001)
     assert frames == pytest.approx(5.05)
     assert round(100 * load, 1) == 59.0       # proto/README.md's figure
 
 
 def test_progress_prints_about_ten_lines(capsys):
     clock = FakeClock()
-    col = upload.Collector(1000, (1, 2), proto.codec())
-    prog = upload.Progress(1000, stream=sys.stderr, clock=clock)
+    col = Collector(1000, (1, 2), proto.codec())
+    prog = Progress(1000, stream=sys.stderr, clock=clock)
     for k in range(1, 1001):
         clock.now += 1e-4
         prog(k, col)
@@ -482,15 +491,15 @@ def test_progress_prints_about_ten_lines(capsys):
 
 def test_progress_prints_every_two_seconds_when_slow(capsys):
     clock = FakeClock()
-    col = upload.Collector(100, (1, 2), proto.codec())
-    prog = upload.Progress(100, stream=sys.stderr, clock=clock)
+    col = Collector(100, (1, 2), proto.codec())
+    prog = Progress(100, stream=sys.stderr, clock=clock)
     for k in range(1, 6):
         clock.now += 1.0
         prog(k, col)
     assert len(capsys.readouterr().err.splitlines()) == 2
 
 
-# --- upload.run with the mock bus in place of CanBus -----------------------------------------
+# --- upload.run.run with the mock bus in place of CanBus -----------------------------------------
 
 @pytest.fixture
 def plan_file(tmp_path, cell):
@@ -507,7 +516,7 @@ def plan_file(tmp_path, cell):
 
 def upload_args(plan: Path, out: Path, **kw) -> argparse.Namespace:
     p = argparse.ArgumentParser()
-    upload.add_arguments(p)
+    add_arguments(p)
     argv = [str(plan), "-o", str(out)]
     for k, v in kw.items():
         argv += [f"--{k.replace('_', '-')}"] + ([] if v is True else [str(v)])
@@ -516,7 +525,7 @@ def upload_args(plan: Path, out: Path, **kw) -> argparse.Namespace:
 
 def use_fake(monkeypatch, fake: FakeNodes) -> None:
     monkeypatch.setattr(busmod, "CanBus", lambda channel, log_path=None: fake)
-    monkeypatch.setattr(upload.time, "monotonic", fake.clock)
+    monkeypatch.setattr(time, "monotonic", fake.clock)
     monkeypatch.setattr(cia402.time, "monotonic", fake.clock)
     fake.gated = True
 
@@ -525,7 +534,7 @@ def test_run_writes_a_complete_run_and_stops_the_nodes(tmp_path, plan_file, monk
     fake = FakeNodes()
     use_fake(monkeypatch, fake)
     out = tmp_path / "run.csv"
-    assert upload.run(upload_args(plan_file, out)) == 0
+    assert upload_run.run(upload_args(plan_file, out)) == 0
     meta = json.loads(out.with_suffix(".json").read_text())
     assert meta["source"] == "upload" and meta["complete"] is True and meta["cycles"] == 300
     assert meta["summary"]["cycles_lost"] == 0
@@ -544,7 +553,7 @@ def test_run_enables_both_drives_before_the_first_sync_and_disables_them_before_
         tmp_path, plan_file, monkeypatch):
     fake = FakeNodes()
     use_fake(monkeypatch, fake)
-    assert upload.run(upload_args(plan_file, tmp_path / "run.csv")) == 0
+    assert upload_run.run(upload_args(plan_file, tmp_path / "run.csv")) == 0
     first_sync = next(i for i, (_, cob, _) in enumerate(fake.sent) if cob == proto.SYNC_COB_ID)
     last_sync = max(i for i, (_, cob, _) in enumerate(fake.sent) if cob == proto.SYNC_COB_ID)
     stop = next(i for i, (_, cob, d) in enumerate(fake.sent) if cob == 0 and d[0] == 0x02)
@@ -568,7 +577,7 @@ def test_run_refuses_a_drive_that_does_not_reach_operation_enabled(tmp_path, pla
     use_fake(monkeypatch, fake)
     fake.STATUSWORD = {**FakeNodes.STATUSWORD, 0x0F: 0x0023}     # node stays "switched on"
     with pytest.raises(cia402.DriveStateError, match="node 1 axis 1.*switched on.*operation enabled"):
-        upload.run(upload_args(plan_file, tmp_path / "run.csv"))
+        upload_run.run(upload_args(plan_file, tmp_path / "run.csv"))
     assert not any(cob == proto.SYNC_COB_ID for _, cob, _ in fake.sent)     # nothing streamed
     assert not (tmp_path / "run.csv").exists()
     assert fake.closed
@@ -579,7 +588,7 @@ def test_run_timeout_writes_the_partial_run_marked_incomplete(tmp_path, plan_fil
     use_fake(monkeypatch, fake)
     out = tmp_path / "run.csv"
     with pytest.raises(BusError, match="node 2 \\(robot B\\) for cycle 120"):
-        upload.run(upload_args(plan_file, out, timeout=0.2))
+        upload_run.run(upload_args(plan_file, out, timeout=0.2))
     meta = json.loads(out.with_suffix(".json").read_text())
     assert meta["complete"] is False and meta["cycles"] == 121
     assert "cycle 120" in meta["error"]
@@ -600,7 +609,7 @@ def test_run_cleans_up_on_ctrl_c(tmp_path, plan_file, monkeypatch):
     fake.recv = recv
     out = tmp_path / "run.csv"
     with pytest.raises(KeyboardInterrupt):
-        upload.run(upload_args(plan_file, out))
+        upload_run.run(upload_args(plan_file, out))
     assert fake.closed and [f.command for f in fake.sent_frames()[-2:]] == [2, 2]
     assert json.loads(out.with_suffix(".json").read_text())["complete"] is False
 
@@ -614,12 +623,12 @@ def test_run_refuses_an_out_of_range_plan_before_opening_the_bus(tmp_path, cell,
     write_plan(path, np.arange(5) * cell.ts_s, qs, {"cell": cell.to_dict()})
     monkeypatch.setattr(busmod, "CanBus", lambda *a, **k: pytest.fail("bus opened"))
     with pytest.raises(InputError, match="beta_A at sample 3 = 4.5 rad is outside"):
-        upload.run(upload_args(path, tmp_path / "run.csv"))
+        upload_run.run(upload_args(path, tmp_path / "run.csv"))
 
 
 def test_run_on_a_missing_channel_gives_the_bus_error(tmp_path, plan_file):
     with pytest.raises(BusError, match="sudo modprobe vcan"):
-        upload.run(upload_args(plan_file, tmp_path / "run.csv", channel="cctest-none0"))
+        upload_run.run(upload_args(plan_file, tmp_path / "run.csv", channel="cctest-none0"))
     assert not (tmp_path / "run.csv").exists()
 
 
@@ -628,25 +637,25 @@ def test_run_on_a_missing_channel_gives_the_bus_error(tmp_path, plan_file):
 ])
 def test_run_checks_its_options(tmp_path, plan_file, kw, words):
     with pytest.raises(InputError, match=words):
-        upload.run(upload_args(plan_file, tmp_path / "run.csv", **kw))
+        upload_run.run(upload_args(plan_file, tmp_path / "run.csv", **kw))
 
 
 def test_run_output_folder_must_exist(tmp_path, plan_file):
     with pytest.raises(InputError, match="does not exist"):
-        upload.run(upload_args(plan_file, tmp_path / "nope" / "run.csv"))
+        upload_run.run(upload_args(plan_file, tmp_path / "nope" / "run.csv"))
 
 
 def test_a_node_leaving_operational_mid_run_is_reported(capsys):
-    col = upload.Collector(10, (1, 2), proto.codec())
+    col = Collector(10, (1, 2), proto.codec())
     col.heartbeats = {1: 127, 2: 127}
     col.streaming, col.sent = True, 1
     col.on_frame(*proto.encode(proto.Heartbeat(1, 5)))          # the start taking effect
     col.sent = 7
     col.on_frame(*proto.encode(proto.Heartbeat(1, 0)))          # a reset: boot-up
-    s = upload.summary(col, 0.001, False, 0, None)
+    s = summary(col, 0.001, False, 0, None)
     assert s["nmt_states_seen"] == [{"node": 1, "state": 5, "after_cycles": 1},
                                     {"node": 1, "state": 0, "after_cycles": 7}]
-    upload.print_summary(s, col, 0.001)
+    print_summary(s, col, 0.001)
     out = capsys.readouterr().out
     assert "node 1 reported NMT state boot-up after 7 cycles" in out
     assert "state operational" not in out
@@ -654,7 +663,7 @@ def test_a_node_leaving_operational_mid_run_is_reported(capsys):
 
 def test_nominal_bus_load_is_the_protocols_design_figure():
     # proto/README.md: 585 bits per cycle, 59.0 % with TPDO2s and heartbeats, at Ts = 1 ms
-    frames, load = upload.nominal_bus_load(0.001)
+    frames, load = nominal_bus_load(0.001)
     assert frames == pytest.approx(5 + 0.02 + 0.03)
     assert load == pytest.approx((65 + 2 * 135 + 2 * 125 + 2 * 135 / 100 + 3 * 65 / 100) / 1000)
     assert load < 0.60
@@ -666,14 +675,14 @@ def streamed_watched(fake: FakeNodes, n: int, realtime: bool = False, node_timeo
     """Like streamed(), with the host heartbeat on (its echoes pace the node watch)."""
     fake.start_heartbeat()
     codec = proto.codec()
-    col = upload.Collector(n, (1, 2), codec)
-    upload.start_nodes(fake, col, upload.wait_for_nodes(fake, col, 5.0, "vcan0", clock=fake.clock),
+    col = Collector(n, (1, 2), codec)
+    start_nodes(fake, col, wait_for_nodes(fake, col, 5.0, "vcan0", clock=fake.clock),
                        clock=fake.clock)
-    sps = upload.build_setpoints(codec, plan_raws(n), (1, 2))
+    sps = build_setpoints(codec, plan_raws(n), (1, 2))
     if realtime:
-        upload.stream_realtime(fake, col, sps, 0.001, 1.0, clock=fake.clock, node_timeout_s=node_timeout_s)
+        stream_realtime(fake, col, sps, 0.001, 1.0, clock=fake.clock, node_timeout_s=node_timeout_s)
     else:
-        upload.stream_lockstep(fake, col, sps, 1.0, "vcan0", clock=fake.clock, node_timeout_s=node_timeout_s)
+        stream_lockstep(fake, col, sps, 1.0, "vcan0", clock=fake.clock, node_timeout_s=node_timeout_s)
     return col
 
 
@@ -684,7 +693,7 @@ def sync_time(fake: FakeNodes, k: int) -> float:
 @pytest.mark.parametrize("realtime", [False, True], ids=["lockstep", "realtime"])
 def test_a_dead_node_is_found_within_the_node_timeout(realtime):
     fake = FakeNodes(dead_from={2: 400})      # killed just before SYNC 400
-    with pytest.raises(upload.NodeLost) as info:
+    with pytest.raises(NodeLost) as info:
         streamed_watched(fake, 2000, realtime=realtime)
     detected = fake.clock.now - sync_time(fake, 399)   # its last feedback answered SYNC 399
     assert 0.2 <= detected <= 0.2 + 0.002
@@ -696,7 +705,7 @@ def test_a_dead_node_is_found_within_the_node_timeout(realtime):
 
 def test_a_live_node_without_feedback_is_a_feedback_timeout_not_a_lost_node():
     fake = FakeNodes(silent_from={1: 50})     # heartbeats go on
-    with pytest.raises(upload.FeedbackTimeout, match=r"no feedback from node 1 \(robot A\) for cycle 50"):
+    with pytest.raises(FeedbackTimeout, match=r"no feedback from node 1 \(robot A\) for cycle 50"):
         streamed_watched(fake, 200)
     assert fake.clock.now - sync_time(fake, 50) == pytest.approx(1.0, abs=0.01)
 
@@ -706,8 +715,8 @@ def test_a_paused_host_is_not_taken_for_a_dead_node():
     # afterwards the host must wait for its own heartbeats before it calls a node lost.
     fake = FakeNodes()
     fake.start_heartbeat()
-    col = upload.Collector(10, (1, 2), proto.codec())
-    watch = upload.NodeWatch((1, 2), 0.2, fake.clock)
+    col = Collector(10, (1, 2), proto.codec())
+    watch = NodeWatch((1, 2), 0.2, fake.clock)
     fake.clock.now += 2.0
     assert watch.silent() == [] and watch.wait_s([1, 2]) == float("inf")
     for _ in range(2):
@@ -719,7 +728,7 @@ def test_a_paused_host_is_not_taken_for_a_dead_node():
 
 def test_a_node_in_quick_stop_stops_the_run_with_its_emcy():
     fake = FakeNodes(fault_from={1: (120, 0x8250)})
-    with pytest.raises(upload.NodeFault) as info:
+    with pytest.raises(NodeFault) as info:
         streamed_watched(fake, 500)
     msg = str(info.value)
     assert msg.startswith("node 1 (robot A) reported FAULT (quick stop)")
@@ -736,13 +745,13 @@ def test_a_node_that_boots_mid_run_stops_it():
         if cob == proto.SYNC_COB_ID and fake.k == 30:
             fake._push(0.0, *proto.encode(proto.Heartbeat(2, 0)))    # node 2 restarted
     fake.send = send
-    with pytest.raises(upload.NodeReset, match=r"node 2 \(robot B\) sent a boot-up message after 31 cycles"):
+    with pytest.raises(NodeReset, match=r"node 2 \(robot B\) sent a boot-up message after 31 cycles"):
         streamed_watched(fake, 100)
 
 
 def test_the_node_watch_can_be_switched_off():
     fake = FakeNodes(dead_from={2: 40})
-    with pytest.raises(upload.FeedbackTimeout, match="node 2"):
+    with pytest.raises(FeedbackTimeout, match="node 2"):
         streamed_watched(fake, 100, node_timeout_s=None)
 
 
@@ -750,8 +759,8 @@ def test_run_with_a_dead_node_keeps_every_cycle_and_says_why(tmp_path, plan_file
     fake = FakeNodes(dead_from={2: 150})
     use_fake(monkeypatch, fake)
     out = tmp_path / "run.csv"
-    with pytest.raises(upload.NodeLost, match=r"^node 2 \(robot B\) lost"):
-        upload.run(upload_args(plan_file, out))
+    with pytest.raises(NodeLost, match=r"^node 2 \(robot B\) lost"):
+        upload_run.run(upload_args(plan_file, out))
     meta = json.loads(out.with_suffix(".json").read_text())
     assert meta["complete"] is False and meta["reason"] == "node_lost"
     assert meta["error"].startswith("node 2 (robot B) lost") and meta["cycles"] == 151
@@ -767,13 +776,13 @@ def test_a_run_that_never_started_writes_nothing(tmp_path, plan_file, monkeypatc
     fake = FakeNodes(nodes=(1,))
     use_fake(monkeypatch, fake)
     with pytest.raises(BusError, match="node 2 .* sent no heartbeat"):
-        upload.run(upload_args(plan_file, tmp_path / "run.csv", boot_timeout=0.5))
+        upload_run.run(upload_args(plan_file, tmp_path / "run.csv", boot_timeout=0.5))
     assert sorted(p.name for p in tmp_path.iterdir()) == ["plan.csv", "plan.json"]
 
 
 def test_node_timeout_option_is_checked(tmp_path, plan_file):
     with pytest.raises(InputError, match="--node-timeout"):
-        upload.run(upload_args(plan_file, tmp_path / "run.csv", node_timeout="nan"))
+        upload_run.run(upload_args(plan_file, tmp_path / "run.csv", node_timeout="nan"))
 
 
 # --- upload: the run is written as it goes ----------------------------------------------------
@@ -784,7 +793,7 @@ def test_setpoint_frames_are_the_dbcs_bytes():
     raws[:4] = [[proto.RAW_MIN, proto.RAW_MAX, 0, -1]] * 4
     codec = proto.codec()
     for nodes in ((1, 2), (5, 126)):
-        sps = upload.build_setpoints(codec, raws, nodes)
+        sps = build_setpoints(codec, raws, nodes)
         assert len(sps) == 600
         for k in range(600):
             c = proto.sync_counter(k)
@@ -798,11 +807,11 @@ def test_window_collector_gives_the_same_rows_as_keeping_everything():
         rows = []
         fake = FakeNodes(drop=lambda node, k: (node, k % 37) in ((1, 3), (2, 11)), latency_s=0.0035)
         codec = proto.codec()
-        col = upload.Collector(700, (1, 2), codec, keep_all=keep_all,
+        col = Collector(700, (1, 2), codec, keep_all=keep_all,
                                sink=lambda k, q, st: rows.append((k, q.copy(), st.copy())))
-        upload.start_nodes(fake, col, upload.wait_for_nodes(fake, col, 5.0, "vcan0", clock=fake.clock),
+        start_nodes(fake, col, wait_for_nodes(fake, col, 5.0, "vcan0", clock=fake.clock),
                            clock=fake.clock)
-        upload.stream_realtime(fake, col, upload.build_setpoints(codec, plan_raws(700), (1, 2)), 0.001, 1.0,
+        stream_realtime(fake, col, build_setpoints(codec, plan_raws(700), (1, 2)), 0.001, 1.0,
                                clock=fake.clock, node_timeout_s=None)
         col.finish()
         return col, rows
@@ -813,7 +822,7 @@ def test_window_collector_gives_the_same_rows_as_keeping_everything():
     for (k1, q1, s1), (k2, q2, s2) in zip(rows_full, rows_win):
         assert k1 == k2 and np.array_equal(s1, s2) and np.array_equal(q1, q2, equal_nan=True)
     assert win.lost() == full.lost() == 19 + 19 and win.received == full.received
-    assert win._q.shape == (upload.WINDOW, 4)
+    assert win._q.shape == (WINDOW, 4)
     with pytest.raises(AttributeError):
         win.qs
 
@@ -827,10 +836,10 @@ def test_achieved_metrics_in_chunks_equal_motion_metrics(cell, s_curve):
     qs = np.array(cell.start_q_rad) + 1e-2 * np.sin(t * np.array([1.0, 2.0, 0.5, 1.5]))
     qs[rng.choice(n, 60, replace=False)] = np.nan             # lost cycles
     qs[rng.choice(n, 30, replace=False), 2:] = np.nan         # one node's feedback lost
-    for stride in (1, upload.feedback_accel_stride(cell.ts_s)):
+    for stride in (1, feedback_accel_stride(cell.ts_s)):
         want = motion_metrics(cell, s_curve, qs, at_rest=False, accel_stride=stride)
         for chunk in (1, 7, 50, 1024, n):
-            acc = upload.AchievedMetrics(cell, s_curve, stride)
+            acc = AchievedMetrics(cell, s_curve, stride)
             for i in range(0, n, chunk):
                 acc.update(qs[i:i + chunk])
             got = acc.result()
@@ -840,7 +849,7 @@ def test_achieved_metrics_in_chunks_equal_motion_metrics(cell, s_curve):
                     assert got[key] == pytest.approx(v, rel=1e-12, abs=1e-18), (stride, chunk, key)
                 else:
                     assert got[key] == pytest.approx(v, rel=1e-9), (stride, chunk, key)
-    assert upload.AchievedMetrics(cell, None).result() is None
+    assert AchievedMetrics(cell, None).result() is None
 
 
 def test_run_rows_reach_the_temporary_file_during_the_run(tmp_path, cell, monkeypatch):
@@ -854,7 +863,7 @@ def test_run_rows_reach_the_temporary_file_during_the_run(tmp_path, cell, monkey
     fake = FakeNodes()
     use_fake(monkeypatch, fake)
     seen = {}
-    real_progress = upload.Progress.__call__
+    real_progress = Progress.__call__
 
     def progress(self, sent, col):
         if sent == 4000:
@@ -863,11 +872,11 @@ def test_run_rows_reach_the_temporary_file_during_the_run(tmp_path, cell, monkey
             seen["final"] = not (tmp_path / "run.csv").exists()
         real_progress(self, sent, col)
 
-    monkeypatch.setattr(upload.Progress, "__call__", progress)
+    monkeypatch.setattr(Progress, "__call__", progress)
     out = tmp_path / "run.csv"
-    assert upload.run(upload_args(path, out)) == 0
+    assert upload_run.run(upload_args(path, out)) == 0
     # 4000 sent, 16 in the window, the rest final: whole chunks of 1024 are on disk
-    assert seen == {"rows": 3 * upload.ROW_CHUNK, "final": True}
+    assert seen == {"rows": 3 * ROW_CHUNK, "final": True}
     assert len(out.read_text().splitlines()) == n + 1
     assert not list(tmp_path.glob(".*.tmp"))
 
@@ -887,7 +896,7 @@ def test_run_memory_does_not_grow_with_the_cycles(tmp_path, cell, monkeypatch):
     fake.keep_sent = False
     use_fake(monkeypatch, fake)
     held = {}
-    real_progress = upload.Progress.__call__
+    real_progress = Progress.__call__
 
     def progress(self, sent, col):
         if sent == n // 4:
@@ -899,9 +908,9 @@ def test_run_memory_does_not_grow_with_the_cycles(tmp_path, cell, monkeypatch):
             tracemalloc.stop()
         real_progress(self, sent, col)
 
-    monkeypatch.setattr(upload.Progress, "__call__", progress)
+    monkeypatch.setattr(Progress, "__call__", progress)
     try:
-        assert upload.run(upload_args(path, tmp_path / "run.csv")) == 0
+        assert upload_run.run(upload_args(path, tmp_path / "run.csv")) == 0
     finally:
         tracemalloc.stop()
     assert held["bytes"] < 16 * (n - n // 4), held    # a kept row would be >= 48 bytes a cycle
@@ -910,9 +919,9 @@ def test_run_memory_does_not_grow_with_the_cycles(tmp_path, cell, monkeypatch):
 def test_summary_lists_the_flagged_cycles(capsys):
     fake = FakeNodes(drop=lambda node, k: False)
     codec = proto.codec()
-    col = upload.Collector(40, (1, 2), codec, keep_all=False)
-    upload.start_nodes(fake, col, upload.wait_for_nodes(fake, col, 5.0, "vcan0", clock=fake.clock), clock=fake.clock)
-    sps = upload.build_setpoints(codec, plan_raws(40), (1, 2))
+    col = Collector(40, (1, 2), codec, keep_all=False)
+    start_nodes(fake, col, wait_for_nodes(fake, col, 5.0, "vcan0", clock=fake.clock), clock=fake.clock)
+    sps = build_setpoints(codec, plan_raws(40), (1, 2))
     for k in (3, 17, 18):                              # corrupt B's CRC; the fake node drops it
         a, b = sps[k]
         sps[k] = (a, b[:7] + bytes([b[7] ^ 1]))
@@ -924,11 +933,11 @@ def test_summary_lists_the_flagged_cycles(capsys):
             return
         orig(cob, data)
     fake.send = send
-    upload.stream_lockstep(fake, col, sps, 1.0, "vcan0", clock=fake.clock)
+    stream_lockstep(fake, col, sps, 1.0, "vcan0", clock=fake.clock)
     col.finish()
-    s = upload.summary(col, 0.001, False, 0, None)
+    s = summary(col, 0.001, False, 0, None)
     assert s["flagged_cycles"] == {"node_1": {}, "node_2": {"MISSED": [3, 17, 18]}}
-    upload.print_summary(s, col, 0.001)
+    print_summary(s, col, 0.001)
     assert "    MISSED at cycles 3, 17, 18" in capsys.readouterr().out
 
 
@@ -977,7 +986,7 @@ def load_relay():
 def test_relay_drops_a_seeded_fraction_of_setpoints_and_records_their_cycle():
     relay = load_relay()
     codec = proto.codec()
-    sps = upload.build_setpoints(codec, plan_raws(5000), (1, 2))
+    sps = build_setpoints(codec, plan_raws(5000), (1, 2))
 
     def run(seed):
         d = relay.Dropper(0.01, seed)

@@ -1,0 +1,222 @@
+"""What a run collects: every frame the host reads, sorted by kind and by cycle
+(Collector), and the checks that stop a run on a node's FAULT or boot-up."""
+
+from __future__ import annotations
+
+from typing import Any, Callable
+
+import numpy as np
+
+from ..core.errors import InputError
+from ..link import proto
+from .stops import EMCY_MEANING, NodeFault, NodeReset
+
+ROBOTS = ("A", "B")
+WINDOW = proto.CYCLE_MODULUS   # a feedback can only be matched to one of the last 16 cycles sent
+CYCLE_LIST_MAX = 1000       # cycles listed per node and flag in RUN.json (the count stays exact)
+
+RowSink = Callable[[int, np.ndarray, np.ndarray], None]
+
+
+class Collector:
+    """Every frame the host reads during a run, sorted by kind and by cycle.
+
+    sent is the number of cycles whose SYNC has gone out; a feedback frame is
+    matched to the latest sent cycle whose SYNC counter has its nibble, so it
+    can only land on one of the last WINDOW (16) cycles sent. The stream
+    calls begin_cycle(k) before it sends cycle k: cycle k - 16 is then final
+    and goes to sink(k, joints (4,), statuses (2,)), in cycle order; finish()
+    makes the rest final.
+
+    keep_all=True (the default) keeps every cycle in qs (N, 4) and statuses
+    (N, 2) as well, for tests and small runs; keep_all=False keeps only the
+    window (what `cocontour upload` uses: memory does not grow with N).
+    """
+
+    def __init__(self, n_cycles: int, nodes: tuple[int, int], codec: proto.Codec,
+                 sink: RowSink | None = None, keep_all: bool = True) -> None:
+        self.n_cycles = n_cycles
+        self.nodes = nodes
+        self.codec = codec
+        self.sink = sink
+        self.keep_all = keep_all
+        self.sent = 0
+        self.streaming = False
+        size = n_cycles if keep_all else min(WINDOW, max(n_cycles, 1))
+        self._q = np.full((size, 4), np.nan)                 # achieved joints, rad, NaN = not received
+        self._st = np.full((size, 2), -1, dtype=np.int64)    # status nibble, -1 = not received
+        self._have = [0] * size                              # bit slot set: that node's feedback came
+        self._size = size
+        self._final = 0                                      # cycles 0 .. _final-1 are final
+        self._lost_final = 0
+        self.received = [0, 0]                               # feedback cycles received per node
+        self.flag_counts = np.zeros((2, 4), dtype=np.int64)  # feedbacks with MISSED/REJECTED/LIMIT/FAULT
+        self.flagged: list[list[list[int]]] = [[[] for _ in range(4)] for _ in range(2)]  # first cycles per bit
+        self.duplicates = [0, 0]                             # feedback for a cycle that already had one
+        self.strays = 0                                      # feedback before any SYNC
+        self.late = 0                                        # feedback for a cycle already final
+        self.malformed = 0                                   # protocol COB-ID with the wrong length
+        self.heartbeats: dict[int, int] = {}                 # node -> last NMT state
+        self.boot_ups: set[int] = set()                      # nodes whose boot-up came since the last reset
+        self.state_changes: list[tuple[int, int, int]] = []  # (cycles sent, node, state)
+        self.status_frames: dict[int, proto.Status] = {}     # node -> last TPDO2
+        self.emcys: list[tuple[int, proto.Emcy]] = []        # (cycles sent, frame)
+        self.other_bits = 0           # TPDO2, EMCY and heartbeat bits seen while streaming
+        self.other_frames = 0
+        self._slot = {nodes[0]: 0, nodes[1]: 1}
+
+    # the per-cycle record
+    def _i(self, k: int) -> int:
+        return k if self.keep_all else k % self._size
+
+    @property
+    def qs(self) -> np.ndarray:
+        """(N, 4) achieved joints of every cycle (keep_all only)."""
+        if not self.keep_all:
+            raise AttributeError("this Collector keeps only a window of cycles (keep_all=False)")
+        return self._q
+
+    @property
+    def statuses(self) -> np.ndarray:
+        """(N, 2) status nibbles of every cycle, -1 where the feedback never came (keep_all only)."""
+        if not self.keep_all:
+            raise AttributeError("this Collector keeps only a window of cycles (keep_all=False)")
+        return self._st
+
+    def slot(self, node: int) -> int:
+        """0 for robot A's node, 1 for robot B's."""
+        return self._slot[node]
+
+    def has_cycle(self, k: int, slot: int) -> bool:
+        return bool(self._have[self._i(k)] >> slot & 1)
+
+    def cycle_done(self, k: int) -> bool:
+        return self._have[self._i(k)] == 3
+
+    def begin_cycle(self, k: int) -> None:
+        """Cycle k is about to be sent: cycle k - WINDOW becomes final, and its slot is cleared."""
+        if k >= WINDOW:
+            self._finalise_to(k - WINDOW + 1)
+        if not self.keep_all:
+            i = self._i(k)
+            self._q[i] = np.nan
+            self._st[i] = -1
+            self._have[i] = 0
+
+    def finish(self) -> None:
+        """Make every cycle sent final (the run is over)."""
+        self._finalise_to(self.sent)
+
+    def _finalise_to(self, end: int) -> None:
+        for k in range(self._final, end):
+            i = self._i(k)
+            if self._have[i] != 3:
+                self._lost_final += 1
+            if self._have[i]:
+                for slot, status in enumerate(self._st[i].tolist()):
+                    if status > 0:
+                        for bit in range(4):
+                            if status >> bit & 1 and len(self.flagged[slot][bit]) < CYCLE_LIST_MAX:
+                                self.flagged[slot][bit].append(k)
+            if self.sink is not None:
+                self.sink(k, self._q[i], self._st[i])
+        self._final = max(self._final, end)
+
+    def on_frame(self, cob_id: int, data: bytes) -> Any:
+        """Sort one received frame (the host's own echoes are ignored); return it decoded, or None."""
+        found = self.codec.classify(cob_id)
+        if found is None:
+            return None
+        kind, node = found
+        if kind in (proto.Setpoint, proto.Sync, proto.Nmt):
+            return None                              # our own frames, seen again
+        if kind is not proto.HostHeartbeat and node not in self._slot:
+            return None                              # some other node
+        try:
+            frame = self.codec.decode(cob_id, data)
+        except InputError:
+            self.malformed += 1
+            return None
+        if isinstance(frame, proto.Feedback):
+            self._feedback(frame)
+            return frame
+        if self.streaming:
+            self.other_frames += 1
+            self.other_bits += proto.frame_bits(len(data))
+        if isinstance(frame, proto.Heartbeat):
+            if self.streaming and self.heartbeats.get(frame.node) != frame.state:
+                self.state_changes.append((self.sent, frame.node, frame.state))
+            self.heartbeats[frame.node] = frame.state
+            if frame.state == proto.NmtState.BOOT_UP:
+                self.boot_ups.add(frame.node)
+        elif isinstance(frame, proto.Status):
+            self.status_frames[frame.node] = frame
+        elif isinstance(frame, proto.Emcy):
+            self.emcys.append((self.sent, frame))
+        return frame
+
+    def _feedback(self, fb: proto.Feedback) -> None:
+        slot = self._slot[fb.node]
+        if self.sent == 0:
+            self.strays += 1
+            return
+        # Cycle k carries nibble (k + 1) mod 16: the latest sent k with fb.cycle.
+        last = self.sent - 1
+        k = last - (last + 1 - fb.cycle) % proto.CYCLE_MODULUS
+        if k < 0:
+            self.strays += 1
+            return
+        if k < self._final:
+            self.late += 1
+            return
+        i = self._i(k)
+        if self._have[i] >> slot & 1:
+            self.duplicates[slot] += 1
+            return
+        self._have[i] |= 1 << slot
+        self._q[i, 2 * slot] = fb.joint1_rad
+        self._q[i, 2 * slot + 1] = fb.joint2_rad
+        self._st[i, slot] = fb.status
+        self.received[slot] += 1
+        for bit in range(4):
+            if fb.status >> bit & 1:
+                self.flag_counts[slot, bit] += 1
+
+    def lost(self) -> int:
+        """Cycles sent for which at least one node's feedback never came (so far)."""
+        pending = sum(1 for k in range(self._final, self.sent) if not self.cycle_done(k))
+        return self._lost_final + pending
+
+    def last_emcy(self, node: int) -> proto.Emcy | None:
+        for _, e in reversed(self.emcys):
+            if e.node == node:
+                return e
+        return None
+
+
+def node_label(node: int, slot: int) -> str:
+    """How messages name a node: "node 2 (robot B)"."""
+    return f"node {node} (robot {ROBOTS[slot]})"
+
+
+def check_frame(col: Collector, frame: Any, k: int, channel: str) -> None:
+    """Stop the run on a node's FAULT feedback or a boot-up message while streaming."""
+    if isinstance(frame, proto.Feedback) and frame.status & proto.StatusBit.FAULT:
+        slot = col.slot(frame.node)
+        e = col.last_emcy(frame.node)
+        why = f": {EMCY_MEANING.get(e.code, f'EMCY 0x{e.code:04X}')}" if e is not None else ""
+        hint = {
+            0x8130: "it stopped hearing the host heartbeat 0x77F; check the bus (candump) and the host's load",
+            0x8250: "setpoints did not arrive valid for --max-missed SYNCs in a row; check the bus for lost "
+                    "or rejected frames (candump, the TPDO2 rejected count)",
+        }.get(e.code if e is not None else -1, "see its EMCY and its stderr")
+        raise NodeFault(
+            f"{node_label(frame.node, slot)} reported FAULT (quick stop) after {col.sent} cycles sent on "
+            f"{channel}{why}: it no longer follows setpoints, so the run stopped at cycle {k}; {hint}",
+            frame.node, k)
+    if isinstance(frame, proto.Heartbeat) and frame.state == proto.NmtState.BOOT_UP:
+        slot = col.slot(frame.node)
+        raise NodeReset(
+            f"{node_label(frame.node, slot)} sent a boot-up message after {col.sent} cycles sent on "
+            f"{channel}: it was reset or restarted mid-run, so the run stopped at cycle {k}; "
+            "check its stderr and what else sends NMT on the bus", frame.node, k)

@@ -1,0 +1,128 @@
+"""Watching the nodes: when each was last heard of (NodeWatch) and the error of a lost
+one; waiting for both nodes, resetting and starting them, stopping them."""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Any
+
+from ..core.errors import BusError
+from ..link import proto
+from ..link.port import BusLike, Clock
+from .collector import Collector, node_label
+from .stops import NodeLost
+
+
+class NodeWatch:
+    """When each node was last heard of (any frame of it read), on the host's clock.
+
+    A node is silent when nothing of it was read for timeout_s and at least
+    MIN_HOST_BEATS of the host's own heartbeats (0x77F, sent by the kernel
+    every 100 ms and read back like any frame) came since: the bus and this
+    machine evidently ran meanwhile, so a host or guest that was not
+    scheduled for a while does not take that for a dead node. The stream
+    only asks after a recv() that returned nothing, i.e. with the receive
+    queue empty, so a frame still queued is never taken for a silence.
+    """
+
+    MIN_HOST_BEATS = 2
+
+    def __init__(self, nodes: tuple[int, int], timeout_s: float, clock: Clock) -> None:
+        self.timeout_s = timeout_s
+        self.clock = clock
+        now = clock()
+        self.last = {n: now for n in nodes}
+        self.beats = 0
+        self.beats_at = {n: 0 for n in nodes}
+
+    def saw(self, frame: Any) -> None:
+        if isinstance(frame, proto.HostHeartbeat):
+            self.beats += 1
+            return
+        node = getattr(frame, "node", None)
+        if node in self.last:
+            self.last[node] = self.clock()
+            self.beats_at[node] = self.beats
+
+    def silent(self, nodes: list[int] | None = None) -> list[int]:
+        now = self.clock()
+        return [n for n in (self.last if nodes is None else nodes)
+                if now - self.last[n] >= self.timeout_s and self.beats - self.beats_at[n] >= self.MIN_HOST_BEATS]
+
+    def wait_s(self, nodes: list[int]) -> float:
+        """How long a recv() may block before these nodes must be checked again (inf: at the next frame)."""
+        now = self.clock()
+        best = math.inf                                # time is up: wait for host heartbeats
+        for n in nodes:
+            left = self.last[n] + self.timeout_s - now
+            if left > 0:
+                best = min(best, left)
+            elif self.beats - self.beats_at[n] >= self.MIN_HOST_BEATS:
+                return 0.0
+        return best
+
+
+def lost_error(col: Collector, watch: NodeWatch, nodes: list[int], k: int, channel: str) -> NodeLost:
+    """The NodeLost of these silent nodes at cycle k (the other node is stopped with them)."""
+    others = [node_label(n, i) for i, n in enumerate(col.nodes) if n not in nodes]
+    names = " and ".join(node_label(n, col.slot(n)) for n in nodes)
+    ids = ", ".join(f"0x{proto.heartbeat_cob_id(n):03X}" for n in nodes)
+    return NodeLost(
+        f"{names} lost: nothing of it (heartbeat {ids}, feedback) for {watch.timeout_s:g} s on {channel}, "
+        f"after {col.sent} cycles sent; the run stopped at cycle {k}"
+        + (f" and {' and '.join(others)} was stopped (NMT stop)" if others else "")
+        + ". Its firmware process died or it left the bus: check the process and the bus "
+          "(candump), or raise --node-timeout", nodes[0], k)
+
+
+def wait_for_nodes(bus: BusLike, col: Collector, timeout_s: float, channel: str,
+                   clock: Clock | None = None) -> dict[int, int]:
+    """Read frames until both nodes have sent a heartbeat; {node: NMT state}."""
+    clock = clock or time.monotonic
+    deadline = clock() + timeout_s
+    while not all(n in col.heartbeats for n in col.nodes):
+        remaining = deadline - clock()
+        if remaining <= 0:
+            missing = [node_label(n, i) for i, n in enumerate(col.nodes) if n not in col.heartbeats]
+            ids = ", ".join(f"0x{proto.heartbeat_cob_id(n):03X}" for n in col.nodes if n not in col.heartbeats)
+            raise BusError(
+                f"{' and '.join(missing)} sent no heartbeat ({ids}) on {channel} within {timeout_s:g} s: "
+                f"start its firmware on {channel} with the matching --node-id, or raise --boot-timeout")
+        rx = bus.recv(remaining)
+        if rx is not None:
+            col.on_frame(rx.cob_id, rx.data)
+    return {n: col.heartbeats[n] for n in col.nodes}
+
+
+def start_nodes(bus: BusLike, col: Collector, states: dict[int, int], timeout_s: float = 5.0,
+                channel: str = "vcan0", clock: Clock | None = None) -> None:
+    """NMT reset both nodes, wait for their boot-up, then NMT start them.
+
+    The reset re-seats each servo at rest at the first setpoint of this plan
+    (a node keeps its servo state across stop and start), restarts its
+    setpoint counter check and clears a FAULT (a node left in quick stop by a
+    host that died).
+    """
+    clock = clock or time.monotonic
+    col.boot_ups.clear()
+    for node in col.nodes:
+        bus.send(*col.codec.encode(proto.Nmt(proto.NmtCommand.RESET_NODE, node)))
+    deadline = clock() + timeout_s
+    while not all(n in col.boot_ups for n in col.nodes):
+        remaining = deadline - clock()
+        if remaining <= 0:
+            missing = [node_label(n, i) for i, n in enumerate(col.nodes) if n not in col.boot_ups]
+            raise BusError(
+                f"{' and '.join(missing)} sent no boot-up heartbeat on {channel} within {timeout_s:g} s "
+                "of an NMT reset node: is its firmware still running?")
+        rx = bus.recv(remaining)
+        if rx is not None:
+            col.on_frame(rx.cob_id, rx.data)
+    for node in col.nodes:
+        bus.send(*col.codec.encode(proto.Nmt(proto.NmtCommand.START, node)))
+
+
+def stop_nodes(bus: BusLike, col: Collector) -> None:
+    for node in col.nodes:
+        bus.send(*col.codec.encode(proto.Nmt(proto.NmtCommand.STOP, node)))
