@@ -14,7 +14,6 @@ import errno
 import json
 import subprocess
 import sys
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -523,18 +522,17 @@ def upload_args(plan: Path, out: Path, **kw) -> argparse.Namespace:
     return p.parse_args(argv)
 
 
-def use_fake(monkeypatch, fake: FakeNodes) -> None:
-    monkeypatch.setattr(busmod, "CanBus", lambda channel, log_path=None: fake)
-    monkeypatch.setattr(time, "monotonic", fake.clock)
-    monkeypatch.setattr(cia402.time, "monotonic", fake.clock)
+def on_fake(fake: FakeNodes) -> dict:
+    """run()'s bus and clock: the fake, its drives gated (run() drives their state machine)."""
     fake.gated = True
+    return {"open_bus": lambda channel, log_path: fake, "clock": fake.clock}
 
 
-def test_run_writes_a_complete_run_and_stops_the_nodes(tmp_path, plan_file, monkeypatch, capsys):
+def test_run_writes_a_complete_run_and_stops_the_nodes(tmp_path, plan_file, capsys):
     fake = FakeNodes()
-    use_fake(monkeypatch, fake)
+    port = on_fake(fake)
     out = tmp_path / "run.csv"
-    assert upload_run.run(upload_args(plan_file, out)) == 0
+    assert upload_run.run(upload_args(plan_file, out), **port) == 0
     meta = json.loads(out.with_suffix(".json").read_text())
     assert meta["source"] == "upload" and meta["complete"] is True and meta["cycles"] == 300
     assert meta["summary"]["cycles_lost"] == 0
@@ -549,11 +547,10 @@ def test_run_writes_a_complete_run_and_stops_the_nodes(tmp_path, plan_file, monk
     assert "cycles lost: 0" in stdout and "bus load at 1 Mbit/s" in stdout and "contour error" in stdout
 
 
-def test_run_enables_both_drives_before_the_first_sync_and_disables_them_before_nmt_stop(
-        tmp_path, plan_file, monkeypatch):
+def test_run_enables_both_drives_before_the_first_sync_and_disables_them_before_nmt_stop(tmp_path, plan_file):
     fake = FakeNodes()
-    use_fake(monkeypatch, fake)
-    assert upload_run.run(upload_args(plan_file, tmp_path / "run.csv")) == 0
+    port = on_fake(fake)
+    assert upload_run.run(upload_args(plan_file, tmp_path / "run.csv"), **port) == 0
     first_sync = next(i for i, (_, cob, _) in enumerate(fake.sent) if cob == proto.SYNC_COB_ID)
     last_sync = max(i for i, (_, cob, _) in enumerate(fake.sent) if cob == proto.SYNC_COB_ID)
     stop = next(i for i, (_, cob, d) in enumerate(fake.sent) if cob == 0 and d[0] == 0x02)
@@ -572,23 +569,23 @@ def test_run_enables_both_drives_before_the_first_sync_and_disables_them_before_
     assert len(run.cycles) == 300 and np.all(run.statuses == 0)   # every setpoint followed: enabled in time
 
 
-def test_run_refuses_a_drive_that_does_not_reach_operation_enabled(tmp_path, plan_file, monkeypatch):
+def test_run_refuses_a_drive_that_does_not_reach_operation_enabled(tmp_path, plan_file):
     fake = FakeNodes()
-    use_fake(monkeypatch, fake)
+    port = on_fake(fake)
     fake.STATUSWORD = {**FakeNodes.STATUSWORD, 0x0F: 0x0023}     # node stays "switched on"
     with pytest.raises(cia402.DriveStateError, match="node 1 axis 1.*switched on.*operation enabled"):
-        upload_run.run(upload_args(plan_file, tmp_path / "run.csv"))
+        upload_run.run(upload_args(plan_file, tmp_path / "run.csv"), **port)
     assert not any(cob == proto.SYNC_COB_ID for _, cob, _ in fake.sent)     # nothing streamed
     assert not (tmp_path / "run.csv").exists()
     assert fake.closed
 
 
-def test_run_timeout_writes_the_partial_run_marked_incomplete(tmp_path, plan_file, monkeypatch):
+def test_run_timeout_writes_the_partial_run_marked_incomplete(tmp_path, plan_file):
     fake = FakeNodes(silent_from={2: 120})
-    use_fake(monkeypatch, fake)
+    port = on_fake(fake)
     out = tmp_path / "run.csv"
     with pytest.raises(BusError, match="node 2 \\(robot B\\) for cycle 120"):
-        upload_run.run(upload_args(plan_file, out, timeout=0.2))
+        upload_run.run(upload_args(plan_file, out, timeout=0.2), **port)
     meta = json.loads(out.with_suffix(".json").read_text())
     assert meta["complete"] is False and meta["cycles"] == 121
     assert "cycle 120" in meta["error"]
@@ -596,9 +593,9 @@ def test_run_timeout_writes_the_partial_run_marked_incomplete(tmp_path, plan_fil
     assert fake.closed and [f.command for f in fake.sent_frames()[-2:]] == [2, 2]
 
 
-def test_run_cleans_up_on_ctrl_c(tmp_path, plan_file, monkeypatch):
+def test_run_cleans_up_on_ctrl_c(tmp_path, plan_file):
     fake = FakeNodes()
-    use_fake(monkeypatch, fake)
+    port = on_fake(fake)
     real_recv = fake.recv
 
     def recv(timeout_s):
@@ -609,21 +606,21 @@ def test_run_cleans_up_on_ctrl_c(tmp_path, plan_file, monkeypatch):
     fake.recv = recv
     out = tmp_path / "run.csv"
     with pytest.raises(KeyboardInterrupt):
-        upload_run.run(upload_args(plan_file, out))
+        upload_run.run(upload_args(plan_file, out), **port)
     assert fake.closed and [f.command for f in fake.sent_frames()[-2:]] == [2, 2]
     assert json.loads(out.with_suffix(".json").read_text())["complete"] is False
 
 
-def test_run_refuses_an_out_of_range_plan_before_opening_the_bus(tmp_path, cell, monkeypatch):
+def test_run_refuses_an_out_of_range_plan_before_opening_the_bus(tmp_path, cell):
     from cocontour.files.planio import write_plan
 
     path = tmp_path / "plan.csv"
     qs = np.tile(cell.start_q_rad, (5, 1))
     qs[3, 1] = 4.5
     write_plan(path, np.arange(5) * cell.ts_s, qs, {"cell": cell.to_dict()})
-    monkeypatch.setattr(busmod, "CanBus", lambda *a, **k: pytest.fail("bus opened"))
     with pytest.raises(InputError, match="beta_A at sample 3 = 4.5 rad is outside"):
-        upload_run.run(upload_args(path, tmp_path / "run.csv"))
+        upload_run.run(upload_args(path, tmp_path / "run.csv"),
+                       open_bus=lambda *a, **k: pytest.fail("bus opened"))
 
 
 def test_run_on_a_missing_channel_gives_the_bus_error(tmp_path, plan_file):
@@ -755,12 +752,12 @@ def test_the_node_watch_can_be_switched_off():
         streamed_watched(fake, 100, node_timeout_s=None)
 
 
-def test_run_with_a_dead_node_keeps_every_cycle_and_says_why(tmp_path, plan_file, monkeypatch, capsys):
+def test_run_with_a_dead_node_keeps_every_cycle_and_says_why(tmp_path, plan_file, capsys):
     fake = FakeNodes(dead_from={2: 150})
-    use_fake(monkeypatch, fake)
+    port = on_fake(fake)
     out = tmp_path / "run.csv"
     with pytest.raises(NodeLost, match=r"^node 2 \(robot B\) lost"):
-        upload_run.run(upload_args(plan_file, out))
+        upload_run.run(upload_args(plan_file, out), **port)
     meta = json.loads(out.with_suffix(".json").read_text())
     assert meta["complete"] is False and meta["reason"] == "node_lost"
     assert meta["error"].startswith("node 2 (robot B) lost") and meta["cycles"] == 151
@@ -772,11 +769,11 @@ def test_run_with_a_dead_node_keeps_every_cycle_and_says_why(tmp_path, plan_file
     assert sorted(p.name for p in tmp_path.iterdir()) == ["plan.csv", "plan.json", "run.csv", "run.json"]
 
 
-def test_a_run_that_never_started_writes_nothing(tmp_path, plan_file, monkeypatch):
+def test_a_run_that_never_started_writes_nothing(tmp_path, plan_file):
     fake = FakeNodes(nodes=(1,))
-    use_fake(monkeypatch, fake)
+    port = on_fake(fake)
     with pytest.raises(BusError, match="node 2 .* sent no heartbeat"):
-        upload_run.run(upload_args(plan_file, tmp_path / "run.csv", boot_timeout=0.5))
+        upload_run.run(upload_args(plan_file, tmp_path / "run.csv", boot_timeout=0.5), **port)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["plan.csv", "plan.json"]
 
 
@@ -861,7 +858,7 @@ def test_run_rows_reach_the_temporary_file_during_the_run(tmp_path, cell, monkey
     qs = np.array(cell.start_q_rad) + 1e-3 * np.sin(np.arange(n)[:, None] / 40.0 * np.array([1, 2, 3, 4]))
     write_plan(path, np.arange(n) * cell.ts_s, qs, {"cell": cell.to_dict(), "contour": contour.line(0.01).spec})
     fake = FakeNodes()
-    use_fake(monkeypatch, fake)
+    port = on_fake(fake)
     seen = {}
     real_progress = Progress.__call__
 
@@ -874,7 +871,7 @@ def test_run_rows_reach_the_temporary_file_during_the_run(tmp_path, cell, monkey
 
     monkeypatch.setattr(Progress, "__call__", progress)
     out = tmp_path / "run.csv"
-    assert upload_run.run(upload_args(path, out)) == 0
+    assert upload_run.run(upload_args(path, out), **port) == 0
     # 4000 sent, 16 in the window, the rest final: whole chunks of 1024 are on disk
     assert seen == {"rows": 3 * ROW_CHUNK, "final": True}
     assert len(out.read_text().splitlines()) == n + 1
@@ -894,7 +891,7 @@ def test_run_memory_does_not_grow_with_the_cycles(tmp_path, cell, monkeypatch):
     write_plan(path, np.arange(n) * cell.ts_s, qs, {"cell": cell.to_dict()})
     fake = FakeNodes()
     fake.keep_sent = False
-    use_fake(monkeypatch, fake)
+    port = on_fake(fake)
     held = {}
     real_progress = Progress.__call__
 
@@ -910,7 +907,7 @@ def test_run_memory_does_not_grow_with_the_cycles(tmp_path, cell, monkeypatch):
 
     monkeypatch.setattr(Progress, "__call__", progress)
     try:
-        assert upload_run.run(upload_args(path, tmp_path / "run.csv")) == 0
+        assert upload_run.run(upload_args(path, tmp_path / "run.csv"), **port) == 0
     finally:
         tracemalloc.stop()
     assert held["bytes"] < 16 * (n - n // 4), held    # a kept row would be >= 48 bytes a cycle

@@ -56,11 +56,13 @@ from __future__ import annotations
 
 import argparse
 import math
+import time
 from pathlib import Path
 
 from ..core.errors import CocontourError, InputError
 from ..link import cia402
 from ..link import proto
+from ..link.port import Clock, HostBus, OpenBus
 from .collector import Collector
 from .record import AchievedMetrics, RunRows, feedback_accel_stride, plan_contour
 from .setpoints import JOINTS, build_setpoints
@@ -86,8 +88,14 @@ def _check_args(args: argparse.Namespace) -> tuple[int, int]:
     return nodes
 
 
-def run(args: argparse.Namespace) -> int:
-    """`cocontour upload`: see the module docstring. Returns the exit status."""
+def run(args: argparse.Namespace, open_bus: OpenBus | None = None, clock: Clock | None = None) -> int:
+    """`cocontour upload`: see the module docstring. Returns the exit status.
+
+    open_bus(channel, log_path) opens the bus: by default link.bus.open_bus,
+    the SocketCAN channel (python-can is imported only then). clock is the
+    host's monotonic clock for every deadline of the run (time.monotonic by
+    default). Tests pass a fake bus and its clock.
+    """
     from ..files.planio import RunWriter, meta_path, read_plan
 
     nodes = _check_args(args)
@@ -101,9 +109,12 @@ def run(args: argparse.Namespace) -> int:
     col = Collector(n_cycles, nodes, codec, keep_all=False)
     metrics = AchievedMetrics(plan.cell, plan_contour(plan), feedback_accel_stride(ts_s))
 
-    from ..link.bus import CanBus                       # python-can only from here on
+    clock = clock or time.monotonic
+    if open_bus is None:
+        from ..link.bus import open_bus as open_can     # python-can only from here on
 
-    bus = CanBus(args.channel, log_path=args.log)
+        open_bus = open_can
+    bus: HostBus = open_bus(args.channel, args.log)
     failure: BaseException | None = None
     writer: RunWriter | None = None
     rows: RunRows | None = None
@@ -112,19 +123,19 @@ def run(args: argparse.Namespace) -> int:
     try:
         try:
             bus.start_heartbeat()
-            states = wait_for_nodes(bus, col, args.boot_timeout, args.channel)
-            start_nodes(bus, col, states, args.boot_timeout, args.channel)
-            cia402.enable_all(bus, nodes, on_other=col.on_frame)   # both axes of both nodes
+            states = wait_for_nodes(bus, col, args.boot_timeout, args.channel, clock=clock)
+            start_nodes(bus, col, states, args.boot_timeout, args.channel, clock=clock)
+            cia402.enable_all(bus, nodes, on_other=col.on_frame, clock=clock)   # both axes of both nodes
             enabled = True
             writer = RunWriter(args.output, plan.cell)
             rows = RunRows(writer, plan.ts, metrics)
             col.sink = rows
-            progress = Progress(n_cycles)
+            progress = Progress(n_cycles, clock=clock)
             if args.realtime:
-                late = stream_realtime(bus, col, setpoints, ts_s, args.timeout, progress=progress,
+                late = stream_realtime(bus, col, setpoints, ts_s, args.timeout, clock=clock, progress=progress,
                                        node_timeout_s=args.node_timeout, channel=args.channel)
             else:
-                stream_lockstep(bus, col, setpoints, args.timeout, args.channel, progress=progress,
+                stream_lockstep(bus, col, setpoints, args.timeout, args.channel, clock=clock, progress=progress,
                                 node_timeout_s=args.node_timeout)
         except (CocontourError, KeyboardInterrupt) as err:
             failure = err
@@ -140,9 +151,9 @@ def run(args: argparse.Namespace) -> int:
             finally:
                 bus.close()
 
-        if writer is not None and col.sent > 0:
+        if writer is not None and rows is not None and col.sent > 0:   # rows is set with writer
             col.finish()
-            rows.flush()                                # type: ignore[union-attr]
+            rows.flush()
             n = col.sent
             m = metrics.result()
             s = summary(col, ts_s, args.realtime, late, m)
