@@ -1,0 +1,130 @@
+"""upload/watch.py: waiting for the nodes and starting them; a node that dies, faults or
+restarts mid-run (the stops of upload/stops.py)."""
+
+from __future__ import annotations
+
+import pytest
+
+from cocontour.core.errors import BusError
+from cocontour.link import proto
+from cocontour.upload.collector import Collector
+from cocontour.upload.setpoints import build_setpoints
+from cocontour.upload.stops import FeedbackTimeout, NodeFault, NodeLost, NodeReset
+from cocontour.upload.stream import stream_lockstep, stream_realtime
+from cocontour.upload.watch import NodeWatch, start_nodes, wait_for_nodes
+from fakes import FakeNodes, plan_raws
+
+
+def test_boot_up_and_pre_operational_count_as_present():
+    fake = FakeNodes(boot_states=(0,))
+    col = Collector(1, (1, 2), proto.codec())
+    assert wait_for_nodes(fake, col, 1.0, "vcan0", clock=fake.clock) == {1: 0, 2: 0}
+
+
+def test_a_node_that_never_appears_is_named():
+    fake = FakeNodes(nodes=(1,))
+    col = Collector(1, (1, 2), proto.codec())
+    with pytest.raises(BusError, match=r"node 2 \(robot B\) sent no heartbeat \(0x702\) on vcan0 within 2 s"):
+        wait_for_nodes(fake, col, 2.0, "vcan0", clock=fake.clock)
+
+
+def test_nodes_are_reset_and_booted_before_start():
+    # a node keeps its servo state across stop and start: every upload resets it first
+    fake = FakeNodes(boot_states=(5,))
+    col = Collector(1, (1, 2), proto.codec())
+    start_nodes(fake, col, wait_for_nodes(fake, col, 1.0, "vcan0", clock=fake.clock), clock=fake.clock)
+    cmds = [(f.command, f.node) for f in fake.sent_frames()]
+    assert cmds == [(0x81, 1), (0x81, 2), (1, 1), (1, 2)]
+    assert col.boot_ups == {1, 2}
+
+
+def test_a_node_that_never_boots_after_reset_is_named():
+    fake = FakeNodes(boot_states=(0x7F,), nodes=(1,))
+    col = Collector(1, (1, 2), proto.codec())
+    col.heartbeats.update({1: 0x7F, 2: 0x7F})
+    with pytest.raises(BusError, match=r"node 2 \(robot B\) sent no boot-up heartbeat"):
+        start_nodes(fake, col, {1: 0x7F, 2: 0x7F}, timeout_s=1.0, clock=fake.clock)
+
+
+def streamed_watched(fake: FakeNodes, n: int, realtime: bool = False, node_timeout_s: float = 0.2):
+    """Like streamed(), with the host heartbeat on (its echoes pace the node watch)."""
+    fake.start_heartbeat()
+    codec = proto.codec()
+    col = Collector(n, (1, 2), codec)
+    start_nodes(fake, col, wait_for_nodes(fake, col, 5.0, "vcan0", clock=fake.clock),
+                clock=fake.clock)
+    sps = build_setpoints(codec, plan_raws(n), (1, 2))
+    if realtime:
+        stream_realtime(fake, col, sps, 0.001, 1.0, clock=fake.clock, node_timeout_s=node_timeout_s)
+    else:
+        stream_lockstep(fake, col, sps, 1.0, "vcan0", clock=fake.clock, node_timeout_s=node_timeout_s)
+    return col
+
+
+def sync_time(fake: FakeNodes, k: int) -> float:
+    return [t for t, cob, _ in fake.sent if cob == proto.SYNC_COB_ID][k]
+
+
+@pytest.mark.parametrize("realtime", [False, True], ids=["lockstep", "realtime"])
+def test_a_dead_node_is_found_within_the_node_timeout(realtime):
+    fake = FakeNodes(dead_from={2: 400})      # killed just before SYNC 400
+    with pytest.raises(NodeLost) as info:
+        streamed_watched(fake, 2000, realtime=realtime)
+    detected = fake.clock.now - sync_time(fake, 399)   # its last feedback answered SYNC 399
+    assert 0.2 <= detected <= 0.2 + 0.002
+    msg = str(info.value)
+    assert msg.startswith("node 2 (robot B) lost: nothing of it (heartbeat 0x702, feedback) for 0.2 s on vcan0")
+    assert "node 1 (robot A) was stopped (NMT stop)" in msg and "--node-timeout" in msg
+    assert info.value.reason == "node_lost" and info.value.node == 2
+
+
+def test_a_live_node_without_feedback_is_a_feedback_timeout_not_a_lost_node():
+    fake = FakeNodes(silent_from={1: 50})     # heartbeats go on
+    with pytest.raises(FeedbackTimeout, match=r"no feedback from node 1 \(robot A\) for cycle 50"):
+        streamed_watched(fake, 200)
+    assert fake.clock.now - sync_time(fake, 50) == pytest.approx(1.0, abs=0.01)
+
+
+def test_a_paused_host_is_not_taken_for_a_dead_node():
+    # The whole machine stops for 2 s (a guest not scheduled): no frame of anyone, and
+    # afterwards the host must wait for its own heartbeats before it calls a node lost.
+    fake = FakeNodes()
+    fake.start_heartbeat()
+    col = Collector(10, (1, 2), proto.codec())
+    watch = NodeWatch((1, 2), 0.2, fake.clock)
+    fake.clock.now += 2.0
+    assert watch.silent() == [] and watch.wait_s([1, 2]) == float("inf")
+    for _ in range(2):
+        watch.saw(proto.HostHeartbeat())
+    assert watch.silent() == [1, 2]
+    watch.saw(proto.Heartbeat(1, 5))
+    assert watch.silent() == [2] and col.lost() == 0
+
+
+def test_a_node_in_quick_stop_stops_the_run_with_its_emcy():
+    fake = FakeNodes(fault_from={1: (120, 0x8250)})
+    with pytest.raises(NodeFault) as info:
+        streamed_watched(fake, 500)
+    msg = str(info.value)
+    assert msg.startswith("node 1 (robot A) reported FAULT (quick stop)")
+    assert "setpoint timeout, quick stop (EMCY 0x8250)" in msg and "stopped at cycle 120" in msg
+    assert info.value.reason == "node_fault"
+
+
+def test_a_node_that_boots_mid_run_stops_it():
+    fake = FakeNodes()
+    orig = fake.send
+
+    def send(cob, data):
+        orig(cob, data)
+        if cob == proto.SYNC_COB_ID and fake.k == 30:
+            fake._push(0.0, *proto.encode(proto.Heartbeat(2, 0)))    # node 2 restarted
+    fake.send = send
+    with pytest.raises(NodeReset, match=r"node 2 \(robot B\) sent a boot-up message after 31 cycles"):
+        streamed_watched(fake, 100)
+
+
+def test_the_node_watch_can_be_switched_off():
+    fake = FakeNodes(dead_from={2: 40})
+    with pytest.raises(FeedbackTimeout, match="node 2"):
+        streamed_watched(fake, 100, node_timeout_s=None)
