@@ -177,8 +177,8 @@ def bus_part(sec: Section, quick: bool, work: Path, where: str) -> None:
     rt = bus.upload_run(cell, rt_plan, realtime=True, work=work)
     tr = bus.traffic(rt.candump, ts)
     dur = tr["syncs"] * ts
-    sec.add(f"realtime at 1 kHz: {tr['syncs']} cycles of {rt_what} ({dur:.3g} s planned), first setpoint to last feedback",
-            tr["window_s"], "s", where=where)
+    sec.add(f"realtime at 1 kHz: {tr['syncs']} cycles of {rt_what} ({dur:.3g} s planned), "
+            "first setpoint to last feedback", tr["window_s"], "s", where=where)
     p, j = tr["sync_period_s"], tr["sync_jitter_s"]
     sec.add("realtime: SYNC period median / p99 / max (candump timestamps)",
             f"{p['median'] * 1e3:.3f} / {p['p99'] * 1e3:.3f} / {p['max'] * 1e3:.3f} ms", where=where)

@@ -4,7 +4,7 @@
 joint limits, Kp, Kv and Ts; not the link lengths). `Nodes` runs both as child
 processes and stops them with SIGTERM, checking that each exits cleanly.
 
-    python -m cocontour.nodes [--plan PLAN.csv | --cell CELL.toml] [--channel vcan0] -- COMMAND ...
+    python -m cocontour.upload.nodes [--plan PLAN.csv | --cell CELL.toml] [--channel vcan0] -- COMMAND ...
 
 runs COMMAND with both nodes up (what `make sim` and `make demo` use).
 """
@@ -18,6 +18,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import IO
 
 from ..core.cell import Cell
 from ..files.cell_file import load_cell
@@ -27,7 +28,8 @@ ROOT = Path(__file__).resolve().parents[3]
 DEFAULT_BINARY = ROOT / "build" / "cocontour-node"
 
 
-def node_command(cell: Cell, node_id: int, channel: str, binary: Path = DEFAULT_BINARY, extra: list[str] | None = None) -> list[str]:
+def node_command(cell: Cell, node_id: int, channel: str, binary: Path = DEFAULT_BINARY,
+                 extra: list[str] | None = None) -> list[str]:
     """The firmware command line for robot A (node 1) or B (node 2) of a cell."""
     arm = cell.a if node_id == 1 else cell.b
     cmd = [
@@ -70,17 +72,23 @@ class Nodes:
         if self.log_dir:
             self.log_dir.mkdir(parents=True, exist_ok=True)
         for i, cmd in self.cmds.items():
-            err = open(self.log_path(i), "w") if self.log_dir else subprocess.PIPE
-            self.procs[i] = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err,
-                                             text=True, env=self.env)
-            if self.log_dir:
-                err.close()                     # the child has its own descriptor
+            path = self.log_path(i)
+            if path is None:
+                self.procs[i] = self._start(cmd, subprocess.PIPE)
+            else:
+                with open(path, "w") as err:    # closed here: the child has its own descriptor
+                    self.procs[i] = self._start(cmd, err)
         time.sleep(0.05)
         for i, p in self.procs.items():
             if p.poll() is not None:
                 self.stop()
-                raise BusError(f"firmware node {i} exited at start (status {p.returncode}): {self.stderr.get(i, '').strip()}")
+                raise BusError(f"firmware node {i} exited at start (status {p.returncode}): "
+                               f"{self.stderr.get(i, '').strip()}")
         return self
+
+    def _start(self, cmd: list[str], stderr: IO[str] | int) -> subprocess.Popen:
+        return subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=stderr,
+                                text=True, env=self.env)
 
     def kill(self, node_id: int, sig: int = signal.SIGKILL) -> None:
         self.procs[node_id].send_signal(sig)
@@ -97,7 +105,8 @@ class Nodes:
             except subprocess.TimeoutExpired:
                 p.kill()
                 out, err = p.communicate()
-            self.stderr[i] = err if err is not None else self.log_path(i).read_text() if self.log_dir else ""
+            path = self.log_path(i)
+            self.stderr[i] = err if err is not None else path.read_text() if path is not None else ""
             codes[i] = p.returncode
         return codes
 
@@ -106,7 +115,8 @@ class Nodes:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m cocontour.nodes", description="run COMMAND with both firmware nodes up")
+    ap = argparse.ArgumentParser(prog="python -m cocontour.upload.nodes",
+                                 description="run COMMAND with both firmware nodes up")
     src = ap.add_mutually_exclusive_group()
     src.add_argument("--plan", type=Path, help="take the cell from this plan's metadata")
     src.add_argument("--cell", type=Path, help="cell TOML (default: the paper's cell)")
