@@ -23,7 +23,7 @@ import math
 import re
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any, Union
+from typing import Any, Union, cast
 
 import cantools
 import numpy as np
@@ -146,6 +146,24 @@ def setpoint_crc(cob_id: int, payload7: bytes) -> int:
     if len(payload7) != 7:
         raise ValueError(f"setpoint CRC covers 7 data bytes, got {len(payload7)}")
     return crc8_j1850(bytes((cob_id & 0xFF, (cob_id >> 8) & 0xFF)) + bytes(payload7))
+
+
+_CRC8_ARRAY = np.array(_CRC8_TABLE, dtype=np.uint8)
+
+
+def setpoint_crcs(cob_id: int, payloads7: np.ndarray) -> np.ndarray:
+    """setpoint_crc of every row of an (n, 7) uint8 array at once, with numpy: (n,) uint8.
+
+    For packing a whole plan's setpoints (upload.setpoints); the same CRC,
+    table and byte order as setpoint_crc.
+    """
+    data = np.asarray(payloads7, dtype=np.uint8)
+    if data.ndim != 2 or data.shape[1] != 7:
+        raise ValueError(f"setpoint CRCs cover (n, 7) data bytes, got shape {data.shape}")
+    crc = np.full(len(data), 0xFF, dtype=np.uint8)
+    for col in [np.uint8(cob_id & 0xFF), np.uint8((cob_id >> 8) & 0xFF)] + [data[:, b] for b in range(7)]:
+        crc = _CRC8_ARRAY[crc ^ col]
+    return crc ^ 0xFF
 
 
 # --- COB-IDs and counters ---------------------------------------------------------
@@ -372,7 +390,7 @@ class Codec:
 
     def __init__(self, path: Path = DBC_PATH) -> None:
         try:
-            self.db = cantools.database.load_file(str(path), strict=True)
+            db = cantools.database.load_file(str(path), strict=True)
         except FileNotFoundError as err:
             raise InputError(
                 f"protocol file {path} is missing: it lives in proto/ of the cocontour "
@@ -381,6 +399,9 @@ class Codec:
             raise InputError(f"cannot read protocol file {path}: {err.strerror}") from err
         except cantools.database.UnsupportedDatabaseFormatError as err:
             raise InputError(f"protocol file {path} is not a valid DBC: {err}") from err
+        if not isinstance(db, cantools.database.can.Database):   # load_file also reads diagnostics files
+            raise InputError(f"protocol file {path} is not a CAN database (DBC): it holds no CAN messages")
+        self.db = db
         self.path = path
         names = {m.name for m in self.db.messages}
         wanted = [name for name, _ in _FIXED_KINDS.values()] + [
@@ -474,7 +495,7 @@ class Codec:
         if len(data) != msg.length:
             raise InputError(f"frame 0x{cob_id:03X} has {len(data)} data bytes, "
                              f"{msg.name} has {msg.length}")
-        s = msg.decode(bytes(data), decode_choices=False, scaling=False)
+        s = _raw_signals(msg, bytes(data))
         if kind is Nmt:
             return Nmt(s["Command"], s["NodeId"])
         if kind is Sync:
@@ -495,11 +516,25 @@ class Codec:
                         s["Counter"], s["Crc"])
 
 
+def _raw_signals(msg: cantools.database.can.Message, data: bytes) -> dict[str, int]:
+    """msg.decode narrowed to what it gives for this protocol: {signal: raw integer}.
+
+    cantools types a decode as a mapping to int | float | str | named value,
+    or a list for container messages. Unscaled and without choices, a DBC
+    of plain (non-float) integer signals and no containers, as this one,
+    gives ints only: narrowed here, where the values enter.
+    """
+    decoded = msg.decode(data, decode_choices=False, scaling=False)
+    if not isinstance(decoded, dict):
+        raise InputError(f"{msg.name} decodes as a container message: the protocol has none")
+    return cast(dict[str, int], decoded)
+
+
 def _status_signals(nibble: int) -> dict[str, int]:
     return {name: (nibble >> bit) & 1 for bit, name in enumerate(_STATUS_SIGNALS)}
 
 
-def _status_nibble(signals: dict[str, Any]) -> int:
+def _status_nibble(signals: dict[str, int]) -> int:
     return sum(int(signals[name]) << bit for bit, name in enumerate(_STATUS_SIGNALS))
 
 
