@@ -21,7 +21,8 @@ from hypothesis import strategies as st
 
 from cocontour.core import contour as geo
 from cocontour.cli import main
-from cocontour.core.contour import Arc, Curve, Line
+from cocontour.core.contour import Arc, Line
+from cocontour.core.curve import Curve
 from cocontour.files.contour_file import (DEFAULT_FIT_TOL_M, ContourOptions, dense_groups, describe, fit_curve,
                                      load_contour)
 from cocontour.core.errors import InputError
@@ -77,7 +78,7 @@ def brute_distance(c: geo.Contour, pts: np.ndarray, n: int) -> np.ndarray:
     for p in pts:
         i = int(np.argmin(np.sum((dense - p) ** 2, axis=1)))
         a, b = dense[max(i - 1, 0) : i + 1], dense[i : i + 2]
-        seg = [geo._segment_distance(p[None], a[j : j + 1], b[j : j + 1])[0] for j in range(min(len(a), len(b)))]
+        seg = [geo.segment_distance(p[None], a[j : j + 1], b[j : j + 1])[0] for j in range(min(len(a), len(b)))]
         out.append(min(seg + [float(np.linalg.norm(dense[i] - p))]))
     return np.array(out)
 

@@ -64,7 +64,8 @@ from typing import Any
 import numpy as np
 
 from ..core import contour as geo
-from ..core.contour import Arc, Contour, Curve, Line
+from ..core.contour import Arc, Contour, Line, segment_distance
+from ..core.curve import Curve, bezier
 from ..core.errors import InputError
 
 # The fit tolerance: how far the smooth curve may pass from the points of a
@@ -682,7 +683,7 @@ def _svg_subpaths(segs, scale, opts: ContourOptions, p: Path, name: str, se):
                 tan = (ctrl[int(np.argmax(far))] - ctrl[0], ctrl[-1] - ctrl[len(ctrl) - 1 - int(np.argmax(near[::-1]))])
                 pieces.append(_sampled_curve(pts, opts, p, tag, tan))
             else:
-                pieces.append(geo.bezier(ctrl))
+                pieces.append(bezier(ctrl))
             where.append(tag)
             points += 1
     if pieces:
@@ -1205,7 +1206,7 @@ def _blend(a, b, v: np.ndarray, tol: float):
         to_v = float(np.min(np.linalg.norm(pts - v, axis=1)))
         r0, r1 = ref[:-1], ref[1:]
         qa = np.repeat(pts, len(r0), axis=0)
-        dev = geo._segment_distance(qa, np.tile(r0, (len(pts), 1)), np.tile(r1, (len(pts), 1)))
+        dev = segment_distance(qa, np.tile(r0, (len(pts), 1)), np.tile(r1, (len(pts), 1)))
         return max(to_v, float(np.max(np.min(dev.reshape(len(pts), -1), axis=1))))
 
     if err(d_max) <= tol:
@@ -1219,7 +1220,7 @@ def _blend(a, b, v: np.ndarray, tol: float):
             else:
                 hi = mid
         d = lo if lo > 0 else hi * 1e-3
-    return d, geo.bezier(make(d))
+    return d, bezier(make(d))
 
 
 def _trim(q, d0: float, d1: float):
