@@ -38,7 +38,7 @@ FAST_PLAN = ["--grid", "3", "--budget", "20"]        # a cell or contour that lo
 def no_fsync():
     """The outputs' fsync is for durability, not atomicity; 3,000 of them would only cost time."""
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr("cocontour.files.planio.os.fsync", lambda fd: None)
+        mp.setattr("cocontour.files.atomic.os.fsync", lambda fd: None)
         yield
 
 

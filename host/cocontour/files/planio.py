@@ -8,11 +8,11 @@ PLAN.json  cell, contour, profile, method, compensation, metrics, planner statis
 RUN.csv    t,cycle,alpha_A,beta_A,alpha_B,beta_B,X_in,Y_in,status_A,status_B
 RUN.json   source (simulate or upload), plan, complete, summary
 
-Every file is written atomically: to a temporary file in the same folder,
-then renamed, so a failure leaves no half-written output. RunWriter writes
-RUN.csv row by row while a run goes (upload streams into it), so a long run
-costs disk, not memory; only a process killed outright (SIGKILL) can leave
-its hidden temporary file (.RUN.csv.*.tmp) behind.
+Every file is written atomically (atomic.py): to a temporary file in the
+same folder, fsynced, then renamed, so a failure leaves no half-written
+output. RunWriter writes RUN.csv row by row while a run goes (upload streams
+into it), so a long run costs disk, not memory; only a process killed
+outright (SIGKILL) can leave its hidden temporary file (.RUN.csv.*.tmp) behind.
 
 The readers refuse, naming the file and line: a wrong header or column
 count, a value that is not a number, non-finite or out-of-range values, time
@@ -25,21 +25,19 @@ from __future__ import annotations
 import array
 import contextlib
 import csv
-import io
 import json
 import math
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any, Iterator, TextIO
 
 import numpy as np
 
 from ..core.cell import Cell
-from .cell_file import cell_from_dict
 from ..core.errors import InputError
 from ..core.kinematics import relative
+from .atomic import AtomicFiles
+from .cell_file import cell_from_dict
 
 PLAN_HEADER = ["t", "alpha_A", "beta_A", "alpha_B", "beta_B"]
 DESIRED_HEADER = ["alpha_A_desired", "beta_A_desired", "alpha_B_desired", "beta_B_desired"]
@@ -55,62 +53,33 @@ def meta_path(csv_path: str | Path) -> Path:
     return Path(csv_path).with_suffix(".json")
 
 
-class _TempSet:
-    """Temporary files beside each path, renamed onto them by commit(), removed by abort()."""
-
-    def __init__(self, paths: tuple[str | Path, ...]) -> None:
-        self.temps: list[tuple[Path, str]] = []
-        self.handles: list[io.TextIOBase] = []
-        try:
-            for p in map(Path, paths):
-                if p.parent and not p.parent.exists():
-                    raise InputError(f"{p}: the folder {p.parent} does not exist; create it first")
-                try:
-                    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent or ".")
-                except OSError as err:
-                    raise InputError(f"{p}: cannot write in {p.parent}: {err.strerror}") from err
-                self.temps.append((p, tmp))
-                os.fchmod(fd, 0o666 & ~_umask())  # mkstemp makes 0600; outputs are ordinary files
-                self.handles.append(os.fdopen(fd, "w", newline="", encoding="utf-8"))
-        except BaseException:
-            self.abort()
-            raise
-
-    def commit(self) -> None:
-        for h in self.handles:
-            h.flush()
-            os.fsync(h.fileno())
-            h.close()
-        for p, tmp in self.temps:
-            os.replace(tmp, p)
-        self.temps.clear()
-
-    def abort(self) -> None:
-        for h in self.handles:
-            if not h.closed:
-                with contextlib.suppress(OSError):
-                    h.close()
-        for _, tmp in self.temps:
-            with contextlib.suppress(OSError):
-                os.unlink(tmp)
-        self.temps.clear()
+def _open_temps(paths: tuple[str | Path, ...]) -> tuple[AtomicFiles, list[TextIO]]:
+    """Temporary text files beside each path (atomic.py), refused with InputError naming the path."""
+    files = AtomicFiles()
+    handles: list[TextIO] = []
+    try:
+        for p in map(Path, paths):
+            if not p.parent.exists():
+                raise InputError(f"{p}: the folder {p.parent} does not exist; create it first")
+            try:
+                handles.append(files.open_text(p))
+            except OSError as err:
+                raise InputError(f"{p}: cannot write in {p.parent}: {err.strerror}") from err
+    except BaseException:
+        files.abort()
+        raise
+    return files, handles
 
 
 @contextlib.contextmanager
-def atomic_files(*paths: str | Path) -> Iterator[list[io.TextIOBase]]:
+def atomic_files(*paths: str | Path) -> Iterator[list[TextIO]]:
     """Open temporary files beside each path; rename them all only on success."""
-    temps = _TempSet(paths)
+    files, handles = _open_temps(paths)
     try:
-        yield temps.handles
-        temps.commit()
+        yield handles
+        files.commit()
     finally:
-        temps.abort()
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
+        files.abort()
 
 
 def _fmt(x: float) -> str:
@@ -179,14 +148,14 @@ class RunWriter:
         self.path = Path(path)
         self.cell = cell
         self.rows = 0
-        self._temps = _TempSet((self.path, meta_path(self.path)))
-        self._csv, self._json = self._temps.handles
+        self._temps, (self._csv, self._json) = _open_temps((self.path, meta_path(self.path)))
         self._put(",".join(RUN_HEADER) + "\n")
 
     @property
     def temp_path(self) -> Path | None:
         """The temporary RUN.csv being written (None once committed or aborted)."""
-        return Path(self._temps.temps[0][1]) if self._temps.temps else None
+        temps = self._temps.temp_paths
+        return temps[0] if temps else None
 
     def _put(self, text: str) -> None:
         try:
@@ -259,7 +228,8 @@ def _read_meta(path: Path) -> dict[str, Any]:
     except UnicodeDecodeError:
         raise InputError(f"{mp}: not UTF-8 text: the metadata is a JSON file") from None
     except FileNotFoundError:
-        raise InputError(f"{mp}: the metadata file beside {path.name} is missing; plans and runs are written with it") from None
+        raise InputError(f"{mp}: the metadata file beside {path.name} is missing; plans and runs are written "
+                         "with it") from None
     except OSError as err:
         raise InputError(f"{mp}: cannot read: {err.strerror}") from err
     try:
@@ -271,7 +241,7 @@ def _read_meta(path: Path) -> dict[str, Any]:
     return meta
 
 
-def _read_table(path: Path, header: list[str], int_cols: set[str] = frozenset(),
+def _read_table(path: Path, header: list[str], int_cols: frozenset[str] = frozenset(),
                 alt_header: list[str] | None = None) -> np.ndarray:
     """Rows of a CSV with exactly `header`, as (n, len(header)) floats (NaN and inf parse; callers check).
 
@@ -357,7 +327,7 @@ def read_plan(path: str | Path) -> PlanFile:
         raise InputError(f"{p}: {'no' if desired is qs else 'the'} desired joint columns, but {meta_path(p).name} "
                          f"says compensation {method}: the two files do not belong together; write the plan again")
     _check_times(p, ts, cell.ts_s)
-    for what, arr, first in (("joint positions", qs, 0), ("desired joint positions", desired, 4)):
+    for what, arr in (("joint positions", qs), ("desired joint positions", desired)):
         ok = np.all(np.isfinite(arr), axis=1)
         if not np.all(ok):
             i = int(np.argmin(ok))
@@ -393,7 +363,7 @@ def read_run(path: str | Path) -> RunFile:
     if not p.exists():
         raise InputError(f"{p}: no such run file; write one with `cocontour simulate` or `cocontour upload`")
     meta = _read_meta(p)
-    data = _read_table(p, RUN_HEADER, {"cycle", "status_A", "status_B"})
+    data = _read_table(p, RUN_HEADER, frozenset({"cycle", "status_A", "status_B"}))
     if not np.all(np.isfinite(data[:, [0, 1, 8, 9]])):
         raise InputError(f"{p}: columns t, cycle, status_A, status_B must be finite")
     return RunFile(p, data[:, 0], data[:, 1].astype(int), data[:, 2:6], data[:, 6:8], data[:, 8:10].astype(int), meta)

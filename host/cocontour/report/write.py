@@ -48,7 +48,6 @@ import io
 import json
 import math
 import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -63,6 +62,7 @@ from ..core.contour import Contour
 from ..core.errors import InputError
 from ..core.kinematics import relative
 from ..core.metrics import JOINTS, accelerations, contour_errors, motion_metrics, velocities
+from ..files.atomic import write_files
 from ..files.planio import PlanFile, RunFile, meta_path, read_plan, read_run
 
 FIG5 = "fig5_plan_joints.png"
@@ -728,30 +728,11 @@ def _prepare_out_dir(out_dir: Path) -> bool:
 
 
 def _write_all(out_dir: Path, contents: dict[str, bytes]) -> list[Path]:
-    """Write every file to a temporary beside it, then rename them all (none on failure)."""
-    temps: list[tuple[Path, str]] = []
-    umask = os.umask(0)
-    os.umask(umask)
+    """Write every file atomically, all renamed together (none on a failure before that)."""
     try:
-        for name, data in contents.items():
-            fd, tmp = tempfile.mkstemp(prefix=f".{name}.", suffix=".tmp", dir=out_dir)
-            temps.append((out_dir / name, tmp))
-            os.fchmod(fd, 0o666 & ~umask)  # mkstemp makes 0600; a report is for others to read
-            with os.fdopen(fd, "wb") as f:
-                f.write(data)
-                f.flush()
-                os.fsync(f.fileno())
-        for final, tmp in temps:
-            os.replace(tmp, final)
-        written = [final for final, _ in temps]
-        temps.clear()
-        return written
+        return write_files({out_dir / name: data for name, data in contents.items()})
     except OSError as err:
         raise InputError(f"{out_dir}: cannot write the report: {err.strerror or err}") from err
-    finally:
-        for _, tmp in temps:
-            with contextlib.suppress(OSError):
-                os.unlink(tmp)
 
 
 def write_report(
