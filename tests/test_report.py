@@ -369,12 +369,12 @@ def test_failure_while_rendering_leaves_no_file(inputs, tmp_path, monkeypatch):
     out = tmp_path / "r"
     out.mkdir()
     (out / "fig5_plan_joints.png").write_bytes(b"old")
-    monkeypatch.setattr(report, "_joint_figure", lambda *a, **k: b"png")
+    monkeypatch.setattr(report, "joint_figure", lambda *a, **k: b"png")
 
     def boom(*a, **k):
         raise InputError("rendering failed")
 
-    monkeypatch.setattr(report, "_contour_figure", boom)
+    monkeypatch.setattr(report, "contour_figure", boom)
     with pytest.raises(InputError, match="rendering failed"):
         report.write_report(inputs / "run.csv", out_dir=out)
     assert [p.name for p in out.iterdir()] == ["fig5_plan_joints.png"]
@@ -389,7 +389,7 @@ def test_a_fig7_from_an_earlier_compare_report_is_removed(inputs, tmp_path, monk
     out = tmp_path / "r"
     out.mkdir()
     (out / "fig7_compare_joints.png").write_bytes(b"old")
-    for name in ("_joint_figure", "_contour_figure", "_error_figure"):
+    for name in ("joint_figure", "contour_figure", "error_figure"):
         monkeypatch.setattr(report, name, lambda *a, **k: b"png")  # the figures are tested above
     written = report.write_report(inputs / "run.csv", out_dir=out)
     assert {p.name for p in out.iterdir()} == SINGLE_FILES == {p.name for p in written}
@@ -452,7 +452,7 @@ def test_summary_jerk_and_clearance_of_each_plan(three_way, inputs):
 def test_fewer_compare_runs_remove_the_extra_fig7(three_way, inputs, tmp_path, monkeypatch):
     out = tmp_path / "r"
     shutil.copytree(three_way, out)
-    for name in ("_joint_figure", "_contour_figure", "_error_figure", "_clearance_figure"):
+    for name in ("joint_figure", "contour_figure", "error_figure", "clearance_figure"):
         monkeypatch.setattr(report, name, lambda *a, **k: b"png")
     report.write_report(inputs / "run.csv", compare_path=[inputs / "monorun.csv"], out_dir=out)
     assert {p.name for p in out.iterdir()} == COMPARE_FILES
