@@ -23,8 +23,8 @@ from cocontour.core import contour as geo
 from cocontour.cli import main
 from cocontour.core.contour import Arc, Line
 from cocontour.core.curve import Curve
-from cocontour.files.contour_file import (DEFAULT_FIT_TOL_M, ContourOptions, dense_groups, describe, fit_curve,
-                                     load_contour)
+from cocontour.files.contour_file import DEFAULT_FIT_TOL_M, ContourOptions, describe, load_contour
+from cocontour.files.fit import dense_groups, fit_curve
 from cocontour.core.errors import InputError
 
 DATA = Path(__file__).resolve().parent / "data" / "contours"
