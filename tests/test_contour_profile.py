@@ -69,6 +69,18 @@ def test_csv_contour(tmp_path):
     assert c.length == pytest.approx(0.02 - (2 - math.pi / 2) * rho, rel=1e-12)
 
 
+def test_a_turn_too_small_for_the_tolerance_formula_is_still_rounded(tmp_path):
+    """1 / cos(theta / 2) - 1 rounds to 0 below about 2e-8 rad: the fillet is then as large as fits
+    (it was a ZeroDivisionError, found by test_planner's random polylines)."""
+    c = contour.polyline(np.array([(1e-13, -0.01953125), (0.0, -0.015625), (0.0, 0.0)]))
+    assert [type(p).__name__ for p in c.pieces] == ["Line", "Arc", "Line"]
+    assert c.length == pytest.approx(0.01953125, rel=1e-12)
+    f = tmp_path / "kink.csv"
+    f.write_text("x,y\n0,0\n0.01,0\n0.02,1e-10\n")  # turns by 1e-8 rad: a kink, blended
+    c = read_csv(f)
+    assert c.length == pytest.approx(0.02, rel=1e-12) and c.distance([[0.01, 0.0]])[0] < 1e-10
+
+
 def test_rounded_polyline_is_tangent_continuous():
     rng = np.random.default_rng(3)
     pts = np.cumsum(rng.uniform(-0.01, 0.01, size=(8, 2)), axis=0)

@@ -422,6 +422,22 @@ def line(length: float) -> Contour:
 DEFAULT_CORNER_TOL_M = 1e-4
 
 
+def fillet_radius(theta: float, tol: float, d_fit: float) -> float:
+    """The radius of the tangent arc that rounds a corner turning by theta (0 < theta < pi) within tol
+    of its vertex, made smaller where its tangent points would lie more than d_fit from the vertex.
+
+    A turn so small that 1 / cos(theta / 2) - 1 rounds to 0 (below about 2e-8 rad) sets no bound
+    through tol: d_fit alone does.
+    """
+    half = theta / 2
+    if half >= math.pi / 2 - 1e-12:
+        rho = 0.0
+    else:
+        excess = 1 / math.cos(half) - 1  # the vertex's distance from the arc, per unit radius
+        rho = tol / excess if excess > 0 else math.inf
+    return min(rho, d_fit / math.tan(half))
+
+
 def polyline(points: np.ndarray, source: str = "polyline", corner_tol_m: float = DEFAULT_CORNER_TOL_M) -> Contour:
     """Straight pieces through points (N, 2), shifted so that the first is (0, 0),
     with every corner rounded by a circular arc.
@@ -457,9 +473,7 @@ def polyline(points: np.ndarray, source: str = "polyline", corner_tol_m: float =
             arcs.append(None)
             continue
         half = theta / 2
-        rho = corner_tol_m / (1 / math.cos(half) - 1) if half < math.pi / 2 - 1e-12 else 0.0
-        d_fit = 0.5 * min(steps[i - 1], steps[i])
-        rho = min(rho, d_fit / math.tan(half))
+        rho = fillet_radius(theta, corner_tol_m, 0.5 * min(steps[i - 1], steps[i]))
         d = rho * math.tan(half)
         start = rel[i] - d * u1
         normal = np.array([-u1[1], u1[0]]) * (1.0 if cross > 0 else -1.0)

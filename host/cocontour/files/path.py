@@ -41,7 +41,7 @@ from typing import Any
 import numpy as np
 
 from ..core import contour as geo
-from ..core.contour import Arc, Contour, Line, Piece, segment_distance
+from ..core.contour import Arc, Contour, Line, Piece, fillet_radius, segment_distance
 from ..core.curve import Curve, bezier
 from ..core.errors import InputError
 from .contour_options import JOIN_TOL_M, SMOOTH_RAD, ContourOptions
@@ -381,8 +381,7 @@ def _fillet(v: np.ndarray, u1: np.ndarray, u2: np.ndarray, d_fit: float, tol: fl
     cross = u1[0] * u2[1] - u1[1] * u2[0]
     theta = math.atan2(abs(cross), float(u1 @ u2))
     half = theta / 2
-    rho = tol / (1 / math.cos(half) - 1) if half < math.pi / 2 - 1e-12 else 0.0
-    rho = min(rho, d_fit / math.tan(half))
+    rho = fillet_radius(theta, tol, d_fit)
     if rho <= 0:
         return 0.0, None
     d = rho * math.tan(half)
