@@ -59,7 +59,7 @@ def test_window_collector_gives_the_same_rows_as_keeping_everything():
     full, rows_full = run(True)
     win, rows_win = run(False)
     assert [k for k, _, _ in rows_win] == list(range(700))
-    for (k1, q1, s1), (k2, q2, s2) in zip(rows_full, rows_win, strict=True):
+    for (k1, q1, s1), (k2, q2, s2) in zip(rows_full, rows_win):
         assert k1 == k2 and np.array_equal(s1, s2) and np.array_equal(q1, q2, equal_nan=True)
     assert win.lost() == full.lost() == 19 + 19 and win.received == full.received
     assert win._q.shape == (WINDOW, 4)

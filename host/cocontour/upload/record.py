@@ -91,8 +91,8 @@ class AchievedMetrics:
         return {
             "samples": int(self.n),
             "duration_s": float((self.n - 1) * self.cell.ts_s),
-            "peak_vel_rad_s": dict(zip(names, map(float, self.peak_vel), strict=True)),
-            "peak_acc_rad_s2": dict(zip(names, map(float, self.peak_acc), strict=True)),
+            "peak_vel_rad_s": dict(zip(names, map(float, self.peak_vel))),
+            "peak_acc_rad_s2": dict(zip(names, map(float, self.peak_acc))),
             "peak_acc_over_limit": float(np.max(self.peak_acc / self.cell.accel_limits)),
             "accel_stride": self.stride,
             "H_max_rad_s": self.h_max,

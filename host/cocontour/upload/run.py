@@ -77,7 +77,7 @@ def _check_args(args: argparse.Namespace) -> tuple[int, int]:
         if not (math.isfinite(v) and v > 0):
             raise InputError(f"--{name.replace('_', '-')} must be a number of seconds > 0, got {v!r}")
     nodes = (args.node_a, args.node_b)
-    for opt, n in zip(("--node-a", "--node-b"), nodes, strict=True):
+    for opt, n in zip(("--node-a", "--node-b"), nodes):
         if not proto.NODE_ID_MIN <= n < proto.HOST_NODE_ID:
             raise InputError(f"{opt} {n}: a node id is 1..126 (127 is the host's heartbeat id)")
     if nodes[0] == nodes[1]:

@@ -56,7 +56,7 @@ def summary(col: Collector, ts_s: float, realtime: bool, late_syncs: int,
         "cycles_sent": col.sent,
         "cycles_received": {f"node_{n}": col.received[i] for i, n in enumerate(col.nodes)},
         "cycles_lost": col.lost(),
-        "status_flags": {f"node_{n}": dict(zip(names, map(int, col.flag_counts[i]), strict=True))
+        "status_flags": {f"node_{n}": dict(zip(names, map(int, col.flag_counts[i])))
                          for i, n in enumerate(col.nodes)},
         "duplicate_feedback": {f"node_{n}": col.duplicates[i] for i, n in enumerate(col.nodes)},
         "flagged_cycles": {f"node_{n}": {names[bit]: list(col.flagged[i][bit]) for bit in range(4)
