@@ -48,21 +48,16 @@ class AtomicFiles:
 
     def open_text(self, path: str | Path) -> TextIO:
         """A UTF-8 text handle (newlines written as given) on a new temporary beside path."""
-        fd = self._temporary(Path(path))
-        try:
-            f = os.fdopen(fd, "w", newline="", encoding="utf-8")
-        except BaseException:
-            with contextlib.suppress(OSError):
-                os.close(fd)
-            raise
-        self._handles.append(f)
-        return f
+        return self._open(path, "w", newline="", encoding="utf-8")
 
     def open_binary(self, path: str | Path) -> BinaryIO:
         """A binary handle on a new temporary beside path."""
+        return self._open(path, "wb")
+
+    def _open(self, path: str | Path, mode: str, **kwargs: Any) -> Any:
         fd = self._temporary(Path(path))
         try:
-            f = os.fdopen(fd, "wb")
+            f = os.fdopen(fd, mode, **kwargs)
         except BaseException:
             with contextlib.suppress(OSError):
                 os.close(fd)
