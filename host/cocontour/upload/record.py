@@ -138,16 +138,6 @@ def feedback_accel_stride(ts_s: float) -> int:
     return quantised_stride(proto.QUANTUM_RAD, ts_s)
 
 
-def achieved_metrics(plan: Any, qs: np.ndarray) -> dict[str, Any] | None:
-    """metrics.motion_metrics of the achieved joints (n, 4), or None if it cannot be computed."""
-    contour = plan_contour(plan)
-    if contour is None or np.sum(np.all(np.isfinite(qs), axis=1)) < 3:
-        return None
-    from ..core.metrics import motion_metrics
-
-    return motion_metrics(plan.cell, contour, qs, at_rest=False, accel_stride=feedback_accel_stride(plan.ts_s))
-
-
 def plan_contour(plan: Any) -> Any | None:
     """The plan's contour from its metadata, or None where it has none (or a broken one)."""
     if "contour" not in plan.meta:
