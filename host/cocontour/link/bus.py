@@ -12,18 +12,26 @@ What it relies on (python-can 4.6.1, interface "socketcan"):
   interface that exists but is down binds without an error (sending then
   fails with ENETDOWN), so CanBus reads its flags in /sys/class/net and
   refuses it at once, with the command that brings it up.
-- receive_own_messages=True sets CAN_RAW_RECV_OWN_MSGS, so the frames this
-  socket sends come back in the receive queue in bus order; frames of other
-  local sockets (the kernel's BCM heartbeat, the firmware processes) come
-  back through the default local loopback. Reading one socket therefore sees
-  every frame of the run, which is what the candump log records.
+- receive_own_messages=False: the frames this socket sends do not come back
+  to it; frames of other local sockets (the kernel's BCM heartbeat, the
+  firmware processes, any other master) come back through the default local
+  loopback. Frames the host sends are logged when they are sent.
+- bus.set_filters() sets the kernel's receive filter (CAN_RAW_FILTER):
+  listen(ids) lets only the COB-IDs the host needs into the socket, so a
+  flood on other ids neither wakes the host nor fills its receive queue.
+- bus.socket is the raw socket itself. send() and recv_many() use it
+  directly with struct can_frame records (frames.py): one system call a
+  frame, no python-can Message on the streaming path. SO_TIMESTAMPNS (set by
+  python-can) gives each frame its kernel receive time; SO_RXQ_OVFL (set
+  here) the count of frames the receive queue dropped, kept in `dropped`.
 - bus.send_periodic(msg, period) uses the kernel's broadcast manager (CAN_BCM)
   on socketcan; bus.shutdown() stops every periodic task and closes the
   sockets.
-- can.CanutilsLogWriter writes the `candump -L` format,
-  ``(1700000000.123456) vcan0 201#81C4037F3BFC0399 T``, whose trailing R/T
-  (receive/transmit) `cantools decode` accepts (cantools 45.1.0 logreader:
-  the candump -l pattern ends in an optional R or T, cantools PR #630).
+- The log is `candump -L` format, ``(1700000000.123456) vcan0 201#81C4037F3BFC0399 T``,
+  whose trailing R/T (receive/transmit) `cantools decode` accepts (cantools
+  45.1.0 logreader: the candump -l pattern ends in an optional R or T,
+  cantools PR #630). can.CanutilsLogWriter writes it; classical data frames
+  are formatted by frames.candump_line, byte for byte the writer's line.
 
 Only classical data frames with 11-bit ids are returned by recv(); error,
 remote and extended frames are logged and counted, not returned.
@@ -32,14 +40,19 @@ remote and extended frames are logged and counted, not returned.
 from __future__ import annotations
 
 import errno
+import math
+import select
+import socket
 import time
-from dataclasses import dataclass
+from collections import deque
+from collections.abc import Iterable
 from pathlib import Path
 from types import TracebackType
+from typing import NamedTuple
 
 import can
 
-from . import proto
+from . import frames, proto
 from ..core.errors import BusError, InputError
 
 CREATE_VCAN = "sudo modprobe vcan; sudo ip link add dev {ch} type vcan; sudo ip link set up {ch}"
@@ -47,8 +60,7 @@ VCAN_RUN = ("run the command through tools/vcan-run -- <command>, which boots a 
             "with CAN (and vcan0) under QEMU")
 
 
-@dataclass(frozen=True)
-class Received:
+class Received(NamedTuple):
     """One classical CAN data frame as read from the bus."""
 
     timestamp_s: float   # kernel receive time, seconds since the epoch
@@ -108,15 +120,19 @@ class CandumpLog:
 
     One line a frame: ``(1700000000.123456) vcan0 181#81C4037F3BFC12 R``, the
     trailing R/T telling frames received from those the host transmitted.
+    Classical data frames take the short path (frames.candump_line, the
+    writer's own line and its rule that timestamps never go back).
     """
 
     def __init__(self, path: Path, channel: str) -> None:
         self.path = path
+        self.channel = channel
         try:
             self._writer = can.CanutilsLogWriter(path, channel=channel)
         except OSError as err:
             raise InputError(f"cannot write the CAN log {path}: {err.strerror}; "
                              "choose another --log path") from err
+        self._file = self._writer.file
 
     def write(self, msg: can.Message) -> None:
         """Log a python-can message as it is (its is_rx flag gives R or T)."""
@@ -124,69 +140,119 @@ class CandumpLog:
 
     def write_frame(self, timestamp_s: float, cob_id: int, data: bytes, transmitted: bool) -> None:
         """Log a classical data frame with an 11-bit id."""
-        self.write(can.Message(timestamp=timestamp_s, arbitration_id=cob_id, data=data,
-                               is_extended_id=False, is_rx=not transmitted))
+        w = self._writer                 # the writer's rule: never before its first frame's time
+        if w.last_timestamp is None:
+            w.last_timestamp = timestamp_s or 0.0
+        if timestamp_s < w.last_timestamp:
+            timestamp_s = w.last_timestamp
+        self._file.write(frames.candump_line(timestamp_s, self.channel, cob_id, data, transmitted))
 
     def close(self) -> None:
         self._writer.stop()
 
 
+RECV_BATCH_MAX = 256          # frames read by one recv_many() call at most
+RCVBUF_BYTES = 1 << 20        # asked for the receive queue (the kernel caps it at net.core.rmem_max)
+_ANC_SIZE = socket.CMSG_SPACE(16) + socket.CMSG_SPACE(4)   # timespec + u32 drop count
+
+
 class CanBus:
     """A SocketCAN channel: send, receive with a timeout, host heartbeat, candump log.
 
-    Every frame seen on the channel while the bus is open (the host's own
-    ones included) is written to log_path, if given, in `candump -L` format;
-    frames this bus sent are marked T, the others R.
+    Every frame the host sends or reads while the bus is open is written to
+    log_path, if given, in `candump -L` format: the frames this bus sent and
+    the host heartbeat (sent by the kernel for it) are marked T, the others R.
+    dropped counts the frames the kernel dropped from this socket's receive
+    queue (SO_RXQ_OVFL): frames the host needed and never read.
     """
 
     def __init__(self, channel: str, log_path: Path | None = None) -> None:
-        self.channel = channel
-        self.error_frames = 0     # error frames seen (logged, not returned)
-        self.other_frames = 0     # remote or extended frames seen (logged, not returned)
-        self._sent_ids: set[int] = set()
-        self._heartbeat: can.broadcastmanager.CyclicSendTaskABC | None = None
-        self._log_file: CandumpLog | None = None
         try:
-            self._bus = can.Bus(interface="socketcan", channel=channel,
-                                receive_own_messages=True)
+            bus = can.Bus(interface="socketcan", channel=channel, receive_own_messages=False)
         except OSError as err:
             raise _open_error(channel, err) from err
         except can.CanError as err:
             raise BusError(f"cannot open CAN channel {channel}: {err}") from err
         try:
             check_interface(channel)
-        except BusError:
-            self._bus.shutdown()
+            self._setup(bus, bus.socket, channel, log_path)   # type: ignore[attr-defined]  # SocketcanBus
+        except (BusError, InputError):
+            bus.shutdown()
             raise
+
+    @classmethod
+    def over_socket(cls, sock: socket.socket, channel: str, log_path: Path | None = None) -> "CanBus":
+        """A CanBus on a socket that carries struct can_frame records but is not CAN (a
+        socketpair): the benchmark's stand-in bus where the kernel has no CAN. No kernel
+        filter or heartbeat there; send, recv, recv_many, drain and the log work as on CAN."""
+        self = cls.__new__(cls)
+        self._setup(None, sock, channel, log_path)
+        return self
+
+    def _setup(self, bus: can.BusABC | None, sock: socket.socket, channel: str,
+               log_path: Path | None) -> None:
+        self.channel = channel
+        self.error_frames = 0     # error frames seen (logged, not returned)
+        self.other_frames = 0     # remote, extended or FD frames seen (logged, not returned)
+        self.dropped = 0          # frames the receive queue dropped (kernel count): dropped_frames()
+        self.listening: tuple[int, ...] | None = None    # the kernel filter's ids; None = all
+        self._queue: deque[Received] = deque()
+        self._heartbeat: can.broadcastmanager.CyclicSendTaskABC | None = None
+        self._heartbeat_id = -1
+        self._log_file: CandumpLog | None = None
+        self._bus = bus
+        self._sock = sock
+        try:
+            sock.setsockopt(socket.SOL_SOCKET, frames.SO_RXQ_OVFL, 1)
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF_BYTES)
+        except OSError:
+            pass        # an old kernel or not a CAN socket: no drop count, the default queue
+        self._poll = select.poll()
+        self._poll.register(sock, select.POLLIN)
         if log_path is not None:
-            try:
-                self._log_file = CandumpLog(log_path, channel)
-            except InputError:
-                self._bus.shutdown()
-                raise
+            self._log_file = CandumpLog(log_path, channel)
+
+    def dropped_frames(self) -> int:
+        """Frames the kernel dropped from this socket's receive queue so far (SO_RXQ_OVFL)."""
+        return self.dropped
+
+    def listen(self, cob_ids: Iterable[int]) -> None:
+        """Let only these 11-bit data-frame COB-IDs (and error frames) into the receive queue."""
+        ids = tuple(sorted(set(cob_ids)))
+        if self._bus is None:
+            return                       # over_socket: no kernel filter
+        self._bus.set_filters([{"can_id": i, "can_mask": frames.CAN_SFF_MASK, "extended": False}
+                               for i in ids])
+        self.listening = ids
 
     # --- sending ---------------------------------------------------------------
 
     def send(self, cob_id: int, data: bytes, timeout_s: float = 0.1) -> None:
         """Send one classical data frame; BusError if it cannot go out within timeout_s."""
-        msg = can.Message(arbitration_id=cob_id, data=data, is_extended_id=False)
-        self._sent_ids.add(cob_id)
-        deadline = time.monotonic() + timeout_s
+        record = frames.pack(cob_id, data)
+        deadline = 0.0
         while True:
             try:
-                self._bus.send(msg, timeout=timeout_s)
-                return
-            except can.CanOperationError as err:
-                code = err.error_code
-                if code == errno.ENOBUFS and time.monotonic() < deadline:
-                    time.sleep(0.0005)      # transmit queue full: let it drain
-                    continue
-                raise self._send_error(cob_id, err, code) from err
+                self._sock.send(record, socket.MSG_DONTWAIT)
+                break
+            except OSError as err:
+                if err.errno in (errno.ENOBUFS, errno.EAGAIN):     # transmit queue full: let it drain
+                    now = time.monotonic()
+                    deadline = deadline or now + timeout_s
+                    if now < deadline:
+                        time.sleep(0.0005)
+                        continue
+                raise self._send_error(cob_id, err, err.errno) from err
+        if self._log_file is not None:
+            self._log_file.write_frame(time.time(), cob_id, data, transmitted=True)
 
     def _send_error(self, cob_id: int, err: Exception, code: int | None) -> BusError:
         if code == errno.ENETDOWN:
             return BusError(f"cannot send frame 0x{cob_id:03X} on {self.channel}: the interface "
                             f"is down: sudo ip link set up {self.channel}")
+        if code in (errno.ENOBUFS, errno.EAGAIN):
+            return BusError(f"cannot send frame 0x{cob_id:03X} on {self.channel}: the transmit queue "
+                            "stayed full (is the bus flooded or the controller bus-off?)")
         return BusError(f"cannot send frame 0x{cob_id:03X} on {self.channel}: {err}")
 
     def start_heartbeat(self, cob_id: int = proto.HOST_HEARTBEAT_COB_ID,
@@ -195,12 +261,13 @@ class CanBus:
         """Send the host heartbeat now and then every period_s, from the kernel (BCM).
 
         The kernel keeps the period whatever this process does; the first
-        frame is sent here so that nodes see the host at once.
+        frame is sent here so that nodes see the host at once. The kernel's
+        frames come back to this socket like any other's (logged T).
         """
-        if self._heartbeat is not None:
+        if self._heartbeat is not None or self._bus is None:
             return
         msg = can.Message(arbitration_id=cob_id, data=data, is_extended_id=False)
-        self._sent_ids.add(cob_id)
+        self._heartbeat_id = cob_id
         self.send(cob_id, data)
         try:
             self._heartbeat = self._bus.send_periodic(msg, period_s)
@@ -224,44 +291,87 @@ class CanBus:
 
     def recv(self, timeout_s: float) -> Received | None:
         """The next classical data frame, or None after timeout_s seconds (0 = poll)."""
-        deadline = time.monotonic() + max(timeout_s, 0.0)
-        while True:
-            remaining = max(deadline - time.monotonic(), 0.0)
+        if not self._queue:
+            self._queue.extend(self.recv_many(timeout_s))
+        return self._queue.popleft() if self._queue else None
+
+    def recv_many(self, timeout_s: float) -> list[Received]:
+        """Every classical data frame queued now (at most RECV_BATCH_MAX); when there is
+        none, wait up to timeout_s seconds (0 = poll) for one and take what is queued then."""
+        if self._queue:
+            out = list(self._queue)
+            self._queue.clear()
+            return out
+        out = self._read_queued()
+        if out or timeout_s <= 0:
+            return out
+        deadline = time.monotonic() + timeout_s
+        while True:        # error, remote and extended frames wake the poll but are not returned
             try:
-                msg = self._bus.recv(timeout=remaining)
-            except can.CanOperationError as err:
-                if err.error_code == errno.ENETDOWN:
-                    raise BusError(f"cannot receive on {self.channel}: the interface went down: "
-                                   f"sudo ip link set up {self.channel}") from err
-                raise BusError(f"cannot receive on {self.channel}: {err}; check it is up: "
-                               f"ip link show {self.channel}") from err
-            if msg is None:
-                return None
-            self._log(msg)
-            if msg.is_error_frame:
-                self.error_frames += 1
-            elif msg.is_remote_frame or msg.is_extended_id or msg.is_fd:
-                self.other_frames += 1
-            else:
-                return Received(msg.timestamp, msg.arbitration_id, bytes(msg.data))
-            if remaining <= 0.0:
-                return None
+                ready = self._poll.poll(max(1, math.ceil(timeout_s * 1e3)))
+            except OSError as err:
+                raise self._recv_error(err) from err
+            if ready:
+                out = self._read_queued()
+                if out:
+                    return out
+            timeout_s = deadline - time.monotonic()
+            if timeout_s <= 0:
+                return []
+
+    def _read_queued(self) -> list[Received]:
+        out: list[Received] = []
+        sock, log = self._sock, self._log_file
+        while len(out) < RECV_BATCH_MAX:
+            try:
+                record, anc, _, _ = sock.recvmsg(frames.CANFD_MTU, _ANC_SIZE, socket.MSG_DONTWAIT)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError as err:
+                raise self._recv_error(err) from err
+            can_id, data = frames.unpack(record)
+            ts, dropped = frames.ancillary(anc)
+            if ts is None:
+                ts = time.time()
+            if dropped is not None:
+                self.dropped = dropped
+            if can_id & (frames.CAN_ERR_FLAG | frames.CAN_EFF_FLAG | frames.CAN_RTR_FLAG) \
+                    or len(record) > frames.CAN_MTU:
+                self._odd_frame(record, can_id, data, ts)
+                continue
+            if log is not None:
+                log.write_frame(ts, can_id, data, transmitted=can_id == self._heartbeat_id)
+            out.append(Received(ts, can_id, data))
+        return out
+
+    def _odd_frame(self, record: bytes, can_id: int, data: bytes, ts: float) -> None:
+        """Count (and log through python-can's writer) an error, remote, extended or FD frame."""
+        if can_id & frames.CAN_ERR_FLAG:
+            self.error_frames += 1
+        else:
+            self.other_frames += 1
+        if self._log_file is not None:
+            extended = bool(can_id & frames.CAN_EFF_FLAG)
+            self._log_file.write(can.Message(
+                timestamp=ts, arbitration_id=can_id & (0x1FFFFFFF if extended else frames.CAN_SFF_MASK),
+                is_extended_id=extended, is_remote_frame=bool(can_id & frames.CAN_RTR_FLAG),
+                is_error_frame=bool(can_id & frames.CAN_ERR_FLAG), is_fd=len(record) > frames.CAN_MTU,
+                data=data, is_rx=True))
+
+    def _recv_error(self, err: OSError) -> BusError:
+        if err.errno == errno.ENETDOWN:
+            return BusError(f"cannot receive on {self.channel}: the interface went down: "
+                            f"sudo ip link set up {self.channel}")
+        return BusError(f"cannot receive on {self.channel}: {err.strerror or err}; check it is up: "
+                        f"ip link show {self.channel}")
 
     def drain(self, quiet_s: float = 0.05, max_s: float = 0.25) -> int:
         """Read (and log) frames until none came for quiet_s, at most max_s; return how many."""
         n = 0
         end = time.monotonic() + max_s
-        while (left := end - time.monotonic()) > 0 and self.recv(min(quiet_s, left)) is not None:
-            n += 1
+        while (left := end - time.monotonic()) > 0 and (got := self.recv_many(min(quiet_s, left))):
+            n += len(got)
         return n
-
-    def _log(self, msg: can.Message) -> None:
-        if self._log_file is None:
-            return
-        # SocketCAN marks every locally generated frame (MSG_DONTROUTE) as not
-        # received, the firmware's too on vcan; mark by who sent it instead.
-        msg.is_rx = msg.is_error_frame or msg.arbitration_id not in self._sent_ids
-        self._log_file.write(msg)
 
     # --- closing ---------------------------------------------------------------
 
@@ -273,9 +383,12 @@ class CanBus:
             if log_file is not None:
                 log_file.close()
         finally:
-            bus, self._bus = self._bus, None  # type: ignore[assignment]
+            bus, self._bus = self._bus, None
             if bus is not None:
                 bus.shutdown()
+            elif self._sock is not None:
+                self._sock.close()
+            self._sock = None  # type: ignore[assignment]
 
     def __enter__(self) -> "CanBus":
         return self

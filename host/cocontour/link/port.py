@@ -1,7 +1,8 @@
 """The ports the host's logic talks through: a bus, and a clock.
 
-cia402 needs only send and recv (BusLike); `cocontour upload` also starts the
-host heartbeat, drains and closes the channel (HostBus). bus.CanBus is the
+cia402 needs only send and recv (BusLike); `cocontour upload` also sets the
+receive filter, reads in batches, starts the host heartbeat, drains and
+closes the channel (HostBus). bus.CanBus is the
 real one and satisfies both structurally (mypy checks it where upload.run
 opens the bus); tests pass a fake and a fake clock instead. This module
 imports nothing of python-can or cantools.
@@ -9,6 +10,7 @@ imports nothing of python-can or cantools.
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Callable, Protocol, runtime_checkable
 
@@ -36,7 +38,14 @@ class BusLike(Protocol):
 
 @runtime_checkable
 class HostBus(BusLike, Protocol):
-    """The host's channel for a whole run: also its heartbeat, a last read, and closing."""
+    """The host's channel for a whole run: also a receive filter, batched reads, its
+    heartbeat, the count of frames its receive queue dropped, a last read, and closing."""
+
+    def dropped_frames(self) -> int: ...
+
+    def listen(self, cob_ids: Iterable[int]) -> None: ...
+
+    def recv_many(self, timeout_s: float) -> Sequence[FrameLike]: ...
 
     def start_heartbeat(self) -> None: ...
 

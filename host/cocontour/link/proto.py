@@ -200,6 +200,25 @@ def heartbeat_cob_id(node: int) -> int:
     return HEARTBEAT_BASE + check_node_id(node)
 
 
+# Function codes of the CiA 301 predefined connection set that a node uses:
+# EMCY, TPDO1..2, RPDO1..2, SDO answer and request, heartbeat.
+NODE_FUNCTION_BASES = (EMCY_BASE, TPDO1_BASE, TPDO2_BASE, RPDO1_BASE, 0x300, 0x580, 0x600, HEARTBEAT_BASE)
+
+
+def host_receive_ids(nodes: tuple[int, ...]) -> list[int]:
+    """Every COB-ID the host reads during a run: the broadcast ones (NMT, SYNC, its own
+    heartbeat from the kernel) and each node's whole connection set.
+
+    The host's own frames (NMT, SYNC, setpoints, SDO requests, RPDO2) are in
+    it too: its socket does not see what it sends, so any such frame it reads
+    comes from another master on the bus.
+    """
+    ids = {NMT_COB_ID, SYNC_COB_ID, HOST_HEARTBEAT_COB_ID}
+    for n in nodes:
+        ids.update(base + check_node_id(n) for base in NODE_FUNCTION_BASES)
+    return sorted(ids)
+
+
 def sync_counter(k: int) -> int:
     """SYNC counter of cycle k (k = 0, 1, ...): (k mod 240) + 1."""
     return k % SYNC_COUNTER_MAX + 1
