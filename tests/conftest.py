@@ -1,4 +1,6 @@
-"""Shared fixtures: the paper's cell and case, planned once per session."""
+"""Shared fixtures: the paper's cell and case, planned once per session; report()."""
+
+import contextlib
 
 import pytest
 
@@ -31,3 +33,15 @@ def coop_plan(cell, s_curve, paper_profile):
 @pytest.fixture(scope="session")
 def mono_plan(cell, s_curve, paper_profile):
     return planner.plan_paper(cell, s_curve, paper_profile, planner.PlannerOptions(mono=True))
+
+
+@pytest.fixture
+def report(pytestconfig):
+    """report(name, **figures): one line of measured figures in pytest's output, whatever it captures."""
+    capture = pytestconfig.pluginmanager.get_plugin("capturemanager")
+
+    def write(name: str, **figures) -> None:
+        line = f"measured {name}: " + ", ".join(f"{k} = {v}" for k, v in figures.items())
+        with capture.global_and_fixture_disabled() if capture is not None else contextlib.nullcontext():
+            print(f"\n{line}", flush=True)
+    return write

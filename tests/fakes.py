@@ -76,6 +76,8 @@ class FakeNodes:
         self.pending: dict[int, proto.Setpoint] = {}
         self.k = 0
         self.closed = False
+        self.dropped = 0                    # the real bus: frames its receive queue dropped
+        self.listening: set[int] | None = None   # listen(): only these ids are read, as the kernel filters
         self.heartbeat_started = False
         self.controlword = {(n, axis): 0x00 for n in nodes for axis in (1, 2)}
         self.held = {n: (0, 0) for n in nodes}
@@ -93,7 +95,6 @@ class FakeNodes:
         assert not self.closed
         if self.keep_sent:
             self.sent.append((self.clock.now, cob_id, data))
-        self.queue.append((self.clock.now, cob_id, data))    # own echo, as with receive_own
         if cob_id - 0x600 in self.nodes:
             self._sdo(cob_id - 0x600, data)
             return
@@ -159,7 +160,25 @@ class FakeNodes:
         if self.state[n] in (5, 127) and n not in self.dead:
             self._push(self.latency_s, 0x580 + n, bytes(reply))
 
+    def dropped_frames(self) -> int:
+        return self.dropped
+
+    def listen(self, cob_ids) -> None:
+        self.listening = set(cob_ids)
+
+    def recv_many(self, timeout_s: float):
+        """As the real bus: every frame due now; if none, the first within timeout_s and all due then."""
+        first = self.recv(timeout_s)
+        if first is None:
+            return []
+        out = [first]
+        while (rx := self.recv(0.0)) is not None:
+            out.append(rx)
+        return out
+
     def recv(self, timeout_s: float):
+        if self.listening is not None:
+            self.queue = [e for e in self.queue if e[1] in self.listening]
         while self.heartbeat_s and self.next_heartbeat <= self.clock.now + max(timeout_s, 0.0):
             for n in self.nodes:
                 if n not in self.dead:
@@ -203,7 +222,8 @@ def plan_raws(n: int) -> np.ndarray:
     return proto.quantise_array(qs)
 
 
-def streamed(fake: FakeNodes, n: int, realtime: bool = False, timeout_s: float = 1.0, ts_s: float = 0.001):
+def streamed(fake: FakeNodes, n: int, realtime: bool = False, timeout_s: float = 1.0, ts_s: float = 0.001,
+             window: int = 1):
     codec = proto.codec()
     raws = plan_raws(n)
     col = Collector(n, (1, 2), codec)
@@ -214,5 +234,5 @@ def streamed(fake: FakeNodes, n: int, realtime: bool = False, timeout_s: float =
     if realtime:
         late = stream_realtime(fake, col, sps, ts_s, timeout_s, clock=fake.clock)
     else:
-        stream_lockstep(fake, col, sps, timeout_s, "vcan0", clock=fake.clock)
+        stream_lockstep(fake, col, sps, timeout_s, "vcan0", clock=fake.clock, window=window)
     return col, raws, late

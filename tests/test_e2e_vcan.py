@@ -69,11 +69,11 @@ def decode_log(log: Path) -> dict[int, dict[int, tuple[float, float]]]:
     return fb
 
 
-def upload(plan: Path, tmp: Path, binary: Path, name: str):
+def upload(plan: Path, tmp: Path, binary: Path, name: str, *extra: str):
     cell = load_cell(None)
     run, log = tmp / f"{name}.csv", tmp / f"{name}.log"
     with Nodes(cell, "vcan0", binary) as nodes:
-        code = main(["upload", str(plan), "--channel", "vcan0", "-o", str(run), "--log", str(log)])
+        code = main(["upload", str(plan), "--channel", "vcan0", "-o", str(run), "--log", str(log), *extra])
         statuses = nodes.stop()
     assert code == 0
     assert statuses == {1: 0, 2: 0}, nodes.stderr  # both nodes shut down cleanly on SIGTERM
@@ -137,6 +137,49 @@ def test_lockstep_upload_reproduces_the_reference_servo_model(plans, tmp_path, w
     assert len(fb[1]) == len(fb[2]) == len(rows)
     np.testing.assert_allclose(np.array(fb[1]), qs_run[:, 0:2], atol=1e-9)
     np.testing.assert_allclose(np.array(fb[2]), qs_run[:, 2:4], atol=1e-9)
+
+
+def test_every_window_gives_the_run_of_strict_lockstep_bit_for_bit(plans, tmp_path, report):
+    # Each node handles its frames in bus order, so cycles in flight change nothing but the
+    # speed: RUN.csv of window 1 (strict lockstep), the default and the largest are the same bytes.
+    runs, rates = {}, {}
+    for window in (1, 8, 15):
+        t0 = time.monotonic()
+        run, _ = upload(plans / "coop.csv", tmp_path, DEFAULT_BINARY, f"w{window}", "--window", str(window))
+        rates[window] = time.monotonic() - t0
+        meta = json.loads(run.with_suffix(".json").read_text())
+        assert meta["complete"] is True and meta["summary"]["window"] == window
+        assert meta["summary"]["cycles_lost"] == 0 and meta["summary"]["rx_dropped"] == 0
+        runs[window] = run.read_bytes()
+    assert runs[1] == runs[8] == runs[15]
+    n = len(runs[1].splitlines()) - 1
+    report("window", cycles=n, **{f"upload_s_window_{w}": round(t, 2) for w, t in rates.items()})
+    print("lockstep upload of the paper's plan (s, nodes' start included): "
+          + ", ".join(f"window {w}: {t:.1f}" for w, t in rates.items()))
+
+
+def test_a_flood_on_other_ids_does_not_stop_a_lockstep_run(plans, tmp_path, report):
+    # cangen floods id 0x001 as fast as it can (the id is no node's): the host's and the
+    # nodes' kernel filters keep it out of their queues, and the run is the one without it.
+    ref, _ = upload(plans / "coop.csv", tmp_path, DEFAULT_BINARY, "quiet")
+    flood = subprocess.Popen(["cangen", "vcan0", "-g", "0", "-i", "-I", "1", "-L", "8", "-D", "i"],
+                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    dump = subprocess.Popen(["candump", "-n", "20000", "vcan0,001:7FF"], stdout=subprocess.PIPE,
+                            stderr=subprocess.DEVNULL, text=True)
+    try:
+        time.sleep(0.5)
+        assert flood.poll() is None, flood.stderr.read() if flood.stderr else ""
+        run, _ = upload(plans / "coop.csv", tmp_path, DEFAULT_BINARY, "flooded")
+    finally:
+        flood.kill()
+        flood.wait()
+        dump.kill()
+        seen = dump.communicate()[0].count("\n")
+    meta = json.loads(run.with_suffix(".json").read_text())
+    assert meta["complete"] is True and meta["summary"]["rx_dropped"] == 0
+    assert run.read_bytes() == ref.read_bytes()
+    assert seen > 1000                        # the flood did run while the plan streamed
+    report("flood", flood_frames_seen_by_candump=seen, cycles=meta["cycles"])
 
 
 def test_can_utils_talk_to_the_running_nodes(tmp_path):

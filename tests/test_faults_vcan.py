@@ -20,7 +20,6 @@ Each test writes its measured figures on one line, "measured ...", into pytest's
 
 from __future__ import annotations
 
-import contextlib
 import csv
 import json
 import os
@@ -54,18 +53,6 @@ HEARTBEAT_PERIOD_S = 0.1           # the nodes' --heartbeat-ms default
 HOST_TIMEOUT_S = 0.5               # the nodes' --host-timeout-ms default
 CAN_FRAME = struct.Struct("=IB3x8s")
 JOINTS = ("alpha_A", "beta_A", "alpha_B", "beta_B")
-
-
-@pytest.fixture
-def report(pytestconfig):
-    """report(name, **figures): one line of measured figures in pytest's output, whatever it captures."""
-    capture = pytestconfig.pluginmanager.get_plugin("capturemanager")
-
-    def write(name: str, **figures) -> None:
-        line = f"measured {name}: " + ", ".join(f"{k} = {v}" for k, v in figures.items())
-        with capture.global_and_fixture_disabled() if capture is not None else contextlib.nullcontext():
-            print(f"\n{line}", flush=True)
-    return write
 
 
 # --- helpers -------------------------------------------------------------------------

@@ -48,7 +48,7 @@ def test_window_collector_gives_the_same_rows_as_keeping_everything():
         fake = FakeNodes(drop=lambda node, k: (node, k % 37) in ((1, 3), (2, 11)), latency_s=0.0035)
         codec = proto.codec()
         col = Collector(700, (1, 2), codec, keep_all=keep_all,
-                        sink=lambda k, q, st: rows.append((k, q.copy(), st.copy())))
+                        sink=lambda k, q, st: rows.append((k, np.array(q), np.array(st))))
         start_nodes(fake, col, wait_for_nodes(fake, col, 5.0, "vcan0", clock=fake.clock),
                     clock=fake.clock)
         stream_realtime(fake, col, build_setpoints(codec, plan_raws(700), (1, 2)), 0.001, 1.0,
@@ -62,6 +62,34 @@ def test_window_collector_gives_the_same_rows_as_keeping_everything():
     for (k1, q1, s1), (k2, q2, s2) in zip(rows_full, rows_win):
         assert k1 == k2 and np.array_equal(s1, s2) and np.array_equal(q1, q2, equal_nan=True)
     assert win.lost() == full.lost() == 19 + 19 and win.received == full.received
-    assert win._q.shape == (WINDOW, 4)
+    assert len(win._q) == WINDOW
     with pytest.raises(AttributeError):
         _ = win.qs
+
+
+def test_feedback_short_path_equals_decode_and_on_frame():
+    # The stream loop's Collector.feedback() decodes TPDO1 itself: it must agree with the
+    # cantools decode of the DBC that on_frame() uses, on every field, for random frames.
+    rng = np.random.default_rng(7)
+    codec = proto.codec()
+    a, b = Collector(16, (1, 2), codec), Collector(16, (1, 2), codec)
+    a.sent = b.sent = 16
+    for k in range(16):
+        c = proto.feedback_cycle(proto.sync_counter(k))
+        for node in (1, 2):
+            j1, j2 = (int(v) for v in rng.integers(proto.RAW_MIN, proto.RAW_MAX + 1, 2))
+            status = int(rng.integers(0, 16))
+            cob, data = codec.encode(proto.Feedback(node, j1, j2, c, status))
+            a.on_frame(cob, data)
+            assert b.feedback(b.feedback_ids[cob], data) == status
+    np.testing.assert_array_equal(a.qs, b.qs)
+    np.testing.assert_array_equal(a.statuses, b.statuses)
+    assert a.flag_counts.tolist() == b.flag_counts.tolist() and a.received == b.received == [16, 16]
+    assert b.feedback(0, bytes(6)) == -1 and b.malformed == 1
+
+
+def test_frames_of_the_hosts_own_ids_are_counted_as_another_master():
+    col = Collector(3, (1, 2), proto.codec())
+    for frame in (proto.Sync(3), proto.Setpoint(1, 0, 0, 1), proto.Nmt(proto.NmtCommand.START, 0)):
+        assert col.on_frame(*proto.encode(frame)) is None
+    assert col.foreign_master == 3

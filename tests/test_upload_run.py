@@ -101,16 +101,20 @@ def test_run_refuses_a_drive_that_does_not_reach_operation_enabled(tmp_path, pla
     assert fake.closed
 
 
-def test_run_timeout_writes_the_partial_run_marked_incomplete(tmp_path, plan_file):
+@pytest.mark.parametrize("window", [1, 8])
+def test_run_timeout_writes_the_partial_run_marked_incomplete(tmp_path, plan_file, window):
     fake = FakeNodes(silent_from={2: 120})
     port = on_fake(fake)
     out = tmp_path / "run.csv"
     with pytest.raises(BusError, match="node 2 \\(robot B\\) for cycle 120"):
-        upload_run.run(upload_args(plan_file, out, timeout=0.2), **port)
+        upload_run.run(upload_args(plan_file, out, timeout=0.2, window=window), **port)
     meta = json.loads(out.with_suffix(".json").read_text())
-    assert meta["complete"] is False and meta["cycles"] == 121
+    assert meta["complete"] is False and meta["cycles"] == 120 + window   # the window was in flight
+    assert meta["summary"]["window"] == window
     assert "cycle 120" in meta["error"]
-    assert out.read_text().splitlines()[-1].endswith(",0,-1")
+    lines = out.read_text().splitlines()
+    assert len(lines) == 1 + 120 + window
+    assert all(line.endswith(",0,-1") for line in lines[121:]) and lines[120].endswith(",0,0")
     assert fake.closed and [f.command for f in fake.sent_frames()[-2:]] == [2, 2]
 
 
@@ -120,7 +124,7 @@ def test_run_cleans_up_on_ctrl_c(tmp_path, plan_file):
     real_recv = fake.recv
 
     def recv(timeout_s):
-        if fake.k == 50:
+        if fake.k >= 50:
             raise KeyboardInterrupt
         return real_recv(timeout_s)
 
@@ -163,18 +167,20 @@ def test_run_output_folder_must_exist(tmp_path, plan_file):
         upload_run.run(upload_args(plan_file, tmp_path / "nope" / "run.csv"))
 
 
-def test_run_with_a_dead_node_keeps_every_cycle_and_says_why(tmp_path, plan_file, capsys):
+@pytest.mark.parametrize("window", [1, 8])
+def test_run_with_a_dead_node_keeps_every_cycle_and_says_why(tmp_path, plan_file, capsys, window):
     fake = FakeNodes(dead_from={2: 150})
     port = on_fake(fake)
     out = tmp_path / "run.csv"
     with pytest.raises(NodeLost, match=r"^node 2 \(robot B\) lost"):
-        upload_run.run(upload_args(plan_file, out), **port)
+        upload_run.run(upload_args(plan_file, out, window=window), **port)
     meta = json.loads(out.with_suffix(".json").read_text())
     assert meta["complete"] is False and meta["reason"] == "node_lost"
-    assert meta["error"].startswith("node 2 (robot B) lost") and meta["cycles"] == 151
+    n = 150 + window                                                   # the window was in flight
+    assert meta["error"].startswith("node 2 (robot B) lost") and meta["cycles"] == n
     rows = [line.split(",") for line in out.read_text().splitlines()[1:]]
-    assert [int(r[1]) for r in rows] == list(range(151))              # every cycle once, in order
-    assert all(r[8:] == ["0", "0"] for r in rows[:150]) and rows[150][8:] == ["0", "-1"]
+    assert [int(r[1]) for r in rows] == list(range(n))                # every cycle once, in order
+    assert all(r[8:] == ["0", "0"] for r in rows[:150]) and all(r[8:] == ["0", "-1"] for r in rows[150:])
     assert [(f.command, f.node) for f in fake.sent_frames()[-2:]] == [(2, 1), (2, 2)]   # NMT stop
     assert "(incomplete run: node_lost)" in capsys.readouterr().out
     assert sorted(p.name for p in tmp_path.iterdir()) == ["plan.csv", "plan.json", "run.csv", "run.json"]

@@ -33,12 +33,20 @@ def test_lockstep_streams_every_cycle_in_order_across_the_counter_wrap():
     assert [f.counter for f in frames[2::3]][238:242] == [239, 240, 1, 2]
 
 
-def test_lockstep_sends_the_next_sync_only_after_both_feedbacks():
+@pytest.mark.parametrize("window", [1, 3, 15])
+def test_lockstep_sends_cycle_k_only_after_both_feedbacks_of_cycle_k_minus_window(window):
     fake = FakeNodes(latency_s=0.2)      # each feedback 200 ms late
-    col, _, _ = streamed(fake, 5)
-    sync_times = [t for t, cob, _ in fake.sent if cob == proto.SYNC_COB_ID]
-    assert np.all(np.diff(sync_times) >= 0.2 - 1e-9)
+    col, raws, _ = streamed(fake, 40, window=window)
+    sync_times = np.array([t for t, cob, _ in fake.sent if cob == proto.SYNC_COB_ID])
+    assert np.all(sync_times[window:] - sync_times[:-window] >= 0.2 - 1e-9)   # never more in flight
+    assert np.all(sync_times[:window] == sync_times[0])                         # and no fewer
     assert col.lost() == 0
+    np.testing.assert_array_equal(np.rint(col.qs / 5e-7).astype(int), raws)
+
+
+def test_lockstep_refuses_a_window_the_cycle_nibble_cannot_tell_apart():
+    with pytest.raises(ValueError, match="1 .. 15 cycles"):
+        streamed(FakeNodes(), 5, window=16)
 
 
 def test_lockstep_timeout_names_the_node_and_cycle():
@@ -48,16 +56,18 @@ def test_lockstep_timeout_names_the_node_and_cycle():
         streamed(fake, 1000, timeout_s=0.5)
 
 
-def test_lockstep_partial_run_keeps_what_came():
+@pytest.mark.parametrize("window", [1, 4])
+def test_lockstep_partial_run_keeps_what_came(window):
     fake = FakeNodes(silent_from={1: 30})
     codec = proto.codec()
     col = Collector(100, (1, 2), codec)
     start_nodes(fake, col, wait_for_nodes(fake, col, 1.0, "vcan0", clock=fake.clock))
     with pytest.raises(BusError, match="node 1 \\(robot A\\) for cycle 30"):
         stream_lockstep(fake, col, build_setpoints(codec, plan_raws(100), (1, 2)),
-                        0.1, "vcan0", clock=fake.clock)
-    assert col.sent == 31 and col.received == [30, 31] and col.lost() == 1
-    assert np.all(col.statuses[30] == [-1, 0])
+                        0.1, "vcan0", clock=fake.clock, window=window)
+    n = 30 + window
+    assert col.sent == n and col.received == [30, n] and col.lost() == window
+    assert np.all(col.statuses[30:n] == [-1, 0])
 
 
 def test_missed_setpoint_is_flagged():
@@ -117,3 +127,55 @@ def test_progress_prints_every_two_seconds_when_slow(capsys):
         clock.now += 1.0
         prog(k, col)
     assert len(capsys.readouterr().err.splitlines()) == 2
+
+
+def test_a_host_that_was_not_scheduled_reads_its_queue_before_any_verdict():
+    # The host stops for 3 s right after it sent SYNC 10 (SIGSTOP, a busy machine): the
+    # feedback is queued meanwhile. Reading it is the first thing after the stop.
+    fake = FakeNodes()
+    orig = fake.send
+
+    def send(cob, data):
+        orig(cob, data)
+        if cob == proto.SYNC_COB_ID and fake.k == 11:
+            fake.clock.now += 3.0
+    fake.send = send
+    col, raws, _ = streamed(fake, 40, timeout_s=1.0)
+    assert col.lost() == 0 and col.received == [40, 40]
+
+
+def test_a_wait_the_host_overslept_does_not_count_toward_the_timeout():
+    # A read that should have waited up to 1 s comes back after 3 s with nothing (the
+    # host was not scheduled before the node answered): not a feedback timeout.
+    fake = FakeNodes(latency_s=0.05)
+    orig = fake.recv_many
+    state = {"stalled": False}
+
+    def recv_many(timeout_s):
+        if fake.k == 20 and not state["stalled"] and timeout_s > 0:
+            state["stalled"] = True
+            fake.clock.now += 3.0 - 0.05        # nothing read, and the feedback not yet sent
+            fake.queue = [(t + 3.0, c, d) for t, c, d in fake.queue]
+            return []
+        return orig(timeout_s)
+    fake.recv_many = recv_many
+    col, _, _ = streamed(fake, 40, timeout_s=1.0)
+    assert state["stalled"] and col.lost() == 0
+
+
+def test_a_real_silence_is_still_a_feedback_timeout_after_a_stall():
+    fake = FakeNodes(silent_from={2: 20})
+    orig = fake.recv_many
+
+    def recv_many(timeout_s):
+        if fake.k == 21 and timeout_s > 0 and not getattr(fake, "stalled", False):
+            fake.stalled = True
+            fake.clock.now += 3.0
+            return []
+        return orig(timeout_s)
+    fake.recv_many = recv_many
+    t0 = []
+    with pytest.raises(BusError, match=r"node 2 \(robot B\) for cycle 20"):
+        t0.append(fake.clock.now)
+        streamed(fake, 40, timeout_s=1.0)
+    assert fake.stalled

@@ -46,7 +46,8 @@ def test_a_node_that_never_boots_after_reset_is_named():
         start_nodes(fake, col, {1: 0x7F, 2: 0x7F}, timeout_s=1.0, clock=fake.clock)
 
 
-def streamed_watched(fake: FakeNodes, n: int, realtime: bool = False, node_timeout_s: float = 0.2):
+def streamed_watched(fake: FakeNodes, n: int, realtime: bool = False, node_timeout_s: float = 0.2,
+                     window: int = 1):
     """Like streamed(), with the host heartbeat on (its echoes pace the node watch)."""
     fake.start_heartbeat()
     codec = proto.codec()
@@ -57,7 +58,8 @@ def streamed_watched(fake: FakeNodes, n: int, realtime: bool = False, node_timeo
     if realtime:
         stream_realtime(fake, col, sps, 0.001, 1.0, clock=fake.clock, node_timeout_s=node_timeout_s)
     else:
-        stream_lockstep(fake, col, sps, 1.0, "vcan0", clock=fake.clock, node_timeout_s=node_timeout_s)
+        stream_lockstep(fake, col, sps, 1.0, "vcan0", clock=fake.clock, node_timeout_s=node_timeout_s,
+                        window=window)
     return col
 
 
@@ -65,11 +67,12 @@ def sync_time(fake: FakeNodes, k: int) -> float:
     return [t for t, cob, _ in fake.sent if cob == proto.SYNC_COB_ID][k]
 
 
-@pytest.mark.parametrize("realtime", [False, True], ids=["lockstep", "realtime"])
-def test_a_dead_node_is_found_within_the_node_timeout(realtime):
+@pytest.mark.parametrize("realtime,window", [(False, 1), (False, 8), (True, 1)],
+                         ids=["lockstep", "window-8", "realtime"])
+def test_a_dead_node_is_found_within_the_node_timeout(realtime, window):
     fake = FakeNodes(dead_from={2: 400})      # killed just before SYNC 400
     with pytest.raises(NodeLost) as info:
-        streamed_watched(fake, 2000, realtime=realtime)
+        streamed_watched(fake, 2000, realtime=realtime, window=window)
     detected = fake.clock.now - sync_time(fake, 399)   # its last feedback answered SYNC 399
     assert 0.2 <= detected <= 0.2 + 0.002
     msg = str(info.value)
@@ -101,10 +104,11 @@ def test_a_paused_host_is_not_taken_for_a_dead_node():
     assert watch.silent() == [2] and col.lost() == 0
 
 
-def test_a_node_in_quick_stop_stops_the_run_with_its_emcy():
+@pytest.mark.parametrize("window", [1, 8])
+def test_a_node_in_quick_stop_stops_the_run_with_its_emcy(window):
     fake = FakeNodes(fault_from={1: (120, 0x8250)})
     with pytest.raises(NodeFault) as info:
-        streamed_watched(fake, 500)
+        streamed_watched(fake, 500, window=window)
     msg = str(info.value)
     assert msg.startswith("node 1 (robot A) reported FAULT (quick stop)")
     assert "setpoint timeout, quick stop (EMCY 0x8250)" in msg and "stopped at cycle 120" in msg
@@ -120,7 +124,7 @@ def test_a_node_that_boots_mid_run_stops_it():
         if cob == proto.SYNC_COB_ID and fake.k == 30:
             fake._push(0.0, *proto.encode(proto.Heartbeat(2, 0)))    # node 2 restarted
     fake.send = send
-    with pytest.raises(NodeReset, match=r"node 2 \(robot B\) sent a boot-up message after 31 cycles"):
+    with pytest.raises(NodeReset, match=r"node 2 \(robot B\) sent a boot-up message after 30 cycles"):
         streamed_watched(fake, 100)
 
 

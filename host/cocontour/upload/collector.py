@@ -15,7 +15,11 @@ ROBOTS = ("A", "B")
 WINDOW = proto.CYCLE_MODULUS   # a feedback can only be matched to one of the last 16 cycles sent
 CYCLE_LIST_MAX = 1000       # cycles listed per node and flag in RUN.json (the count stays exact)
 
-RowSink = Callable[[int, np.ndarray, np.ndarray], None]
+RAW_PER_RAD = 2_000_000      # proto.raw_to_rad: raw / 2e6
+FEEDBACK_LEN = 7             # bytes of a TPDO1 (proto/cocontour.dbc)
+
+NAN = float("nan")
+RowSink = Callable[[int, list[float], list[int]], None]   # (cycle, joints (4), statuses (2))
 
 
 class Collector:
@@ -25,8 +29,8 @@ class Collector:
     matched to the latest sent cycle whose SYNC counter has its nibble, so it
     can only land on one of the last WINDOW (16) cycles sent. The stream
     calls begin_cycle(k) before it sends cycle k: cycle k - 16 is then final
-    and goes to sink(k, joints (4,), statuses (2,)), in cycle order; finish()
-    makes the rest final.
+    and goes to sink(k, joints [4], statuses [2]) (lists the Collector no
+    longer changes), in cycle order; finish() makes the rest final.
 
     keep_all=True (the default) keeps every cycle in qs (N, 4) and statuses
     (N, 2) as well, for tests and small runs; keep_all=False keeps only the
@@ -43,8 +47,9 @@ class Collector:
         self.sent = 0
         self.streaming = False
         size = n_cycles if keep_all else min(WINDOW, max(n_cycles, 1))
-        self._q = np.full((size, 4), np.nan)                 # achieved joints, rad, NaN = not received
-        self._st = np.full((size, 2), -1, dtype=np.int64)    # status nibble, -1 = not received
+        # Python lists, not arrays: a cycle costs a few list stores (the streaming loop's budget)
+        self._q = [[NAN] * 4 for _ in range(size)]           # achieved joints, rad, NaN = not received
+        self._st = [[-1, -1] for _ in range(size)]           # status nibble, -1 = not received
         self._have = [0] * size                              # bit slot set: that node's feedback came
         self._size = size
         self._final = 0                                      # cycles 0 .. _final-1 are final
@@ -63,7 +68,9 @@ class Collector:
         self.emcys: list[tuple[int, proto.Emcy]] = []        # (cycles sent, frame)
         self.other_bits = 0           # TPDO2, EMCY and heartbeat bits seen while streaming
         self.other_frames = 0
+        self.foreign_master = 0       # NMT, SYNC or setpoint frames read: another master sent them
         self._slot = {nodes[0]: 0, nodes[1]: 1}
+        self.feedback_ids = {proto.feedback_cob_id(nodes[0]): 0, proto.feedback_cob_id(nodes[1]): 1}
 
     # the per-cycle record
     def _i(self, k: int) -> int:
@@ -74,14 +81,14 @@ class Collector:
         """(N, 4) achieved joints of every cycle (keep_all only)."""
         if not self.keep_all:
             raise AttributeError("this Collector keeps only a window of cycles (keep_all=False)")
-        return self._q
+        return np.array(self._q, dtype=float).reshape(-1, 4)
 
     @property
     def statuses(self) -> np.ndarray:
         """(N, 2) status nibbles of every cycle, -1 where the feedback never came (keep_all only)."""
         if not self.keep_all:
             raise AttributeError("this Collector keeps only a window of cycles (keep_all=False)")
-        return self._st
+        return np.array(self._st, dtype=np.int64).reshape(-1, 2)
 
     def slot(self, node: int) -> int:
         """0 for robot A's node, 1 for robot B's."""
@@ -98,9 +105,9 @@ class Collector:
         if k >= WINDOW:
             self._finalise_to(k - WINDOW + 1)
         if not self.keep_all:
-            i = self._i(k)
-            self._q[i] = np.nan
-            self._st[i] = -1
+            i = k % self._size
+            self._q[i] = [NAN] * 4           # new lists: the sink may still hold the old ones
+            self._st[i] = [-1, -1]
             self._have[i] = 0
 
     def finish(self) -> None:
@@ -113,7 +120,7 @@ class Collector:
             if self._have[i] != 3:
                 self._lost_final += 1
             if self._have[i]:
-                for slot, status in enumerate(self._st[i].tolist()):
+                for slot, status in enumerate(self._st[i]):
                     if status > 0:
                         for bit in range(4):
                             if status >> bit & 1 and len(self.flagged[slot][bit]) < CYCLE_LIST_MAX:
@@ -129,7 +136,8 @@ class Collector:
             return None
         kind, node = found
         if kind in (proto.Setpoint, proto.Sync, proto.Nmt):
-            return None                              # our own frames, seen again
+            self.foreign_master += 1                 # the host's socket does not read its own frames
+            return None
         if kind is not proto.HostHeartbeat and node not in self._slot:
             return None                              # some other node
         try:
@@ -156,13 +164,27 @@ class Collector:
         return frame
 
     def _feedback(self, fb: proto.Feedback) -> None:
-        slot = self._slot[fb.node]
+        self._store(self._slot[fb.node], fb.joint1_raw, fb.joint2_raw, fb.cycle, fb.status)
+
+    def feedback(self, slot: int, data: bytes) -> int:
+        """Sort one feedback frame of the node in this slot, decoded here (the streaming loop's
+        short path: equal to decode() + on_frame(), test_upload_collector checks it); its status
+        nibble, or -1 when data is not 7 bytes (counted as malformed)."""
+        if len(data) != FEEDBACK_LEN:
+            self.malformed += 1
+            return -1
+        status = data[6] >> 4
+        self._store(slot, int.from_bytes(data[0:3], "little", signed=True),
+                    int.from_bytes(data[3:6], "little", signed=True), data[6] & 0x0F, status)
+        return status
+
+    def _store(self, slot: int, j1_raw: int, j2_raw: int, cycle: int, status: int) -> None:
         if self.sent == 0:
             self.strays += 1
             return
-        # Cycle k carries nibble (k + 1) mod 16: the latest sent k with fb.cycle.
+        # Cycle k carries nibble (k + 1) mod 16: the latest sent k with this nibble.
         last = self.sent - 1
-        k = last - (last + 1 - fb.cycle) % proto.CYCLE_MODULUS
+        k = last - (last + 1 - cycle) % proto.CYCLE_MODULUS
         if k < 0:
             self.strays += 1
             return
@@ -174,13 +196,15 @@ class Collector:
             self.duplicates[slot] += 1
             return
         self._have[i] |= 1 << slot
-        self._q[i, 2 * slot] = fb.joint1_rad
-        self._q[i, 2 * slot + 1] = fb.joint2_rad
-        self._st[i, slot] = fb.status
+        q = self._q[i]
+        q[2 * slot] = j1_raw / RAW_PER_RAD            # proto.raw_to_rad, inlined
+        q[2 * slot + 1] = j2_raw / RAW_PER_RAD
+        self._st[i][slot] = status
         self.received[slot] += 1
-        for bit in range(4):
-            if fb.status >> bit & 1:
-                self.flag_counts[slot, bit] += 1
+        if status:
+            for bit in range(4):
+                if status >> bit & 1:
+                    self.flag_counts[slot, bit] += 1
 
     def lost(self) -> int:
         """Cycles sent for which at least one node's feedback never came (so far)."""

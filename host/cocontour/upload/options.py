@@ -17,6 +17,10 @@ DEFAULT_BOOT_TIMEOUT_S = 5.0
 # analysis allows, with a period left for the reaction (measured in the QEMU
 # guest: 0.30 s from kill -9 to the NMT stop with 0.25 s here).
 DEFAULT_NODE_TIMEOUT_S = 0.2
+# Lockstep cycles in flight: each node handles its frames in bus order, so the
+# run is the same for any window; more in flight hides the round trip
+# (README: cycles per second by window, measured in the guest).
+DEFAULT_WINDOW = 8
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -29,6 +33,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="write every frame of the run here in candump -L format (cantools decode reads it)")
     parser.add_argument("--realtime", action="store_true",
                         help="send a SYNC every Ts on the wall clock instead of waiting for the feedback")
+    parser.add_argument("--window", type=int, default=DEFAULT_WINDOW, metavar="W",
+                        help="lockstep: cycles in flight, sent before the oldest one's feedback is in "
+                             f"(1 = strict lockstep; any W gives the same run; default: {DEFAULT_WINDOW})")
     parser.add_argument("--timeout", type=float, default=DEFAULT_TIMEOUT_S, metavar="S",
                         help="lockstep: seconds to wait for a cycle's feedback from a node that is still "
                              "alive; realtime: for the last feedback after the last SYNC (default: 1)")

@@ -116,9 +116,11 @@ class RunRows:
         self._n = 0
         self.rows = 0
 
-    def __call__(self, k: int, q: np.ndarray, st: np.ndarray) -> None:
-        self._k[self._n], self._q[self._n], self._st[self._n] = k, q, st
-        self._n += 1
+    def __call__(self, k: int, q: Any, st: Any) -> None:
+        """One final cycle: its joints (4) and status nibbles (2), lists or arrays."""
+        n = self._n
+        self._k[n], self._q[n], self._st[n] = k, q, st
+        self._n = n + 1
         if self._n == ROW_CHUNK:
             self.flush()
 

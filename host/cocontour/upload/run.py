@@ -1,6 +1,6 @@
 """`cocontour upload`: stream a plan to the two nodes over CAN and record the run.
 
-    cocontour upload PLAN.csv --channel vcan0 -o RUN.csv [--log RUN.log]
+    cocontour upload PLAN.csv --channel vcan0 -o RUN.csv [--log RUN.log] [--window W]
                      [--realtime] [--timeout S] [--node-timeout S] [--node-a 1] [--node-b 2]
 
 Sequence (proto/README.md):
@@ -8,15 +8,19 @@ Sequence (proto/README.md):
      outside -4.194304 .. +4.1943035 rad is refused before the bus is opened);
      both nodes' setpoint bytes are packed once, 16 bytes a cycle;
   2. open the channel (a missing or down interface is refused with the
-     commands that fix it), start the host heartbeat (0x77F every 100 ms);
+     commands that fix it), set its kernel receive filter to the COB-IDs of
+     the run (proto.host_receive_ids: a flood on any other id never reaches
+     the host), start the host heartbeat (0x77F every 100 ms);
   3. wait until both nodes have sent a heartbeat (any NMT state), NMT reset
      them, wait for their boot-up, then NMT start both, and bring both CiA 402
      axes of each node to "operation enabled" by SDO (controlwords 0x06,
      0x07, 0x0F, each checked on the statusword; cia402.py);
   4. for every cycle k = 0 .. N-1: setpoint of node A, setpoint of node B
      (counter c_k = (k mod 240) + 1, CRC), then SYNC c_k;
-       lockstep (default): the next cycle goes out only when the feedback of
-         both nodes for cycle k (cycle nibble c_k mod 16) has come;
+       lockstep (default): cycle k goes out only when the feedback of both
+         nodes for cycle k - W (cycle nibble c mod 16) has come, W = --window
+         cycles in flight (default 8; 1 = strict lockstep; any W gives the
+         same RUN.csv, since each node handles its frames in bus order);
        --realtime: a SYNC every Ts on the wall clock (absolute deadlines
          t0 + k Ts, so the period does not drift); feedback is collected as
          it comes and matched to the latest cycle with its nibble;
@@ -26,7 +30,9 @@ Sequence (proto/README.md):
          nodes' 100 ms heartbeat periods) while the receive queue was empty
          and, in lockstep, its feedback of the current cycle is missing;
        - lockstep: a node that is still alive (its heartbeat comes) sent no
-         feedback for the current cycle within --timeout seconds;
+         feedback for the oldest cycle in flight within --timeout seconds
+         (time the host itself was not scheduled does not count);
+       every verdict waits for a read that found the receive queue empty;
        - a node's feedback carries FAULT (quick stop: it lost the host
          heartbeat, or too many setpoints in a row did not arrive valid), or
          it sent a boot-up message (it was reset or restarted);
@@ -47,8 +53,8 @@ when no cycle was sent.
 
 run() below strings together the steps of the modules beside it
 (upload/__init__.py lists them). They talk to a `bus` with send(cob_id,
-data), recv(timeout_s) -> frame | None, start_heartbeat(), drain() and
-close() (link/port.py's HostBus); bus.CanBus is the real one (imported only
+data), recv(timeout_s) -> frame | None, recv_many(timeout_s), listen(ids),
+dropped_frames(), start_heartbeat(), drain() and close() (link/port.py's HostBus); bus.CanBus is the real one (imported only
 when the command runs).
 """
 
@@ -66,7 +72,8 @@ from ..link.port import Clock, HostBus, OpenBus
 from .collector import Collector
 from .record import AchievedMetrics, RunRows, feedback_accel_stride, plan_contour
 from .setpoints import JOINTS, build_setpoints
-from .stream import Progress, stream_lockstep, stream_realtime
+from .options import DEFAULT_WINDOW
+from .stream import WINDOW_MAX, Progress, stream_lockstep, stream_realtime
 from .summary import print_summary, summary
 from .watch import start_nodes, stop_nodes, wait_for_nodes
 
@@ -76,6 +83,10 @@ def _check_args(args: argparse.Namespace) -> tuple[int, int]:
         v = getattr(args, name)
         if not (math.isfinite(v) and v > 0):
             raise InputError(f"--{name.replace('_', '-')} must be a number of seconds > 0, got {v!r}")
+    window = getattr(args, "window", DEFAULT_WINDOW)
+    if not 1 <= window <= WINDOW_MAX:
+        raise InputError(f"--window {window}: a lockstep window is 1 to {WINDOW_MAX} cycles in flight "
+                         "(a feedback names its cycle modulo 16); 1 is strict lockstep")
     nodes = (args.node_a, args.node_b)
     for opt, n in zip(("--node-a", "--node-b"), nodes):
         if not proto.NODE_ID_MIN <= n < proto.HOST_NODE_ID:
@@ -115,6 +126,7 @@ def run(args: argparse.Namespace, open_bus: OpenBus | None = None, clock: Clock 
 
         open_bus = open_can
     bus: HostBus = open_bus(args.channel, args.log)
+    window = getattr(args, "window", DEFAULT_WINDOW)
     failure: BaseException | None = None
     writer: RunWriter | None = None
     rows: RunRows | None = None
@@ -122,6 +134,7 @@ def run(args: argparse.Namespace, open_bus: OpenBus | None = None, clock: Clock 
     enabled = False
     try:
         try:
+            bus.listen(proto.host_receive_ids(nodes))  # a flood on other ids never reaches the host
             bus.start_heartbeat()
             states = wait_for_nodes(bus, col, args.boot_timeout, args.channel, clock=clock)
             start_nodes(bus, col, states, args.boot_timeout, args.channel, clock=clock)
@@ -136,7 +149,7 @@ def run(args: argparse.Namespace, open_bus: OpenBus | None = None, clock: Clock 
                                        node_timeout_s=args.node_timeout, channel=args.channel)
             else:
                 stream_lockstep(bus, col, setpoints, args.timeout, args.channel, clock=clock, progress=progress,
-                                node_timeout_s=args.node_timeout)
+                                node_timeout_s=args.node_timeout, window=window)
         except (CocontourError, KeyboardInterrupt) as err:
             failure = err
         finally:
@@ -156,7 +169,7 @@ def run(args: argparse.Namespace, open_bus: OpenBus | None = None, clock: Clock 
             rows.flush()
             n = col.sent
             m = metrics.result()
-            s = summary(col, ts_s, args.realtime, late, m)
+            s = summary(col, ts_s, args.realtime, late, m, window=window, dropped=bus.dropped_frames())
             complete = failure is None and n == col.n_cycles
             if failure is None:
                 reason = None

@@ -1,5 +1,6 @@
-"""The two stream loops: lockstep (the next cycle when both feedbacks are in) and
-realtime (a SYNC every Ts at absolute deadlines), and their progress line."""
+"""The two stream loops: lockstep (a window of cycles in flight, the next one
+when the oldest has both feedbacks) and realtime (a SYNC every Ts at absolute
+deadlines), the Reader that sorts what they read, and their progress line."""
 
 from __future__ import annotations
 
@@ -10,14 +11,16 @@ from collections.abc import Sequence
 from typing import Callable
 
 from ..link import proto
-from ..link.port import BusLike, Clock, FrameLike
+from ..link.port import Clock, FrameLike, HostBus
 from .collector import Collector, check_frame, node_label
-from .options import DEFAULT_NODE_TIMEOUT_S
+from .options import DEFAULT_NODE_TIMEOUT_S, DEFAULT_WINDOW
 from .stops import FeedbackTimeout
 from .watch import NodeWatch, lost_error
 
-POLL_BATCH = 16             # realtime: frames read without blocking after each SYNC
 PROGRESS_EVERY_S = 2.0
+FAULT = int(proto.StatusBit.FAULT)   # an int: `status & IntFlag` costs microseconds
+WINDOW_MAX = proto.CYCLE_MODULUS - 1   # a feedback names its cycle mod 16: at most 15 in flight
+STALL_S = 0.05              # a wait overslept by more than this: the host was not scheduled
 
 
 class Progress:
@@ -45,61 +48,125 @@ def _syncs(codec: proto.Codec) -> list[bytes]:
     return [codec.encode(proto.Sync(c))[1] for c in range(1, proto.SYNC_COUNTER_MAX + 1)]
 
 
-def stream_lockstep(bus: BusLike, col: Collector, setpoints: Sequence[tuple[bytes, bytes]],
+class Reader:
+    """Takes the frames of one bus read into the Collector and the NodeWatch.
+
+    Feedback (two frames a cycle) goes by the Collector's short path; any
+    other frame is decoded, and a FAULT or boot-up stops the run
+    (check_frame). The watch hears of a node once per read, at the time of
+    that read.
+    """
+
+    def __init__(self, col: Collector, watch: NodeWatch | None, channel: str) -> None:
+        self.col, self.watch, self.channel = col, watch, channel
+        self.fb_ids = col.feedback_ids
+
+    def take(self, batch: Sequence[FrameLike], k: int, now: float) -> None:
+        col, fb_ids = self.col, self.fb_ids
+        heard = 0
+        for rx in batch:
+            slot = fb_ids.get(rx.cob_id)
+            if slot is not None:
+                heard |= 1 << slot
+                if col.feedback(slot, rx.data) & FAULT:
+                    check_frame(col, col.codec.decode(rx.cob_id, rx.data), k, self.channel)
+                continue
+            frame = col.on_frame(rx.cob_id, rx.data)
+            if self.watch is not None:
+                self.watch.saw(frame, now)
+            check_frame(col, frame, k, self.channel)
+        if heard and self.watch is not None:
+            for slot in (0, 1):
+                if heard >> slot & 1:
+                    self.watch.heard(col.nodes[slot], now)
+
+
+def stream_lockstep(bus: HostBus, col: Collector, setpoints: Sequence[tuple[bytes, bytes]],
                     timeout_s: float, channel: str,
                     clock: Clock | None = None,
                     progress: Callable[[int, Collector], None] | None = None,
-                    node_timeout_s: float | None = DEFAULT_NODE_TIMEOUT_S) -> None:
-    """Send cycle k+1 only when both feedbacks of cycle k are in.
+                    node_timeout_s: float | None = DEFAULT_NODE_TIMEOUT_S,
+                    window: int = DEFAULT_WINDOW) -> None:
+    """Keep up to `window` cycles in flight: cycle k goes out once cycle k - window has both
+    feedbacks (window 1: strict lockstep, the next cycle when both feedbacks of this one
+    are in). Each node handles its frames in bus order, so every window gives the same
+    feedback (test_e2e_vcan checks RUN.csv bit for bit).
 
     RunStopped (a BusError) when a node is lost (node_timeout_s; None = do
     not watch), when a live node's feedback does not come within timeout_s,
-    or on a FAULT or boot-up of a node.
+    or on a FAULT or boot-up of a node. A verdict is given only when a read
+    found the receive queue empty, and a wait this process overslept (it was
+    not scheduled) does not count toward timeout_s.
     """
+    if not 1 <= window <= WINDOW_MAX:
+        raise ValueError(f"window {window}: 1 .. {WINDOW_MAX} cycles in flight")
     clock = clock or time.monotonic
-    ids = (proto.setpoint_cob_id(col.nodes[0]), proto.setpoint_cob_id(col.nodes[1]))
+    n = len(setpoints)
+    id_a, id_b = proto.setpoint_cob_id(col.nodes[0]), proto.setpoint_cob_id(col.nodes[1])
     syncs = _syncs(col.codec)
     col.streaming = True
     watch = NodeWatch(col.nodes, node_timeout_s, clock) if node_timeout_s else None
-    for k in range(len(setpoints)):
-        a, b = setpoints[k]
-        c = proto.sync_counter(k)
-        col.begin_cycle(k)
-        bus.send(ids[0], a)
-        bus.send(ids[1], b)
-        bus.send(proto.SYNC_COB_ID, syncs[c - 1])
-        col.sent = k + 1
-        deadline = clock() + timeout_s
-        while not col.cycle_done(k):
-            now = clock()
-            remaining = deadline - now
-            if remaining <= 0:
-                late = [node_label(n, i) for i, n in enumerate(col.nodes) if not col.has_cycle(k, i)]
-                raise FeedbackTimeout(
-                    f"no feedback from {' and '.join(late)} for cycle {k} (SYNC counter {c}, "
-                    f"cycle nibble {proto.feedback_cycle(c)}) within {timeout_s:g} s on {channel}: "
-                    "the run stopped there. Check the node is alive (candump the channel for "
-                    "its heartbeat) or raise --timeout",
-                    next(n for i, n in enumerate(col.nodes) if not col.has_cycle(k, i)), k)
-            if watch is None:
-                wait = remaining
-            else:
-                waiting = [n for i, n in enumerate(col.nodes) if not col.has_cycle(k, i)]
-                wait = min(remaining, watch.wait_s(waiting))
-            rx = bus.recv(wait)
-            if rx is None:
-                if watch is not None and (silent := watch.silent(waiting)):
-                    raise lost_error(col, watch, silent, k, channel)
-                continue
-            frame = col.on_frame(rx.cob_id, rx.data)
-            if watch is not None:
-                watch.saw(frame)
-            check_frame(col, frame, k, channel)
-        if progress is not None:
-            progress(k + 1, col)
+    reader = Reader(col, watch, channel)
+    send, recv_many, cycle_done = bus.send, bus.recv_many, col.cycle_done
+    sent = done = 0
+    now = clock()
+    deadline = now + timeout_s
+    while done < n:
+        while sent < n and sent - done < window:
+            a, b = setpoints[sent]
+            col.begin_cycle(sent)
+            send(id_a, a)
+            send(id_b, b)
+            send(proto.SYNC_COB_ID, syncs[sent % proto.SYNC_COUNTER_MAX])
+            sent += 1
+            col.sent = sent
+        wait = deadline - now
+        if watch is not None:
+            wait = min(wait, watch.wait_s(_waiting(col, done)))
+        wait = max(wait, 0.0)
+        batch = recv_many(wait)
+        before, now = now, clock()
+        if batch:
+            reader.take(batch, done, now)
+            if cycle_done(done):
+                while done < sent and cycle_done(done):
+                    done += 1
+                deadline = now + timeout_s
+                if progress is not None:
+                    progress(done, col)
+            continue
+        overslept = now - before - wait          # not scheduled: that time is not the node's
+        if overslept > STALL_S:
+            deadline += overslept
+            continue
+        if watch is not None and (silent := watch.silent(_waiting(col, done))):
+            raise lost_error(col, watch, silent, done, channel)
+        if now >= deadline:
+            raise _feedback_timeout(col, done, timeout_s, channel, bus.dropped_frames())
 
 
-def stream_realtime(bus: BusLike, col: Collector, setpoints: Sequence[tuple[bytes, bytes]],
+def _waiting(col: Collector, k: int) -> list[int]:
+    """The nodes whose feedback of cycle k has not come."""
+    return [node for i, node in enumerate(col.nodes) if not col.has_cycle(k, i)]
+
+
+def _feedback_timeout(col: Collector, k: int, timeout_s: float, channel: str, dropped: int) -> FeedbackTimeout:
+    c = proto.sync_counter(k)
+    late = _waiting(col, k)
+    names = " and ".join(node_label(n, col.slot(n)) for n in late)
+    if dropped:
+        why = (f"the host's receive queue dropped {dropped} frames (SO_RXQ_OVFL), so the feedback "
+               "may have come and been lost on this side: the bus is flooded or this machine too "
+               "busy; find the sender (candump) or raise --timeout")
+    else:
+        why = "check the node is alive (candump the channel for its heartbeat) or raise --timeout"
+    return FeedbackTimeout(
+        f"no feedback from {names} for cycle {k} (SYNC counter {c}, cycle nibble "
+        f"{proto.feedback_cycle(c)}) within {timeout_s:g} s on {channel}: the run stopped there. {why}",
+        late[0], k)
+
+
+def stream_realtime(bus: HostBus, col: Collector, setpoints: Sequence[tuple[bytes, bytes]],
                     ts_s: float, tail_timeout_s: float,
                     clock: Clock | None = None,
                     progress: Callable[[int, Collector], None] | None = None,
@@ -111,17 +178,13 @@ def stream_realtime(bus: BusLike, col: Collector, setpoints: Sequence[tuple[byte
     a FAULT or boot-up of a node.
     """
     clock = clock or time.monotonic
-    ids = (proto.setpoint_cob_id(col.nodes[0]), proto.setpoint_cob_id(col.nodes[1]))
+    id_a, id_b = proto.setpoint_cob_id(col.nodes[0]), proto.setpoint_cob_id(col.nodes[1])
     syncs = _syncs(col.codec)
     col.streaming = True
     watch = NodeWatch(col.nodes, node_timeout_s, clock) if node_timeout_s else None
+    reader = Reader(col, watch, channel)
+    send, recv_many = bus.send, bus.recv_many
     late = 0
-
-    def take(rx: FrameLike, k: int) -> None:
-        frame = col.on_frame(rx.cob_id, rx.data)
-        if watch is not None:
-            watch.saw(frame)
-        check_frame(col, frame, k, channel)
 
     def idle(k: int) -> None:                      # the queue is empty: is a node silent?
         if watch is not None and (silent := watch.silent()):
@@ -132,32 +195,30 @@ def stream_realtime(bus: BusLike, col: Collector, setpoints: Sequence[tuple[byte
         a, b = setpoints[k]
         deadline = t0 + k * ts_s
         while (remaining := deadline - clock()) > 0:
-            rx = bus.recv(remaining)
-            if rx is None:
-                idle(max(k - 1, 0))
+            batch = recv_many(remaining)
+            if batch:
+                reader.take(batch, max(k - 1, 0), clock())
             else:
-                take(rx, max(k - 1, 0))
+                idle(max(k - 1, 0))
         if clock() - deadline > ts_s:
             late += 1
-        c = proto.sync_counter(k)
         col.begin_cycle(k)
-        bus.send(ids[0], a)
-        bus.send(ids[1], b)
-        bus.send(proto.SYNC_COB_ID, syncs[c - 1])
+        send(id_a, a)
+        send(id_b, b)
+        send(proto.SYNC_COB_ID, syncs[k % proto.SYNC_COUNTER_MAX])
         col.sent = k + 1
-        for _ in range(POLL_BATCH):                # keep up even when behind time
-            rx = bus.recv(0.0)
-            if rx is None:
-                idle(k)
-                break
-            take(rx, k)
+        batch = recv_many(0.0)                     # keep up even when behind time
+        if batch:
+            reader.take(batch, k, clock())
+        else:
+            idle(k)
         if progress is not None:
             progress(k + 1, col)
     deadline = clock() + tail_timeout_s
     while col.sent and not col.cycle_done(col.sent - 1) and (remaining := deadline - clock()) > 0:
-        rx = bus.recv(remaining if watch is None else min(remaining, watch.wait_s(list(col.nodes))))
-        if rx is None:
-            idle(col.sent - 1)
+        batch = recv_many(remaining if watch is None else min(remaining, watch.wait_s(list(col.nodes))))
+        if batch:
+            reader.take(batch, col.sent - 1, clock())
         else:
-            take(rx, col.sent - 1)
+            idle(col.sent - 1)
     return late

@@ -45,13 +45,15 @@ def nominal_bus_load(ts_s: float) -> tuple[float, float]:
 
 
 def summary(col: Collector, ts_s: float, realtime: bool, late_syncs: int,
-            metrics: dict[str, Any] | None) -> dict[str, Any]:
-    """The run's figures, as stored in RUN.json and printed."""
+            metrics: dict[str, Any] | None, window: int = 1, dropped: int = 0) -> dict[str, Any]:
+    """The run's figures, as stored in RUN.json and printed (dropped: frames the host's
+    receive queue dropped, window: lockstep cycles in flight)."""
     frames, load = bus_load(col, ts_s)
     nominal_frames, nominal_load = nominal_bus_load(ts_s)
     names = [b.name for b in proto.StatusBit]
     return {
         "mode": "realtime" if realtime else "lockstep",
+        "window": None if realtime else window,
         "cycles_planned": col.n_cycles,
         "cycles_sent": col.sent,
         "cycles_received": {f"node_{n}": col.received[i] for i, n in enumerate(col.nodes)},
@@ -66,6 +68,8 @@ def summary(col: Collector, ts_s: float, realtime: bool, late_syncs: int,
         "late_feedback": col.late,
         "malformed_frames": col.malformed,
         "late_syncs": late_syncs,
+        "rx_dropped": dropped,
+        "foreign_master_frames": col.foreign_master,
         "frames_per_cycle": frames,
         "bus_load_1mbit": load,
         "frames_per_cycle_nominal": nominal_frames,
@@ -97,7 +101,9 @@ def print_summary(s: dict[str, Any], col: Collector, ts_s: float, out=None) -> N
     extra = [f"{k.replace('_', ' ')} {v}" for k, v in
              (("stray_feedback", s["stray_feedback"]), ("late_feedback", s.get("late_feedback", 0)),
               ("malformed_frames", s["malformed_frames"]),
-              ("late_syncs", s["late_syncs"])) if v]
+              ("late_syncs", s["late_syncs"]),
+              ("frames dropped by the host's receive queue", s.get("rx_dropped", 0)),
+              ("NMT, SYNC or setpoint frames of another master", s.get("foreign_master_frames", 0))) if v]
     dups = sum(s["duplicate_feedback"].values())
     if dups:
         extra.append(f"duplicate feedback {dups}")

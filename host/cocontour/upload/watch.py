@@ -36,14 +36,19 @@ class NodeWatch:
         self.beats = 0
         self.beats_at = {n: 0 for n in nodes}
 
-    def saw(self, frame: Any) -> None:
+    def saw(self, frame: Any, now: float | None = None) -> None:
+        """A decoded frame was read (at now, default: the clock's time)."""
         if isinstance(frame, proto.HostHeartbeat):
             self.beats += 1
             return
         node = getattr(frame, "node", None)
         if node in self.last:
-            self.last[node] = self.clock()
-            self.beats_at[node] = self.beats
+            self.heard(node, self.clock() if now is None else now)
+
+    def heard(self, node: int, now: float) -> None:
+        """Something of this node was read at now."""
+        self.last[node] = now
+        self.beats_at[node] = self.beats
 
     def silent(self, nodes: list[int] | None = None) -> list[int]:
         now = self.clock()
