@@ -20,8 +20,9 @@ host sets, without kernel or firmware.
 
 from __future__ import annotations
 
+import os
+import socket
 import time
-from collections import deque
 from pathlib import Path
 
 import numpy as np
@@ -30,7 +31,8 @@ from cocontour.link import proto
 from cocontour.upload.collector import Collector
 from cocontour.upload.setpoints import JOINTS, build_setpoints
 from cocontour.upload.stream import stream_lockstep, stream_realtime
-from cocontour.link.bus import Received
+from cocontour.link import frames
+from cocontour.link.bus import CanBus
 from cocontour.files.cell_file import load_cell
 from cocontour.core.contour import s_curve
 from cocontour.plan.paper import PlannerOptions, plan_paper
@@ -54,58 +56,72 @@ def nominal(ts_s: float = 1e-3) -> dict:
             "core_bits_per_cycle": core}
 
 
-class LoopbackNodes:
-    """An in-process stand-in for the bus and both nodes, for the host where there is no CAN.
+def standin_nodes(sock: socket.socket, codec: proto.Codec, nodes: tuple[int, int]) -> None:
+    """The stand-in's other end, in its own process: for every SYNC record read, both
+    nodes' feedback for that cycle (prepacked struct can_frame records); exits on EOF."""
+    fb = {c: [frames.pack(*codec.encode(proto.Feedback(n, 1000 * n, -1000 * n, c, 0))) for n in nodes]
+          for c in range(proto.CYCLE_MODULUS)}
+    while True:
+        record = sock.recv(frames.CANFD_MTU)
+        if not record:
+            return
+        cob, data = frames.unpack(record)
+        if cob == proto.SYNC_COB_ID:
+            a, b = fb[data[0] % proto.CYCLE_MODULUS]
+            sock.send(a)
+            sock.send(b)
 
-    send() queues the frame's own echo (as CanBus with receive_own_messages
-    does) and, for a SYNC, both nodes' feedback for that cycle, prepacked;
-    recv() pops the queue, or sleeps out its timeout when it is empty. So
-    stream_lockstep / stream_realtime run their real code and only the
-    kernel and the firmware are left out: what is timed is the host loop's
-    own cost per cycle. The host's own SYNC send times are recorded.
+
+def loopback_run(qs: np.ndarray, ts_s: float, realtime: bool, window: int = 1,
+                 log_path: Path | None = None) -> dict:
+    """The upload loop on the stand-in bus: wall time, the host's CPU time, the SYNC periods.
+
+    The stand-in is the real CanBus (link/bus.py: its send, recv_many and
+    candump log) over a Unix socketpair that carries the same struct
+    can_frame records, with both nodes played by a second process
+    (standin_nodes). So the host's whole cost per cycle is counted, system
+    calls included, in the host process alone (time.process_time), and no
+    kernel CAN is needed; the firmware and vcan are left out.
     """
-
-    def __init__(self, codec: proto.Codec, nodes: tuple[int, int]) -> None:
-        self.q: deque[Received] = deque()
-        self.sync_times: list[float] = []
-        self.fb = {}
-        for c in range(proto.CYCLE_MODULUS):
-            self.fb[c] = [codec.encode(proto.Feedback(n, 1000 * n, -1000 * n, c, 0)) for n in nodes]
-
-    def send(self, cob_id: int, data: bytes) -> None:
-        now = time.perf_counter()
-        self.q.append(Received(now, cob_id, data))
-        if cob_id == proto.SYNC_COB_ID:
-            self.sync_times.append(now)
-            for fid, fdata in self.fb[data[0] % proto.CYCLE_MODULUS]:
-                self.q.append(Received(now, fid, fdata))
-
-    def recv(self, timeout_s: float) -> Received | None:
-        if self.q:
-            return self.q.popleft()
-        if timeout_s > 0:
-            time.sleep(timeout_s)
-        return None
-
-
-def loopback_run(qs: np.ndarray, ts_s: float, realtime: bool) -> dict:
-    """The upload loop on LoopbackNodes: wall time, and the SYNC send-time periods."""
     nodes = (1, 2)
     codec = proto.codec()
     raws = proto.quantise_array(np.asarray(qs, float), JOINTS)
     setpoints = build_setpoints(codec, raws, nodes)
     col = Collector(len(setpoints), nodes, codec)
-    b = LoopbackNodes(codec, nodes)
-    t0 = time.perf_counter()
+    host_end, node_end = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+    pid = os.fork()
+    if pid == 0:                                         # the stand-in nodes
+        host_end.close()
+        try:
+            standin_nodes(node_end, codec, nodes)
+        finally:
+            os._exit(0)
+    node_end.close()
+    b = CanBus.over_socket(host_end, "standin", log_path)
+    sync_times: list[float] = []
+    send = b.send
+
+    def timed_send(cob_id: int, data: bytes) -> None:
+        if cob_id == proto.SYNC_COB_ID:
+            sync_times.append(time.perf_counter())
+        send(cob_id, data)
+    b.send = timed_send                                  # type: ignore[method-assign]
+    t0, c0 = time.perf_counter(), time.process_time()
     late = 0
-    if realtime:
-        late = stream_realtime(b, col, setpoints, ts_s, 1.0, clock=time.perf_counter)
-    else:
-        stream_lockstep(b, col, setpoints, 1.0, "loopback", clock=time.perf_counter)
-    wall = time.perf_counter() - t0
-    periods = np.diff(np.array(b.sync_times))
+    try:
+        if realtime:
+            late = stream_realtime(b, col, setpoints, ts_s, 1.0, clock=time.perf_counter, node_timeout_s=None)
+        else:
+            stream_lockstep(b, col, setpoints, 1.0, "standin", clock=time.perf_counter, window=window,
+                            node_timeout_s=None)
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    finally:
+        b.close()
+        os.waitpid(pid, 0)
+    periods = np.diff(np.array(sync_times))
     jit = np.abs(periods - ts_s)
     return {"cycles": len(setpoints), "wall_s": wall, "cycles_per_s": len(setpoints) / wall,
+            "cpu_us_per_cycle": 1e6 * cpu / len(setpoints), "window": window, "log": log_path is not None,
             "lost": col.lost(), "late_syncs": late,
             "period_s": {"median": float(np.median(periods)), "p99": float(np.percentile(periods, 99)),
                          "max": float(periods.max())},
@@ -137,20 +153,31 @@ def host_part(quick: bool) -> Section:
 
     cell, plan = paper_plan()
     qs = plan.qs[:QUICK_CYCLES] if quick else plan.qs
+    runs = {}
     try:
-        lock = loopback_run(qs, cell.ts_s, realtime=False)
-        rt = loopback_run(qs, cell.ts_s, realtime=True)
+        for name, kw in (("lockstep", {}), ("lockstep_w8", {"window": 8}),
+                         ("lockstep_w8_log", {"window": 8, "log_path": Path(os.devnull)}),
+                         ("realtime", {"realtime": True})):
+            kw.setdefault("realtime", False)
+            runs[name] = loopback_run(qs, cell.ts_s, **kw)
     except Exception as err:  # noqa: BLE001 - cocontour.upload's internals move; the bus part does not use them
         sec.not_run.append(f"host loop alone: {type(err).__name__}: {err}")
         return sec
-    sec.add(f"host loop alone (in-process loopback, no kernel, no firmware): lockstep, {lock['cycles']} cycles",
-            f"{lock['cycles_per_s']:.0f} cycles/s ({lock['cycles_per_s'] * cell.ts_s:.2f} x real time)")
+    where = "host, stand-in bus (socketpair, no kernel CAN, no firmware)"
+    for name, what in (("lockstep", "strict lockstep"), ("lockstep_w8", "lockstep, window 8"),
+                       ("lockstep_w8_log", "lockstep, window 8, --log")):
+        r = runs[name]
+        sec.add(f"host loop alone: {what}, {r['cycles']} cycles: host CPU per cycle",
+                r["cpu_us_per_cycle"], "us", fmt="{:.1f}", where=where)
+        sec.add(f"host loop alone: {what}: cycles per second",
+                f"{r['cycles_per_s']:.0f} cycles/s ({r['cycles_per_s'] * cell.ts_s:.2f} x real time)", where=where)
+    rt = runs["realtime"]
     j = rt["jitter_s"]
     sec.add(f"host loop alone: realtime at 1 kHz, {rt['cycles']} cycles ({rt['cycles'] * cell.ts_s:.3g} s): "
             "SYNC send-time jitter median / p99 / max",
             f"{j['median'] * 1e6:.0f} / {j['p99'] * 1e6:.0f} / {j['max'] * 1e6:.0f} us, "
-            f"{rt['late_syncs']} SYNCs > Ts late, {rt['lost']} lost")
-    sec.details["host_loopback"] = {"lockstep": lock, "realtime": rt}
+            f"{rt['late_syncs']} SYNCs > Ts late, {rt['lost']} lost", where=where)
+    sec.details["host_loopback"] = runs
     return sec
 
 
