@@ -23,7 +23,7 @@ TEST_JOBS ?= 2
 
 include firmware/firmware.mk
 
-.PHONY: all venv demo test test-unit test-c test-e2e test-long test-bench sim bench clean lint
+.PHONY: all venv demo test test-unit test-c test-e2e test-long test-under-load test-bench sim bench clean lint
 
 all: venv firmware
 
@@ -73,6 +73,12 @@ test-e2e: venv firmware firmware-asan
 	$(PY) tests/e2e_plans.py $(OUT)/e2e-plans
 	COCONTOUR_E2E_PLANS=$(CURDIR)/$(OUT)/e2e-plans \
 	    tools/vcan-run --channels vcan0,vcan1 -- $(PY) -m pytest --durations=10 -m "vcan and not long" tests
+
+# The vcan suite three times in a row beside two CPU hogs and a second guest
+# (outside make test: about an hour here). Figures in the README.
+test-under-load: venv firmware firmware-asan
+	mkdir -p $(OUT)
+	tools/test-under-load 3
 
 # The long run of issue 4 (outside make test): a lockstep upload of
 # COCONTOUR_LONG_CYCLES cycles (default 600000, 10 min of trajectory at 1 ms)
