@@ -44,6 +44,11 @@ def quantised_stride(quantum_rad: float, ts_s: float, resolution_rad_s2: float =
     return max(1, int(np.ceil(np.sqrt(4 * quantum_rad / resolution_rad_s2) / ts_s)))
 
 
+def quantisation_bound(quantum_rad: float, ts_s: float, stride: int = 1) -> float:
+    """4 q / (m Ts)^2 (rad/s^2): how far position errors within +-q can move a stride-m second difference."""
+    return 4 * quantum_rad / (stride * ts_s) ** 2
+
+
 def h_per_segment(qs: np.ndarray, ts_s: float, segment_factor: int) -> np.ndarray:
     """Eq. (9) for each segment, from the mean joint velocities over it."""
     knots = qs[::segment_factor]

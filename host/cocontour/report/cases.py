@@ -8,6 +8,12 @@ count, except an upload that stopped early ("complete": false), which is
 reported against the first part of its plan. The metrics of both are those
 of `motion_metrics`: a plan is a commanded stream at rest before and after
 (at_rest=True), a run an achieved motion (at_rest=False).
+
+A run's accelerations are second differences over its stride m (`AccelStride`,
+`run_accel_stride`): the one its RUN.json's metrics used ("accel_stride"),
+else for an upload (feedback quantised to proto.QUANTUM_RAD) the one `upload`
+uses, `quantised_stride(QUANTUM_RAD, Ts)`, else 1 (`simulate`: floating-point
+joints). A plan's are second differences at Ts.
 """
 
 from __future__ import annotations
@@ -22,8 +28,9 @@ import numpy as np
 from ..core.cell import Cell
 from ..core.contour import Contour, from_spec
 from ..core.errors import InputError
-from ..core.metrics import motion_metrics
+from ..core.metrics import motion_metrics, quantisation_bound, quantised_stride
 from ..files.planio import PlanFile, RunFile, meta_path, read_plan, read_run
+from ..link.proto import QUANTUM_RAD
 
 
 def compare_label(i: int, n: int) -> str:
@@ -31,15 +38,74 @@ def compare_label(i: int, n: int) -> str:
     return "compare run" if n == 1 else f"compare run {i + 1}"
 
 
+@dataclass(frozen=True)
+class AccelStride:
+    """How a run's accelerations are taken: (q[k+m] - 2 q[k] + q[k-m]) / (m Ts)^2.
+
+    stride: m. origin: where m comes from ("RUN.json", "feedback quantum",
+    "default"), with ", shortened to fit the run" when the run has too few
+    samples for it. source: RUN.json's "source". quantum_rad: the step of the
+    run's joints (upload feedback: proto.QUANTUM_RAD), None for floating-point
+    joints (simulate) or a source whose step is not known.
+    """
+
+    stride: int
+    ts_s: float
+    origin: str
+    source: str
+    quantum_rad: float | None
+
+    @property
+    def bound_rad_s2(self) -> float | None:
+        """4 q / (m Ts)^2: the most quantisation can move one of these accelerations; None unquantised."""
+        return None if self.quantum_rad is None else quantisation_bound(self.quantum_rad, self.ts_s, self.stride)
+
+    def label(self, sep: str = " ") -> str:
+        """What the accelerations are, for the summary; sep "\n" breaks it in two for a figure."""
+        what = ("second difference at Ts" if self.stride == 1
+                else f"second difference over m = {self.stride} samples")
+        if self.bound_rad_s2 is None:
+            why = "simulated joints, not quantised" if self.source == "simulate" else \
+                f"source {self.source}: no quantisation bound known"
+        else:
+            why = f"±{self.bound_rad_s2:.2g} rad/s² quantisation bound"
+        return f"acceleration: {what}{sep}({why})"
+
+
+def run_accel_stride(run: RunFile, ts_s: float) -> AccelStride:
+    """The stride of a run's accelerations: RUN.json's metrics' "accel_stride" if it has one, else for
+    an upload the stride `upload` uses for its feedback, else 1. At most (n - 1) // 2 for n rows, so
+    that a short run still has a second difference."""
+    source = str(run.meta.get("source", "?"))
+    quantum = QUANTUM_RAD if source == "upload" else None
+    metrics = run.meta.get("metrics")
+    stride = metrics.get("accel_stride") if isinstance(metrics, dict) else None
+    if stride is not None:
+        if isinstance(stride, bool) or not isinstance(stride, int) or stride < 1:
+            raise InputError(f"{meta_path(run.path)}: metrics' 'accel_stride' must be a whole number of samples "
+                             f"≥ 1, got {stride!r}")
+        origin = "RUN.json"
+    elif quantum is not None:
+        stride, origin = quantised_stride(quantum, ts_s), "feedback quantum"
+    else:
+        stride, origin = 1, "default"
+    fit = max(1, (len(run.ts) - 1) // 2)
+    if stride > fit:
+        stride, origin = fit, origin + ", shortened to fit the run"
+    return AccelStride(int(stride), ts_s, origin, source, quantum)
+
+
 @dataclass
 class Case:
-    """A run, the plan it followed, the desired contour and their metrics."""
+    """A run, the plan it followed, the desired contour and their metrics; accel: the run's
+    acceleration stride (its metrics use it)."""
 
     run: RunFile
     plan: PlanFile
     contour: Contour
     plan_metrics: dict[str, Any]
     run_metrics: dict[str, Any]
+    accel: AccelStride
 
     @property
     def cell(self) -> Cell:
@@ -141,10 +207,12 @@ def load_case(run_path: Path, plan_path: Path | None, hint: str) -> Case:
     valid = int(np.sum(np.all(np.isfinite(run.qs), axis=1)))
     if valid < 3:
         raise InputError(f"{run.path}: only {valid} cycles have feedback from both nodes; a report needs 3 or more")
+    accel = run_accel_stride(run, plan.cell.ts_s)
     return Case(
         run,
         plan,
         contour,
         motion_metrics(plan.cell, contour, plan.desired, at_rest=True),
-        motion_metrics(plan.cell, contour, run.qs, at_rest=False),
+        motion_metrics(plan.cell, contour, run.qs, at_rest=False, accel_stride=accel.stride),
+        accel,
     )
