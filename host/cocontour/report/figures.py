@@ -8,8 +8,9 @@
 This is the only module that imports matplotlib, inside functions, with the
 Agg canvas and no pyplot (no global backend state). Each figure is rendered
 in memory; write.py writes the files. Velocities and accelerations are those
-of `metrics` (differences at Ts). Cycles whose feedback was lost (joints NaN,
-status -1) show as gaps, shaded.
+of `metrics`: differences at Ts, a run's accelerations over its stride
+(`cases.AccelStride`, named over the acceleration panels). Cycles whose
+feedback was lost (joints NaN, status -1) show as gaps, shaded.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ from ..core.cell import Cell
 from ..core.contour import Contour
 from ..core.kinematics import relative
 from ..core.metrics import accelerations, contour_errors, velocities
-from .cases import Case, compare_label
+from .cases import AccelStride, Case, compare_label
 
 if TYPE_CHECKING:  # matplotlib itself is imported where a figure is made
     from matplotlib.artist import Artist
@@ -124,25 +125,30 @@ def _png(fig) -> bytes:
 
 
 def joint_figure(title: str, ts: np.ndarray, qs: np.ndarray, cell: Cell, at_rest: bool, holds_still: str = "",
-                  note: str = "", statuses: np.ndarray | None = None) -> bytes:
+                  note: str = "", statuses: np.ndarray | None = None, accel: AccelStride | None = None) -> bytes:
     """The 3 x 2 grid of Figs. 5-7: rows position / velocity / acceleration, columns robot A / B.
 
     holds_still: "A" or "B" for a robot that does not move (the mono case), named in its column title.
     statuses (n, 2): a run's status of node A and B; cycles whose feedback was lost (-1) and cycles
     with another non-zero status are shaded in that robot's column.
+    accel: a run's acceleration stride (at_rest=False only), its label over each acceleration panel;
+    None: second differences at Ts, unlabelled (a plan).
     """
     from matplotlib.lines import Line2D
     from matplotlib.patches import Patch
 
     ts_s = cell.ts_s
+    stride = 1 if accel is None else accel.stride
+    if at_rest and stride != 1:
+        raise ValueError("a stride is for an achieved motion (at_rest=False) only")
     vs = velocities(qs, ts_s, at_rest)
-    accs = accelerations(qs, ts_s, at_rest)
+    accs = accelerations(qs, ts_s, at_rest, stride)
     if at_rest:  # one step before the first sample and after the last; centred on each sample
         t_v = (np.arange(len(vs)) - 0.5) * ts_s
         t_a = ts
-    else:
+    else:  # centred on samples stride .. n - 1 - stride
         t_v = 0.5 * (ts[:-1] + ts[1:])
-        t_a = ts[1:-1]
+        t_a = ts[stride : len(ts) - stride]
     q0 = np.array(cell.start_q_rad)
     limits = cell.accel_limits
     vlimits = cell.vel_limits
@@ -198,6 +204,8 @@ def joint_figure(title: str, ts: np.ndarray, qs: np.ndarray, cell: Cell, at_rest
         ax_q.set_ylabel("position − start (rad)")
         ax_v.set_ylabel("velocity (rad/s)")
         ax_a.set_ylabel("acceleration (rad/s²)")
+        if accel is not None:
+            ax_a.set_title(accel.label("\n"), fontsize=9)
         ax_a.set_xlabel("time (s)")
         for ax in (ax_q, ax_v, ax_a):
             ax.grid(True, alpha=0.3)

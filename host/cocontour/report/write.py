@@ -27,7 +27,11 @@ writes into OUT:
 
 Velocities and accelerations are those of `metrics` (differences at Ts): a
 plan is a commanded stream at rest before and after (at_rest=True), a run
-an achieved motion (at_rest=False). Cycles whose feedback was lost (joints
+an achieved motion (at_rest=False). A run's accelerations are second
+differences over its stride m, (q[k+m] - 2 q[k] + q[k-m]) / (m Ts)^2: the
+one `upload` used for its RUN.json (15 samples at Ts = 1 ms, for feedback
+quantised to 0.5 urad), 1 for `simulate` (`cases.run_accel_stride`); fig6
+names it and summary.md gives it with its quantisation bound 4 q / (m Ts)^2. Cycles whose feedback was lost (joints
 NaN, status -1) show as gaps in the figures, shaded; `motion_metrics` leaves
 every difference touching them out of the summary's numbers (a note says so). A run must have
 the plan's Ts and sample count, except an upload that stopped early
@@ -124,7 +128,7 @@ def write_report(
         f"cf. the paper's Fig. 6",
         main.run.ts, main.run.qs, main.cell, at_rest=False, holds_still=main.holds_still,
         note=str(main.run.path) + (f"; {lost} cycles without feedback show as gaps" if lost else ""),
-        statuses=main.run.statuses,
+        statuses=main.run.statuses, accel=main.accel,
     )
     for i, compare in enumerate(compares):
         figs[fig7_name(i)] = joint_figure(
