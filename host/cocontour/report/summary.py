@@ -5,7 +5,10 @@
 
 Also the names of the report's files and what each holds (listed in the
 summary). Numbers that are not finite become null (`finite_or_none`), so the
-JSON stays strict.
+JSON stays strict. A run's accelerations are over its stride m
+(`cases.AccelStride`): each run's "acceleration" holds m, where it came from,
+the quantum of its joints and the quantisation bound 4 q / (m Ts)^2, and
+summary.md gives m and the bound beside the peak |acc| / limit row.
 """
 
 from __future__ import annotations
@@ -20,7 +23,7 @@ from ..core import collision
 from ..core.cell import Cell
 from ..core.metrics import JOINTS, peak_jerks
 from ..files.planio import PlanFile, RunFile
-from .cases import Case, compare_label
+from .cases import AccelStride, Case, compare_label
 
 FIG5 = "fig5_plan_joints.png"
 FIG6 = "fig6_run_joints.png"
@@ -32,7 +35,7 @@ SUMMARY_MD = "summary.md"
 SUMMARY_JSON = "summary.json"
 FILE_NOTES = {
     FIG5: "commanded joint positions, velocities and accelerations of the plan (cf. Fig. 5)",
-    FIG6: "achieved joint positions, velocities and accelerations of the run (cf. Fig. 6)",
+    FIG6: "achieved joint positions, velocities and accelerations (over the run's stride) of the run (cf. Fig. 6)",
     FIG7: "commanded joint motion of the compare run's plan (cf. Fig. 7)",
     FIG8: "desired and achieved relative contours, the normal error magnified and along the contour (cf. Fig. 8)",
     ERR: "normal contour error over time",
@@ -78,6 +81,16 @@ def _plan_info(plan: PlanFile) -> dict[str, Any]:
     }
 
 
+def _accel_info(a: AccelStride) -> dict[str, Any]:
+    return {
+        "stride": a.stride,
+        "stride_from": a.origin,
+        "quantum_rad": a.quantum_rad,
+        "quantisation_bound_rad_s2": a.bound_rad_s2,
+        "label": a.label(),
+    }
+
+
 def _extras(cell: Cell, qs: np.ndarray, at_rest: bool) -> dict[str, Any]:
     """What motion_metrics does not hold: the clearance, and for a commanded stream the peak jerk."""
     c = collision.min_clearance(cell, qs)
@@ -90,7 +103,8 @@ def _extras(cell: Cell, qs: np.ndarray, at_rest: bool) -> dict[str, Any]:
 def build_summary(main: Case, compares: list[Case], files: list[str]) -> dict[str, Any]:
     def case(c: Case) -> dict[str, Any]:
         return {
-            "run": {**_run_info(c.run, c.plan), "metrics": c.run_metrics, **_extras(c.cell, c.run.qs, False)},
+            "run": {**_run_info(c.run, c.plan), "metrics": c.run_metrics, "acceleration": _accel_info(c.accel),
+                    **_extras(c.cell, c.run.qs, False)},
             "plan": {**_plan_info(c.plan), "metrics": c.plan_metrics, **_extras(c.cell, c.plan.desired, True)},
         }
 
@@ -168,6 +182,9 @@ def markdown(summary: dict[str, Any]) -> str:
     for j in JOINTS:
         joint_metric(f"peak \\|acc\\| {j} (rad/s²)", "peak_acc_rad_s2", j)
     metric("peak \\|acc\\| / limit (eq. 3)", lambda m: m["peak_acc_over_limit"])
+    metric("acceleration stride m (samples)", lambda m: m["accel_stride"])
+    rows.append(("quantisation bound 4q/(m Ts)² (rad/s²)",
+                 [_fmt((c.get("acceleration") or {}).get("quantisation_bound_rad_s2")) for _, c in cols]))
     metric("H max, eq. 9 (rad/s)", lambda m: m["H_max_rad_s"])
     metric("H mean, eq. 9 (rad/s)", lambda m: m["H_mean_rad_s"])
     metric("contour error max (µm)", lambda m: m["contour_error_max_m"], 1e6)
@@ -191,7 +208,10 @@ def markdown(summary: dict[str, Any]) -> str:
         lines.append(f"\n**Note:** {note}.")
     lines += ["", "## Metrics", "",
               "Commanded: the plan's stream, at rest before and after it. Achieved: the run's own samples "
-              "(cycles without feedback left out). Velocities and accelerations are differences at Ts.", ""]
+              "(cycles without feedback left out). Velocities are first differences at Ts. Accelerations are "
+              "second differences: at Ts for a plan, over the run's stride m for a run, "
+              "(q[k+m] − 2 q[k] + q[k−m]) / (m Ts)²; for joints quantised to q (upload feedback) quantisation "
+              "moves each by at most 4q/(m Ts)², the bound given under the peak \\|acc\\| / limit.", ""]
     lines.append("| quantity | " + " | ".join(name for name, _ in cols) + " |")
     lines.append("|---|" + "---:|" * len(cols))
     for label, vals in rows:
@@ -211,6 +231,9 @@ def markdown(summary: dict[str, Any]) -> str:
         lines.append(f"- cycles with a non-zero status (lost ones included): node A {nz['A']}, node B {nz['B']}")
         lines.append(f"- lost cycles (status −1, no feedback): node A {lost['A']}, node B {lost['B']}")
         lines.append(f"- cycles without both nodes' joints (left out of the metrics): {info['cycles_without_joints']}")
+        acc = info["acceleration"]
+        lines.append(f"- {acc['label']}; stride from {acc['stride_from']}"
+                     + ("" if acc["quantum_rad"] is None else f"; joints quantised to {acc['quantum_rad']:g} rad"))
         if "bus" in info:
             bus = info["bus"]
             if isinstance(bus, dict):
