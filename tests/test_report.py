@@ -8,7 +8,9 @@ or re-derives its numbers differently fails. Figures are checked as files
 Rendering is what costs time, so three reports are made once per module:
 a plain one, one with --compare whose run is an upload-like copy of the
 simulated run (feedback lost, statuses set, stopped early, a "bus" dict),
-and the error cases render nothing.
+and the error cases render nothing. A fourth, of a closed-form motion
+quantised like upload's feedback, checks the accelerations' stride against
+the motion's known second derivative.
 """
 
 from __future__ import annotations
@@ -25,8 +27,11 @@ import numpy as np
 import pytest
 
 from cocontour import cli
+from cocontour.report import cases, figures
+from cocontour.report import summary as summaries
 from cocontour.report import write as report
 from cocontour.files.cell_file import cell_from_dict
+from cocontour.files.planio import read_plan, write_run
 from cocontour.core.contour import from_spec
 from cocontour.core.errors import InputError
 from cocontour.core.metrics import motion_metrics
@@ -46,6 +51,9 @@ LOST_A = range(1000, 1010)  # rows where node A's feedback is lost in the upload
 LOST_B = range(2000, 2003)
 FAULT_B = range(2500, 2520)  # rows where node B reports status 4
 UPLOAD_ROWS = 3000  # the upload-like run stops here ("complete": false)
+QUANTUM = 5e-7  # rad: the step of upload's feedback (proto/README.md)
+# upload's stride at Ts = 1 ms: the smallest m with 4 q / (m Ts)^2 <= 0.01 rad/s^2 (sqrt(200) = 14.14)
+UPLOAD_STRIDE = 15
 BUS = {"channel": "vcan0", "frames_sent": 12000, "frames_received": 5987, "late_frames": 3, "nested": {"x": [1, 2]}}
 
 
@@ -72,12 +80,12 @@ def plan_oracle(plan_csv: Path) -> tuple[dict, dict]:
     return motion_metrics(cell, contour, joints, at_rest=True), {"cell": cell, "contour": contour, "meta": meta}
 
 
-def run_oracle(run_csv: Path, plan_csv: Path) -> dict:
+def run_oracle(run_csv: Path, plan_csv: Path, stride: int = 1) -> dict:
     """motion_metrics of a run (achieved, not at rest), its joints read from RUN.csv."""
     _, ctx = plan_oracle(plan_csv)
     header, data = read_table(run_csv)
     cols = [header.index(j) for j in ("alpha_A", "beta_A", "alpha_B", "beta_B")]
-    return motion_metrics(ctx["cell"], ctx["contour"], data[:, cols], at_rest=False)
+    return motion_metrics(ctx["cell"], ctx["contour"], data[:, cols], at_rest=False, accel_stride=stride)
 
 
 def flat(d: dict, prefix: str = "") -> dict[str, float]:
@@ -169,7 +177,9 @@ def upload_run(inputs) -> Path:
         for r in rows:
             w.writerow([str(int(v)) if h in ints else repr(v) for h, v in zip(header, r)])
     meta = json.loads((inputs / "run.json").read_text())
-    meta.update(source="upload", complete=False, cycles=UPLOAD_ROWS, bus=BUS)
+    # upload's RUN.json names its stride in its metrics (their other numbers are not read)
+    meta.update(source="upload", complete=False, cycles=UPLOAD_ROWS, bus=BUS,
+                metrics={**meta["metrics"], "accel_stride": UPLOAD_STRIDE})
     path.with_suffix(".json").write_text(json.dumps(meta))
     return path
 
@@ -225,6 +235,12 @@ def test_summary_json_equals_metrics_computed_from_the_csv_files(single, inputs)
     assert (run["source"], run["complete"], run["cycles"], run["rows"]) == ("simulate", True, n, n)
     assert run["nonzero_status_cycles"] == run["lost_cycles"] == {"A": 0, "B": 0}
     assert "bus" not in run
+    # simulate's joints are floats: stride 1, as its RUN.json says, and no quantisation bound
+    assert json.loads((inputs / "run.json").read_text())["metrics"]["accel_stride"] == 1
+    assert run["acceleration"] == {
+        "stride": 1, "stride_from": "RUN.json", "quantum_rad": None, "quantisation_bound_rad_s2": None,
+        "label": "acceleration: second difference at Ts (simulated joints, not quantised)",
+    }
 
 
 def test_summary_md_has_the_table_side_by_side(single):
@@ -263,8 +279,11 @@ def test_upload_run_statuses_lost_cycles_and_bus_are_reported(compared, upload_r
     assert run["nonzero_status_cycles"] == {"A": len(LOST_A), "B": len(LOST_B) + len(FAULT_B)}
     assert run["cycles_without_joints"] == len(LOST_A) + len(LOST_B)
     assert run["bus"] == BUS  # as-is
+    assert run["acceleration"]["stride"] == run["metrics"]["accel_stride"] == UPLOAD_STRIDE
+    assert run["acceleration"]["stride_from"] == "RUN.json"
+    assert json.loads((out / "summary.json").read_text())["compare"]["run"]["acceleration"]["stride"] == 1
     # NaN rows stay in place in motion_metrics; the oracle reads the same NaNs from the CSV
-    want = run_oracle(upload_run, inputs / "plan.csv")
+    want = run_oracle(upload_run, inputs / "plan.csv", UPLOAD_STRIDE)
     assert want["samples"] == UPLOAD_ROWS
     assert_metrics_equal(run["metrics"], want)
     notes = json.loads((out / "summary.json").read_text())["notes"]
@@ -456,3 +475,157 @@ def test_fewer_compare_runs_remove_the_extra_fig7(three_way, inputs, tmp_path, m
         monkeypatch.setattr(report, name, lambda *a, **k: b"png")
     report.write_report(inputs / "run.csv", compare_path=[inputs / "monorun.csv"], out_dir=out)
     assert {p.name for p in out.iterdir()} == COMPARE_FILES
+
+
+# --------------------------------------------------------------------------- accelerations of quantised feedback
+
+# A closed-form motion: joint j moves by AMP[j] sin(2 pi FREQ[j] t + PHASE[j]) from the cell's start, so its
+# acceleration is known exactly; peaks AMP (2 pi FREQ)^2 = 0.49, 0.48, 0.48, 0.54 rad/s^2, within the 0.63 limit.
+AMP = np.array([0.05, 0.06, 0.04, 0.055])
+FREQ = np.array([0.5, 0.45, 0.55, 0.5])
+PHASE = np.array([0.0, 0.4, 1.1, 2.0])
+
+
+def sine_run(inputs: Path, dest: Path, metrics: dict | None) -> tuple[Path, np.ndarray, np.ndarray]:
+    """An upload run of the sine motion on the plan's time grid, quantised to QUANTUM as feedback is; RUN.json
+    with `metrics` (None: none, as a run written before upload had metrics). Returns the path, the times and
+    the true (unquantised) accelerations at every sample."""
+    plan = read_plan(inputs / "plan.csv")
+    t = plan.ts
+    w = 2 * np.pi * FREQ
+    true_q = np.array(plan.cell.start_q_rad) + AMP * np.sin(w * t[:, None] + PHASE)
+    true_acc = -AMP * w**2 * np.sin(w * t[:, None] + PHASE)
+    fed_back = np.rint(true_q / QUANTUM) * QUANTUM
+    meta = {"format": "cocontour-run/1", "source": "upload", "plan": str(inputs / "plan.csv"), "complete": True,
+            "cycles": len(t)}
+    if metrics is not None:
+        meta["metrics"] = metrics
+    path = dest / "sine.csv"
+    write_run(path, t, np.arange(len(t)), fed_back, plan.cell, np.zeros((len(t), 2), dtype=int), meta)
+    return path, t, true_acc
+
+
+@pytest.fixture(scope="module")
+def sine_report(inputs, tmp_path_factory):
+    """The report of the quantised sine run (RUN.json without a stride), with every figure kept as drawn."""
+    d = tmp_path_factory.mktemp("sine")
+    run, t, true_acc = sine_run(inputs, d, None)
+    drawn = []
+    real_png = figures._png
+
+    def keep(fig):
+        drawn.append(fig)
+        return real_png(fig)
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(figures, "_png", keep)
+        report.write_report(run, out_dir=d / "report")
+    figs = {f.get_suptitle().split(",")[0]: f for f in drawn}
+    return d / "report", t, true_acc, figs
+
+
+def test_quantised_feedback_at_stride_1_exceeds_the_limit(inputs, tmp_path):
+    """What fig6 showed before: second differences at Ts of the quantised motion, far beyond the limit, though
+    the motion's own accelerations are within it. The report keeps a stride that RUN.json names, even 1."""
+    run, _, true_acc = sine_run(inputs, tmp_path, {"accel_stride": 1})
+    _, data = read_table(run)
+    limit = 0.63
+    naive = np.abs(np.diff(data[:, 2:6], 2, axis=0)).max(axis=0) / 1e-3**2
+    assert np.abs(true_acc).max() < 0.9 * limit
+    assert np.all(naive > 1.4 * limit), naive  # the quantum alone: up to 2 q / Ts^2 = 1 rad/s^2
+    case = cases.load_case(run, None, "")
+    assert case.accel.stride == 1 and case.accel.origin == "RUN.json"
+    assert case.run_metrics["peak_acc_over_limit"] == pytest.approx(naive.max() / limit, rel=1e-9)
+    assert case.accel.bound_rad_s2 == pytest.approx(4 * QUANTUM / 1e-3**2)  # 2 rad/s^2, stated as such
+
+
+def test_report_peak_acc_of_quantised_feedback_is_within_its_bound_of_the_true_peak(sine_report):
+    out, t, true_acc, _ = sine_report
+    s = json.loads((out / "summary.json").read_text())["run"]
+    m = UPLOAD_STRIDE
+    bound = 4 * QUANTUM / (m * 1e-3) ** 2
+    assert s["acceleration"] == {
+        "stride": m, "stride_from": "feedback quantum", "quantum_rad": QUANTUM,
+        "quantisation_bound_rad_s2": pytest.approx(bound),
+        "label": "acceleration: second difference over m = 15 samples (±0.0089 rad/s² quantisation bound)",
+    }
+    assert s["metrics"]["accel_stride"] == m
+    got = np.array([s["metrics"]["peak_acc_rad_s2"][j] for j in ("alpha_A", "beta_A", "alpha_B", "beta_B")])
+    true_peak = np.abs(true_acc[m:-m]).max(axis=0)  # where the strided differences are centred
+    assert np.all(np.abs(got - true_peak) <= bound), (got, true_peak, bound)
+    # and the stride's own averaging is far below the bound: sin(x)'s is 4 sin^2(w m Ts / 2) / (m Ts)^2, not w^2
+    w = 2 * np.pi * FREQ
+    assert np.all(np.abs(4 * np.sin(w * m * 1e-3 / 2) ** 2 / (m * 1e-3) ** 2 - w**2) * AMP < 0.02 * bound)
+    assert s["metrics"]["peak_acc_over_limit"] == pytest.approx(got.max() / 0.63)
+    assert s["metrics"]["peak_acc_over_limit"] < 0.9
+
+
+def test_summary_md_gives_the_stride_and_its_bound_beside_peak_acc_over_limit(sine_report):
+    out = sine_report[0]
+    md = (out / "summary.md").read_text()
+    lines = md.splitlines()
+    i = next(k for k, line in enumerate(lines) if line.startswith("| peak \\|acc\\| / limit (eq. 3) |"))
+    assert lines[i + 1] == "| acceleration stride m (samples) | 1 | 15 |"
+    assert lines[i + 2] == "| quantisation bound 4q/(m Ts)² (rad/s²) | — | 0.008889 |"
+    assert ("- acceleration: second difference over m = 15 samples (±0.0089 rad/s² quantisation bound); "
+            "stride from feedback quantum; joints quantised to 5e-07 rad") in lines
+    assert "(q[k+m] − 2 q[k] + q[k−m]) / (m Ts)²" in md
+
+
+def test_fig6_draws_and_labels_the_strided_accelerations_and_fig5_is_as_before(sine_report):
+    out, t, _, figs = sine_report
+    s = json.loads((out / "summary.json").read_text())
+    run_fig = figs["Achieved joint motion of the run (cooperative plan"]
+    plan_fig = figs["Commanded joint motion of the plan (cooperative"]
+    m, n = UPLOAD_STRIDE, len(t)
+    label = "acceleration: second difference over m = 15 samples\n(±0.0089 rad/s² quantisation bound)"
+    peaks = s["run"]["metrics"]["peak_acc_rad_s2"]
+    for col, joints in enumerate((("alpha_A", "beta_A"), ("alpha_B", "beta_B"))):
+        ax_a = run_fig.axes[4 + col]  # rows position, velocity, acceleration; columns A, B
+        assert ax_a.get_ylabel() == "acceleration (rad/s²)"
+        assert ax_a.get_title() == label
+        traces = ax_a.get_lines()[:2]
+        for line, j in zip(traces, joints):
+            assert np.array_equal(line.get_xdata(), t[m : n - m])  # centred on the sample each is about
+            assert np.max(np.abs(line.get_ydata())) == pytest.approx(peaks[j], rel=1e-12)
+        ax_p = plan_fig.axes[4 + col]
+        assert ax_p.get_title() == ""  # the plan's figure is unlabelled, its differences at Ts, at rest
+        assert len(ax_p.get_lines()[0].get_xdata()) == n
+    plan_peaks = s["plan"]["metrics"]["peak_acc_rad_s2"]
+    assert np.max(np.abs(plan_fig.axes[4].get_lines()[1].get_ydata())) == pytest.approx(plan_peaks["beta_A"])
+
+
+def test_a_stride_in_run_json_is_used_and_its_bound_stated(inputs, tmp_path):
+    run, _, _ = sine_run(inputs, tmp_path, {"accel_stride": 7})
+    case = cases.load_case(run, None, "")
+    assert (case.accel.stride, case.run_metrics["accel_stride"]) == (7, 7)
+    assert case.accel.bound_rad_s2 == pytest.approx(4 * QUANTUM / (7e-3) ** 2)
+    assert case.accel.label() == ("acceleration: second difference over m = 7 samples "
+                                  "(±0.041 rad/s² quantisation bound)")
+    md = summaries.markdown(summaries.finite_or_none(summaries.build_summary(case, [], [])))
+    assert "| acceleration stride m (samples) | 1 | 7 |" in md
+    assert "| quantisation bound 4q/(m Ts)² (rad/s²) | — | 0.04082 |" in md
+
+
+@pytest.mark.parametrize("stride", [0, -3, 2.5, True, "15"])
+def test_a_malformed_stride_in_run_json_is_a_clean_error(inputs, tmp_path, stride):
+    run, _, _ = sine_run(inputs, tmp_path, {"accel_stride": stride})
+    with pytest.raises(InputError, match="accel_stride"):
+        cases.load_case(run, None, "")
+
+
+def test_a_run_too_short_for_the_stride_gets_the_longest_that_fits(inputs, tmp_path):
+    run, _, _ = sine_run(inputs, tmp_path, None)
+    header, data = read_table(run)
+    meta = json.loads(run.with_suffix(".json").read_text())
+    short = tmp_path / "short.csv"
+    with short.open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(header)
+        w.writerows([repr(v) if h not in ("cycle", "status_A", "status_B") else str(int(v))
+                     for h, v in zip(header, r)] for r in data[:12].tolist())
+    short.with_suffix(".json").write_text(json.dumps({**meta, "complete": False, "cycles": 12}))
+    case = cases.load_case(short, None, "")
+    assert case.accel.stride == 5  # 12 rows: k - 5 .. k + 5 fits for k = 5, 6
+    assert case.accel.origin == "feedback quantum, shortened to fit the run"
+    assert case.run_metrics["peak_acc_rad_s2"]["beta_A"] > 0
