@@ -165,6 +165,8 @@ static void reset_communication(node_t *n)
     reset_axes(n);
     n->host_state = NODE_HOST_INACTIVE;
     n->host_last_us = 0;
+    n->clock_seen = false;  /* no stall across a reset: the watch is disarmed */
+    n->rx_backlog = false;
     n->nmt_state = PROTO_STATE_BOOT_UP;
     queue_heartbeat(n, PROTO_STATE_BOOT_UP);
     n->nmt_state = PROTO_STATE_PRE_OPERATIONAL;
@@ -393,9 +395,23 @@ static uint64_t host_timeout_us(const node_t *n)
     return (uint64_t)n->config.host_timeout_ms * US_PER_MS;
 }
 
+static bool is_host_heartbeat(const node_frame_t *f)
+{
+    proto_heartbeat_t hb;
+    return f->flags == 0 && f->id == PROTO_COB_HOST_HEARTBEAT &&
+           proto_heartbeat_unpack(&hb, f->data, f->len) == 0 && is_nmt_state(hb.state);
+}
+
+/* While a backlog is read, the verdict waits, at most one host timeout. */
+static bool verdict_deferred(const node_t *n, uint64_t now_us)
+{
+    return n->rx_backlog && elapsed_us(now_us, n->rx_backlog_since_us) <= host_timeout_us(n);
+}
+
 static void check_host_timeout(node_t *n, uint64_t now_us)
 {
-    if (n->config.host_timeout_ms == 0 || n->host_state != NODE_HOST_PRESENT) {
+    if (n->config.host_timeout_ms == 0 || n->host_state != NODE_HOST_PRESENT ||
+        verdict_deferred(n, now_us)) {
         return;
     }
     if (elapsed_us(now_us, n->host_last_us) <= host_timeout_us(n)) {
@@ -407,6 +423,51 @@ static void check_host_timeout(node_t *n, uint64_t now_us)
     node_errors_changed(n);
     n->latch_full = false;  /* hold position: the pending setpoint is not applied */
     node_queue_emcy(n, PROTO_EMCY_HEARTBEAT, PROTO_EMCY_JOINT_NODE);
+}
+
+/*
+ * A clock reading of the node's own loop. Waiting for frames is watching
+ * (a frame would have woken it) up to the wake node_process() asked for;
+ * from the later of that and the previous reading until now the node could
+ * not watch. Longer than the host timeout: the node itself was not
+ * scheduled, and the silence it saw is no verdict on the host.
+ */
+static void clock_reading(node_t *n, uint64_t now_us)
+{
+    if (n->clock_seen && n->config.host_timeout_ms != 0) {
+        const uint64_t from_us = n->wake_us > n->clock_last_us ? n->wake_us : n->clock_last_us;
+        if (elapsed_us(now_us, from_us) > host_timeout_us(n) + NODE_WAKE_SLACK_US) {
+            node_count(&n->counters.own_stalls);
+            if (n->host_state == NODE_HOST_PRESENT) {
+                n->host_last_us = now_us;  /* restart the watch */
+            }
+        }
+    }
+    if (!n->clock_seen || now_us > n->clock_last_us) {
+        n->clock_last_us = now_us;
+    }
+    n->clock_seen = true;
+}
+
+void node_on_rx_batch(node_t *n, const node_rx_batch_t *batch, uint64_t now_us)
+{
+    bool heard = false;
+    for (size_t i = 0; i < batch->count; i++) {
+        clock_reading(n, batch->read_us[i]);
+        heard = heard || is_host_heartbeat(&batch->frames[i]);
+    }
+    clock_reading(n, now_us);
+    if (!batch->queue_empty) {
+        if (!n->rx_backlog) {
+            n->rx_backlog = true;
+            n->rx_backlog_since_us = now_us;
+        }
+    } else {
+        n->rx_backlog = false;
+    }
+    if (!heard) {
+        check_host_timeout(n, now_us);  /* deferred while a backlog is read */
+    }
 }
 
 /* ---- SDO (od.h; node_od.c is the node's side) --------------------------- */
@@ -437,8 +498,13 @@ static void on_sdo(node_t *n, const node_frame_t *f)
 void node_on_frame(node_t *n, const node_frame_t *f, uint64_t now_us)
 {
     node_count(&n->counters.rx_frames);
-    /* A frame arriving after the host deadline finds the fault already set. */
-    check_host_timeout(n, now_us);
+    /* No host timeout verdict here, though a setpoint read after the host
+     * deadline must find the fault already set: this frame may have waited
+     * in the receive queue ahead of the host's heartbeat. The verdict comes
+     * once the queue was read empty: node_on_rx_batch() gives it before the
+     * batch's frames are handed in unless a host heartbeat is among them
+     * (then the host was alive when they were read), node_process() after
+     * them. */
 
     if (f->flags & NODE_FRAME_ERR) {
         node_count(&n->counters.rx_error_frames);
@@ -477,13 +543,8 @@ void node_on_frame(node_t *n, const node_frame_t *f, uint64_t now_us)
     }
 }
 
-void node_process(node_t *n, uint64_t now_us)
+static void heartbeat_producer(node_t *n, uint64_t now_us)
 {
-    check_host_timeout(n, now_us);
-    for (int j = 0; j < NODE_JOINTS; j++) {
-        drive_step(&n->axis[j]);  /* fault reaction active -> fault */
-    }
-
     const uint64_t period_us = (uint64_t)n->heartbeat_ms * US_PER_MS;
     if (period_us == 0) {
         return;
@@ -502,6 +563,18 @@ void node_process(node_t *n, uint64_t now_us)
     }
 }
 
+void node_process(node_t *n, uint64_t now_us)
+{
+    check_host_timeout(n, now_us);
+    for (int j = 0; j < NODE_JOINTS; j++) {
+        drive_step(&n->axis[j]);  /* fault reaction active -> fault */
+    }
+    heartbeat_producer(n, now_us);
+    /* Until this wake-up the loop waits on purpose: not a stall. */
+    const uint64_t wait_us = node_next_timer_us(n, now_us);
+    n->wake_us = wait_us > UINT64_MAX - now_us ? UINT64_MAX : now_us + wait_us;
+}
+
 uint64_t node_next_timer_us(const node_t *n, uint64_t now_us)
 {
     uint64_t next = UINT64_MAX;
@@ -509,8 +582,12 @@ uint64_t node_next_timer_us(const node_t *n, uint64_t now_us)
         next = n->heartbeat_armed ? elapsed_us(n->heartbeat_next_us, now_us) : 0u;
     }
     if (n->config.host_timeout_ms != 0 && n->host_state == NODE_HOST_PRESENT) {
-        /* The timeout fires once more than host_timeout_ms have elapsed. */
-        const uint64_t deadline_us = n->host_last_us + host_timeout_us(n) + 1u;
+        /* The timeout fires once more than host_timeout_ms have elapsed
+         * (and no backlog defers it). */
+        uint64_t deadline_us = n->host_last_us + host_timeout_us(n) + 1u;
+        if (n->rx_backlog && n->rx_backlog_since_us + host_timeout_us(n) + 1u > deadline_us) {
+            deadline_us = n->rx_backlog_since_us + host_timeout_us(n) + 1u;
+        }
         const uint64_t left_us = elapsed_us(deadline_us, now_us);
         if (left_us < next) {
             next = left_us;

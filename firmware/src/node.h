@@ -4,12 +4,16 @@
  *
  * Pure code (CANopenNode habit): no sockets, no clock reads, no printing.
  * The caller passes frames and the monotonic time in, then drains the
- * outgoing queue:
+ * outgoing queue. Frames are read in batches: what waits in the receive
+ * queue, up to a bound, with the clock read after each one and once more
+ * after the last:
  *
  *     node_init(&n, &config);                  // queues the boot-up heartbeat
  *     for (;;) {
+ *         read a batch (wait for its first frame at most node_next_timer_us());
+ *         node_on_rx_batch(&n, &batch, now_us);          // now_us: after the reads
+ *         for each frame i: node_on_frame(&n, &frame[i], read_us[i]), send;
  *         node_process(&n, now_us);            // timers
- *         if (frame received) node_on_frame(&n, &frame, now_us);
  *         while (node_pop_tx(&n, &out)) send(out);
  *     }
  *
@@ -47,6 +51,10 @@
  *    the last applied setpoint. FAULT clears on NMT start once a host
  *    heartbeat was received again (EMCY 0x0000 "error reset" is sent), or
  *    on reset node / reset communication.
+ *    Only silence the node saw counts. The verdict is given after the
+ *    receive queue was read empty (node_on_rx_batch(), node_process()),
+ *    never while a frame is handed in: a heartbeat may wait behind it. A
+ *    node that ran late restarts its watch instead (node_on_rx_batch()).
  *  - FAULT for any reason is "quick stop active" (node_motion_state()):
  *    setpoints ignored, each SYNC holds the last applied one. When the last
  *    error clears (FAULT and LIMIT), EMCY 0x0000 "error reset" is sent with
@@ -206,6 +214,7 @@ typedef struct {
     uint32_t rejected;              /* all rejected frames */
     uint32_t feedback_saturated;    /* actual positions clamped to the int24 range */
     uint32_t host_timeouts;
+    uint32_t own_stalls;            /* the node ran late by more than the host timeout */
     uint32_t setpoint_timeouts;     /* quick stops after max_missed missed SYNCs */
     uint32_t emcy_sent;
     uint32_t tx_frames;             /* frames queued */
@@ -288,6 +297,12 @@ typedef struct {
     /* host heartbeat consumer */
     node_host_state_t host_state;
     uint64_t host_last_us;
+    /* the node's own clock readings (node_on_rx_batch, node_process) */
+    bool clock_seen;
+    uint64_t clock_last_us;              /* the latest reading */
+    uint64_t wake_us;                    /* when node_process() last asked to run again */
+    bool rx_backlog;                     /* the last batch stopped at the caller's bound */
+    uint64_t rx_backlog_since_us;        /* the first batch of that run */
 
     /* outgoing queue (ring) */
     node_frame_t tx[NODE_TX_QUEUE_LEN];
@@ -301,10 +316,52 @@ typedef struct {
  */
 COCO_NODISCARD int node_init(node_t *n, const node_config_t *config);
 
-/* Handle one received frame at time now_us (monotonic). */
+/*
+ * A batch of frames read from the receive queue in one go, in the order
+ * read. read_us[i] is the clock read just after frames[i] was read.
+ * queue_empty: the reads went on until the queue was empty (false: the
+ * caller's batch bound stopped them, more frames may wait).
+ */
+typedef struct {
+    const node_frame_t *frames;
+    const uint64_t *read_us;
+    size_t count;
+    bool queue_empty;
+} node_rx_batch_t;
+
+/* The wake-up slack allowed to the caller: poll() waits in whole ms. */
+#define NODE_WAKE_SLACK_US 1000u
+
+/*
+ * Before the frames of a batch are handed to node_on_frame(): what the
+ * batch tells the host heartbeat consumer; now_us is the clock read after
+ * the last read (also with count 0, after a wait that timed out).
+ *  1. Own stall: the node cannot have watched the bus from the later of its
+ *     previous clock reading and the wake node_process() asked for (by
+ *     node_next_timer_us()) until a reading of the batch or now_us. When
+ *     that blind time exceeds host_timeout_ms (+ NODE_WAKE_SLACK_US), the
+ *     node was not scheduled: counted in own_stalls, and a running watch
+ *     restarts as if the host had been heard at that reading.
+ *  2. Verdict: if the queue was read empty and the batch holds no valid
+ *     host heartbeat, the host timeout is judged now, before the frames,
+ *     so that a setpoint read after a real timeout finds the fault set. A
+ *     batch with a host heartbeat holds no verdict: the host was alive
+ *     when the queue was read, and node_process() judges after its frames.
+ *  3. Backlog: while batches stop at the caller's bound, the verdict waits
+ *     for the queue to be read empty (a heartbeat may be further back),
+ *     but not longer than host_timeout_ms, so a flood cannot hide a host
+ *     that is gone.
+ */
+void node_on_rx_batch(node_t *n, const node_rx_batch_t *batch, uint64_t now_us);
+
+/* Handle one received frame read at time now_us (monotonic). Gives no host
+ * timeout verdict (node_on_rx_batch() and node_process() do). */
 void node_on_frame(node_t *n, const node_frame_t *frame, uint64_t now_us);
 
-/* Cyclic step: heartbeat producer, host heartbeat consumer timeout. */
+/* Cyclic step: heartbeat producer, host heartbeat consumer timeout (not
+ * while a backlog is read, node_on_rx_batch()). Call it last in a pass,
+ * with the clock read after the batch: its wake-up is what a stall is
+ * measured from. */
 void node_process(node_t *n, uint64_t now_us);
 
 /* Microseconds from now_us until node_process() has work (0 = now,

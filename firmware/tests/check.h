@@ -38,6 +38,7 @@ void test_limit(void);
 void test_limits(void);
 void test_drive(void);
 void test_faults(void);
+void test_watch(void);
 void test_cli(void);
 void test_port(void);
 void test_od(const char *eds_path);

@@ -38,6 +38,101 @@ void rx_raw(uint32_t id, uint8_t len, const uint8_t *data, uint8_t flags)
     node_on_frame(&n, &f, now_us);
 }
 
+/* ---- main.c's loop ------------------------------------------------------ */
+
+static node_frame_t queue[QUEUE_MAX];
+static int queue_head, queue_len;
+
+void q_raw(uint32_t id, uint8_t len, const uint8_t *data)
+{
+    CHECK(queue_len < QUEUE_MAX);
+    if (queue_len >= QUEUE_MAX) {
+        return;
+    }
+    node_frame_t *f = &queue[(queue_head + queue_len) % QUEUE_MAX];
+    memset(f, 0, sizeof(*f));
+    f->id = id;
+    f->len = len;
+    memcpy(f->data, data, len < PROTO_MAX_LEN ? len : PROTO_MAX_LEN);
+    queue_len++;
+}
+
+void q_sync(uint8_t counter)
+{
+    q_raw(PROTO_COB_SYNC, 1, &counter);
+}
+
+void q_setpoint(double j1_rad, double j2_rad, uint8_t counter)
+{
+    uint8_t d[8];
+    pack_setpoint(d, j1_rad, j2_rad, counter, 0x201);
+    q_raw(0x201, 8, d);
+}
+
+void q_host_heartbeat(void)
+{
+    const uint8_t d = PROTO_STATE_OPERATIONAL;
+    q_raw(PROTO_COB_HOST_HEARTBEAT, 1, &d);
+}
+
+void q_nmt(uint8_t command, uint8_t node_id)
+{
+    const uint8_t d[2] = {command, node_id};
+    q_raw(PROTO_COB_NMT, 2, d);
+}
+
+int queued(void)
+{
+    return queue_len;
+}
+
+/* Append what the node queued to out[]. */
+static void drain_more(void)
+{
+    node_frame_t f;
+    while (node_pop_tx(&n, &f)) {
+        if (n_out < OUT_MAX) {
+            out[n_out++] = f;
+        }
+    }
+}
+
+void loop_pass(int bound)
+{
+    static node_frame_t frames[QUEUE_MAX];
+    static uint64_t read_us[QUEUE_MAX];
+    int count = 0;
+    while (count < bound && queue_len > 0) {
+        frames[count] = queue[queue_head];
+        read_us[count] = now_us;
+        queue_head = (queue_head + 1) % QUEUE_MAX;
+        queue_len--;
+        count++;
+    }
+    const node_rx_batch_t batch = {
+        .frames = frames,
+        .read_us = read_us,
+        .count = (size_t)count,
+        .queue_empty = queue_len == 0,
+    };
+    n_out = 0;
+    node_on_rx_batch(&n, &batch, now_us);
+    drain_more();
+    for (int i = 0; i < count; i++) {
+        node_on_frame(&n, &frames[i], read_us[i]);
+        drain_more();
+    }
+    node_process(&n, now_us);
+    drain_more();
+}
+
+uint64_t loop_wait_us(void)
+{
+    const uint64_t wait_us = node_next_timer_us(&n, now_us);
+    const uint64_t wait_ms = wait_us / 1000u + (wait_us % 1000u != 0);
+    return (wait_ms > 100u ? 100u : wait_ms) * 1000u;
+}
+
 void rx_nmt(uint8_t command, uint8_t node_id)
 {
     const uint8_t d[2] = {command, node_id};
@@ -125,6 +220,7 @@ bool emcy(proto_emcy_t *e)
 void boot(const node_config_t *config)
 {
     now_us = 1000 * MS;
+    queue_head = queue_len = 0;
     CHECK_EQ(node_init(&n, config), 0);
     drain();
     CHECK_EQ(n_out, 1);

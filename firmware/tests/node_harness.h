@@ -30,6 +30,23 @@ void rx_nmt(uint8_t command, uint8_t node_id);
 void rx_sync(uint8_t counter);
 void rx_host_heartbeat(void);
 
+/*
+ * The receive queue of main.c's loop: frames queued by the q_*() calls wait
+ * until loop_pass() reads them, as main.c does: at most `bound` frames (all
+ * read at now_us), node_on_rx_batch(), node_on_frame() for each, draining
+ * what it sent, then node_process(). out[] gets everything the pass sent.
+ */
+#define QUEUE_MAX 512
+void q_raw(uint32_t id, uint8_t len, const uint8_t *data);
+void q_sync(uint8_t counter);
+void q_setpoint(double j1_rad, double j2_rad, uint8_t counter);
+void q_host_heartbeat(void);
+void q_nmt(uint8_t command, uint8_t node_id);
+int queued(void);
+void loop_pass(int bound);
+/* What main.c waits after a pass: node_next_timer_us(), in whole ms, at most 100 ms. */
+uint64_t loop_wait_us(void);
+
 /* A setpoint's 8 data bytes, with the CRC computed for crc_cob. */
 void pack_setpoint(uint8_t d[8], double j1_rad, double j2_rad, uint8_t counter, uint16_t crc_cob);
 /* A valid setpoint for node 1 (0x201). */

@@ -26,6 +26,7 @@ int main(int argc, char *argv[])
     test_limits();
     test_drive();
     test_faults();
+    test_watch();
     test_cli();
     test_port();
     char eds[512];
