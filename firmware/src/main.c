@@ -21,7 +21,7 @@
 #define PROG "cocontour-node"
 
 _Static_assert(NODE_RX_FILTERS <= PORT_FILTER_MAX, "the port takes every filter of the node");
-#define PENDING_BATCH_MAX 64     /* frames handled before the timers run */
+#define PENDING_BATCH_MAX 64     /* frames read and handled before the timers run */
 #define RECV_TIMEOUT_MAX_MS 100  /* bounds the wait when a signal races the poll */
 
 static volatile sig_atomic_t g_stop = 0;
@@ -73,6 +73,41 @@ static int drain(node_t *node, port_t *port, uint32_t *dropped)
         if (rc == PORT_DROPPED && *dropped < UINT32_MAX) {
             (*dropped)++;
         }
+    }
+    return 0;
+}
+
+/* One batch of received frames (node.h, node_on_rx_batch()). */
+typedef struct {
+    node_frame_t frames[PENDING_BATCH_MAX];
+    uint64_t read_us[PENDING_BATCH_MAX];
+    size_t count;
+    bool queue_empty;
+} batch_t;
+
+/*
+ * Read what waits in the receive queue, up to PENDING_BATCH_MAX frames,
+ * waiting up to timeout_ms for the first; the clock is read after each
+ * frame. Returns 0, or -1 after printing the error.
+ */
+static int read_batch(port_t *port, int timeout_ms, batch_t *b)
+{
+    b->count = 0;
+    b->queue_empty = false;
+    while (b->count < PENDING_BATCH_MAX) {
+        const int rc = port_recv(port, &b->frames[b->count], b->count == 0 ? timeout_ms : 0);
+        if (rc < 0) {
+            fprintf(stderr, PROG ": error: %s\n", port->error);
+            return -1;
+        }
+        if (rc == 0) {
+            b->queue_empty = true;
+            break;
+        }
+        if (monotonic_us(&b->read_us[b->count]) != 0) {
+            return -1;
+        }
+        b->count++;
     }
     return 0;
 }
@@ -130,8 +165,8 @@ static void print_summary(const node_t *node, const char *channel, uint32_t tx_d
             PROG ":   rx %u: bad length %u, bad value %u, rtr %u, fd %u, error frames %u, "
             "extended %u, foreign %u, own cob-id %u, unknown %u, unsupported %u, "
             "not operational %u\n"
-            PROG ":   nmt %u, host heartbeats %u, host timeouts %u, emcy %u, sync gaps %u, "
-            "feedback saturated %u, tx %u, tx queue overflow %u, tx dropped %u\n"
+            PROG ":   nmt %u, host heartbeats %u, host timeouts %u, own stalls %u, emcy %u, "
+            "sync gaps %u, feedback saturated %u, tx %u, tx queue overflow %u, tx dropped %u\n"
             PROG ":   sdo %u (aborted %u), controlwords %u, following errors %u, "
             "ignored while disabled %u\n",
             (unsigned)node->config.node_id, channel, state_name(node_nmt_state(node)), fault,
@@ -145,8 +180,9 @@ static void print_summary(const node_t *node, const char *channel, uint32_t tx_d
             (unsigned)c->rx_foreign, (unsigned)c->rx_own_cob_id, (unsigned)c->rx_unknown,
             (unsigned)c->rx_unsupported, (unsigned)c->rx_not_operational,
             (unsigned)c->nmt_commands, (unsigned)c->host_heartbeats, (unsigned)c->host_timeouts,
-            (unsigned)c->emcy_sent, (unsigned)c->sync_gaps, (unsigned)c->feedback_saturated,
-            (unsigned)c->tx_frames, (unsigned)c->tx_overflow, (unsigned)tx_dropped,
+            (unsigned)c->own_stalls, (unsigned)c->emcy_sent, (unsigned)c->sync_gaps,
+            (unsigned)c->feedback_saturated, (unsigned)c->tx_frames, (unsigned)c->tx_overflow,
+            (unsigned)tx_dropped,
             (unsigned)c->sdo_requests, (unsigned)c->sdo_aborts, (unsigned)c->controlwords,
             (unsigned)c->following_errors, (unsigned)c->rx_ignored_disabled);
     /* clang-format on */
@@ -190,60 +226,55 @@ static int run(const cli_node_options_t *opt)
 
     uint32_t tx_dropped = 0;
     int status = 0;
-    uint64_t now_us = 0;
     if (drain(&node, &port, &tx_dropped) != 0) {  /* the boot-up message */
         status = 1;
     }
+    static batch_t batch;
+    int wait_ms = 0;
     while (status == 0 && !g_stop) {
-        if (monotonic_us(&now_us) != 0) {
+        /* Every frame waiting is read, with the clock after each, before the
+         * host timeout is judged: the host's heartbeat may wait behind the
+         * first ones after the node got no CPU for a while. At most a
+         * bounded batch, so that a flood of frames cannot starve the timers;
+         * the next batch is then read without waiting. */
+        uint64_t now_us = 0;
+        if (read_batch(&port, wait_ms, &batch) != 0 || monotonic_us(&now_us) != 0) {
             status = 1;
             break;
         }
-        /* Frames already waiting are handled before the timers run: a node
-         * that got no CPU for a while must not declare the host lost while
-         * the host's heartbeat sits in its socket. At most a bounded batch,
-         * so that a flood of frames cannot starve the timers. */
-        node_frame_t frame;
-        int rc = 0;
-        for (int batch = 0; batch < PENDING_BATCH_MAX && (rc = port_recv(&port, &frame, 0)) > 0;
-             batch++) {
-            node_on_frame(&node, &frame, now_us);
+        if (g_stop) {
+            break;
+        }
+        const node_rx_batch_t rx = {
+            .frames = batch.frames,
+            .read_us = batch.read_us,
+            .count = batch.count,
+            .queue_empty = batch.queue_empty,
+        };
+        node_on_rx_batch(&node, &rx, now_us);
+        if (drain(&node, &port, &tx_dropped) != 0) {
+            status = 1;
+            break;
+        }
+        /* One at a time and in order: each SYNC runs its own servo cycle
+         * with the setpoint read before it. */
+        for (size_t i = 0; i < batch.count && status == 0; i++) {
+            node_on_frame(&node, &batch.frames[i], batch.read_us[i]);
             if (drain(&node, &port, &tx_dropped) != 0) {
-                rc = -2;
-                break;
+                status = 1;
             }
         }
-        if (rc == -2) {
-            status = 1;
+        if (status != 0) {
             break;
         }
-        if (rc < 0) {
-            fprintf(stderr, PROG ": error: %s\n", port.error);
-            status = 1;
-            break;
-        }
+        /* The timers at the reading after the drain: frames that came in
+         * while the batch was handled are still to be read. */
         node_process(&node, now_us);
         if (drain(&node, &port, &tx_dropped) != 0) {
             status = 1;
             break;
         }
-        rc = port_recv(&port, &frame, recv_timeout_ms(&node, now_us));
-        if (rc < 0) {
-            fprintf(stderr, PROG ": error: %s\n", port.error);
-            status = 1;
-            break;
-        }
-        if (rc > 0) {
-            if (monotonic_us(&now_us) != 0) {
-                status = 1;
-                break;
-            }
-            node_on_frame(&node, &frame, now_us);
-            if (drain(&node, &port, &tx_dropped) != 0) {
-                status = 1;
-                break;
-            }
-        }
+        wait_ms = batch.queue_empty ? recv_timeout_ms(&node, now_us) : 0;
     }
 
     print_summary(&node, port.ifname, tx_dropped);
