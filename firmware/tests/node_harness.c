@@ -99,11 +99,17 @@ static void drain_more(void)
 
 void loop_pass(int bound)
 {
+    loop_pass_spaced(bound, 0);
+}
+
+void loop_pass_spaced(int bound, uint64_t read_step_us)
+{
     static node_frame_t frames[QUEUE_MAX];
     static uint64_t read_us[QUEUE_MAX];
     int count = 0;
     while (count < bound && queue_len > 0) {
         frames[count] = queue[queue_head];
+        now_us += count > 0 ? read_step_us : 0;
         read_us[count] = now_us;
         queue_head = (queue_head + 1) % QUEUE_MAX;
         queue_len--;

@@ -44,6 +44,8 @@ void q_host_heartbeat(void);
 void q_nmt(uint8_t command, uint8_t node_id);
 int queued(void);
 void loop_pass(int bound);
+/* The same with the reads read_step_us apart from now_us on; now_us ends at the last. */
+void loop_pass_spaced(int bound, uint64_t read_step_us);
 /* What main.c waits after a pass: node_next_timer_us(), in whole ms, at most 100 ms. */
 uint64_t loop_wait_us(void);
 

@@ -101,6 +101,27 @@ static void test_stall_heartbeat_queued(void)
     CHECK(!node_in_fault(&n) && n.counters.own_stalls == 1 && n.counters.missed == 0);
 }
 
+static void test_stall_between_reads(void)
+{
+    /* reads of one batch 0.5 s apart, the heartbeat last: no stall, and no
+     * verdict before it is read; then 1.5 s between two reads: a stall */
+    start(500);
+    int k = run_alive(0, 101);
+    now_us += 1 * MS;
+    q_cycle(k++);
+    q_cycle(k++);
+    q_host_heartbeat();
+    loop_pass_spaced(BATCH, 500 * MS);
+    CHECK(!node_in_fault(&n) && all_status(0) && sent(0x181) == 2);
+    CHECK_EQ(n.counters.own_stalls, 0);  /* 500 ms apart: no stall yet */
+    now_us += 1 * MS;
+    q_cycle(k++);  /* the setpoint, 1.5 s, its SYNC; no heartbeat */
+    loop_pass_spaced(BATCH, 1500 * MS);
+    CHECK(!node_in_fault(&n) && all_status(0));
+    CHECK_EQ(n.counters.own_stalls, 1);
+    CHECK_EQ(n.host_last_us, now_us);  /* restarted at the read after it */
+}
+
 static void test_stall_heartbeat_lost(void)
 {
     /* the stall's heartbeats did not survive (a full receive queue): the
@@ -333,6 +354,7 @@ static void test_cycles_in_one_batch(void)
 void test_watch(void)
 {
     test_stall_heartbeat_queued();
+    test_stall_between_reads();
     test_stall_heartbeat_lost();
     test_late_heartbeat_behind_frames();
     test_backlog();
