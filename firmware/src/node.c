@@ -426,17 +426,16 @@ static void check_host_timeout(node_t *n, uint64_t now_us)
 }
 
 /*
- * A clock reading of the node's own loop. Waiting for frames is watching
- * (a frame would have woken it) up to the wake node_process() asked for;
- * from the later of that and the previous reading until now the node could
- * not watch. Longer than the host timeout: the node itself was not
- * scheduled, and the silence it saw is no verdict on the host.
+ * A clock reading of the node's own loop. While the watch runs, the node
+ * asks to be woken at least every half host timeout (node_next_timer_us());
+ * a gap between two readings longer than the host timeout (+ the caller's
+ * wake-up slack) is then the node's own: it was not scheduled, and the
+ * silence it saw is no verdict on the host.
  */
 static void clock_reading(node_t *n, uint64_t now_us)
 {
     if (n->clock_seen && n->config.host_timeout_ms != 0) {
-        const uint64_t from_us = n->wake_us > n->clock_last_us ? n->wake_us : n->clock_last_us;
-        if (elapsed_us(now_us, from_us) > host_timeout_us(n) + NODE_WAKE_SLACK_US) {
+        if (elapsed_us(now_us, n->clock_last_us) > host_timeout_us(n) + NODE_WAKE_SLACK_US) {
             node_count(&n->counters.own_stalls);
             if (n->host_state == NODE_HOST_PRESENT) {
                 n->host_last_us = now_us;  /* restart the watch */
@@ -570,9 +569,6 @@ void node_process(node_t *n, uint64_t now_us)
         drive_step(&n->axis[j]);  /* fault reaction active -> fault */
     }
     heartbeat_producer(n, now_us);
-    /* Until this wake-up the loop waits on purpose: not a stall. */
-    const uint64_t wait_us = node_next_timer_us(n, now_us);
-    n->wake_us = wait_us > UINT64_MAX - now_us ? UINT64_MAX : now_us + wait_us;
 }
 
 uint64_t node_next_timer_us(const node_t *n, uint64_t now_us)
@@ -588,7 +584,10 @@ uint64_t node_next_timer_us(const node_t *n, uint64_t now_us)
         if (n->rx_backlog && n->rx_backlog_since_us + host_timeout_us(n) + 1u > deadline_us) {
             deadline_us = n->rx_backlog_since_us + host_timeout_us(n) + 1u;
         }
-        const uint64_t left_us = elapsed_us(deadline_us, now_us);
+        uint64_t left_us = elapsed_us(deadline_us, now_us);
+        if (left_us > host_timeout_us(n) / 2u) {
+            left_us = host_timeout_us(n) / 2u;  /* the stall watch's pulse (clock_reading()) */
+        }
         if (left_us < next) {
             next = left_us;
         }

@@ -300,7 +300,6 @@ typedef struct {
     /* the node's own clock readings (node_on_rx_batch, node_process) */
     bool clock_seen;
     uint64_t clock_last_us;              /* the latest reading */
-    uint64_t wake_us;                    /* when node_process() last asked to run again */
     bool rx_backlog;                     /* the last batch stopped at the caller's bound */
     uint64_t rx_backlog_since_us;        /* the first batch of that run */
 
@@ -336,12 +335,12 @@ typedef struct {
  * Before the frames of a batch are handed to node_on_frame(): what the
  * batch tells the host heartbeat consumer; now_us is the clock read after
  * the last read (also with count 0, after a wait that timed out).
- *  1. Own stall: the node cannot have watched the bus from the later of its
- *     previous clock reading and the wake node_process() asked for (by
- *     node_next_timer_us()) until a reading of the batch or now_us. When
- *     that blind time exceeds host_timeout_ms (+ NODE_WAKE_SLACK_US), the
- *     node was not scheduled: counted in own_stalls, and a running watch
- *     restarts as if the host had been heard at that reading.
+ *  1. Own stall: a gap between two consecutive clock readings (the last
+ *     one given to the node, each read_us[i], now_us) longer than
+ *     host_timeout_ms + NODE_WAKE_SLACK_US means the node was not
+ *     scheduled (its timer wakes it at least every half host timeout while
+ *     the watch runs): counted in own_stalls, and a running watch restarts
+ *     as if the host had been heard at the reading after the gap.
  *  2. Verdict: if the queue was read empty and the batch holds no valid
  *     host heartbeat, the host timeout is judged now, before the frames,
  *     so that a setpoint read after a real timeout finds the fault set. A
@@ -359,13 +358,13 @@ void node_on_rx_batch(node_t *n, const node_rx_batch_t *batch, uint64_t now_us);
 void node_on_frame(node_t *n, const node_frame_t *frame, uint64_t now_us);
 
 /* Cyclic step: heartbeat producer, host heartbeat consumer timeout (not
- * while a backlog is read, node_on_rx_batch()). Call it last in a pass,
- * with the clock read after the batch: its wake-up is what a stall is
- * measured from. */
+ * while a backlog is read, node_on_rx_batch()). In main.c's loop, with the
+ * clock read after the batch. */
 void node_process(node_t *n, uint64_t now_us);
 
 /* Microseconds from now_us until node_process() has work (0 = now,
- * UINT64_MAX = no timer running). */
+ * UINT64_MAX = no timer running); while the host watch runs, at most half
+ * the host timeout (the own-stall watch, node_on_rx_batch()). */
 uint64_t node_next_timer_us(const node_t *n, uint64_t now_us);
 
 /* Take the oldest queued outgoing frame. Returns false if the queue is empty. */

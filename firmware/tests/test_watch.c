@@ -99,6 +99,20 @@ static void test_stall_heartbeat_queued(void)
     CHECK_EQ(sent(0x081), 0);
     k = run_alive(k, 50);
     CHECK(!node_in_fault(&n) && n.counters.own_stalls == 1 && n.counters.missed == 0);
+
+    /* just longer than the host timeout: a stall too; just shorter: none */
+    now_us += 502 * MS;
+    q_host_heartbeat();
+    q_cycle(k++);
+    loop_pass(BATCH);
+    CHECK(!node_in_fault(&n) && all_status(0));
+    CHECK_EQ(n.counters.own_stalls, 2);
+    now_us += 500 * MS;
+    q_host_heartbeat();
+    q_cycle(k++);
+    loop_pass(BATCH);
+    CHECK(!node_in_fault(&n) && all_status(0));
+    CHECK_EQ(n.counters.own_stalls, 2);
 }
 
 static void test_stall_between_reads(void)
