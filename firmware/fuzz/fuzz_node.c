@@ -162,10 +162,26 @@ static bool is_state(uint8_t s)
            s == PROTO_STATE_PRE_OPERATIONAL;
 }
 
+/* The node's PDOs and SYNC counter are still those of proto/README.md. */
+static bool comm_default(const node_t *n)
+{
+    od_pdo_t d[OD_PDOS];
+    od_pdo_defaults(d, r.config.node_id);
+    return memcmp(d, n->pdo, sizeof(d)) == 0 && n->sync_overflow == OD_SYNC_OVERFLOW_DEFAULT;
+}
+
 static void check_sent(const node_frame_t *f, const before_t *b, bool reset)
 {
     const node_t *n = &r.node;
     INVARIANT(f->flags == 0 && f->len <= PROTO_MAX_LEN);
+    const bool tpdo1 = f->id == own(PROTO_COB_TPDO1_BASE);
+    if ((tpdo1 || f->id == own(PROTO_COB_TPDO2_BASE)) && !comm_default(n)) {
+        /* remapped: as long as its mapping, in operational, and valid */
+        const od_pdo_t *p = &n->pdo[tpdo1 ? OD_TPDO1 : OD_TPDO2];
+        INVARIANT(f->len == od_pdo_length(p) && (p->cob_id & OD_COB_NOT_VALID) == 0);
+        INVARIANT(n->nmt_state == PROTO_STATE_OPERATIONAL);
+        return;
+    }
     if (f->id == own(PROTO_COB_EMCY_BASE)) {
         proto_emcy_t e;
         INVARIANT(proto_emcy_unpack(&e, f->data, f->len) == 0);
@@ -208,9 +224,12 @@ static void check_sent(const node_frame_t *f, const before_t *b, bool reset)
             const uint32_t code = (uint32_t)f->data[4] | (uint32_t)f->data[5] << 8 |
                                   (uint32_t)f->data[6] << 16 | (uint32_t)f->data[7] << 24;
             static const uint32_t known[] = {
-                OD_ABORT_TOGGLE, OD_ABORT_COMMAND,     OD_ABORT_READ_ONLY,  OD_ABORT_NO_OBJECT,
-                OD_ABORT_LENGTH, OD_ABORT_LENGTH_HIGH, OD_ABORT_LENGTH_LOW, OD_ABORT_NO_SUB,
-                OD_ABORT_VALUE,  OD_ABORT_VALUE_HIGH,  OD_ABORT_VALUE_LOW,  OD_ABORT_STORE};
+                OD_ABORT_TOGGLE,           OD_ABORT_COMMAND,      OD_ABORT_READ_ONLY,
+                OD_ABORT_NO_OBJECT,        OD_ABORT_LENGTH,       OD_ABORT_LENGTH_HIGH,
+                OD_ABORT_LENGTH_LOW,       OD_ABORT_NO_SUB,       OD_ABORT_VALUE,
+                OD_ABORT_VALUE_HIGH,       OD_ABORT_VALUE_LOW,    OD_ABORT_STORE,
+                OD_ABORT_UNSUPPORTED,      OD_ABORT_NOT_MAPPABLE, OD_ABORT_MAP_LENGTH,
+                OD_ABORT_MAP_INCOMPATIBLE, OD_ABORT_STATE};
             bool ok = false;
             for (size_t i = 0; i < sizeof(known) / sizeof(known[0]); i++) {
                 ok = ok || code == known[i];
@@ -276,7 +295,9 @@ static void check_step(const before_t *b, const node_frame_t *frame, bool reset)
         INVARIANT(n->nmt_state == PROTO_STATE_OPERATIONAL && n->fault == 0);
         INVARIANT(n->latch_counter >= PROTO_SYNC_COUNTER_MIN &&
                   n->latch_counter <= PROTO_SYNC_COUNTER_MAX);
-        INVARIANT(!n->sync_seen || n->latch_counter == proto_sync_next(n->last_sync_counter));
+        const unsigned mod = n->sync_overflow != 0 ? n->sync_overflow : PROTO_SYNC_COUNTER_MAX;
+        const unsigned next = n->last_sync_counter >= mod ? 1u : n->last_sync_counter + 1u;
+        INVARIANT(n->latch_any || !n->sync_seen || n->latch_counter == next);
     }
     const uint32_t history = limit_history_count(&n->limit);
     INVARIANT(history <= NODE_LIMIT_HISTORY);
@@ -299,7 +320,9 @@ static void check_step(const before_t *b, const node_frame_t *frame, bool reset)
     INVARIANT(n->missed_run <= n->missed_since_start);
     INVARIANT(n->missed_since_start <= n->counters.missed);
     INVARIANT(n->rejected_since_start <= n->counters.rejected);
-    INVARIANT(n->syncs_to_status >= 1 && n->syncs_to_status <= NODE_STATUS_PERIOD_SYNCS);
+    for (int t = 0; t < 2; t++) {
+        INVARIANT(n->tpdo_syncs_left[t] >= 1 && n->tpdo_syncs_left[t] <= PROTO_SYNC_COUNTER_MAX);
+    }
 
     /* counters */
     uint32_t now_c[N_COUNTERS], was_c[N_COUNTERS];
@@ -385,6 +408,9 @@ static void deliver(const node_frame_t *f, bool from_plan, bool sync_op)
     }
 
     /* the limit rule's soundness, while the plan is valid */
+    if (!comm_default(n)) {
+        r.plan_valid = false;  /* the host's counting and framing no longer hold */
+    }
     if (!reset) {
         if (n->counters.setpoint_accepted != b.counters.setpoint_accepted && !from_plan) {
             r.plan_valid = false;  /* something else was accepted: not the plan */
@@ -453,9 +479,9 @@ static void send_setpoint(const int32_t raw[NODE_JOINTS], uint8_t counter, bool 
 
 /* Indices worth asking for: every object of od.c, axis 2, and a few that are not. */
 static const uint16_t sdo_indices[32] = {
-    0x1000, 0x1001, 0x1005, 0x1006, 0x1008, 0x1014, 0x1016, 0x1017, 0x1018, 0x1400, 0x1401,
+    0x1000, 0x1A00, 0x1019, 0x1006, 0x1008, 0x1800, 0x1016, 0x1017, 0x1018, 0x1400, 0x1401,
     0x1600, 0x1A01, 0x2000, 0x2010, 0x2011, 0x2020, 0x6040, 0x6041, 0x6060, 0x6065, 0x6066,
-    0x607A, 0x60C2, 0x60F4, 0x6840, 0x6841, 0x6860, 0x6865, 0x6866, 0x7041, 0x1234};
+    0x607A, 0x60C2, 0x60F4, 0x6840, 0x6841, 0x6860, 0x6865, 0x687A, 0x7041, 0x1234};
 
 /* An SDO request: command by p, then index selector, sub, 4 data bytes. */
 static void send_sdo(unsigned p, const uint8_t b[6])

@@ -114,6 +114,8 @@ static void reset_application(node_t *n)
     for (int j = 0; j < NODE_JOINTS; j++) {
         servo_reset(&n->servo[j], 0.0);
         n->applied_rad[j] = 0.0;
+        n->actual_rad[j] = 0.0;
+        n->target_raw[j] = 0;
         drive_reset_application(&n->axis[j]);
     }
     n->servo_seated = false;
@@ -140,12 +142,15 @@ static void restart_cycle_bookkeeping(node_t *n)
     n->sync_seen = false;
     n->sync_index = 0;
     n->latch_full = false;
+    n->latch_any = false;
     n->missed_run = 0;
     limit_restart(&n->limit);
     n->applied_index = 0;
     n->limit_active = false;
     n->status_pending = 0;
-    n->syncs_to_status = NODE_STATUS_PERIOD_SYNCS;
+    for (int t = 0; t < 2; t++) {
+        n->tpdo_syncs_left[t] = n->pdo[OD_TPDO1 + t].type;
+    }
     n->rejected_since_start = 0;
     n->missed_since_start = 0;
 }
@@ -155,6 +160,9 @@ static void reset_communication(node_t *n)
 {
     memset(&n->counters, 0, sizeof(n->counters));
     tx_clear(n);
+    od_pdo_defaults(n->pdo, n->config.node_id);
+    n->cycle_period_us = n->config.ts_us;
+    n->sync_overflow = OD_SYNC_OVERFLOW_DEFAULT;
     restart_cycle_bookkeeping(n);
     n->last_sync_counter = 0;
     n->fault = 0;
@@ -253,13 +261,23 @@ void node_reject(node_t *n, uint32_t *reason)
     n->status_pending |= PROTO_STATUS_REJECTED;
 }
 
+/* The valid RPDO on this COB-ID (OD_RPDO1, OD_RPDO2), or -1. */
+static int rpdo_on(const node_t *n, uint32_t id)
+{
+    for (int i = OD_RPDO1; i <= OD_RPDO2; i++) {
+        const uint32_t cob = n->pdo[i].cob_id;
+        if ((cob & OD_COB_NOT_VALID) == 0 && (cob & PROTO_COB_ID_MAX) == id) {
+            return i;
+        }
+    }
+    return -1;
+}
+
 /* Ids whose frames this node acts on. */
 static bool is_consumed_id(const node_t *n, uint32_t id)
 {
     return id == PROTO_COB_NMT || id == PROTO_COB_SYNC || id == PROTO_COB_HOST_HEARTBEAT ||
-           id == node_own_cob(n, PROTO_COB_RPDO1_BASE) ||
-           id == node_own_cob(n, PROTO_COB_RPDO2_BASE) ||
-           id == node_own_cob(n, PROTO_COB_SDO_RX_BASE);
+           rpdo_on(n, id) >= 0 || id == node_own_cob(n, PROTO_COB_SDO_RX_BASE);
 }
 
 size_t node_rx_filters(const node_t *n, node_rx_filter_t filters[NODE_RX_FILTERS])
@@ -308,7 +326,7 @@ static void classify_other(node_t *n, uint32_t id)
     } else if (tx_function) {
         node_count(&n->counters.rx_own_cob_id);
     } else {
-        node_count(&n->counters.rx_unsupported);  /* unreachable: RPDO2 and SDO are consumed */
+        node_count(&n->counters.rx_unsupported);  /* an RPDO not valid (bit 31) */
     }
 }
 
@@ -466,12 +484,10 @@ void node_on_frame(node_t *n, const node_frame_t *f, uint64_t now_us)
         node_on_sync(n, f);
     } else if (f->id == PROTO_COB_HOST_HEARTBEAT) {
         on_host_heartbeat(n, f, now_us);
-    } else if (f->id == node_own_cob(n, PROTO_COB_RPDO1_BASE)) {
-        node_on_setpoint(n, f);
+    } else if (rpdo_on(n, f->id) >= 0) {
+        node_on_rpdo(n, rpdo_on(n, f->id), f);
     } else if (f->id == node_own_cob(n, PROTO_COB_SDO_RX_BASE)) {
         on_sdo(n, f);
-    } else if (f->id == node_own_cob(n, PROTO_COB_RPDO2_BASE)) {
-        node_on_controlwords(n, f);
     } else {
         classify_other(n, f->id);
     }

@@ -253,6 +253,7 @@ typedef struct {
     uint8_t last_sync_counter;           /* 0 = none since reset */
     uint64_t sync_index;                 /* of the last SYNC, since NMT start */
     bool latch_full;
+    bool latch_any;                      /* a CSP target: for the next SYNC */
     uint8_t latch_counter;
     int32_t latch_raw[NODE_JOINTS];
     uint32_t missed_run;                 /* consecutive SYNCs without a setpoint */
@@ -262,7 +263,7 @@ typedef struct {
     uint64_t applied_index;              /* sync_index of the last applied setpoint */
     bool limit_active;                   /* the last setpoint was refused (LIMIT) */
     uint8_t status_pending;              /* REJECTED/LIMIT since the previous feedback */
-    uint32_t syncs_to_status;            /* SYNCs left until the next TPDO2 */
+    uint32_t tpdo_syncs_left[2];         /* SYNCs until TPDO1, TPDO2 (0x18xx:2) */
     uint32_t rejected_since_start;       /* TPDO2 */
     uint32_t missed_since_start;         /* TPDO2 */
 
@@ -279,6 +280,13 @@ typedef struct {
     int32_t setpoint_raw[NODE_JOINTS];   /* 0x2010: the last accepted RPDO1 */
     uint8_t setpoint_counter;            /* 0x2011 */
     uint8_t setpoint_crc;                /* 0x2012 */
+    int32_t target_raw[NODE_JOINTS];     /* 0x607A: the target accepted last */
+    double actual_rad[NODE_JOINTS];      /* 0x6064: sampled at the last SYNC */
+
+    /* communication parameters, restored by reset communication */
+    od_pdo_t pdo[OD_PDOS];               /* 0x1400.., 0x1600.., 0x1800.., 0x1A00.. */
+    uint32_t cycle_period_us;            /* 0x1006 */
+    uint8_t sync_overflow;               /* 0x1019: 0 = SYNC without a counter */
 
     /* heartbeat producer */
     uint32_t heartbeat_ms;               /* 0x1017, config default at reset communication */

@@ -7,12 +7,10 @@
  */
 #include "node.h"
 
-#include "node_priv.h"
+#include <string.h>
 
-static uint16_t saturate_u16(uint32_t v)
-{
-    return v > UINT16_MAX ? (uint16_t)UINT16_MAX : (uint16_t)v;
-}
+#include "node_od.h"
+#include "node_priv.h"
 
 /* ---- joint limit rule (limit.h) ----------------------------------------- */
 
@@ -21,9 +19,41 @@ static uint16_t limit_emcy_code(limit_verdict_t v)
     return v == LIMIT_ACCEL ? PROTO_EMCY_SETPOINT_ACCEL : PROTO_EMCY_SETPOINT_VEL;
 }
 
+/* A setpoint refused by the limit rule: LIMIT, one EMCY per run. */
+static void refuse_for_limit(node_t *n, limit_verdict_t verdict, uint8_t joint)
+{
+    node_reject(n, &n->counters.setpoint_limit);
+    n->status_pending |= PROTO_STATUS_LIMIT;
+    if (!n->limit_active) {  /* one EMCY per run of refusals */
+        n->limit_active = true;
+        node_errors_changed(n);
+        node_queue_emcy(n, limit_emcy_code(verdict), joint);
+    }
+}
+
+/* A setpoint passed every check: latch it for its SYNC, end a LIMIT run. */
+static void latch(node_t *n, const int32_t raw[NODE_JOINTS], uint8_t counter, bool any)
+{
+    n->latch_full = true;
+    n->latch_any = any;
+    n->latch_counter = counter;
+    for (int j = 0; j < NODE_JOINTS; j++) {
+        n->latch_raw[j] = raw[j];
+        n->target_raw[j] = raw[j];
+    }
+    node_count(&n->counters.setpoint_accepted);
+    if (n->limit_active) {
+        n->limit_active = false;
+        node_errors_changed(n);
+    }
+}
+
+static double hold_rad(const node_t *n, int j);
+
 /* ---- setpoints ---------------------------------------------------------- */
 
-void node_on_setpoint(node_t *n, const node_frame_t *f)
+/* The protected setpoint frame (proto/README.md): CRC, counter, limit rule. */
+static void on_setpoint(node_t *n, const node_frame_t *f)
 {
     proto_setpoint_t sp;
     if (proto_setpoint_unpack(&sp, f->data, f->len) != 0) {
@@ -53,9 +83,9 @@ void node_on_setpoint(node_t *n, const node_frame_t *f)
         return;
     }
     const bool counter_valid =
-        sp.counter >= PROTO_SYNC_COUNTER_MIN && sp.counter <= PROTO_SYNC_COUNTER_MAX;
+        sp.counter >= PROTO_SYNC_COUNTER_MIN && sp.counter <= node_sync_modulus(n);
     const bool counter_expected =
-        !n->sync_seen || sp.counter == proto_sync_next(n->last_sync_counter);
+        !n->sync_seen || sp.counter == node_sync_next(n, n->last_sync_counter);
     if (!counter_valid || !counter_expected) {
         node_reject(n, &n->counters.setpoint_stale);
         return;
@@ -67,27 +97,132 @@ void node_on_setpoint(node_t *n, const node_frame_t *f)
     }
     const limit_verdict_t verdict = limit_check(&n->limit, n->servo, u_rad, &joint);
     if (verdict != LIMIT_OK) {
-        node_reject(n, &n->counters.setpoint_limit);
-        n->status_pending |= PROTO_STATUS_LIMIT;
-        if (!n->limit_active) {  /* one EMCY per run of refusals */
-            n->limit_active = true;
-            node_errors_changed(n);
-            node_queue_emcy(n, limit_emcy_code(verdict), joint);
-        }
+        refuse_for_limit(n, verdict, joint);
         return;
     }
-    n->latch_full = true;
-    n->latch_counter = sp.counter;
     for (int j = 0; j < NODE_JOINTS; j++) {
-        n->latch_raw[j] = sp.position_raw[j];
         n->setpoint_raw[j] = sp.position_raw[j];
     }
     n->setpoint_counter = sp.counter;
     n->setpoint_crc = f->data[7];
-    node_count(&n->counters.setpoint_accepted);
-    if (n->limit_active) {
-        n->limit_active = false;
-        node_errors_changed(n);
+    latch(n, sp.position_raw, sp.counter, false);
+}
+
+/*
+ * CSP targets (0x607A, 0x687A) from a mapped RPDO or SDO, have[j] for the
+ * joints given: the others keep the target latched for the next SYNC, or
+ * hold. No counter and no CRC: the limit rule, then latched for whichever
+ * SYNC comes next (a later one before it replaces it). Returns 0, or the
+ * SDO abort code; counted only for a PDO (by_pdo).
+ */
+static uint32_t on_targets(node_t *n, const int32_t raw[NODE_JOINTS], const bool have[NODE_JOINTS],
+                           bool by_pdo)
+{
+    uint32_t *ignored = NULL;
+    if (n->nmt_state != PROTO_STATE_OPERATIONAL) {
+        ignored = &n->counters.rx_not_operational;
+    } else if (n->fault != 0) {
+        ignored = &n->counters.rx_ignored_fault;
+    } else if (!node_drives_enabled(n)) {
+        ignored = &n->counters.rx_ignored_disabled;
+    }
+    if (ignored != NULL) {
+        if (by_pdo) {
+            node_count(ignored);
+        }
+        return OD_ABORT_STATE;
+    }
+    int32_t u_raw[NODE_JOINTS];
+    double u_rad[NODE_JOINTS];
+    for (int j = 0; j < NODE_JOINTS; j++) {
+        u_raw[j] = have[j]         ? raw[j]
+                   : n->latch_full ? n->latch_raw[j]
+                                   : od_increments(hold_rad(n, j));
+        u_rad[j] = proto_position_decode(u_raw[j]);
+    }
+    uint8_t joint = 0;
+    const limit_verdict_t verdict = limit_check(&n->limit, n->servo, u_rad, &joint);
+    if (verdict != LIMIT_OK) {
+        refuse_for_limit(n, verdict, joint);
+        return OD_ABORT_STORE;
+    }
+    latch(n, u_raw, n->sync_seen ? node_sync_next(n, n->last_sync_counter) : 0u, true);
+    return 0;
+}
+
+uint32_t node_target_by_sdo(node_t *n, int axis, int32_t raw)
+{
+    int32_t t[NODE_JOINTS] = {0};
+    bool have[NODE_JOINTS] = {false};
+    t[axis] = raw;
+    have[axis] = true;
+    return on_targets(n, t, have, false);
+}
+
+/* An RPDO by its mapping: every value checked first (none is acted on if
+ * one is out of range), then the controlwords and modes at once, then the
+ * targets for the next SYNC. */
+static void on_mapped_rpdo(node_t *n, const od_pdo_t *p, const node_frame_t *f)
+{
+    if (f->len != od_pdo_length(p)) {
+        node_reject(n, &n->counters.rx_bad_length);
+        return;
+    }
+    if (n->nmt_state != PROTO_STATE_OPERATIONAL) {
+        node_count(&n->counters.rx_not_operational);
+        return;
+    }
+    od_var_t vars[OD_PDO_MAP_MAX];
+    int axes[OD_PDO_MAP_MAX];
+    uint32_t values[OD_PDO_MAP_MAX];
+    unsigned at = 0;
+    for (unsigned i = 0; i < p->count; i++) {
+        uint8_t bytes = 0;
+        if (od_map_resolve(p->map[i], true, &vars[i], &axes[i], &bytes) != 0 || at + bytes > 8u) {
+            node_reject(n, &n->counters.rx_bad_value);  /* cannot happen: od.c checked it */
+            return;
+        }
+        uint32_t v = 0;
+        for (unsigned b = 0; b < bytes; b++) {
+            v |= (uint32_t)f->data[at + b] << (8u * b);
+        }
+        if (bytes < 4u && vars[i] == OD_VAR_TARGET && (v >> (8u * bytes - 1u)) != 0) {
+            v |= ~0u << (8u * bytes);  /* cannot happen: 0x607A maps as 32 bits */
+        }
+        at += bytes;
+        values[i] = v;
+        if (od_check_value(&node_od_app, n, vars[i], axes[i], v) != 0) {
+            node_reject(n, &n->counters.rx_bad_value);
+            return;
+        }
+    }
+    int32_t targets[NODE_JOINTS] = {0};
+    bool have[NODE_JOINTS] = {false};
+    bool controlwords = false;
+    for (unsigned i = 0; i < p->count; i++) {
+        if (vars[i] == OD_VAR_TARGET) {
+            memcpy(&targets[axes[i]], &values[i], sizeof(int32_t));
+            have[axes[i]] = true;
+        } else {
+            controlwords = controlwords || vars[i] == OD_VAR_CONTROLWORD;
+            (void)node_od_app.write(n, vars[i], axes[i], values[i]);
+        }
+    }
+    if (controlwords) {
+        node_count(&n->counters.controlwords);
+    }
+    if (have[0] || have[1]) {
+        (void)on_targets(n, targets, have, true);
+    }
+}
+
+void node_on_rpdo(node_t *n, int pdo, const node_frame_t *f)
+{
+    const od_pdo_t *p = &n->pdo[pdo];
+    if (od_pdo_is_protected(p)) {
+        on_setpoint(n, f);
+    } else {
+        on_mapped_rpdo(n, p, f);
     }
 }
 
@@ -132,24 +267,6 @@ static void check_following_error(node_t *n, const double u_rad[NODE_JOINTS],
     }
 }
 
-/* ---- RPDO2 -------------------------------------------------------------- */
-
-void node_on_controlwords(node_t *n, const node_frame_t *f)
-{
-    if (f->len != PROTO_CONTROLWORDS_LEN) {
-        node_reject(n, &n->counters.rx_bad_length);
-        return;
-    }
-    if (n->nmt_state != PROTO_STATE_OPERATIONAL) {
-        node_count(&n->counters.rx_not_operational);
-        return;
-    }
-    node_count(&n->counters.controlwords);
-    for (int j = 0; j < NODE_JOINTS; j++) {
-        node_controlword(n, j, (uint16_t)(f->data[2 * j] | (uint16_t)(f->data[2 * j + 1] << 8)));
-    }
-}
-
 /* ---- SYNC: one servo cycle ---------------------------------------------- */
 
 /* The setpoint held when none is applied: the last applied one, or where
@@ -159,45 +276,43 @@ static double hold_rad(const node_t *n, int j)
     return n->servo_seated ? n->applied_rad[j] : servo_position_rad(&n->servo[j]);
 }
 
-static void queue_feedback(node_t *n, const double y_rad[NODE_JOINTS], uint8_t counter,
-                           uint8_t status)
+/* The feedback objects of this SYNC (0x2000, 0x2001, 0x6064), then every
+ * valid TPDO whose n-th SYNC this is, packed by its mapping. */
+static void queue_tpdos(node_t *n, const double y_rad[NODE_JOINTS], uint8_t counter, uint8_t status)
 {
-    proto_feedback_t fb = {.cycle = (uint8_t)(counter % PROTO_CYCLE_MODULUS), .status = status};
     for (int j = 0; j < NODE_JOINTS; j++) {
-        fb.position_raw[j] = 0;
-        if (proto_position_encode(y_rad[j], &fb.position_raw[j]) != 0) {
+        n->actual_rad[j] = y_rad[j];
+        n->feedback_raw[j] = 0;
+        if (proto_position_encode(y_rad[j], &n->feedback_raw[j]) != 0) {
             node_count(&n->counters.feedback_saturated);
         }
     }
-    uint8_t data[PROTO_MAX_LEN];
-    const int len = proto_feedback_pack(data, &fb, sizeof(data));
-    node_tx_push(n, node_own_cob(n, PROTO_COB_TPDO1_BASE), data, len);
-    if (len == PROTO_FEEDBACK_LEN) {
-        for (int j = 0; j < NODE_JOINTS; j++) {
-            n->feedback_raw[j] = fb.position_raw[j];
+    n->feedback_byte = (uint8_t)((counter % PROTO_CYCLE_MODULUS) | (unsigned)status << 4);
+    for (int t = 0; t < 2; t++) {
+        const od_pdo_t *p = &n->pdo[OD_TPDO1 + t];
+        if (n->tpdo_syncs_left[t] > 1u) {
+            n->tpdo_syncs_left[t]--;
+            continue;
         }
-        n->feedback_byte = data[6];
+        n->tpdo_syncs_left[t] = p->type;
+        if ((p->cob_id & OD_COB_NOT_VALID) != 0) {
+            continue;
+        }
+        uint8_t data[PROTO_MAX_LEN];
+        node_tx_push(n, p->cob_id & PROTO_COB_ID_MAX, data, od_tpdo_pack(&node_od_app, n, p, data));
     }
 }
 
-static void queue_status(node_t *n, uint8_t flags)
-{
-    const proto_status_t st = {
-        .nmt_state = n->nmt_state,
-        .flags = flags,
-        .rejected = saturate_u16(n->rejected_since_start),
-        .missed = saturate_u16(n->missed_since_start),
-        .last_emcy = n->last_emcy_code,
-    };
-    uint8_t data[PROTO_MAX_LEN];
-    node_tx_push(n, node_own_cob(n, PROTO_COB_TPDO2_BASE), data,
-                 proto_status_pack(data, &st, sizeof(data)));
-}
-
+/*
+ * A SYNC: with a counter (0x1019 = 2..240, one byte, 1..0x1019) or without
+ * (0x1019 = 0: no byte, or one that is ignored; the node counts the SYNCs
+ * itself, 1..240, and cannot see lost ones).
+ */
 void node_on_sync(node_t *n, const node_frame_t *f)
 {
-    proto_sync_t sync;
-    if (proto_sync_unpack(&sync, f->data, f->len) != 0) {
+    proto_sync_t sync = {.counter = 0};
+    const bool counted = n->sync_overflow != 0;
+    if (counted ? proto_sync_unpack(&sync, f->data, f->len) != 0 : f->len > PROTO_SYNC_LEN) {
         node_reject(n, &n->counters.rx_bad_length);
         return;
     }
@@ -205,20 +320,24 @@ void node_on_sync(node_t *n, const node_frame_t *f)
         node_count(&n->counters.rx_not_operational);
         return;
     }
+    const unsigned modulus = node_sync_modulus(n);
+    if (!counted) {
+        sync.counter = n->sync_seen ? node_sync_next(n, n->last_sync_counter) : 1u;
+    }
     const uint8_t counter = sync.counter;
     unsigned lost_syncs = 0;  /* SYNCs lost since the last one */
-    if (counter < PROTO_SYNC_COUNTER_MIN || counter > PROTO_SYNC_COUNTER_MAX) {
+    if (counter < PROTO_SYNC_COUNTER_MIN || counter > modulus) {
         node_reject(n, &n->counters.rx_bad_value);
         return;
     }
     if (n->sync_seen) {
-        if (counter != proto_sync_next(n->last_sync_counter)) {
+        if (counter != node_sync_next(n, n->last_sync_counter)) {
             node_count(&n->counters.sync_gaps);
         }
-        /* SYNCs since the last one: the counter distance, 1..240 (240 for
-         * the same counter again; lost runs of 240 or more look shorter). */
-        const unsigned ahead = (unsigned)counter + PROTO_SYNC_COUNTER_MAX - n->last_sync_counter;
-        const unsigned distance = (ahead - 1u) % PROTO_SYNC_COUNTER_MAX + 1u;
+        /* SYNCs since the last one: the counter distance, 1..modulus (the
+         * modulus for the same counter again; longer lost runs look shorter). */
+        const unsigned ahead = (unsigned)counter + modulus - n->last_sync_counter;
+        const unsigned distance = (ahead - 1u) % modulus + 1u;
         n->sync_index += distance;
         lost_syncs = distance - 1u;
     } else {
@@ -231,7 +350,7 @@ void node_on_sync(node_t *n, const node_frame_t *f)
     /* Which setpoint acts over this sample. */
     bool have_setpoint = false;
     if (n->latch_full) {
-        if (n->latch_counter == counter) {
+        if (n->latch_any || n->latch_counter == counter) {
             have_setpoint = true;
         } else {
             node_count(&n->counters.setpoint_unused);
@@ -298,10 +417,5 @@ void node_on_sync(node_t *n, const node_frame_t *f)
 
     status |= n->status_pending;
     n->status_pending = 0;
-    queue_feedback(n, y_rad, counter, status);
-
-    if (--n->syncs_to_status == 0) {
-        n->syncs_to_status = NODE_STATUS_PERIOD_SYNCS;
-        queue_status(n, status);
-    }
+    queue_tpdos(n, y_rad, counter, status);
 }

@@ -7,21 +7,41 @@
 #include "node_od.h"
 
 #include "node.h"
+#include "node_priv.h"
+
+#include <string.h>
 
 static uint32_t saturate_u16(uint32_t v)
 {
     return v > 0xFFFFu ? 0xFFFFu : v;
 }
 
-static uint32_t node_od_read(const void *ctx, od_var_t var, int axis)
+/* The PDO of a PDO variable's axis, kept in range (od.c passes 0..3). */
+static int pdo_of(int axis)
+{
+    return axis >= 0 && axis < OD_PDOS ? axis : 0;
+}
+
+/* The axis of a CiA 402 variable, kept in range (a PDO variable's is not one). */
+static int axis_of(int axis)
+{
+    return axis >= 0 && axis < NODE_JOINTS ? axis : 0;
+}
+
+static uint32_t node_od_read(const void *ctx, od_var_t var, int at)
 {
     const node_t *n = ctx;
-    const drive_t *d = &n->axis[axis];
+    const int axis = var >= OD_VAR_PDO_COB_ID ? at : axis_of(at);
+    const drive_t *d = &n->axis[axis_of(at)];
     switch (var) {
     case OD_VAR_NODE_ID:
         return n->config.node_id;
     case OD_VAR_CYCLE_US:
         return n->config.ts_us;
+    case OD_VAR_CYCLE_PERIOD_US:
+        return n->cycle_period_us;
+    case OD_VAR_SYNC_OVERFLOW:
+        return n->sync_overflow;
     case OD_VAR_HOST_TIMEOUT_MS:
         return n->config.host_timeout_ms;
     case OD_VAR_ERROR_REGISTER:
@@ -53,7 +73,7 @@ static uint32_t node_od_read(const void *ctx, od_var_t var, int axis)
     case OD_VAR_MODE:
         return (uint32_t)(uint8_t)d->mode;
     case OD_VAR_POSITION_ACTUAL:
-        return (uint32_t)od_increments(servo_position_rad(&n->servo[axis]));
+        return (uint32_t)od_increments(n->actual_rad[axis]);
     case OD_VAR_FE_WINDOW:
         return d->fe_window;
     case OD_VAR_FE_TIMEOUT:
@@ -61,20 +81,54 @@ static uint32_t node_od_read(const void *ctx, od_var_t var, int axis)
     case OD_VAR_VELOCITY_ACTUAL:
         return (uint32_t)od_increments_per_s(n->servo[axis].velocity_rad_s);
     case OD_VAR_TARGET:
-        return (uint32_t)od_increments(n->applied_rad[axis]);
+        return (uint32_t)n->target_raw[axis];
     case OD_VAR_FE_ACTUAL:
         return (uint32_t)d->fe_actual;
+    case OD_VAR_PDO_COB_ID:
+        return n->pdo[pdo_of(axis)].cob_id;
+    case OD_VAR_PDO_TYPE:
+        return n->pdo[pdo_of(axis)].type;
+    case OD_VAR_PDO_COUNT:
+        return n->pdo[pdo_of(axis)].count;
+    case OD_VAR_PDO_MAP:
+        return n->pdo[pdo_of(axis / (int)OD_PDO_MAP_MAX)].map[axis % (int)OD_PDO_MAP_MAX];
     case OD_VAR_COUNT:
     default:
         return 0;
     }
 }
 
-static uint32_t node_od_write(void *ctx, od_var_t var, int axis, uint32_t value)
+static uint32_t node_od_write(void *ctx, od_var_t var, int at, uint32_t value)
 {
     node_t *n = ctx;
-    drive_t *d = &n->axis[axis];
+    const int axis = var >= OD_VAR_PDO_COB_ID ? at : axis_of(at);
+    drive_t *d = &n->axis[axis_of(at)];
+    int32_t target;
     switch (var) {
+    case OD_VAR_CYCLE_PERIOD_US:
+        n->cycle_period_us = value;
+        return 0;
+    case OD_VAR_SYNC_OVERFLOW:
+        n->sync_overflow = (uint8_t)value;
+        return 0;
+    case OD_VAR_TARGET:
+        memcpy(&target, &value, sizeof(target));
+        return node_target_by_sdo(n, axis, target);
+    case OD_VAR_PDO_COB_ID:
+        n->pdo[pdo_of(axis)].cob_id = value;
+        return 0;
+    case OD_VAR_PDO_TYPE:
+        n->pdo[pdo_of(axis)].type = (uint8_t)value;
+        if (pdo_of(axis) >= OD_TPDO1) {  /* the next one after that many SYNCs */
+            n->tpdo_syncs_left[pdo_of(axis) - OD_TPDO1] = value;
+        }
+        return 0;
+    case OD_VAR_PDO_COUNT:
+        n->pdo[pdo_of(axis)].count = (uint8_t)value;
+        return 0;
+    case OD_VAR_PDO_MAP:
+        n->pdo[pdo_of(axis / (int)OD_PDO_MAP_MAX)].map[axis % (int)OD_PDO_MAP_MAX] = value;
+        return 0;
     case OD_VAR_HEARTBEAT_MS:
         n->heartbeat_ms = value;
         n->heartbeat_armed = false;  /* the next node_process() starts the period */

@@ -4,8 +4,8 @@
  *
  *   node.c        init, resets, NMT, heartbeats, EMCY and the error
  *                 register, the transmit queue, SDO, the frame dispatch
- *   node_cycle.c  RPDO1 setpoints, the SYNC cycle (TPDO1, TPDO2), RPDO2
- *                 controlwords, the CiA 402 drives
+ *   node_cycle.c  RPDOs (the protected setpoint, mapped CSP targets and
+ *                 controlwords), the SYNC cycle (TPDOs), the CiA 402 drives
  */
 #ifndef COCONTOUR_NODE_PRIV_H
 #define COCONTOUR_NODE_PRIV_H
@@ -29,6 +29,19 @@ static inline uint32_t node_own_cob(const node_t *n, uint32_t base)
     return base + n->config.node_id;
 }
 
+/* The SYNC counter's modulus: 0x1019, or 240 for SYNCs without a counter
+ * (the node then counts them itself). */
+static inline uint8_t node_sync_modulus(const node_t *n)
+{
+    return n->sync_overflow != 0 ? n->sync_overflow : (uint8_t)PROTO_SYNC_COUNTER_MAX;
+}
+
+/* The SYNC counter after c (the modulus wraps to 1). */
+static inline uint8_t node_sync_next(const node_t *n, uint8_t c)
+{
+    return (uint8_t)(c >= node_sync_modulus(n) ? PROTO_SYNC_COUNTER_MIN : c + 1u);
+}
+
 /* ---- node.c ------------------------------------------------------------- */
 
 /* Queue a frame whose data was packed into data with pack result len
@@ -47,9 +60,13 @@ void node_reject(node_t *n, uint32_t *reason);
 
 /* ---- node_cycle.c ------------------------------------------------------- */
 
-void node_on_setpoint(node_t *n, const node_frame_t *f);
+/* A frame on a valid RPDO's COB-ID (pdo OD_RPDO1 or OD_RPDO2): the
+ * protected setpoint if its mapping is that layout, else by its mapping. */
+void node_on_rpdo(node_t *n, int pdo, const node_frame_t *f);
 void node_on_sync(node_t *n, const node_frame_t *f);
-void node_on_controlwords(node_t *n, const node_frame_t *f);
+
+/* A CSP target (0x607A/0x687A) written by SDO: 0 or the SDO abort code. */
+uint32_t node_target_by_sdo(node_t *n, int axis, int32_t raw);
 
 /* Every drive lets the node follow setpoints (always without --cia402). */
 bool node_drives_enabled(const node_t *n);

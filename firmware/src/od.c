@@ -24,98 +24,94 @@ enum {
 
 enum od_access { A_RO = 0, A_CONST, A_RW, A_RPDO };
 
+/* PDO mappability: P_T in a TPDO, P_R in an RPDO, P_RT both; P_PROT only
+ * in the protected setpoint layout (od_pdo_is_protected()). */
+enum od_pdo { P_NO = 0, P_T = 1, P_R = 2, P_RT = 3, P_PROT = 4 };
+
 typedef struct {
     uint16_t index;
     uint8_t sub;
     uint8_t type;
     uint8_t access;
     uint8_t var;        /* od_var_t or V_* */
-    uint8_t joint;      /* 0x2000, 0x2010 */
+    uint8_t joint;      /* 0x2000, 0x2010; the PDO (or PDO * 8 + entry - 1) */
+    uint8_t pdo;        /* enum od_pdo */
     uint32_t value;     /* V_CONST, V_CONST_NODEID */
 } od_entry_t;
 
 #define MAP(index, sub, bits) (((uint32_t)(index) << 16) | ((uint32_t)(sub) << 8) | (bits))
 
+/* A PDO's communication record, and its mapping (8 entries). */
+#define PDO_COMM(index, pdo)                                                                       \
+    {index, 0, OD_UNSIGNED8, A_CONST, V_CONST, 0, P_NO, 2},                                        \
+        {index, 1, OD_UNSIGNED32, A_RW, OD_VAR_PDO_COB_ID, pdo, P_NO, 0},                          \
+    {                                                                                              \
+        index, 2, OD_UNSIGNED8, A_RW, OD_VAR_PDO_TYPE, pdo, P_NO, 0                                \
+    }
+#define PDO_ENTRY(index, pdo, e)                                                                   \
+    {index, e, OD_UNSIGNED32, A_RW, OD_VAR_PDO_MAP, (pdo) * OD_PDO_MAP_MAX + (e) - 1u, P_NO, 0}
+#define PDO_MAPPING(index, pdo)                                                                    \
+    {index, 0, OD_UNSIGNED8, A_RW, OD_VAR_PDO_COUNT, pdo, P_NO, 0}, PDO_ENTRY(index, pdo, 1),      \
+        PDO_ENTRY(index, pdo, 2), PDO_ENTRY(index, pdo, 3), PDO_ENTRY(index, pdo, 4),              \
+        PDO_ENTRY(index, pdo, 5), PDO_ENTRY(index, pdo, 6), PDO_ENTRY(index, pdo, 7),              \
+        PDO_ENTRY(index, pdo, 8)
+
 /* Axis 1 objects; axis 2 is the same at + OD_AXIS_OFFSET (lookup()). */
 static const od_entry_t od_table[] = {
-    {0x1000, 0, OD_UNSIGNED32, A_CONST, V_CONST, 0, OD_DEVICE_TYPE},
-    {0x1001, 0, OD_UNSIGNED8, A_RO, OD_VAR_ERROR_REGISTER, 0, 0},
-    {0x1005, 0, OD_UNSIGNED32, A_CONST, V_CONST, 0, PROTO_COB_SYNC},
-    {0x1006, 0, OD_UNSIGNED32, A_CONST, OD_VAR_CYCLE_US, 0, 0},
-    {0x1008, 0, OD_VISIBLE_STRING, A_CONST, V_STRING, 0, 0},
-    {0x1014, 0, OD_UNSIGNED32, A_CONST, V_CONST_NODEID, 0, PROTO_COB_EMCY_BASE},
-    {0x1016, 0, OD_UNSIGNED8, A_CONST, V_CONST, 0, 1},
-    {0x1016, 1, OD_UNSIGNED32, A_CONST, V_CONSUMER, 0, 0},
-    {0x1017, 0, OD_UNSIGNED16, A_RW, OD_VAR_HEARTBEAT_MS, 0, 0},
-    {0x1018, 0, OD_UNSIGNED8, A_CONST, V_CONST, 0, 4},
-    {0x1018, 1, OD_UNSIGNED32, A_CONST, V_CONST, 0, 0},
-    {0x1018, 2, OD_UNSIGNED32, A_CONST, V_CONST, 0, OD_PRODUCT_CODE},
-    {0x1018, 3, OD_UNSIGNED32, A_CONST, V_CONST, 0, OD_REVISION},
-    {0x1018, 4, OD_UNSIGNED32, A_CONST, V_CONST, 0, 0},
-    /* RPDO1 setpoint: synchronous (type 1) */
-    {0x1400, 0, OD_UNSIGNED8, A_CONST, V_CONST, 0, 2},
-    {0x1400, 1, OD_UNSIGNED32, A_CONST, V_CONST_NODEID, 0, PROTO_COB_RPDO1_BASE},
-    {0x1400, 2, OD_UNSIGNED8, A_CONST, V_CONST, 0, 1},
-    /* RPDO2 controlwords: event-driven (type 255), acted on at reception */
-    {0x1401, 0, OD_UNSIGNED8, A_CONST, V_CONST, 0, 2},
-    {0x1401, 1, OD_UNSIGNED32, A_CONST, V_CONST_NODEID, 0, PROTO_COB_RPDO2_BASE},
-    {0x1401, 2, OD_UNSIGNED8, A_CONST, V_CONST, 0, 255},
-    {0x1600, 0, OD_UNSIGNED8, A_CONST, V_CONST, 0, 4},
-    {0x1600, 1, OD_UNSIGNED32, A_CONST, V_CONST, 0, MAP(0x2010, 1, 24)},
-    {0x1600, 2, OD_UNSIGNED32, A_CONST, V_CONST, 0, MAP(0x2010, 2, 24)},
-    {0x1600, 3, OD_UNSIGNED32, A_CONST, V_CONST, 0, MAP(0x2011, 0, 8)},
-    {0x1600, 4, OD_UNSIGNED32, A_CONST, V_CONST, 0, MAP(0x2012, 0, 8)},
-    {0x1601, 0, OD_UNSIGNED8, A_CONST, V_CONST, 0, 2},
-    {0x1601, 1, OD_UNSIGNED32, A_CONST, V_CONST, 0, MAP(0x6040, 0, 16)},
-    {0x1601, 2, OD_UNSIGNED32, A_CONST, V_CONST, 0, MAP(0x6840, 0, 16)},
-    /* TPDO1 feedback: every SYNC (type 1); TPDO2 status: every 100th (type 100) */
-    {0x1800, 0, OD_UNSIGNED8, A_CONST, V_CONST, 0, 2},
-    {0x1800, 1, OD_UNSIGNED32, A_CONST, V_CONST_NODEID, 0, PROTO_COB_TPDO1_BASE},
-    {0x1800, 2, OD_UNSIGNED8, A_CONST, V_CONST, 0, 1},
-    {0x1801, 0, OD_UNSIGNED8, A_CONST, V_CONST, 0, 2},
-    {0x1801, 1, OD_UNSIGNED32, A_CONST, V_CONST_NODEID, 0, PROTO_COB_TPDO2_BASE},
-    {0x1801, 2, OD_UNSIGNED8, A_CONST, V_CONST, 0, PROTO_STATUS_PERIOD_SYNCS},
-    {0x1A00, 0, OD_UNSIGNED8, A_CONST, V_CONST, 0, 3},
-    {0x1A00, 1, OD_UNSIGNED32, A_CONST, V_CONST, 0, MAP(0x2000, 1, 24)},
-    {0x1A00, 2, OD_UNSIGNED32, A_CONST, V_CONST, 0, MAP(0x2000, 2, 24)},
-    {0x1A00, 3, OD_UNSIGNED32, A_CONST, V_CONST, 0, MAP(0x2001, 0, 8)},
-    {0x1A01, 0, OD_UNSIGNED8, A_CONST, V_CONST, 0, 5},
-    {0x1A01, 1, OD_UNSIGNED32, A_CONST, V_CONST, 0, MAP(0x2020, 1, 8)},
-    {0x1A01, 2, OD_UNSIGNED32, A_CONST, V_CONST, 0, MAP(0x2020, 2, 8)},
-    {0x1A01, 3, OD_UNSIGNED32, A_CONST, V_CONST, 0, MAP(0x2020, 3, 16)},
-    {0x1A01, 4, OD_UNSIGNED32, A_CONST, V_CONST, 0, MAP(0x2020, 4, 16)},
-    {0x1A01, 5, OD_UNSIGNED32, A_CONST, V_CONST, 0, MAP(0x2020, 5, 16)},
+    {0x1000, 0, OD_UNSIGNED32, A_CONST, V_CONST, 0, P_NO, OD_DEVICE_TYPE},
+    {0x1001, 0, OD_UNSIGNED8, A_RO, OD_VAR_ERROR_REGISTER, 0, P_NO, 0},
+    {0x1005, 0, OD_UNSIGNED32, A_CONST, V_CONST, 0, P_NO, PROTO_COB_SYNC},
+    {0x1006, 0, OD_UNSIGNED32, A_RW, OD_VAR_CYCLE_PERIOD_US, 0, P_NO, 0},
+    {0x1008, 0, OD_VISIBLE_STRING, A_CONST, V_STRING, 0, P_NO, 0},
+    {0x1014, 0, OD_UNSIGNED32, A_CONST, V_CONST_NODEID, 0, P_NO, PROTO_COB_EMCY_BASE},
+    {0x1016, 0, OD_UNSIGNED8, A_CONST, V_CONST, 0, P_NO, 1},
+    {0x1016, 1, OD_UNSIGNED32, A_CONST, V_CONSUMER, 0, P_NO, 0},
+    {0x1017, 0, OD_UNSIGNED16, A_RW, OD_VAR_HEARTBEAT_MS, 0, P_NO, 0},
+    {0x1018, 0, OD_UNSIGNED8, A_CONST, V_CONST, 0, P_NO, 4},
+    {0x1018, 1, OD_UNSIGNED32, A_CONST, V_CONST, 0, P_NO, 0},
+    {0x1018, 2, OD_UNSIGNED32, A_CONST, V_CONST, 0, P_NO, OD_PRODUCT_CODE},
+    {0x1018, 3, OD_UNSIGNED32, A_CONST, V_CONST, 0, P_NO, OD_REVISION},
+    {0x1018, 4, OD_UNSIGNED32, A_CONST, V_CONST, 0, P_NO, 0},
+    {0x1019, 0, OD_UNSIGNED8, A_RW, OD_VAR_SYNC_OVERFLOW, 0, P_NO, 0},
+    PDO_COMM(0x1400, OD_RPDO1),
+    PDO_COMM(0x1401, OD_RPDO2),
+    PDO_MAPPING(0x1600, OD_RPDO1),
+    PDO_MAPPING(0x1601, OD_RPDO2),
+    PDO_COMM(0x1800, OD_TPDO1),
+    PDO_COMM(0x1801, OD_TPDO2),
+    PDO_MAPPING(0x1A00, OD_TPDO1),
+    PDO_MAPPING(0x1A01, OD_TPDO2),
     /* manufacturer-specific: the PDO fields */
-    {0x2000, 0, OD_UNSIGNED8, A_CONST, V_CONST, 0, 2},
-    {0x2000, 1, OD_INTEGER24, A_RO, OD_VAR_FEEDBACK_POSITION, 0, 0},
-    {0x2000, 2, OD_INTEGER24, A_RO, OD_VAR_FEEDBACK_POSITION, 1, 0},
-    {0x2001, 0, OD_UNSIGNED8, A_RO, OD_VAR_FEEDBACK_BYTE, 0, 0},
-    {0x2010, 0, OD_UNSIGNED8, A_CONST, V_CONST, 0, 2},
-    {0x2010, 1, OD_INTEGER24, A_RPDO, OD_VAR_SETPOINT_POSITION, 0, 0},
-    {0x2010, 2, OD_INTEGER24, A_RPDO, OD_VAR_SETPOINT_POSITION, 1, 0},
-    {0x2011, 0, OD_UNSIGNED8, A_RPDO, OD_VAR_SETPOINT_COUNTER, 0, 0},
-    {0x2012, 0, OD_UNSIGNED8, A_RPDO, OD_VAR_SETPOINT_CRC, 0, 0},
-    {0x2020, 0, OD_UNSIGNED8, A_CONST, V_CONST, 0, 5},
-    {0x2020, 1, OD_UNSIGNED8, A_RO, OD_VAR_NMT_STATE, 0, 0},
-    {0x2020, 2, OD_UNSIGNED8, A_RO, V_ST_FLAGS, 0, 0},
-    {0x2020, 3, OD_UNSIGNED16, A_RO, OD_VAR_REJECTED, 0, 0},
-    {0x2020, 4, OD_UNSIGNED16, A_RO, OD_VAR_MISSED, 0, 0},
-    {0x2020, 5, OD_UNSIGNED16, A_RO, OD_VAR_LAST_EMCY, 0, 0},
+    {0x2000, 0, OD_UNSIGNED8, A_CONST, V_CONST, 0, P_NO, 2},
+    {0x2000, 1, OD_INTEGER24, A_RO, OD_VAR_FEEDBACK_POSITION, 0, P_T, 0},
+    {0x2000, 2, OD_INTEGER24, A_RO, OD_VAR_FEEDBACK_POSITION, 1, P_T, 0},
+    {0x2001, 0, OD_UNSIGNED8, A_RO, OD_VAR_FEEDBACK_BYTE, 0, P_T, 0},
+    {0x2010, 0, OD_UNSIGNED8, A_CONST, V_CONST, 0, P_NO, 2},
+    {0x2010, 1, OD_INTEGER24, A_RPDO, OD_VAR_SETPOINT_POSITION, 0, P_PROT, 0},
+    {0x2010, 2, OD_INTEGER24, A_RPDO, OD_VAR_SETPOINT_POSITION, 1, P_PROT, 0},
+    {0x2011, 0, OD_UNSIGNED8, A_RPDO, OD_VAR_SETPOINT_COUNTER, 0, P_PROT, 0},
+    {0x2012, 0, OD_UNSIGNED8, A_RPDO, OD_VAR_SETPOINT_CRC, 0, P_PROT, 0},
+    {0x2020, 0, OD_UNSIGNED8, A_CONST, V_CONST, 0, P_NO, 5},
+    {0x2020, 1, OD_UNSIGNED8, A_RO, OD_VAR_NMT_STATE, 0, P_T, 0},
+    {0x2020, 2, OD_UNSIGNED8, A_RO, V_ST_FLAGS, 0, P_T, 0},
+    {0x2020, 3, OD_UNSIGNED16, A_RO, OD_VAR_REJECTED, 0, P_T, 0},
+    {0x2020, 4, OD_UNSIGNED16, A_RO, OD_VAR_MISSED, 0, P_T, 0},
+    {0x2020, 5, OD_UNSIGNED16, A_RO, OD_VAR_LAST_EMCY, 0, P_T, 0},
     /* CiA 402, axis 1 */
-    {0x6040, 0, OD_UNSIGNED16, A_RW, OD_VAR_CONTROLWORD, 0, 0},
-    {0x6041, 0, OD_UNSIGNED16, A_RO, OD_VAR_STATUSWORD, 0, 0},
-    {0x6060, 0, OD_INTEGER8, A_RW, OD_VAR_MODE, 0, 0},
-    {0x6061, 0, OD_INTEGER8, A_RO, V_MODE_DISPLAY, 0, 0},
-    {0x6064, 0, OD_INTEGER32, A_RO, OD_VAR_POSITION_ACTUAL, 0, 0},
-    {0x6065, 0, OD_UNSIGNED32, A_RW, OD_VAR_FE_WINDOW, 0, 0},
-    {0x6066, 0, OD_UNSIGNED16, A_RW, OD_VAR_FE_TIMEOUT, 0, 0},
-    {0x606C, 0, OD_INTEGER32, A_RO, OD_VAR_VELOCITY_ACTUAL, 0, 0},
-    {0x607A, 0, OD_INTEGER32, A_RO, OD_VAR_TARGET, 0, 0},
-    {0x60C2, 0, OD_UNSIGNED8, A_CONST, V_CONST, 0, 2},
-    {0x60C2, 1, OD_UNSIGNED8, A_CONST, V_IP_VALUE, 0, 0},
-    {0x60C2, 2, OD_INTEGER8, A_CONST, V_IP_INDEX, 0, 0},
-    {0x60F4, 0, OD_INTEGER32, A_RO, OD_VAR_FE_ACTUAL, 0, 0},
-    {0x6502, 0, OD_UNSIGNED32, A_CONST, V_CONST, 0, CIA402_SUPPORTED_MODES},
+    {0x6040, 0, OD_UNSIGNED16, A_RW, OD_VAR_CONTROLWORD, 0, P_RT, 0},
+    {0x6041, 0, OD_UNSIGNED16, A_RO, OD_VAR_STATUSWORD, 0, P_T, 0},
+    {0x6060, 0, OD_INTEGER8, A_RW, OD_VAR_MODE, 0, P_RT, 0},
+    {0x6061, 0, OD_INTEGER8, A_RO, V_MODE_DISPLAY, 0, P_T, 0},
+    {0x6064, 0, OD_INTEGER32, A_RO, OD_VAR_POSITION_ACTUAL, 0, P_T, 0},
+    {0x6065, 0, OD_UNSIGNED32, A_RW, OD_VAR_FE_WINDOW, 0, P_NO, 0},
+    {0x6066, 0, OD_UNSIGNED16, A_RW, OD_VAR_FE_TIMEOUT, 0, P_NO, 0},
+    {0x606C, 0, OD_INTEGER32, A_RO, OD_VAR_VELOCITY_ACTUAL, 0, P_T, 0},
+    {0x607A, 0, OD_INTEGER32, A_RW, OD_VAR_TARGET, 0, P_RT, 0},
+    {0x60C2, 0, OD_UNSIGNED8, A_CONST, V_CONST, 0, P_NO, 2},
+    {0x60C2, 1, OD_UNSIGNED8, A_CONST, V_IP_VALUE, 0, P_NO, 0},
+    {0x60C2, 2, OD_INTEGER8, A_CONST, V_IP_INDEX, 0, P_NO, 0},
+    {0x60F4, 0, OD_INTEGER32, A_RO, OD_VAR_FE_ACTUAL, 0, P_T, 0},
+    {0x6502, 0, OD_UNSIGNED32, A_CONST, V_CONST, 0, P_NO, CIA402_SUPPORTED_MODES},
 };
 
 #define OD_N (sizeof(od_table) / sizeof(od_table[0]))
@@ -249,6 +245,182 @@ uint32_t od_read(const od_app_t *app, const void *ctx, uint16_t index, uint8_t s
     return 0;
 }
 
+/* ---- PDOs --------------------------------------------------------------- */
+
+static const uint32_t pdo_cob_base[OD_PDOS] = {PROTO_COB_RPDO1_BASE, PROTO_COB_RPDO2_BASE,
+                                               PROTO_COB_TPDO1_BASE, PROTO_COB_TPDO2_BASE};
+
+static const uint32_t protected_map[4] = {MAP(0x2010, 1, 24), MAP(0x2010, 2, 24), MAP(0x2011, 0, 8),
+                                          MAP(0x2012, 0, 8)};
+
+static bool is_rpdo(int pdo)
+{
+    return pdo == OD_RPDO1 || pdo == OD_RPDO2;
+}
+
+void od_pdo_defaults(od_pdo_t pdo[OD_PDOS], uint8_t node_id)
+{
+    memset(pdo, 0, sizeof(od_pdo_t) * OD_PDOS);
+    static const uint8_t types[OD_PDOS] = {1, 255, 1, PROTO_STATUS_PERIOD_SYNCS};
+    for (int i = 0; i < OD_PDOS; i++) {
+        pdo[i].cob_id = pdo_cob_base[i] + node_id + (is_rpdo(i) ? 0u : OD_COB_NO_RTR);
+        pdo[i].type = types[i];
+    }
+    memcpy(pdo[OD_RPDO1].map, protected_map, sizeof(protected_map));
+    pdo[OD_RPDO1].count = 4;
+    pdo[OD_RPDO2].map[0] = MAP(0x6040, 0, 16);
+    pdo[OD_RPDO2].map[1] = MAP(0x6840, 0, 16);
+    pdo[OD_RPDO2].count = 2;
+    pdo[OD_TPDO1].map[0] = MAP(0x2000, 1, 24);
+    pdo[OD_TPDO1].map[1] = MAP(0x2000, 2, 24);
+    pdo[OD_TPDO1].map[2] = MAP(0x2001, 0, 8);
+    pdo[OD_TPDO1].count = 3;
+    for (uint8_t s = 1; s <= 5; s++) {
+        pdo[OD_TPDO2].map[s - 1u] = MAP(0x2020, s, s <= 2 ? 8 : 16);
+    }
+    pdo[OD_TPDO2].count = 5;
+}
+
+bool od_pdo_is_protected(const od_pdo_t *pdo)
+{
+    return pdo->count == 4 && memcmp(pdo->map, protected_map, sizeof(protected_map)) == 0;
+}
+
+uint8_t od_pdo_length(const od_pdo_t *pdo)
+{
+    unsigned bits = 0;
+    for (unsigned i = 0; i < pdo->count && i < OD_PDO_MAP_MAX; i++) {
+        bits += pdo->map[i] & 0xFFu;
+    }
+    return (uint8_t)(bits / 8u);
+}
+
+uint32_t od_map_resolve(uint32_t entry, bool rpdo, od_var_t *var, int *axis, uint8_t *bytes)
+{
+    bool index_exists;
+    const od_entry_t *e =
+        lookup((uint16_t)(entry >> 16), (uint8_t)(entry >> 8), axis, &index_exists);
+    if (e == NULL) {
+        return OD_ABORT_NO_OBJECT;
+    }
+    const unsigned need = rpdo ? (unsigned)(P_R | P_PROT) : (unsigned)P_T;
+    if ((e->pdo & need) == 0 || (entry & 0xFFu) != 8u * type_size(e->type)) {
+        return OD_ABORT_NOT_MAPPABLE;
+    }
+    *var = (od_var_t)e->var;
+    *axis += e->joint;
+    *bytes = type_size(e->type);
+    return 0;
+}
+
+/* Step d) of the CiA 301 procedure: the first count entries of pdo are a mapping. */
+static uint32_t check_mapping(const od_app_t *app, const void *ctx, int pdo, uint32_t count)
+{
+    if (count > OD_PDO_MAP_MAX) {
+        return OD_ABORT_MAP_LENGTH;
+    }
+    od_pdo_t p = {.count = (uint8_t)count};
+    unsigned bits = 0;
+    bool prot = false;
+    for (uint32_t i = 0; i < count; i++) {
+        p.map[i] = app->read(ctx, OD_VAR_PDO_MAP, pdo * (int)OD_PDO_MAP_MAX + (int)i);
+        od_var_t var;
+        int axis;
+        uint8_t bytes;
+        const uint32_t code = od_map_resolve(p.map[i], is_rpdo(pdo), &var, &axis, &bytes);
+        if (code != 0) {
+            return code;
+        }
+        prot = prot || var == OD_VAR_SETPOINT_POSITION || var == OD_VAR_SETPOINT_COUNTER ||
+               var == OD_VAR_SETPOINT_CRC;
+        bits += 8u * bytes;
+    }
+    if (bits > 64u) {
+        return OD_ABORT_MAP_LENGTH;
+    }
+    if (prot && !od_pdo_is_protected(&p)) {
+        return OD_ABORT_MAP_INCOMPATIBLE;
+    }
+    return 0;
+}
+
+static bool pdo_valid(const od_app_t *app, const void *ctx, int pdo)
+{
+    return (app->read(ctx, OD_VAR_PDO_COB_ID, pdo) & OD_COB_NOT_VALID) == 0;
+}
+
+static uint32_t check_cob_id(const od_app_t *app, const void *ctx, int pdo, uint32_t v)
+{
+    const uint32_t own = pdo_cob_base[pdo] + app->read(ctx, OD_VAR_NODE_ID, 0);
+    if ((v & PROTO_COB_ID_MAX) != own || (v & 0x3FFFF800u) != 0) {
+        return OD_ABORT_VALUE;  /* another id, or a 29-bit one */
+    }
+    if (!is_rpdo(pdo) && (v & OD_COB_NO_RTR) == 0) {
+        return OD_ABORT_VALUE;  /* RTR is not supported */
+    }
+    const uint32_t cur = app->read(ctx, OD_VAR_PDO_COB_ID, pdo);
+    if ((cur & OD_COB_NOT_VALID) == 0 && ((cur ^ v) & ~OD_COB_NOT_VALID) != 0) {
+        return OD_ABORT_VALUE;  /* only bit 31 may change while the PDO is valid */
+    }
+    return 0;
+}
+
+/* ---- writes --------------------------------------------------------------- */
+
+uint32_t od_check_value(const od_app_t *app, const void *ctx, od_var_t var, int axis, uint32_t v)
+{
+    const int pdo = axis / (int)OD_PDO_MAP_MAX;
+    switch (var) {
+    case OD_VAR_HEARTBEAT_MS:
+        return v != 0 && v < OD_HEARTBEAT_MIN_MS ? OD_ABORT_VALUE_LOW : 0;
+    case OD_VAR_CONTROLWORD:
+    case OD_VAR_FE_TIMEOUT:
+        return 0;
+    case OD_VAR_MODE:
+        return (int8_t)(uint8_t)v != CIA402_MODE_CSP ? OD_ABORT_VALUE : 0;
+    case OD_VAR_FE_WINDOW:
+        return v > OD_FE_WINDOW_MAX && v != OD_FE_WINDOW_OFF ? OD_ABORT_VALUE_HIGH : 0;
+    case OD_VAR_CYCLE_PERIOD_US:
+        return v != 0 && v != app->read(ctx, OD_VAR_CYCLE_US, 0) ? OD_ABORT_VALUE : 0;
+    case OD_VAR_SYNC_OVERFLOW:
+        if (app->read(ctx, OD_VAR_CYCLE_PERIOD_US, 0) != 0 ||
+            app->read(ctx, OD_VAR_NMT_STATE, 0) == PROTO_STATE_OPERATIONAL) {
+            return OD_ABORT_STATE;
+        }
+        return v == 1u || v > PROTO_SYNC_COUNTER_MAX ? OD_ABORT_VALUE : 0;
+    case OD_VAR_TARGET: {
+        int32_t t;
+        memcpy(&t, &v, sizeof(t));
+        return t < PROTO_POSITION_RAW_MIN   ? OD_ABORT_VALUE_LOW
+               : t > PROTO_POSITION_RAW_MAX ? OD_ABORT_VALUE_HIGH
+                                            : 0;
+    }
+    case OD_VAR_PDO_COB_ID:
+        return check_cob_id(app, ctx, axis, v);
+    case OD_VAR_PDO_TYPE:
+        if (is_rpdo(axis)) {
+            return v <= PROTO_SYNC_COUNTER_MAX || v >= 254u ? 0 : OD_ABORT_VALUE;
+        }
+        return v >= 1u && v <= PROTO_SYNC_COUNTER_MAX ? 0 : OD_ABORT_VALUE;
+    case OD_VAR_PDO_COUNT:
+        if (pdo_valid(app, ctx, axis)) {
+            return OD_ABORT_UNSUPPORTED;
+        }
+        return check_mapping(app, ctx, axis, v);
+    case OD_VAR_PDO_MAP: {
+        if (pdo_valid(app, ctx, pdo) || app->read(ctx, OD_VAR_PDO_COUNT, pdo) != 0) {
+            return OD_ABORT_UNSUPPORTED;
+        }
+        od_var_t mapped;
+        int mapped_axis;
+        uint8_t bytes;
+        return v == 0 ? 0 : od_map_resolve(v, is_rpdo(pdo), &mapped, &mapped_axis, &bytes);
+    }
+    default:
+        return OD_ABORT_READ_ONLY;
+    }
+}
+
 /* Write a value of the entry's size; returns 0 or the abort code. */
 static uint32_t write_value(const od_app_t *app, void *ctx, const od_entry_t *e, int axis,
                             uint32_t v)
@@ -259,29 +431,26 @@ static uint32_t write_value(const od_app_t *app, void *ctx, const od_entry_t *e,
     if (e->access == A_RPDO) {
         return OD_ABORT_STORE;
     }
-    switch (e->var) {
-    case OD_VAR_HEARTBEAT_MS:
-        if (v != 0 && v < OD_HEARTBEAT_MIN_MS) {
-            return OD_ABORT_VALUE_LOW;
+    const int at = axis + e->joint;
+    const uint32_t code = od_check_value(app, ctx, (od_var_t)e->var, at, v);
+    return code != 0 ? code : app->write(ctx, (od_var_t)e->var, at, v);
+}
+
+int od_tpdo_pack(const od_app_t *app, const void *ctx, const od_pdo_t *pdo, uint8_t data[8])
+{
+    uint8_t len = 0;
+    for (unsigned i = 0; i < pdo->count && i < OD_PDO_MAP_MAX; i++) {
+        const uint32_t m = pdo->map[i];
+        uint8_t buf[4];
+        uint8_t n = 0;
+        if (od_read(app, ctx, (uint16_t)(m >> 16), (uint8_t)(m >> 8), buf, sizeof(buf), &n) != 0 ||
+            8u * n != (m & 0xFFu) || len + n > 8u) {
+            return -1;
         }
-        break;
-    case OD_VAR_CONTROLWORD:
-    case OD_VAR_FE_TIMEOUT:
-        break;
-    case OD_VAR_MODE:
-        if ((int8_t)(uint8_t)v != CIA402_MODE_CSP) {
-            return OD_ABORT_VALUE;
-        }
-        break;
-    case OD_VAR_FE_WINDOW:
-        if (v > OD_FE_WINDOW_MAX && v != OD_FE_WINDOW_OFF) {
-            return OD_ABORT_VALUE_HIGH;
-        }
-        break;
-    default:
-        return OD_ABORT_READ_ONLY;
+        memcpy(&data[len], buf, n);
+        len = (uint8_t)(len + n);
     }
-    return app->write(ctx, (od_var_t)e->var, axis, v);
+    return len;
 }
 
 static void put_header(uint8_t resp[8], uint8_t cmd, uint16_t index, uint8_t sub)

@@ -26,14 +26,23 @@
  *   0x1000      U32  const  0x00020192 device type: CiA 402, servo drive
  *   0x1001      U8   ro     error register
  *   0x1005      U32  const  0x00000080 COB-ID SYNC (consumer)
- *   0x1006      U32  const  communication cycle period, us (= --ts-us)
+ *   0x1006      U32  rw     communication cycle period, us: --ts-us at reset
+ *                           communication; 0 (not used) or Ts, else 0x06090030
  *   0x1008      VISIBLE_STRING const "cocontour-node" (segmented upload)
  *   0x1014      U32  const  0x80 + node id, COB-ID EMCY
  *   0x1016 1    U32  const  heartbeat consumer: node 127, --host-timeout-ms
  *   0x1017      U16  rw     heartbeat producer time, ms (0 = off, else >= 10)
  *   0x1018 1-4  U32  const  identity: vendor 0, product 0x00C0C001, revision 0x00010000, serial 0
- *   0x1400/1401 RPDO1/2 communication, 0x1600/1601 mapping (const)
- *   0x1800/1801 TPDO1/2 communication, 0x1A00/1A01 mapping (const)
+ *   0x1019      U8   rw     synchronous counter overflow value: 240 at reset
+ *                           communication; 0 = SYNC without a counter, 2..240
+ *                           = with one, 1..value (0x06090030 else); written
+ *                           only while 0x1006 is 0 and not in operational
+ *                           (0x08000022)
+ *   0x1400/1401 RPDO1/2 communication (:1 COB-ID, :2 transmission type),
+ *   0x1600/1601 RPDO1/2 mapping (:0 count, :1..8 entries),
+ *   0x1800/1801 TPDO1/2 communication, 0x1A00/1A01 mapping: rw, dynamic
+ *   mapping by the CiA 301 procedure (below); reset communication restores
+ *   the defaults (the project's frames of proto/README.md)
  *   0x2000 1-2  INTEGER24 ro   joint actual positions of the last TPDO1
  *   0x2001      U8   ro     TPDO1 byte 6: cycle (low nibble) | status << 4
  *   0x2010 1-2  INTEGER24 rww  joint target positions of the last accepted RPDO1
@@ -46,11 +55,34 @@
  *   operation I8 rw (only 8, csp), 0x6061 display I8 ro, 0x6064 position
  *   actual I32 ro, 0x6065 following error window U32 rw (<= 0xFFFFFF or
  *   0xFFFFFFFF = off), 0x6066 following error time out U16 rw (ms),
- *   0x606C velocity actual I32 ro, 0x607A target position I32 ro (the
- *   setpoint applied last; setpoints arrive by RPDO1), 0x60C2 1 U8 / 2 I8
+ *   0x606C velocity actual I32 ro, 0x607A target position I32 rw (the
+ *   target accepted last, by any RPDO profile or SDO; a write is a CSP
+ *   setpoint for the next SYNC, checked by the limit rule, int24 range:
+ *   0x06090031/0x06090032 beyond it, 0x08000022 while the node does not
+ *   follow setpoints, 0x08000020 refused by the limit rule), 0x60C2 1 U8 / 2 I8
  *   interpolation time period (value, 10^index s = Ts), 0x60F4 following
  *   error actual I32 ro, 0x6502 supported drive modes U32 const 0x80;
  *   and the same at +0x800 for axis 2.
+ *
+ * PDO mapping (CiA 301): 0x14xx/0x18xx:1 is the COB-ID with bit 31 set
+ * while the PDO is not valid and, for a TPDO, bit 30 always set (RTR not
+ * allowed: a remote request on a TPDO's COB-ID is never answered); bits
+ * 0..10 must stay the PDO's predefined COB-ID (0x200/0x300/0x180/0x280 +
+ * node id) and bits 11..29 zero (0x06090030), and while the PDO is valid
+ * only bit 31 may change (0x06090030). Transmission type: RPDO 0..240
+ * (synchronous) or 254/255 (acted on at reception); TPDO 1..240 (after
+ * every n-th SYNC since NMT start); others 0x06090030. The mapping
+ * (0x16xx/0x1Axx) is written while the PDO is not valid (0x06010000
+ * otherwise): sub 0 set to 0, entries 1..8 written (0x06010000 while sub 0
+ * is not 0), then sub 0 set to the count: it is then checked, 0x06020000
+ * for an object that does not exist, 0x06040041 for one that cannot be
+ * mapped in that direction or whose length is not the object's, 0x06040042
+ * for more than 8 entries or 64 bits, 0x06040043 for 0x2010..0x2012 in
+ * anything but the protected setpoint layout (0x2010:1, 0x2010:2, 0x2011,
+ * 0x2012, in that order). Mappable: TPDO 0x2000:1..2, 0x2001, 0x2020:1..5,
+ * 0x6040, 0x6041, 0x6060, 0x6061, 0x6064, 0x606C, 0x607A, 0x60F4 (and
+ * axis 2's); RPDO 0x6040, 0x6060, 0x607A (and axis 2's), the protected
+ * layout.
  *
  * SDO aborts: 0x05030000 toggle bit, 0x05040001 command specifier
  * (block transfers, segmented download, a segment without a transfer),
@@ -62,7 +94,9 @@
  * 0x06090030 value not allowed (modes of operation other than 8),
  * 0x06090031 value too high (following error window), 0x06090032 value
  * too low (heartbeat producer 1..9 ms), 0x08000020 SDO write of an
- * RPDO-only object.
+ * RPDO-only object, or a target refused by the limit rule, 0x08000022
+ * (device state, above), and the PDO codes above: 0x06010000,
+ * 0x06040041, 0x06040042, 0x06040043.
  */
 #ifndef COCONTOUR_OD_H
 #define COCONTOUR_OD_H
@@ -83,9 +117,13 @@
 /* SDO abort codes. */
 #define OD_ABORT_TOGGLE 0x05030000u
 #define OD_ABORT_COMMAND 0x05040001u
+#define OD_ABORT_UNSUPPORTED 0x06010000u
 #define OD_ABORT_WRITE_ONLY 0x06010001u
 #define OD_ABORT_READ_ONLY 0x06010002u
 #define OD_ABORT_NO_OBJECT 0x06020000u
+#define OD_ABORT_NOT_MAPPABLE 0x06040041u
+#define OD_ABORT_MAP_LENGTH 0x06040042u
+#define OD_ABORT_MAP_INCOMPATIBLE 0x06040043u
 #define OD_ABORT_LENGTH 0x06070010u
 #define OD_ABORT_LENGTH_HIGH 0x06070012u
 #define OD_ABORT_LENGTH_LOW 0x06070013u
@@ -94,6 +132,7 @@
 #define OD_ABORT_VALUE_HIGH 0x06090031u
 #define OD_ABORT_VALUE_LOW 0x06090032u
 #define OD_ABORT_STORE 0x08000020u
+#define OD_ABORT_STATE 0x08000022u
 
 #define OD_AXIS_OFFSET 0x800u
 #define OD_DEVICE_NAME "cocontour-node"
@@ -104,15 +143,43 @@
 #define OD_FE_WINDOW_OFF 0xFFFFFFFFu
 #define OD_FE_WINDOW_MAX 0x00FFFFFFu
 
+/* PDOs: RPDO1, RPDO2, TPDO1, TPDO2 (od_pdo_t index, OD_VAR_PDO_* axis). */
+enum { OD_RPDO1 = 0, OD_RPDO2, OD_TPDO1, OD_TPDO2, OD_PDOS };
+#define OD_PDO_MAP_MAX 8u
+#define OD_COB_NOT_VALID 0x80000000u  /* COB-ID bit 31: the PDO does not exist */
+#define OD_COB_NO_RTR 0x40000000u     /* COB-ID bit 30: no RTR (TPDO; always set) */
+#define OD_SYNC_OVERFLOW_DEFAULT 240u /* 0x1019 at reset communication */
+
+/* One PDO's communication and mapping parameters (0x14xx/0x18xx, 0x16xx/0x1Axx). */
+typedef struct {
+    uint32_t cob_id;                  /* with bits 31 and 30 */
+    uint8_t type;                     /* transmission type */
+    uint8_t count;                    /* mapped entries, 0 = mapping disabled */
+    uint32_t map[OD_PDO_MAP_MAX];     /* index << 16 | sub << 8 | bits */
+} od_pdo_t;
+
+/* The project's default PDOs of proto/README.md for node_id (RPDO1 the
+ * protected setpoint, RPDO2 the controlwords, TPDO1 feedback, TPDO2 status). */
+void od_pdo_defaults(od_pdo_t pdo[OD_PDOS], uint8_t node_id);
+
+/* RPDO1's default mapping: the protected setpoint frame (counter and CRC). */
+bool od_pdo_is_protected(const od_pdo_t *pdo);
+
+/* The mapped length of a PDO in bytes (its entries' bits / 8). */
+uint8_t od_pdo_length(const od_pdo_t *pdo);
+
 /*
  * The application's values behind the objects. "axis" is the axis (0 or 1)
- * of a CiA 402 object, or the joint of 0x2000/0x2010, else 0. Values are
+ * of a CiA 402 object, or the joint of 0x2000/0x2010, or the PDO (below),
+ * else 0. Values are
  * the object's bits, little-endian on the bus: signed ones as two's
  * complement, counts already saturated to the object's size.
  */
 typedef enum {
     OD_VAR_NODE_ID = 0,         /* 1..126 (the COB-ID objects add it) */
-    OD_VAR_CYCLE_US,            /* Ts: 0x1006, and 0x60C2 derived from it */
+    OD_VAR_CYCLE_US,            /* Ts (--ts-us): 0x60C2 derived from it, 0x1006's check */
+    OD_VAR_CYCLE_PERIOD_US,     /* 0x1006, writable (od.c checks 0 or Ts) */
+    OD_VAR_SYNC_OVERFLOW,       /* 0x1019, writable (od.c checks 0, 2..240, and when) */
     OD_VAR_HOST_TIMEOUT_MS,     /* 0x1016:1 (its low word) */
     OD_VAR_ERROR_REGISTER,      /* 0x1001 */
     OD_VAR_HEARTBEAT_MS,        /* 0x1017, writable (od.c checks 0 or >= 10) */
@@ -132,8 +199,14 @@ typedef enum {
     OD_VAR_FE_WINDOW,           /* 0x6065, writable (od.c checks the range) */
     OD_VAR_FE_TIMEOUT,          /* 0x6066 ms, writable */
     OD_VAR_VELOCITY_ACTUAL,     /* 0x606C, increments per second */
-    OD_VAR_TARGET,              /* 0x607A, increments */
+    OD_VAR_TARGET,              /* 0x607A, increments, writable (od.c checks int24) */
     OD_VAR_FE_ACTUAL,           /* 0x60F4, increments */
+    /* PDO parameters, axis = the PDO (OD_RPDO1 ..), for a mapping entry
+     * the PDO * OD_PDO_MAP_MAX + entry - 1; writable, od.c checks them */
+    OD_VAR_PDO_COB_ID,
+    OD_VAR_PDO_TYPE,
+    OD_VAR_PDO_COUNT,
+    OD_VAR_PDO_MAP,
     OD_VAR_COUNT
 } od_var_t;
 
@@ -173,6 +246,22 @@ od_sdo_result_t od_sdo_request(od_sdo_t *sdo, const od_app_t *app, void *ctx, co
  * little-endian bytes in buf (*len bytes, at most size), or the abort code. */
 uint32_t od_read(const od_app_t *app, const void *ctx, uint16_t index, uint8_t sub, uint8_t *buf,
                  uint8_t size, uint8_t *len);
+
+/*
+ * What a mapping entry names, for the PDO code of the node: returns 0 and
+ * the object's variable, axis and size in bytes, or an abort code (as a
+ * mapping write would get it; rpdo: for an RPDO, else a TPDO).
+ */
+uint32_t od_map_resolve(uint32_t entry, bool rpdo, od_var_t *var, int *axis, uint8_t *bytes);
+
+/* Check a value written by an RPDO to a writable variable as an SDO write
+ * would be: 0 or the abort code (the value is a mapped object's bits). */
+uint32_t od_check_value(const od_app_t *app, const void *ctx, od_var_t var, int axis,
+                        uint32_t value);
+
+/* Pack a TPDO from its mapping: the frame's length, or -1 if an entry
+ * cannot be read (a mapping od.c accepted always can). */
+int od_tpdo_pack(const od_app_t *app, const void *ctx, const od_pdo_t *pdo, uint8_t data[8]);
 
 /* Reset the SDO server (a transfer in progress is dropped). */
 void od_sdo_reset(od_sdo_t *sdo);

@@ -626,10 +626,14 @@ static void test_od_alone(void)
     f.value[OD_VAR_MODE][1] = 8;
     CHECK_EQ(fake_sdo(&f, &sdo, 0x40, 0x6861, 0, 0, r), OD_SDO_RESPONSE);
     CHECK(r[0] == 0x4F && r[4] == 8 && seen.var == OD_VAR_MODE && seen.axis == 1);
-    /* derived by od.c: COB-IDs from the node id, 0x60C2 from Ts, the consumer */
+    /* derived by od.c: the EMCY COB-ID from the node id, 0x60C2 from Ts, the
+     * consumer; a PDO's COB-ID is the application's (the PDO as axis) */
     f.value[OD_VAR_NODE_ID][0] = 7;
-    CHECK_EQ(fake_sdo(&f, &sdo, 0x40, 0x1800, 1, 0, r), OD_SDO_RESPONSE);
-    CHECK_EQ(le32(&r[4]), 0x187u);
+    CHECK_EQ(fake_sdo(&f, &sdo, 0x40, 0x1014, 0, 0, r), OD_SDO_RESPONSE);
+    CHECK_EQ(le32(&r[4]), 0x87u);
+    f.value[OD_VAR_PDO_COB_ID][1] = 0x307u;
+    CHECK_EQ(fake_sdo(&f, &sdo, 0x40, 0x1401, 1, 0, r), OD_SDO_RESPONSE);
+    CHECK(le32(&r[4]) == 0x307u && seen.var == OD_VAR_PDO_COB_ID && seen.axis == OD_RPDO2);
     f.value[OD_VAR_CYCLE_US][0] = 250;
     CHECK_EQ(fake_sdo(&f, &sdo, 0x40, 0x60C2, 1, 0, r), OD_SDO_RESPONSE);
     CHECK_EQ(r[4], 25);  /* 25 x 10^-5 s */
