@@ -73,8 +73,12 @@
  *   Ts)^2 (0.64 rad/s^2 at the defaults) held over 21 samples. Not caught:
  *   the first setpoint since NMT start has nothing to be compared with (the
  *   servo then moves towards it, and the next setpoints are checked against
- *   that motion: one far from the servo is followed by refusals), the second
- *   only the velocity limit; for w > 0 steps up to the widened bound.
+ *   that motion: one far from the servo is followed by refusals); the
+ *   second, when the first seated the servo (after boot or reset node: at
+ *   rest there, P_1 = P_0), at stride 1 only, so a step of more than 0.91
+ *   mrad from the first is refused (EMCY 0xFF01), but after an NMT start
+ *   that finds the servo seated (one position kept) only against the
+ *   velocity limit; for w > 0 steps up to the widened bound.
  *   Positions beyond the int24 range cannot be sent, and an int24 is
  *   always finite: there is no "not finite" check.
  */

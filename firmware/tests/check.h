@@ -41,5 +41,6 @@ void test_faults(void);
 void test_cli(void);
 void test_port(void);
 void test_od(const char *eds_path);
+void test_pdo(void);
 
 #endif /* COCONTOUR_CHECK_H */

@@ -28,6 +28,7 @@ int main(int argc, char *argv[])
     test_faults();
     test_cli();
     test_port();
+    test_pdo();
     char eds[512];
     if (argc > 2) {
         (void)snprintf(eds, sizeof(eds), "%s", argv[2]);
