@@ -293,8 +293,8 @@ static void check_step(const before_t *b, const node_frame_t *frame, bool reset)
     }
     if (n->latch_full) {
         INVARIANT(n->nmt_state == PROTO_STATE_OPERATIONAL && n->fault == 0);
-        INVARIANT(n->latch_counter >= PROTO_SYNC_COUNTER_MIN &&
-                  n->latch_counter <= PROTO_SYNC_COUNTER_MAX);
+        INVARIANT(n->latch_any || (n->latch_counter >= PROTO_SYNC_COUNTER_MIN &&
+                                   n->latch_counter <= PROTO_SYNC_COUNTER_MAX));
         const unsigned mod = n->sync_overflow != 0 ? n->sync_overflow : PROTO_SYNC_COUNTER_MAX;
         const unsigned next = n->last_sync_counter >= mod ? 1u : n->last_sync_counter + 1u;
         INVARIANT(n->latch_any || !n->sync_seen || n->latch_counter == next);

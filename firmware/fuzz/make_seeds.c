@@ -21,6 +21,9 @@
  *              a plan, quick stop, a timeout, re-enable, disable
  *   following  --cia402 with a tight following error window: a plan trips
  *              the fault (EMCY 0x8611), fault reset, enable again
+ *   csp        RPDO1 remapped to 0x607A/0x687A and TPDO1 to 0x6064/0x6864
+ *              by the CiA 301 procedure, 0x1019 = 0, a ramp of targets
+ *              with SYNCs without a counter, a step beyond the limits
  */
 #include <stdbool.h>
 #include <stdio.h>
@@ -340,6 +343,38 @@ int main(int argc, char *argv[])
     enable_both(&s, false);
     cycles(&s, 10, 0, 0);
     rc |= write_seed(dir, "following", &s);
+
+    config(&s, 0, 0, 0, 0);
+    /* the harness's SDO list: 9 0x1400, 11 0x1600, 5 0x1800, 1 0x1A00,
+     * 3 0x1006, 2 0x1019; command 4 writes 4 bytes, 1 one byte */
+    sdo(&s, 4, 9, 1, 0x80000201u);
+    sdo(&s, 1, 11, 0, 0);
+    sdo(&s, 4, 11, 1, 0x607A0020u);
+    sdo(&s, 4, 11, 2, 0x687A0020u);
+    sdo(&s, 1, 11, 0, 2);
+    sdo(&s, 4, 9, 1, 0x201u);
+    sdo(&s, 4, 5, 1, 0xC0000181u);
+    sdo(&s, 1, 1, 0, 0);
+    sdo(&s, 4, 1, 1, 0x60640020u);
+    sdo(&s, 4, 1, 2, 0x68640020u);
+    sdo(&s, 1, 1, 0, 2);
+    sdo(&s, 4, 5, 1, 0x40000181u);
+    sdo(&s, 4, 3, 0, 0);
+    sdo(&s, 1, 2, 0, 0);
+    host_hb(&s);
+    nmt(&s, 0);
+    for (unsigned k = 0; k < 60; k++) {
+        const unsigned v = k * k;  /* increments: 0.5 urad * k^2 */
+        const unsigned char t[8] = {(unsigned char)v, (unsigned char)(v >> 8), 0, 0,
+                                    (unsigned char)v, (unsigned char)(v >> 8), 0, 0};
+        raw(&s, 0x201, 8, 0, t);
+        raw(&s, 0x080, 0, 0, t);
+    }
+    const unsigned char far[8] = {0, 0, 0x10, 0, 0, 0, 0, 0};
+    raw(&s, 0x201, 8, 0, far);
+    raw(&s, 0x080, 0, 0, far);
+    rec(&s, FUZZ_OP_SILENT, 15);
+    rc |= write_seed(dir, "csp", &s);
 
     return rc == 0 ? 0 : 1;
 }

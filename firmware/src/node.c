@@ -163,6 +163,8 @@ static void reset_communication(node_t *n)
     od_pdo_defaults(n->pdo, n->config.node_id);
     n->cycle_period_us = n->config.ts_us;
     n->sync_overflow = OD_SYNC_OVERFLOW_DEFAULT;
+    n->config.host_timeout_ms = n->consumer_default_ms;
+    n->consumer_entry = (uint32_t)PROTO_HOST_NODE_ID << 16 | n->consumer_default_ms;
     restart_cycle_bookkeeping(n);
     n->last_sync_counter = 0;
     n->fault = 0;
@@ -229,6 +231,7 @@ int node_init(node_t *n, const node_config_t *config)
         return -EINVAL;
     }
     n->config = *config;
+    n->consumer_default_ms = config->host_timeout_ms;
     const double ts_s = (double)config->ts_us / US_PER_S;
     for (int j = 0; j < NODE_JOINTS; j++) {
         if (servo_init(&n->servo[j], config->kp_per_s, config->kv_per_s, ts_s) != 0) {

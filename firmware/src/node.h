@@ -236,7 +236,9 @@ typedef enum {
 } node_host_state_t;
 
 /* All fields are private to the node's files (node.c, node_cycle.c,
- * node_od.c) except config and counters (read-only). */
+ * node_od.c) except config and counters (read-only). config is as given
+ * to node_init() but for host_timeout_ms, which follows 0x1016:1 (reset
+ * communication restores it). */
 typedef struct {
     node_config_t config;
     node_counters_t counters;
@@ -287,6 +289,8 @@ typedef struct {
     od_pdo_t pdo[OD_PDOS];               /* 0x1400.., 0x1600.., 0x1800.., 0x1A00.. */
     uint32_t cycle_period_us;            /* 0x1006 */
     uint8_t sync_overflow;               /* 0x1019: 0 = SYNC without a counter */
+    uint32_t consumer_entry;             /* 0x1016:1; config.host_timeout_ms follows */
+    uint32_t consumer_default_ms;        /* host_timeout_ms as node_init() was given it */
 
     /* heartbeat producer */
     uint32_t heartbeat_ms;               /* 0x1017, config default at reset communication */

@@ -42,8 +42,8 @@ static uint32_t node_od_read(const void *ctx, od_var_t var, int at)
         return n->cycle_period_us;
     case OD_VAR_SYNC_OVERFLOW:
         return n->sync_overflow;
-    case OD_VAR_HOST_TIMEOUT_MS:
-        return n->config.host_timeout_ms;
+    case OD_VAR_CONSUMER:
+        return n->consumer_entry;
     case OD_VAR_ERROR_REGISTER:
         return n->error_register;
     case OD_VAR_HEARTBEAT_MS:
@@ -110,6 +110,10 @@ static uint32_t node_od_write(void *ctx, od_var_t var, int at, uint32_t value)
         return 0;
     case OD_VAR_SYNC_OVERFLOW:
         n->sync_overflow = (uint8_t)value;
+        return 0;
+    case OD_VAR_CONSUMER:  /* the consumer's timeout follows it (node.h) */
+        n->consumer_entry = value;
+        n->config.host_timeout_ms = (value >> 16) == PROTO_HOST_NODE_ID ? value & 0xFFFFu : 0u;
         return 0;
     case OD_VAR_TARGET:
         memcpy(&target, &value, sizeof(target));

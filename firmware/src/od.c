@@ -15,7 +15,6 @@ enum {
     V_CONST = OD_VAR_COUNT,  /* entry value */
     V_CONST_NODEID,          /* entry value + node id */
     V_STRING,                /* device name */
-    V_CONSUMER,              /* 0x1016:1: host id << 16 | host timeout */
     V_ST_FLAGS,              /* 0x2020:2: the status nibble of the feedback byte */
     V_MODE_DISPLAY,          /* 0x6061: the mode */
     V_IP_VALUE,              /* 0x60C2:1 and :2, from Ts */
@@ -65,7 +64,7 @@ static const od_entry_t od_table[] = {
     {0x1008, 0, OD_VISIBLE_STRING, A_CONST, V_STRING, 0, P_NO, 0},
     {0x1014, 0, OD_UNSIGNED32, A_CONST, V_CONST_NODEID, 0, P_NO, PROTO_COB_EMCY_BASE},
     {0x1016, 0, OD_UNSIGNED8, A_CONST, V_CONST, 0, P_NO, 1},
-    {0x1016, 1, OD_UNSIGNED32, A_CONST, V_CONSUMER, 0, P_NO, 0},
+    {0x1016, 1, OD_UNSIGNED32, A_RW, OD_VAR_CONSUMER, 0, P_NO, 0},
     {0x1017, 0, OD_UNSIGNED16, A_RW, OD_VAR_HEARTBEAT_MS, 0, P_NO, 0},
     {0x1018, 0, OD_UNSIGNED8, A_CONST, V_CONST, 0, P_NO, 4},
     {0x1018, 1, OD_UNSIGNED32, A_CONST, V_CONST, 0, P_NO, 0},
@@ -202,9 +201,6 @@ static uint32_t value_of(const od_app_t *app, const void *ctx, const od_entry_t 
         return e->value + app->read(ctx, OD_VAR_NODE_ID, 0);
     case V_STRING:
         return 0;
-    case V_CONSUMER:
-        return ((uint32_t)PROTO_HOST_NODE_ID << 16) |
-               (app->read(ctx, OD_VAR_HOST_TIMEOUT_MS, 0) & 0xFFFFu);
     case V_ST_FLAGS:
         return (app->read(ctx, OD_VAR_FEEDBACK_BYTE, 0) & 0xFFu) >> 4;
     case V_MODE_DISPLAY:
@@ -382,6 +378,8 @@ uint32_t od_check_value(const od_app_t *app, const void *ctx, od_var_t var, int 
         return v > OD_FE_WINDOW_MAX && v != OD_FE_WINDOW_OFF ? OD_ABORT_VALUE_HIGH : 0;
     case OD_VAR_CYCLE_PERIOD_US:
         return v != 0 && v != app->read(ctx, OD_VAR_CYCLE_US, 0) ? OD_ABORT_VALUE : 0;
+    case OD_VAR_CONSUMER:  /* only the host's heartbeat is consumed */
+        return (v >> 16) == PROTO_HOST_NODE_ID || (v >> 16) == 0 ? 0 : OD_ABORT_VALUE;
     case OD_VAR_SYNC_OVERFLOW:
         if (app->read(ctx, OD_VAR_CYCLE_PERIOD_US, 0) != 0 ||
             app->read(ctx, OD_VAR_NMT_STATE, 0) == PROTO_STATE_OPERATIONAL) {

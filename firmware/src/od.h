@@ -30,7 +30,10 @@
  *                           communication; 0 (not used) or Ts, else 0x06090030
  *   0x1008      VISIBLE_STRING const "cocontour-node" (segmented upload)
  *   0x1014      U32  const  0x80 + node id, COB-ID EMCY
- *   0x1016 1    U32  const  heartbeat consumer: node 127, --host-timeout-ms
+ *   0x1016 1    U32  rw     heartbeat consumer: node 127 << 16 | ms, at reset
+ *                           communication --host-timeout-ms; node id 127 (the
+ *                           host) or 0 (entry unused: no consumer), bits
+ *                           24..31 zero, else 0x06090030
  *   0x1017      U16  rw     heartbeat producer time, ms (0 = off, else >= 10)
  *   0x1018 1-4  U32  const  identity: vendor 0, product 0x00C0C001, revision 0x00010000, serial 0
  *   0x1019      U8   rw     synchronous counter overflow value: 240 at reset
@@ -180,7 +183,7 @@ typedef enum {
     OD_VAR_CYCLE_US,            /* Ts (--ts-us): 0x60C2 derived from it, 0x1006's check */
     OD_VAR_CYCLE_PERIOD_US,     /* 0x1006, writable (od.c checks 0 or Ts) */
     OD_VAR_SYNC_OVERFLOW,       /* 0x1019, writable (od.c checks 0, 2..240, and when) */
-    OD_VAR_HOST_TIMEOUT_MS,     /* 0x1016:1 (its low word) */
+    OD_VAR_CONSUMER,            /* 0x1016:1, node id << 16 | ms, writable (od.c checks) */
     OD_VAR_ERROR_REGISTER,      /* 0x1001 */
     OD_VAR_HEARTBEAT_MS,        /* 0x1017, writable (od.c checks 0 or >= 10) */
     OD_VAR_FEEDBACK_POSITION,   /* 0x2000:1..2 (joint), int24 */

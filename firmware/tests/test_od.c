@@ -639,7 +639,7 @@ static void test_od_alone(void)
     CHECK_EQ(r[4], 25);  /* 25 x 10^-5 s */
     CHECK_EQ(fake_sdo(&f, &sdo, 0x40, 0x60C2, 2, 0, r), OD_SDO_RESPONSE);
     CHECK_EQ((int8_t)r[4], -5);
-    f.value[OD_VAR_HOST_TIMEOUT_MS][0] = 0x12345u;  /* only its low word fits */
+    f.value[OD_VAR_CONSUMER][0] = 0x007F2345u;
     CHECK_EQ(fake_sdo(&f, &sdo, 0x40, 0x1016, 1, 0, r), OD_SDO_RESPONSE);
     CHECK_EQ(le32(&r[4]), 0x007F2345u);
     f.value[OD_VAR_FEEDBACK_BYTE][0] = 0xA3;

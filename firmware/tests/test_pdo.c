@@ -421,8 +421,41 @@ static void test_rtr(void)
     CHECK_EQ(n.counters.rejected, rejected);
 }
 
+/* 0x1016:1: the host's heartbeat consumer, rw; reset communication restores it. */
+static void test_consumer(void)
+{
+    boot_unlimited();
+    drain();
+    CHECK_EQ(rd(0x1016, 1), 0x007F01F4u);
+    CHECK_EQ(wr(0x1016, 1, 0x00050064u, 4), OD_ABORT_VALUE);  /* node 5: not consumed */
+    CHECK_EQ(wr(0x1016, 1, 0x017F0064u, 4), OD_ABORT_VALUE);  /* reserved bits */
+    CHECK_EQ(wr(0x1016, 1, 0x007F0064u, 4), 0);               /* 100 ms */
+    CHECK_EQ(rd(0x1016, 1), 0x007F0064u);
+    rx_host_heartbeat();
+    rx_nmt(PROTO_NMT_START, 1);
+    now_us += 100 * MS;
+    node_process(&n, now_us);
+    CHECK(!node_in_fault(&n));
+    now_us += 1 * MS;
+    node_process(&n, now_us);
+    CHECK(node_in_fault(&n));
+    drain();
+    /* unused entry: no consumer */
+    CHECK_EQ(wr(0x1016, 1, 0, 4), 0);
+    rx_host_heartbeat();
+    rx_nmt(PROTO_NMT_START, 1);
+    CHECK(!node_in_fault(&n));
+    now_us += 10000 * MS;
+    node_process(&n, now_us);
+    CHECK(!node_in_fault(&n));
+    rx_nmt(PROTO_NMT_RESET_COMMUNICATION, 1);
+    CHECK_EQ(rd(0x1016, 1), 0x007F01F4u);
+    CHECK_EQ(n.config.host_timeout_ms, 500);
+}
+
 void test_pdo(void)
 {
+    test_consumer();
     test_mapping_procedure();
     test_csp_stream();
     test_csp_protection();
