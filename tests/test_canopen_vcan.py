@@ -11,11 +11,16 @@ axes are brought to operation enabled with canopen's BaseNode402 (axis 2 with
 a small subclass: BaseNode402 knows only 0x6040/0x6041, see SecondAxis402),
 and bad requests get the standard abort codes. Node 2 is driven by
 cocontour.link.cia402 over python-can, including the raw requests canopen cannot
-make (an unknown command specifier).
+make (an unknown command specifier). Both nodes are then driven as standard
+CSP drives by canopen alone (test_csp_by_an_independent_master): its own PDO
+configuration maps 0x607A on both axes and 0x6064 back, its SYNC producer
+sends SYNCs without a counter, and the achieved joints are the reference
+servo model's.
 """
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from pathlib import Path
@@ -30,6 +35,7 @@ from canopen.objectdictionary import ODArray, ODRecord, ODVariable  # noqa: E402
 from canopen.profiles.p402 import BaseNode402  # noqa: E402
 from canopen.sdo import SdoAbortedError, SdoCommunicationError  # noqa: E402
 
+from cocontour.core.servo import simulate  # noqa: E402
 from cocontour.link import cia402  # noqa: E402
 from cocontour.files.cell_file import load_cell  # noqa: E402
 from cocontour.upload.nodes import Nodes  # noqa: E402
@@ -212,10 +218,11 @@ def test_pdo_configuration(network):
         (0x2010, 1, 24), (0x2010, 2, 24), (0x2011, 0, 8), (0x2012, 0, 8)]
     assert (r2.cob_id, r2.trans_type) == (0x301, 255)
     assert [(v.index, v.length) for v in r2] == [(0x6040, 16), (0x6840, 16)]
-    # the mapping is static: writing it is refused
+    assert not t1.rtr_allowed and not t2.rtr_allowed   # COB-ID bit 30: no RTR
+    # the mapping is dynamic (CiA 301): not while the PDO is valid
     with pytest.raises(SdoAbortedError) as e:
         node.sdo[0x1A00][1].raw = 0
-    assert e.value.code == 0x06010002
+    assert e.value.code == 0x06010000
     # TPDO1 decoded through the mapping, on a SYNC (which carries its counter)
     node.nmt.state = "OPERATIONAL"
     time.sleep(0.05)
@@ -359,3 +366,114 @@ def test_host_cia402_module(nodes, raw_bus):
     errors = cia402.disable_all(bus, (5, 2), timeout_s=0.1)
     assert len(errors) == 1 and "node 5" in str(errors[0])
     assert cia402.statusword(bus, 2, 1) == 0x0240 and cia402.statusword(bus, 2, 2) == 0x0240
+
+
+QUANTUM_RAD = 5e-7
+CSP_SAMPLES = 300
+SYNC_PERIOD_S = 0.02
+
+
+def _configure_csp(node) -> None:
+    """Both axes' targets in RPDO1, positions in TPDO1, the targets applied in TPDO2:
+    canopen's own PDO configuration (read, change, save by the CiA 301 procedure)."""
+    reset_node(node)
+    node.sdo[0x1006].raw = 0          # 0x1019 may change only while 0x1006 is 0
+    node.sdo[0x1019].raw = 0          # SYNC without a counter, as sync.start() sends it
+    node.sdo[0x1006].raw = 1000
+    node.rpdo.read()
+    node.tpdo.read()
+    layout = [(node.rpdo[1], (0x607A, 0x687A)), (node.tpdo[1], (0x6064, 0x6864)),
+              (node.tpdo[2], (0x607A, 0x687A))]
+    for pdo, indices in layout:
+        pdo.clear()
+        for index in indices:
+            pdo.add_variable(index)
+        pdo.trans_type = 1
+        pdo.enabled = True
+    node.rpdo.save()
+    node.tpdo.save()
+    node.rpdo.read()
+    node.tpdo.read()
+    assert [v.index for v in node.rpdo[1]] == [0x607A, 0x687A]
+    assert [v.index for v in node.tpdo[1]] == [0x6064, 0x6864]
+
+
+def test_csp_by_an_independent_master(network, nodes):
+    """canopen alone streams a smooth joint trajectory to both axes of both nodes in CSP.
+
+    The nodes report y_k (0x6064, 0x6864, TPDO1) and the target applied at
+    SYNC k (0x607A, 0x687A, TPDO2); the reference servo (eq. 8, from rest at
+    the first target) driven by those targets must give y_k within a quantum,
+    and nearly every sample of the trajectory must have been applied.
+    """
+    net, node1 = network
+    node2 = BaseNode402(2, str(EDS))
+    net.add_node(node2)
+    drives = (node1, node2)
+    amplitudes = {1: (0.004, -0.003), 2: (-0.002, 0.0035)}   # rad: within 0.63 rad/s^2
+    plans = {n.id: [[round(a * (1 - math.cos(math.pi * k / CSP_SAMPLES)) / QUANTUM_RAD)
+                     for a in amplitudes[n.id]] for k in range(CSP_SAMPLES + 1)] for n in drives}
+    ys: dict[int, list[tuple[int, int]]] = {n.id: [] for n in drives}
+    us: dict[int, list[tuple[int, int]]] = {n.id: [] for n in drives}
+    done = threading.Event()
+
+    def send(node, k: int) -> None:
+        rpdo = node.rpdo[1]
+        rpdo[0].raw, rpdo[1].raw = plans[node.id][min(k, CSP_SAMPLES)]
+        rpdo.transmit()
+
+    def on_positions(node):
+        def cb(pdo):
+            ys[node.id].append((pdo[0].raw, pdo[1].raw))
+        return cb
+
+    def on_targets(node):
+        def cb(pdo):
+            us[node.id].append((pdo[0].raw, pdo[1].raw))
+            send(node, len(us[node.id]))   # the next sample, before the next SYNC
+            if all(len(v) > CSP_SAMPLES + 5 for v in us.values()):
+                done.set()
+        return cb
+
+    syncing = False
+    try:
+        for node in drives:
+            _configure_csp(node)
+            node.tpdo[1].add_callback(on_positions(node))
+            node.tpdo[2].add_callback(on_targets(node))
+            node.nmt.state = "OPERATIONAL"
+        time.sleep(0.05)
+        for node in drives:
+            for index in (0x6040, 0x6840):                # to operation enabled by SDO
+                for cw in (0x06, 0x07, 0x0F):
+                    node.sdo[index].raw = cw
+            assert node.sdo[0x6041].raw == 0x1237 and node.sdo[0x6841].raw == 0x1237
+            send(node, 0)
+        net.sync.start(SYNC_PERIOD_S)
+        syncing = True
+        assert done.wait(CSP_SAMPLES * SYNC_PERIOD_S * 4 + 10), {k: len(v) for k, v in us.items()}
+        net.sync.stop()
+        syncing = False
+        time.sleep(0.1)
+        for node in drives:
+            n = min(len(ys[node.id]), len(us[node.id]))
+            assert n > CSP_SAMPLES
+            targets = [us[node.id][k] for k in range(n)]
+            achieved = [ys[node.id][k] for k in range(n)]
+            ref = simulate([[t * QUANTUM_RAD for t in u] for u in targets], 25.0, 150.0, 1e-3)
+            worst = max(abs(y * QUANTUM_RAD - r) for yk, rk in zip(achieved, ref) for y, r in zip(yk, rk))
+            assert worst <= QUANTUM_RAD, (node.id, worst)
+            applied = {tuple(t) for t in targets}
+            assert len(applied) >= 0.9 * len({tuple(p) for p in plans[node.id]}), node.id
+            assert targets[-1] == tuple(plans[node.id][-1])
+            assert node.sdo[0x2020][4].raw < 10                   # missed setpoints
+            assert node.sdo[0x1001].raw == 0                      # no error: no LIMIT, no FAULT
+    finally:
+        if syncing:
+            net.sync.stop()
+        for node in drives:
+            node.tpdo[1].callbacks.clear()
+            node.tpdo[2].callbacks.clear()
+            node.nmt.state = "PRE-OPERATIONAL"
+            reset_node(node)
+        del net[2]
