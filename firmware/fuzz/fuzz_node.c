@@ -14,7 +14,8 @@
  *    (tx_overflow stays 0), and every frame it sends is a classical frame
  *    on one of its own COB-IDs with that frame's length and valid fields:
  *    EMCY codes of proto.h with a matching error register and joint,
- *    TPDO1 cycle = SYNC counter mod 16, TPDO2 only in operational,
+ *    TPDO1 cycle = SYNC counter mod 16, TPDO2 only in operational (a
+ *    remapped TPDO: its mapping's length, valid, in operational),
  *    boot-up only after a reset, no EMCY in stopped;
  *  - NMT state stopped, operational or pre-operational; servo state
  *    finite, and within the int24 range with the overdamped gains;
@@ -33,7 +34,8 @@
  *    on disabled (the shown state is derived); with it, a setpoint is only
  *    accepted while both axes are operation enabled, and EMCY 0x8611 only
  *    with register bits 0x21 and a joint;
- *  - soundness of the limit rule: while everything the node applied since
+ *  - soundness of the limit rule (only while the PDOs and 0x1019 are the
+ *    defaults, which the harness's host model assumes): while everything the node applied since
  *    NMT start came from a plan whose unrounded second differences are
  *    within the acceleration limit and whose first differences are within
  *    the velocity limit (PLAN and CYCLE records, with lost SYNCs and

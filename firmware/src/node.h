@@ -22,17 +22,28 @@
  *    (counters and communication re-initialised, servo kept, boot-up again).
  *    Every NMT start also restarts the "since NMT start" bookkeeping: the
  *    setpoint counter rule, the TPDO2 counters and the 100-SYNC TPDO2 period.
+ *  - PDOs (od.h): CiA 301 dynamic mapping; reset communication restores the
+ *    defaults below (proto/README.md). An RPDO mapped as the protected
+ *    setpoint (RPDO1's default) is checked as the next bullet says; any
+ *    other RPDO is taken by its mapping (operational only, its length; every
+ *    value checked first): controlwords and modes act at once, targets
+ *    (0x607A, 0x687A; an SDO write of them too) go through the joint limit
+ *    rule and are latched for whichever SYNC comes next, a later one
+ *    replacing them; the setpoint timeout counts SYNCs without either.
  *  - RPDO1 setpoint (operational only): CRC checked first (corrupted or sent
  *    on another node's COB-ID), then the counter must be the next expected
  *    SYNC counter (any 1..240 before the first SYNC since NMT start); a
  *    second one for the same SYNC is a repeat. Then the joint limit rule
  *    below. Rejected setpoints are counted and set REJECTED in the next
  *    feedback; the first valid one is kept.
- *  - SYNC (operational only): sample y_k, apply the setpoint latched for this
+ *  - SYNC (operational only; with a counter 1..0x1019, or without one when
+ *    0x1019 is 0, counted by the node): sample y_k, apply the setpoint latched for this
  *    counter (the first one applied since the servo was reset seats the servo
  *    at rest there, so y_0 = u_0), or hold the last applied one and flag
- *    MISSED; send TPDO1 {y_k, counter mod 16, status}, then step the servo.
- *    After every 100th SYNC since NMT start, TPDO2 follows TPDO1.
+ *    MISSED; step the servo, then send each TPDO whose n-th SYNC since NMT
+ *    start this is (its transmission type), packed from its mapping: by
+ *    default TPDO1 {y_k, counter mod 16, status} every SYNC and TPDO2 after
+ *    every 100th.
  *  - Setpoint timeout: max_missed consecutive SYNCs (0 = off) without a valid
  *    setpoint, whatever the reason (none came, it was rejected, its SYNC was
  *    lost), put the node in quick stop: FAULT (reason
@@ -53,7 +64,8 @@
  *    register 0. As CiA 301 requires, no EMCY is sent in the stopped state.
  *  - SDO requests (0x600 + id, 8 bytes; pre-operational and operational)
  *    are answered by the server of od.h on 0x580 + id; RPDO2 (0x300 + id,
- *    4 bytes, operational) carries the controlwords of both axes.
+ *    4 bytes, operational) carries by default the controlwords of both axes.
+ *    TPDOs do not answer remote requests (COB-ID bit 30 set).
  *  - CiA 402 (od.h, cia402.h; firmware/README.md): without config.cia402
  *    each axis shows "operation enabled" while the node follows setpoints
  *    (operational, no FAULT), "quick stop active" in FAULT; the controlword
