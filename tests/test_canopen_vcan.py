@@ -374,16 +374,17 @@ SYNC_PERIOD_S = 0.02
 
 
 def _configure_csp(node) -> None:
-    """Both axes' targets in RPDO1, positions in TPDO1, the targets applied in TPDO2:
-    canopen's own PDO configuration (read, change, save by the CiA 301 procedure)."""
+    """Both axes' targets in RPDO1; TPDO1 axis 1's position and applied target,
+    TPDO2 axis 2's: canopen's own PDO configuration (read, change, save by the
+    CiA 301 procedure). Each TPDO pairs y_k with the u_k of the same SYNC."""
     reset_node(node)
     node.sdo[0x1006].raw = 0          # 0x1019 may change only while 0x1006 is 0
     node.sdo[0x1019].raw = 0          # SYNC without a counter, as sync.start() sends it
     node.sdo[0x1006].raw = 1000
     node.rpdo.read()
     node.tpdo.read()
-    layout = [(node.rpdo[1], (0x607A, 0x687A)), (node.tpdo[1], (0x6064, 0x6864)),
-              (node.tpdo[2], (0x607A, 0x687A))]
+    layout = [(node.rpdo[1], (0x607A, 0x687A)), (node.tpdo[1], (0x6064, 0x607A)),
+              (node.tpdo[2], (0x6864, 0x687A))]
     for pdo, indices in layout:
         pdo.clear()
         for index in indices:
@@ -394,17 +395,17 @@ def _configure_csp(node) -> None:
     node.tpdo.save()
     node.rpdo.read()
     node.tpdo.read()
-    assert [v.index for v in node.rpdo[1]] == [0x607A, 0x687A]
-    assert [v.index for v in node.tpdo[1]] == [0x6064, 0x6864]
+    for pdo, indices in layout:
+        assert tuple(v.index for v in pdo) == indices
 
 
 def test_csp_by_an_independent_master(network, nodes):
     """canopen alone streams a smooth joint trajectory to both axes of both nodes in CSP.
 
-    The nodes report y_k (0x6064, 0x6864, TPDO1) and the target applied at
-    SYNC k (0x607A, 0x687A, TPDO2); the reference servo (eq. 8, from rest at
-    the first target) driven by those targets must give y_k within a quantum,
-    and nearly every sample of the trajectory must have been applied.
+    Each axis reports y_k (0x6064) with the target applied at SYNC k (0x607A)
+    in its TPDO; the reference servo (eq. 8, from rest at the first target)
+    driven by those targets must give every y_k within a quantum, and nearly
+    every sample of the trajectory must have been applied.
     """
     net, node1 = network
     node2 = BaseNode402(2, str(EDS))
@@ -413,8 +414,7 @@ def test_csp_by_an_independent_master(network, nodes):
     amplitudes = {1: (0.004, -0.003), 2: (-0.002, 0.0035)}   # rad: within 0.63 rad/s^2
     plans = {n.id: [[round(a * (1 - math.cos(math.pi * k / CSP_SAMPLES)) / QUANTUM_RAD)
                      for a in amplitudes[n.id]] for k in range(CSP_SAMPLES + 1)] for n in drives}
-    ys: dict[int, list[tuple[int, int]]] = {n.id: [] for n in drives}
-    us: dict[int, list[tuple[int, int]]] = {n.id: [] for n in drives}
+    seen: dict[tuple[int, int], list[tuple[int, int]]] = {(n.id, j): [] for n in drives for j in (0, 1)}
     done = threading.Event()
 
     def send(node, k: int) -> None:
@@ -422,16 +422,12 @@ def test_csp_by_an_independent_master(network, nodes):
         rpdo[0].raw, rpdo[1].raw = plans[node.id][min(k, CSP_SAMPLES)]
         rpdo.transmit()
 
-    def on_positions(node):
+    def on_axis(node, j: int):
         def cb(pdo):
-            ys[node.id].append((pdo[0].raw, pdo[1].raw))
-        return cb
-
-    def on_targets(node):
-        def cb(pdo):
-            us[node.id].append((pdo[0].raw, pdo[1].raw))
-            send(node, len(us[node.id]))   # the next sample, before the next SYNC
-            if all(len(v) > CSP_SAMPLES + 5 for v in us.values()):
+            seen[(node.id, j)].append((pdo[0].raw, pdo[1].raw))   # (y_k, u_k)
+            if j == 1:
+                send(node, len(seen[(node.id, 1)]))    # the next sample, before the next SYNC
+            if all(len(v) > CSP_SAMPLES + 5 for v in seen.values()):
                 done.set()
         return cb
 
@@ -439,8 +435,8 @@ def test_csp_by_an_independent_master(network, nodes):
     try:
         for node in drives:
             _configure_csp(node)
-            node.tpdo[1].add_callback(on_positions(node))
-            node.tpdo[2].add_callback(on_targets(node))
+            node.tpdo[1].add_callback(on_axis(node, 0))
+            node.tpdo[2].add_callback(on_axis(node, 1))
             node.nmt.state = "OPERATIONAL"
         time.sleep(0.05)
         for node in drives:
@@ -451,23 +447,30 @@ def test_csp_by_an_independent_master(network, nodes):
             send(node, 0)
         net.sync.start(SYNC_PERIOD_S)
         syncing = True
-        assert done.wait(CSP_SAMPLES * SYNC_PERIOD_S * 4 + 10), {k: len(v) for k, v in us.items()}
+        assert done.wait(CSP_SAMPLES * SYNC_PERIOD_S * 4 + 10), {k: len(v) for k, v in seen.items()}
         net.sync.stop()
         syncing = False
         time.sleep(0.1)
         for node in drives:
-            n = min(len(ys[node.id]), len(us[node.id]))
-            assert n > CSP_SAMPLES
-            targets = [us[node.id][k] for k in range(n)]
-            achieved = [ys[node.id][k] for k in range(n)]
-            ref = simulate([[t * QUANTUM_RAD for t in u] for u in targets], 25.0, 150.0, 1e-3)
-            worst = max(abs(y * QUANTUM_RAD - r) for yk, rk in zip(achieved, ref) for y, r in zip(yk, rk))
-            assert worst <= QUANTUM_RAD, (node.id, worst)
-            applied = {tuple(t) for t in targets}
-            assert len(applied) >= 0.9 * len({tuple(p) for p in plans[node.id]}), node.id
-            assert targets[-1] == tuple(plans[node.id][-1])
-            assert node.sdo[0x2020][4].raw < 10                   # missed setpoints
-            assert node.sdo[0x1001].raw == 0                      # no error: no LIMIT, no FAULT
+            for j in (0, 1):
+                pairs = list(seen[(node.id, j)])
+                achieved = [y for y, _ in pairs]
+                targets = [u for _, u in pairs]
+                ref = simulate([u * QUANTUM_RAD for u in targets], 25.0, 150.0, 1e-3)
+                errors = [abs(y * QUANTUM_RAD - r) for y, r in zip(achieved, ref)]
+                bad = [k for k, e in enumerate(errors) if e > QUANTUM_RAD]
+                where = (node.id, j, len(pairs), bad[:5],
+                         [(k, pairs[k], round(ref[k] / QUANTUM_RAD)) for k in bad[:3]])
+                assert not bad, where
+                plan = [p[j] for p in plans[node.id]]
+                assert len(set(targets)) >= 0.9 * len(set(plan)), where
+                assert targets[-1] == plan[-1], where
+        old_timeout = node1.sdo.RESPONSE_TIMEOUT
+        for node in drives:   # the bus was busy: a slow guest answers late
+            node.sdo.RESPONSE_TIMEOUT = 2.0
+            status = (node.sdo[0x2020][3].raw, node.sdo[0x2020][4].raw, node.sdo[0x1001].raw)
+            node.sdo.RESPONSE_TIMEOUT = old_timeout
+            assert status[1] < 10 and status[2] == 0, status   # missed; no LIMIT, no FAULT
     finally:
         if syncing:
             net.sync.stop()
