@@ -218,6 +218,73 @@ static void test_csp_stream(void)
     CHECK_EQ(n.counters.rx_bad_length, bad + 1);
 }
 
+/* The bus's timing does not matter: targets late (after their SYNC), lost,
+ * sent twice, SYNCs twice in a row; each axis's TPDO pairs y_k (0x6064)
+ * with the target applied at SYNC k (0x607A), and the reference servo
+ * driven by the reported targets gives every y_k exactly. */
+static void test_csp_jitter(void)
+{
+    boot_unlimited();
+    drain();
+    CHECK_EQ(wr(0x1006, 0, 0, 4), 0);
+    CHECK_EQ(wr(0x1019, 0, 0, 1), 0);
+    map_pdo(0x1400, 0x201, 2, csp_rpdo);
+    const uint32_t axis1[2] = {0x60640020u, 0x607A0020u};
+    const uint32_t axis2[2] = {0x68640020u, 0x687A0020u};
+    map_pdo(0x1800, 0x40000181u, 2, axis1);
+    CHECK_EQ(wr(0x1801, 2, 1, 1), 0);
+    map_pdo(0x1801, 0x40000281u, 2, axis2);
+    rx_host_heartbeat();
+    rx_nmt(PROTO_NMT_START, 1);
+    drain();
+    reference_t ref;
+    ref_init(&ref);
+    uint32_t seed = 12345u;
+    int exact = 0, syncs = 0;
+    bool late = false;
+    int32_t late_raw[2] = {0, 0};
+    for (int k = 0; k < 2000; k++) {
+        const double t = (double)k / 2000.0;
+        const int32_t raw[2] = {raw_of(0.05 * (1.0 - cos(PI * t))), raw_of(-0.03 * sin(PI * t))};
+        seed = seed * 1103515245u + 12345u;
+        const unsigned r = (seed >> 16) % 8u;
+        if (late) {
+            rx_targets(late_raw[0], late_raw[1]);
+            late = false;
+        }
+        if (r == 0) {  /* late: after this SYNC */
+            late = true;
+            late_raw[0] = raw[0];
+            late_raw[1] = raw[1];
+        } else if (r == 1) {  /* lost */
+        } else if (r == 2) {  /* twice */
+            rx_targets(raw[0], raw[1]);
+            rx_targets(raw[0], raw[1]);
+        } else {
+            rx_targets(raw[0], raw[1]);
+        }
+        const int n_syncs = r == 3 ? 2 : 1;  /* two SYNCs in a row */
+        for (int i = 0; i < n_syncs; i++) {
+            rx_raw(PROTO_COB_SYNC, 0, NULL, 0);
+            drain();
+            const node_frame_t *f1 = find(0x181), *f2 = find(0x281);
+            CHECK(f1 != NULL && f2 != NULL);
+            if (f1 == NULL || f2 == NULL) {
+                continue;
+            }
+            const double u[2] = {proto_position_decode(get32(f1->data + 4)),
+                                 proto_position_decode(get32(f2->data + 4))};
+            int32_t y[2];
+            ref_cycle(&ref, u, y);
+            exact += get32(f1->data) == y[0] && get32(f2->data) == y[1];
+            syncs++;
+        }
+    }
+    CHECK_EQ(exact, syncs);
+    CHECK(n.counters.missed > 100);
+    CHECK_EQ(n.counters.setpoint_limit, 0);
+}
+
 /* The limit rule and the setpoint timeout on the standard path. */
 static void test_csp_protection(void)
 {
@@ -458,6 +525,7 @@ void test_pdo(void)
     test_consumer();
     test_mapping_procedure();
     test_csp_stream();
+    test_csp_jitter();
     test_csp_protection();
     test_csp_sdo_and_per_axis();
     test_sync_counter();
