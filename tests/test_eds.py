@@ -189,6 +189,8 @@ def firmware_table() -> dict[tuple[int, int], tuple[int, str, bool]]:
     body = src[src.index("static const od_entry_t od_table[] = {"):]
     body = body[:body.index("};")]
     rows: dict[tuple[int, int], tuple[int, str, bool]] = {}
+    order = [int(m.group(1), 16) for m in re.finditer(r"(?:\{|PDO_COMM\(|PDO_MAPPING\()(0x[0-9A-F]{4})", body)]
+    assert order == sorted(order), "od.c's table must be in ascending index order (lookup() bisects it)"
     row = re.compile(r"\{(0x[0-9A-F]{4}),\s*(\d+),\s*(OD_\w+),\s*(A_\w+),\s*\w+,\s*[^,]+,\s*(P_\w+),")
     for m in row.finditer(body):
         index, sub = int(m.group(1), 16), int(m.group(2))

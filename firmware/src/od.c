@@ -115,7 +115,9 @@ static const od_entry_t od_table[] = {
 
 #define OD_N (sizeof(od_table) / sizeof(od_table[0]))
 
-/* The entry for index/sub and the axis it belongs to; NULL if none. */
+/* The entry for index/sub and the axis it belongs to; NULL if none. The
+ * table is in ascending (index, sub) order: a binary search (the TPDOs look
+ * their entries up at every SYNC). */
 static const od_entry_t *lookup(uint16_t index, uint8_t sub, int *axis, bool *index_exists)
 {
     *axis = 0;
@@ -125,15 +127,20 @@ static const od_entry_t *lookup(uint16_t index, uint8_t sub, int *axis, bool *in
         base = (uint16_t)(index - OD_AXIS_OFFSET);
         *axis = 1;
     }
-    for (size_t i = 0; i < OD_N; i++) {
-        const od_entry_t *e = &od_table[i];
-        if (e->index != base || (*axis == 1 && base < 0x6000u)) {
-            continue;
+    const uint32_t key = (uint32_t)base << 8 | sub;
+    size_t lo = 0, hi = OD_N;
+    while (lo < hi) {
+        const size_t mid = lo + (hi - lo) / 2u;
+        if (((uint32_t)od_table[mid].index << 8 | od_table[mid].sub) < key) {
+            lo = mid + 1u;
+        } else {
+            hi = mid;
         }
-        *index_exists = true;
-        if (e->sub == sub) {
-            return e;
-        }
+    }
+    *index_exists = (lo < OD_N && od_table[lo].index == base) ||
+                    (lo > 0 && od_table[lo - 1u].index == base);
+    if (lo < OD_N && od_table[lo].index == base && od_table[lo].sub == sub) {
+        return &od_table[lo];
     }
     return NULL;
 }
