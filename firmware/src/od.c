@@ -41,19 +41,19 @@ typedef struct {
 #define MAP(index, sub, bits) (((uint32_t)(index) << 16) | ((uint32_t)(sub) << 8) | (bits))
 
 /* A PDO's communication record, and its mapping (8 entries). */
-#define PDO_COMM(index, pdo)                                                                       \
-    {index, 0, OD_UNSIGNED8, A_CONST, V_CONST, 0, P_NO, 2},                                        \
-        {index, 1, OD_UNSIGNED32, A_RW, OD_VAR_PDO_COB_ID, pdo, P_NO, 0},                          \
-    {                                                                                              \
-        index, 2, OD_UNSIGNED8, A_RW, OD_VAR_PDO_TYPE, pdo, P_NO, 0                                \
-    }
-#define PDO_ENTRY(index, pdo, e)                                                                   \
+/* clang-format off */
+#define PDO_COMM(index, pdo)                                                    \
+    {index, 0, OD_UNSIGNED8, A_CONST, V_CONST, 0, P_NO, 2},                     \
+    {index, 1, OD_UNSIGNED32, A_RW, OD_VAR_PDO_COB_ID, pdo, P_NO, 0},           \
+    {index, 2, OD_UNSIGNED8, A_RW, OD_VAR_PDO_TYPE, pdo, P_NO, 0}
+#define PDO_ENTRY(index, pdo, e)                                                \
     {index, e, OD_UNSIGNED32, A_RW, OD_VAR_PDO_MAP, (pdo) * OD_PDO_MAP_MAX + (e) - 1u, P_NO, 0}
-#define PDO_MAPPING(index, pdo)                                                                    \
-    {index, 0, OD_UNSIGNED8, A_RW, OD_VAR_PDO_COUNT, pdo, P_NO, 0}, PDO_ENTRY(index, pdo, 1),      \
-        PDO_ENTRY(index, pdo, 2), PDO_ENTRY(index, pdo, 3), PDO_ENTRY(index, pdo, 4),              \
-        PDO_ENTRY(index, pdo, 5), PDO_ENTRY(index, pdo, 6), PDO_ENTRY(index, pdo, 7),              \
-        PDO_ENTRY(index, pdo, 8)
+#define PDO_MAPPING(index, pdo)                                                 \
+    {index, 0, OD_UNSIGNED8, A_RW, OD_VAR_PDO_COUNT, pdo, P_NO, 0},             \
+    PDO_ENTRY(index, pdo, 1), PDO_ENTRY(index, pdo, 2), PDO_ENTRY(index, pdo, 3), \
+    PDO_ENTRY(index, pdo, 4), PDO_ENTRY(index, pdo, 5), PDO_ENTRY(index, pdo, 6), \
+    PDO_ENTRY(index, pdo, 7), PDO_ENTRY(index, pdo, 8)
+/* clang-format on */
 
 /* Axis 1 objects; axis 2 is the same at + OD_AXIS_OFFSET (lookup()). */
 static const od_entry_t od_table[] = {
@@ -72,6 +72,7 @@ static const od_entry_t od_table[] = {
     {0x1018, 3, OD_UNSIGNED32, A_CONST, V_CONST, 0, P_NO, OD_REVISION},
     {0x1018, 4, OD_UNSIGNED32, A_CONST, V_CONST, 0, P_NO, 0},
     {0x1019, 0, OD_UNSIGNED8, A_RW, OD_VAR_SYNC_OVERFLOW, 0, P_NO, 0},
+    /* PDOs (defaults: od_pdo_defaults()) */
     PDO_COMM(0x1400, OD_RPDO1),
     PDO_COMM(0x1401, OD_RPDO2),
     PDO_MAPPING(0x1600, OD_RPDO1),
