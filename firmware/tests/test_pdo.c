@@ -5,7 +5,8 @@
  * achieved positions, from a TPDO remapped to 0x6064/0x6864, against the
  * reference servo of node_harness.c), the limit rule and the setpoint
  * timeout on that path, targets by SDO, per-axis RPDOs, SYNC without a
- * counter (0x1019 = 0) and with a short one, and remote requests on a TPDO.
+ * counter (0x1019 = 0) and with a short one, and remote requests on a TPDO;
+ * also under bus jitter, and 0x1016:1.
  */
 #include <math.h>
 #include <string.h>
