@@ -189,7 +189,7 @@ typedef struct {
     uint32_t rx_foreign;            /* another node's COB-IDs, NMT for another node */
     uint32_t rx_own_cob_id;         /* this node's TX COB-IDs: duplicate node id on the bus? */
     uint32_t rx_unknown;            /* ids outside the predefined connection set */
-    uint32_t rx_unsupported;        /* kept for the layout; no id is unsupported any more */
+    uint32_t rx_unsupported;        /* this node's RPDO COB-ID while the RPDO is not valid */
     uint32_t rx_not_operational;    /* SYNC/RPDO1 outside operational (CiA 301: ignored) */
     uint32_t rx_ignored_fault;      /* setpoints ignored while FAULT */
     uint32_t rx_ignored_disabled;   /* setpoints ignored (--cia402): an axis not enabled */
