@@ -138,8 +138,8 @@ static const od_entry_t *lookup(uint16_t index, uint8_t sub, int *axis, bool *in
             hi = mid;
         }
     }
-    *index_exists = (lo < OD_N && od_table[lo].index == base) ||
-                    (lo > 0 && od_table[lo - 1u].index == base);
+    *index_exists =
+        (lo < OD_N && od_table[lo].index == base) || (lo > 0 && od_table[lo - 1u].index == base);
     if (lo < OD_N && od_table[lo].index == base && od_table[lo].sub == sub) {
         return &od_table[lo];
     }
