@@ -26,17 +26,28 @@
  *    (counters and communication re-initialised, servo kept, boot-up again).
  *    Every NMT start also restarts the "since NMT start" bookkeeping: the
  *    setpoint counter rule, the TPDO2 counters and the 100-SYNC TPDO2 period.
+ *  - PDOs (od.h): CiA 301 dynamic mapping; reset communication restores the
+ *    defaults below (proto/README.md). An RPDO mapped as the protected
+ *    setpoint (RPDO1's default) is checked as the next bullet says; any
+ *    other RPDO is taken by its mapping (operational only, its length; every
+ *    value checked first): controlwords and modes act at once, targets
+ *    (0x607A, 0x687A; an SDO write of them too) go through the joint limit
+ *    rule and are latched for whichever SYNC comes next, a later one
+ *    replacing them; the setpoint timeout counts SYNCs without either.
  *  - RPDO1 setpoint (operational only): CRC checked first (corrupted or sent
  *    on another node's COB-ID), then the counter must be the next expected
  *    SYNC counter (any 1..240 before the first SYNC since NMT start); a
  *    second one for the same SYNC is a repeat. Then the joint limit rule
  *    below. Rejected setpoints are counted and set REJECTED in the next
  *    feedback; the first valid one is kept.
- *  - SYNC (operational only): sample y_k, apply the setpoint latched for this
+ *  - SYNC (operational only; with a counter 1..0x1019, or without one when
+ *    0x1019 is 0, counted by the node): sample y_k, apply the setpoint latched for this
  *    counter (the first one applied since the servo was reset seats the servo
  *    at rest there, so y_0 = u_0), or hold the last applied one and flag
- *    MISSED; send TPDO1 {y_k, counter mod 16, status}, then step the servo.
- *    After every 100th SYNC since NMT start, TPDO2 follows TPDO1.
+ *    MISSED; step the servo, then send each TPDO whose n-th SYNC since NMT
+ *    start this is (its transmission type), packed from its mapping: by
+ *    default TPDO1 {y_k, counter mod 16, status} every SYNC and TPDO2 after
+ *    every 100th.
  *  - Setpoint timeout: max_missed consecutive SYNCs (0 = off) without a valid
  *    setpoint, whatever the reason (none came, it was rejected, its SYNC was
  *    lost), put the node in quick stop: FAULT (reason
@@ -61,7 +72,8 @@
  *    register 0. As CiA 301 requires, no EMCY is sent in the stopped state.
  *  - SDO requests (0x600 + id, 8 bytes; pre-operational and operational)
  *    are answered by the server of od.h on 0x580 + id; RPDO2 (0x300 + id,
- *    4 bytes, operational) carries the controlwords of both axes.
+ *    4 bytes, operational) carries by default the controlwords of both axes.
+ *    TPDOs do not answer remote requests (COB-ID bit 30 set).
  *  - CiA 402 (od.h, cia402.h; firmware/README.md): without config.cia402
  *    each axis shows "operation enabled" while the node follows setpoints
  *    (operational, no FAULT), "quick stop active" in FAULT; the controlword
@@ -185,7 +197,7 @@ typedef struct {
     uint32_t rx_foreign;            /* another node's COB-IDs, NMT for another node */
     uint32_t rx_own_cob_id;         /* this node's TX COB-IDs: duplicate node id on the bus? */
     uint32_t rx_unknown;            /* ids outside the predefined connection set */
-    uint32_t rx_unsupported;        /* kept for the layout; no id is unsupported any more */
+    uint32_t rx_unsupported;        /* this node's RPDO COB-ID while the RPDO is not valid */
     uint32_t rx_not_operational;    /* SYNC/RPDO1 outside operational (CiA 301: ignored) */
     uint32_t rx_ignored_fault;      /* setpoints ignored while FAULT */
     uint32_t rx_ignored_disabled;   /* setpoints ignored (--cia402): an axis not enabled */
@@ -245,7 +257,9 @@ typedef enum {
 } node_host_state_t;
 
 /* All fields are private to the node's files (node.c, node_cycle.c,
- * node_od.c) except config and counters (read-only). */
+ * node_od.c) except config and counters (read-only). config is as given
+ * to node_init() but for host_timeout_ms, which follows 0x1016:1 (reset
+ * communication restores it). */
 typedef struct {
     node_config_t config;
     node_counters_t counters;
@@ -262,6 +276,7 @@ typedef struct {
     uint8_t last_sync_counter;           /* 0 = none since reset */
     uint64_t sync_index;                 /* of the last SYNC, since NMT start */
     bool latch_full;
+    bool latch_any;                      /* a CSP target: for the next SYNC */
     uint8_t latch_counter;
     int32_t latch_raw[NODE_JOINTS];
     uint32_t missed_run;                 /* consecutive SYNCs without a setpoint */
@@ -271,7 +286,7 @@ typedef struct {
     uint64_t applied_index;              /* sync_index of the last applied setpoint */
     bool limit_active;                   /* the last setpoint was refused (LIMIT) */
     uint8_t status_pending;              /* REJECTED/LIMIT since the previous feedback */
-    uint32_t syncs_to_status;            /* SYNCs left until the next TPDO2 */
+    uint32_t tpdo_syncs_left[2];         /* SYNCs until TPDO1, TPDO2 (0x18xx:2) */
     uint32_t rejected_since_start;       /* TPDO2 */
     uint32_t missed_since_start;         /* TPDO2 */
 
@@ -288,6 +303,15 @@ typedef struct {
     int32_t setpoint_raw[NODE_JOINTS];   /* 0x2010: the last accepted RPDO1 */
     uint8_t setpoint_counter;            /* 0x2011 */
     uint8_t setpoint_crc;                /* 0x2012 */
+    int32_t target_raw[NODE_JOINTS];     /* 0x607A: the target accepted last */
+    double actual_rad[NODE_JOINTS];      /* 0x6064: sampled at the last SYNC */
+
+    /* communication parameters, restored by reset communication */
+    od_pdo_t pdo[OD_PDOS];               /* 0x1400.., 0x1600.., 0x1800.., 0x1A00.. */
+    uint32_t cycle_period_us;            /* 0x1006 */
+    uint8_t sync_overflow;               /* 0x1019: 0 = SYNC without a counter */
+    uint32_t consumer_entry;             /* 0x1016:1; config.host_timeout_ms follows */
+    uint32_t consumer_default_ms;        /* host_timeout_ms as node_init() was given it */
 
     /* heartbeat producer */
     uint32_t heartbeat_ms;               /* 0x1017, config default at reset communication */

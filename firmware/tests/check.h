@@ -42,5 +42,6 @@ void test_watch(void);
 void test_cli(void);
 void test_port(void);
 void test_od(const char *eds_path);
+void test_pdo(void);
 
 #endif /* COCONTOUR_CHECK_H */
