@@ -138,7 +138,8 @@ def check_outcome(tmp_path, name, args, capsys):
         assert "Traceback" not in text
         assert list(tmp_path.iterdir()) == []
         if "search budget" not in err[0]:  # only an exhausted search may take longer
-            assert "cannot be followed at this speed" in err[0] or "no plan within" in err[0], err[0]
+            assert ("cannot be followed at this speed" in err[0] or "no plan within" in err[0]
+                    or "robot B alone must follow" in err[0]), err[0]
         return "refused", err[0]
     meta = json.loads(out.with_suffix(".json").read_text())
     q, rel = commanded(out)

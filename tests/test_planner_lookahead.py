@@ -307,7 +307,8 @@ def test_no_plan_where_brute_force_finds_none(cell, la, lb, pts, grid, accel, sp
 )
 def test_random_small_cases_against_exhaustive_search(cell, monkeypatch, end, la, lb, accel, speed_frac, grid):
     """The search with the look-ahead finds exactly what exhaustive search finds, or nothing when
-    it finds nothing; without the look-ahead the same, in at least as many expansions."""
+    it finds nothing; without the look-ahead the same, in at least as many expansions. The segment
+    check (segment.py) refuses only cases where exhaustive search finds nothing."""
     if math.hypot(*end) < 2e-4:
         return
     cell, c, prof = small(cell, la, lb, [(0, 0), end], accel, speed_frac * math.sqrt(accel * math.hypot(*end)))
@@ -323,7 +324,9 @@ def test_random_small_cases_against_exhaustive_search(cell, monkeypatch, end, la
             try:
                 plans.append(planner.plan_paper(cell, c, prof, opts))
             except InfeasibleError as err:
-                assert "no plan within the joint limits" in str(err)
+                # the search found none, or the segment check refused before it: then so does brute force
+                assert "no plan within the joint limits" in str(err) or (
+                    "robot B alone must follow" in str(err) and want is None), str(err)
                 plans.append(None)
     if want is None:
         assert plans == [None, None]

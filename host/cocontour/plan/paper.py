@@ -70,8 +70,9 @@ import numpy as np
 from ..core.cell import Arm, Cell
 from ..core.contour import Contour
 from ..core.errors import InfeasibleError, InputError, UnreachableError
-from ..core.kinematics import BOUNDARY_TOL, Robot, relative
+from ..core.kinematics import BOUNDARY_TOL, Robot
 from ..core.profile import KnotProfile, PiecewiseProfile, Trapezoid
+from .segment import check_segments, contour_samples, segment_count
 
 # Node expansions before the search gives up: the corpus's hardest plan that
 # succeeds takes 15,455 (mixed.dxf, --profile adaptive); an exhausted budget
@@ -224,18 +225,6 @@ def k_grid(n: int) -> np.ndarray:
     return np.stack([k1.ravel(), k2.ravel()], axis=1)
 
 
-def segment_count(cell: Cell, profile) -> int:
-    """Segments of length T covering the profile's duration."""
-    return max(1, math.ceil(profile.duration_s / cell.segment_s - 1e-9))
-
-
-def contour_samples(cell: Cell, contour: Contour, profile, n_samples: int) -> np.ndarray:
-    """(n, 2) desired relative position at t = k Ts, placed at the cell's start."""
-    t = np.arange(n_samples) * cell.ts_s
-    c0 = np.array(relative(cell, np.array(cell.start_q_rad)))
-    return contour.points(profile.s(t)) + c0
-
-
 def derived_stop_bounds(n_seg: int, n_sub: int, ts: float, alim_d: np.ndarray) -> np.ndarray:
     """(n_seg, 2) the look-ahead bound on the derived robot's stream, per joint.
 
@@ -272,6 +261,7 @@ def plan_paper(cell: Cell, contour: Contour, profile, opts: PlannerOptions | Non
         _check_mono_reach(cell, rob_a, rob_b, q0, crel)
     else:  # the paper: robot A free, robot B derived
         free, der, fi, di, sigma = rob_a, rob_b, (0, 1), (2, 3), 1.0
+        check_segments(cell, contour, profile, crel, n_seg)  # what robot B must follow alone within a segment
         k_grid(opts.grid)  # checks the size
         kv = np.linspace(-1.0, 1.0, opts.grid)  # the grid is kv x kv, as in k_grid
         if opts.grid % 2 == 0 and n_seg % 2 == 1:
