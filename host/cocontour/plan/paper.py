@@ -137,11 +137,17 @@ class _Kin:
         y = self.l2 * np.cos(a) + self.l3 * np.cos(ab)
         return (x if self.x0 is None else self.x0 - x), y
 
-    def fk_grid(self, a, b, ia, ib):
-        """fk(a[ia], b[ib]), with the terms of a alone computed once per value of a."""
-        ab = a[ia] + b[ib]
-        x = (self.l2 * np.sin(a))[ia] + self.l3 * np.sin(ab)
-        y = (self.l2 * np.cos(a))[ia] + self.l3 * np.cos(ab)
+    def fk_grid(self, a, b):
+        """fk at every pair (a[i], b[j]), flat in the order i * len(b) + j, with the terms of a alone
+        computed once per value of a (broadcast: the same operations on the same numbers as
+        indexing a and b by the flat grid)."""
+        n, m = len(a), len(b)
+        ab = (a[:, None] + b).ravel()
+        sab, cab = np.sin(ab), np.cos(ab)
+        sab *= self.l3
+        cab *= self.l3
+        x = ((self.l2 * np.sin(a))[:, None] + sab.reshape(n, m)).ravel()
+        y = ((self.l2 * np.cos(a))[:, None] + cab.reshape(n, m)).ravel()
         return (x if self.x0 is None else self.x0 - x), y
 
     def ik_beta(self, X, Y):
@@ -313,7 +319,7 @@ def plan_paper(cell: Cell, contour: Contour, profile, opts: PlannerOptions | Non
         # eq. (10): new joint velocities of the free robot; eq. (11): Euler step (per joint, by k)
         vf0, vf1 = vf_prev[0] + dk0, vf_prev[1] + dk1
         qf0, qf1 = qf[0] + T * vf0, qf[1] + T * vf1
-        X, Y = kin_f.fk_grid(qf0, qf1, M1, M2)  # eq. (12)
+        X, Y = kin_f.fk_grid(qf0, qf1)  # eq. (12)
         # eq. (13): the derived robot makes up the rest of the relative motion
         Xd = pd[0] + (X - pf[0]) - sdc[i][0]
         Yd = pd[1] + (Y - pf[1]) - sdc[i][1]
