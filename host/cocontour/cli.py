@@ -20,13 +20,12 @@ import numpy as np
 
 from . import __version__
 from .core import contour as contours
-from .plan.balanced import DEFAULT_JERK_RAD_S3
 from .files.cell_file import default_cell_text, load_cell
 from .core.errors import CocontourError, InputError
 from .core.metrics import motion_metrics
 from .files.planio import meta_path, read_plan, write_plan, write_run
 from .plan.paper import DEFAULT_BUDGET
-from .core.profile import KnotProfile, Trapezoid
+from .core.profile import DEFAULT_JERK_RAD_S3, KnotProfile, Trapezoid
 
 # The paper's "2 [rad/s]" and "2.0 [rad/s^2]" on its 1 cm S-curve, read as
 # angular rates along the arcs: v = 2 rad/s * 0.01 m, a = 2 rad/s^2 * 0.01 m.
@@ -52,8 +51,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
     from .core import collision
     from .plan import speed
     from .core import profile as profiles
-    from .plan.balanced import BalancedOptions, peak_jerks, plan_balanced
-    from .core.metrics import JOINTS
+    from .core.metrics import JOINTS, peak_jerks
     from .plan.paper import PlannerOptions, plan_paper
 
     cell = load_cell(args.cell)
@@ -80,6 +78,8 @@ def cmd_plan(args: argparse.Namespace) -> int:
             speed.check(cell, contour, profiles.trapezoids(contour.length, stops, args.speed, args.accel))
         else:
             speed.reach(cell, contour)
+        from .plan.balanced import BalancedOptions, plan_balanced  # only here: the other methods start without it
+
         bopts = BalancedOptions(jerk_rad_s3=args.jerk, profile=args.profile or "s-curve",
                                 progress=lambda msg: print(f"plan: {msg}", file=sys.stderr))
         plan = plan_balanced(cell, contour, limits, bopts)

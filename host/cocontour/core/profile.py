@@ -23,6 +23,10 @@ import numpy as np
 
 from .errors import InfeasibleError, InputError
 
+# The balanced method's S-curve: the bound on every joint's jerk (third difference at Ts), rad/s^3.
+# Here, with the profiles, so that the command line reads its default without importing the planner.
+DEFAULT_JERK_RAD_S3 = 20.0
+
 
 class PiecewiseProfile:
     """s(t), v(t), a(t) of a profile that evaluates them as one piecewise

@@ -84,9 +84,8 @@ from ..core.kinematics import Robot, relative
 from ..core.metrics import h_objective, peak_jerks
 from .paper import Plan
 from .split import mirror_splits, nelder_mead, tie_break
-from ..core.profile import PiecewiseProfile, Trapezoid
+from ..core.profile import DEFAULT_JERK_RAD_S3, PiecewiseProfile, Trapezoid
 
-DEFAULT_JERK_RAD_S3 = 20.0
 DEFAULT_BALANCE_TOL = 0.05
 # Share of J left to the jump at a curvature discontinuity, and of the
 # acceleration limit to the curvature term on a piece.
