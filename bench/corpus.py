@@ -49,6 +49,7 @@ def plan_once(name: str, args: list[str]) -> tuple[bool, float, str]:
 
 def _short(msg: str) -> str:
     for key, text in (("cannot be followed at this speed", "speed beyond the pair's capability"),
+                      ("robot B alone must follow", "a segment robot B cannot follow alone"),
                       ("search budget", "search budget ran out"), ("leaves the cell's reach", "out of reach"),
                       ("no plan within the joint limits", "no plan within the limits")):
         if key in msg:

@@ -35,6 +35,10 @@ METHODS = {
     "adaptive": ["--profile", "adaptive"],
     "balanced": ["--method", "balanced"],
 }
+# The cells whose tree search still runs out of its budget (about 10 s; README, the corpus): any other
+# cell plans or is refused at once. Each is at the last segments of the contour, where both robots
+# must come to rest (square.csv with --profile adaptive: a stretch where robot B's stream breaks).
+EXHAUSTS = {("ellipse.csv", "paper"), ("spiral.csv", "adaptive"), ("square.csv", "adaptive")}
 # --fastest searches many plans (30-70 s a contour): the test takes three cells, the bench all of them
 FASTEST = {"fastest": ["--fastest"], "fastest-balanced": ["--fastest", "--method", "balanced"]}
 
@@ -167,6 +171,8 @@ def test_corpus_plans_hold_the_limits_and_the_input_or_are_refused(tmp_path, cap
     outcome, detail = check_outcome(tmp_path, name, METHODS[method], capsys)
     if outcome == "planned":
         assert detail["method"] in ("paper", "balanced")
+    elif "search budget" in detail:
+        assert (name, method) in EXHAUSTS, detail
 
 
 @pytest.mark.parametrize("name,method", [("circle.csv", "fastest"), ("lemniscate.csv", "fastest"),

@@ -37,6 +37,10 @@ would find without them, with fewer fold-backs. (With an even grid there is
 no k = 0, and after an odd number of segments A's velocity cannot be 0: such
 a search is refused at once.)
 
+Before the search, the cooperative method checks what its segment structure
+asks of the derived robot alone (segment.py): a contour whose acceleration
+changes too fast within one segment for robot B is refused there at once.
+
 The order of the work, for speed, without changing the result: the knot tests
 and H are computed for all children at once; the children are ranked lazily
 (the best one, the full ranking only on a fold-back); the stream, most of the
