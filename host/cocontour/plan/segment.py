@@ -37,8 +37,9 @@ from ..core.errors import InfeasibleError
 from ..core.kinematics import Robot, relative
 from ..core.profile import limited, trapezoids
 
-# A segment's demand above 1 + MARGIN is refused. The corpus's plans reach 0.97 (noisy_wave.csv);
-# the cells the search could not plan were at 1.43 and 2.52.
+# A segment's demand above 1 + MARGIN is refused. The corpus's plans reach 0.88 (star.csv, adaptive),
+# the search got through segments of 0.97 (noisy_wave.csv); the cells it could not plan were at 1.43
+# and 2.52, at the very segments where it ran out of budget.
 MARGIN = 0.1
 
 
