@@ -37,6 +37,10 @@ would find without them, with fewer fold-backs. (With an even grid there is
 no k = 0, and after an odd number of segments A's velocity cannot be 0: such
 a search is refused at once.)
 
+Before the search, the cooperative method checks what its segment structure
+asks of the derived robot alone (segment.py): a contour whose acceleration
+changes too fast within one segment for robot B is refused there at once.
+
 The order of the work, for speed, without changing the result: the knot tests
 and H are computed for all children at once; the children are ranked lazily
 (the best one, the full ranking only on a fold-back); the stream, most of the
@@ -70,8 +74,9 @@ import numpy as np
 from ..core.cell import Arm, Cell
 from ..core.contour import Contour
 from ..core.errors import InfeasibleError, InputError, UnreachableError
-from ..core.kinematics import BOUNDARY_TOL, Robot, relative
+from ..core.kinematics import BOUNDARY_TOL, Robot
 from ..core.profile import KnotProfile, PiecewiseProfile, Trapezoid
+from .segment import check_segments, contour_samples, segment_count
 
 # Node expansions before the search gives up: the corpus's hardest plan that
 # succeeds takes 15,455 (mixed.dxf, --profile adaptive); an exhausted budget
@@ -136,11 +141,17 @@ class _Kin:
         y = self.l2 * np.cos(a) + self.l3 * np.cos(ab)
         return (x if self.x0 is None else self.x0 - x), y
 
-    def fk_grid(self, a, b, ia, ib):
-        """fk(a[ia], b[ib]), with the terms of a alone computed once per value of a."""
-        ab = a[ia] + b[ib]
-        x = (self.l2 * np.sin(a))[ia] + self.l3 * np.sin(ab)
-        y = (self.l2 * np.cos(a))[ia] + self.l3 * np.cos(ab)
+    def fk_grid(self, a, b):
+        """fk at every pair (a[i], b[j]), flat in the order i * len(b) + j, with the terms of a alone
+        computed once per value of a (broadcast: the same operations on the same numbers as
+        indexing a and b by the flat grid)."""
+        n, m = len(a), len(b)
+        ab = (a[:, None] + b).ravel()
+        sab, cab = np.sin(ab), np.cos(ab)
+        sab *= self.l3
+        cab *= self.l3
+        x = ((self.l2 * np.sin(a))[:, None] + sab.reshape(n, m)).ravel()
+        y = ((self.l2 * np.cos(a))[:, None] + cab.reshape(n, m)).ravel()
         return (x if self.x0 is None else self.x0 - x), y
 
     def ik_beta(self, X, Y):
@@ -224,18 +235,6 @@ def k_grid(n: int) -> np.ndarray:
     return np.stack([k1.ravel(), k2.ravel()], axis=1)
 
 
-def segment_count(cell: Cell, profile) -> int:
-    """Segments of length T covering the profile's duration."""
-    return max(1, math.ceil(profile.duration_s / cell.segment_s - 1e-9))
-
-
-def contour_samples(cell: Cell, contour: Contour, profile, n_samples: int) -> np.ndarray:
-    """(n, 2) desired relative position at t = k Ts, placed at the cell's start."""
-    t = np.arange(n_samples) * cell.ts_s
-    c0 = np.array(relative(cell, np.array(cell.start_q_rad)))
-    return contour.points(profile.s(t)) + c0
-
-
 def derived_stop_bounds(n_seg: int, n_sub: int, ts: float, alim_d: np.ndarray) -> np.ndarray:
     """(n_seg, 2) the look-ahead bound on the derived robot's stream, per joint.
 
@@ -272,6 +271,7 @@ def plan_paper(cell: Cell, contour: Contour, profile, opts: PlannerOptions | Non
         _check_mono_reach(cell, rob_a, rob_b, q0, crel)
     else:  # the paper: robot A free, robot B derived
         free, der, fi, di, sigma = rob_a, rob_b, (0, 1), (2, 3), 1.0
+        check_segments(cell, contour, profile, crel, n_seg)  # what robot B must follow alone within a segment
         k_grid(opts.grid)  # checks the size
         kv = np.linspace(-1.0, 1.0, opts.grid)  # the grid is kv x kv, as in k_grid
         if opts.grid % 2 == 0 and n_seg % 2 == 1:
@@ -323,7 +323,7 @@ def plan_paper(cell: Cell, contour: Contour, profile, opts: PlannerOptions | Non
         # eq. (10): new joint velocities of the free robot; eq. (11): Euler step (per joint, by k)
         vf0, vf1 = vf_prev[0] + dk0, vf_prev[1] + dk1
         qf0, qf1 = qf[0] + T * vf0, qf[1] + T * vf1
-        X, Y = kin_f.fk_grid(qf0, qf1, M1, M2)  # eq. (12)
+        X, Y = kin_f.fk_grid(qf0, qf1)  # eq. (12)
         # eq. (13): the derived robot makes up the rest of the relative motion
         Xd = pd[0] + (X - pf[0]) - sdc[i][0]
         Yd = pd[1] + (Y - pf[1]) - sdc[i][1]
