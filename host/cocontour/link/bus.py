@@ -40,7 +40,6 @@ remote and extended frames are logged and counted, not returned.
 from __future__ import annotations
 
 import errno
-import math
 import select
 import socket
 import time
@@ -207,8 +206,7 @@ class CanBus:
             sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF_BYTES)
         except OSError:
             pass        # an old kernel or not a CAN socket: no drop count, the default queue
-        self._poll = select.poll()
-        self._poll.register(sock, select.POLLIN)
+        self._rlist = [sock]
         if log_path is not None:
             self._log_file = CandumpLog(log_path, channel)
 
@@ -306,9 +304,9 @@ class CanBus:
         if out or timeout_s <= 0:
             return out
         deadline = time.monotonic() + timeout_s
-        while True:        # error, remote and extended frames wake the poll but are not returned
-            try:
-                ready = self._poll.poll(max(1, math.ceil(timeout_s * 1e3)))
+        while True:        # error, remote and extended frames wake the wait but are not returned
+            try:           # select: microseconds (poll's milliseconds would make --realtime late)
+                ready, _, _ = select.select(self._rlist, (), (), timeout_s)
             except OSError as err:
                 raise self._recv_error(err) from err
             if ready:

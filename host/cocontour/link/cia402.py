@@ -39,7 +39,9 @@ SDO_TX_BASE = 0x580          # the node's answers
 RPDO2_BASE = 0x300           # the controlwords of both axes, u16 each (proto/README.md)
 AXIS_OFFSET = 0x800
 AXES = (1, 2)
-DEFAULT_TIMEOUT_S = 0.5      # per SDO exchange; the node answers within a millisecond
+# Per SDO exchange. The node answers within a millisecond, but an emulated guest
+# under a flood of frames took more than 0.5 s (test_a_flood_on_other_ids...).
+DEFAULT_TIMEOUT_S = 2.0
 
 CONTROLWORD = 0x6040
 STATUSWORD = 0x6041
@@ -137,11 +139,10 @@ def _exchange(bus: BusLike, node: int, request: bytes, index: int, sub: int, act
     bus.send(SDO_RX_BASE + node, request)
     deadline = clock() + timeout_s
     while True:
-        left = deadline - clock()
-        if left <= 0:
-            raise SdoTimeout(node, index, sub, action, timeout_s)
-        frame = bus.recv(left)
-        if frame is None:
+        frame = bus.recv(max(deadline - clock(), 0.0))
+        if frame is None:                   # a verdict only after a read that found nothing
+            if clock() >= deadline:
+                raise SdoTimeout(node, index, sub, action, timeout_s)
             continue
         data = bytes(frame.data)
         if frame.cob_id != SDO_TX_BASE + node or len(data) != 8:
