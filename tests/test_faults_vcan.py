@@ -41,6 +41,7 @@ from cocontour.files.cell_file import load_cell
 import e2e_plans
 from cocontour.cli import main
 from cocontour.upload.nodes import DEFAULT_BINARY, Nodes
+from cocontour.upload.options import DEFAULT_WINDOW
 from cocontour.files.planio import write_plan
 from cocontour.core.servo import simulate
 
@@ -200,6 +201,19 @@ class Relay:
         return self.proc.returncode, err, drops
 
 
+WINDOW = DEFAULT_WINDOW      # lockstep cycles in flight: their feedback may be missing when a run stops
+
+
+def trailing_lost(status: np.ndarray) -> int:
+    """How many cycles at the end of a run have no feedback (-1), with none missing before."""
+    lost = np.flatnonzero(status == -1)
+    n = 0
+    while n < len(lost) and lost[len(lost) - 1 - n] == len(status) - 1 - n:
+        n += 1
+    assert n == len(lost), f"feedback missing before the last cycles: {lost[:10]}"
+    return n
+
+
 def held_setpoints(qs: np.ndarray, missed: np.ndarray) -> np.ndarray:
     """The setpoints a node applied: where missed[k], the last applied one is held (MISSED)."""
     out = qs.copy()
@@ -233,9 +247,10 @@ def test_a_node_without_setpoints_stops_after_max_missed_and_the_host_says_why(p
     cycles, qs, st, meta = read_run(run)
     assert meta["complete"] is False and meta["reason"] == "node_fault"
     assert cycles == list(range(len(cycles)))                                  # nothing lost on the host
-    # node 1 followed throughout; its feedback of the last cycle may still be in flight when
-    # node 2's FAULT stops the run (-1, as in the node-kill test)
-    assert np.all(st[:-1, 0] == 0) and st[-1, 0] in (0, -1)
+    # node 1 followed throughout; its feedback of the last cycles (the window in flight) may
+    # still be missing when node 2's FAULT stops the run (-1, as in the node-kill test)
+    in_flight = trailing_lost(st[:, 0])
+    assert in_flight <= WINDOW and np.all(st[: len(st) - in_flight, 0] == 0)
     fault = np.flatnonzero(st[:, 1] & proto.StatusBit.FAULT)
     assert np.all(st[:MAX_MISSED - 1, 1] == proto.StatusBit.MISSED)          # held, said so, went on
     assert fault.size and fault[0] == MAX_MISSED - 1                          # the 20th SYNC in a row
@@ -281,7 +296,8 @@ def test_a_killed_node_is_found_within_three_heartbeats_and_the_run_kept(plan, c
     assert meta["error"].startswith("node 2 (robot B) lost") and meta["cycles"] == len(cycles)
     assert cycles == list(range(len(cycles))) and len(cycles) >= at          # every cycle sent, once
     assert np.all(st[:, 0] == 0)
-    assert np.all(st[:-1, 1] == 0) and st[-1, 1] == -1                        # only the one in flight
+    in_flight = trailing_lost(st[:, 1])                                          # only those in flight
+    assert 1 <= in_flight <= WINDOW and np.all(st[: len(st) - in_flight, 1] == 0)
     feedback_2 = sum(1 for _, cob, _ in frames if cob == proto.feedback_cob_id(2))
     assert feedback_2 == len(cycles) - 1
     ref = simulate(plan_qs(plan)[: len(cycles)], cell.kp_1_s, cell.kv_1_s, cell.ts_s)
