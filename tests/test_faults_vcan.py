@@ -299,7 +299,7 @@ def test_a_killed_node_is_found_within_three_heartbeats_and_the_run_kept(plan, c
     in_flight = trailing_lost(st[:, 1])                                          # only those in flight
     assert 1 <= in_flight <= WINDOW and np.all(st[: len(st) - in_flight, 1] == 0)
     feedback_2 = sum(1 for _, cob, _ in frames if cob == proto.feedback_cob_id(2))
-    assert feedback_2 == len(cycles) - 1
+    assert feedback_2 == len(cycles) - in_flight
     ref = simulate(plan_qs(plan)[: len(cycles)], cell.kp_1_s, cell.kv_1_s, cell.ts_s)
     assert np.max(np.abs(qs[:, :2] - ref[:, :2])) <= QUANTUM_RAD
     assert np.max(np.abs(qs[:-1, 2:] - ref[:-1, 2:])) <= QUANTUM_RAD and np.all(np.isnan(qs[-1, 2:]))

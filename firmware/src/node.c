@@ -287,14 +287,36 @@ static bool is_consumed_id(const node_t *n, uint32_t id)
 
 size_t node_rx_filters(const node_t *n, node_rx_filter_t filters[NODE_RX_FILTERS])
 {
-    const node_rx_filter_t all[NODE_RX_FILTERS] = {
-        {PROTO_COB_NMT, PROTO_COB_ID_MAX},
-        {PROTO_COB_SYNC, PROTO_COB_ID_MAX},
-        {PROTO_COB_HOST_HEARTBEAT, PROTO_COB_ID_MAX},
-        {n->config.node_id, 0x07Fu},  /* any function code of this node id */
+    /* Exact ids, not "any function code of this node id": a mask on the node id
+     * would also let in 0x000 + id (no function code), and a flood there filled
+     * the socket's queue until setpoints were dropped. */
+    /* received: RPDO1..4 and SDO requests (acted on, or counted); sent by this
+     * node: EMCY, TPDO1..4, SDO answers, heartbeat (another sender there is
+     * counted in rx_own_cob_id) */
+    static const uint32_t own_bases[] = {
+        PROTO_COB_RPDO1_BASE,
+        PROTO_COB_RPDO2_BASE,
+        0x400u,
+        0x500u,
+        PROTO_COB_SDO_RX_BASE,
+        PROTO_COB_EMCY_BASE,
+        PROTO_COB_TPDO1_BASE,
+        PROTO_COB_TPDO2_BASE,
+        0x380u,
+        0x480u,
+        PROTO_COB_SDO_TX_BASE,
+        PROTO_COB_HEARTBEAT_BASE,
     };
-    memcpy(filters, all, sizeof(all));
-    return NODE_RX_FILTERS;
+    _Static_assert(3u + sizeof(own_bases) / sizeof(own_bases[0]) == NODE_RX_FILTERS,
+                   "NODE_RX_FILTERS counts every filter");
+    size_t k = 0;
+    filters[k++] = (node_rx_filter_t){PROTO_COB_NMT, PROTO_COB_ID_MAX};
+    filters[k++] = (node_rx_filter_t){PROTO_COB_SYNC, PROTO_COB_ID_MAX};
+    filters[k++] = (node_rx_filter_t){PROTO_COB_HOST_HEARTBEAT, PROTO_COB_ID_MAX};
+    for (size_t i = 0; i < sizeof(own_bases) / sizeof(own_bases[0]); i++) {
+        filters[k++] = (node_rx_filter_t){own_bases[i] + n->config.node_id, PROTO_COB_ID_MAX};
+    }
+    return k;
 }
 
 /* Everything not consumed: sort by CANopen function code and node id. */

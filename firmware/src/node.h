@@ -399,9 +399,10 @@ bool node_pop_tx(node_t *n, node_frame_t *out);
  * node_on_frame() can do more with than count them as another node's or
  * unknown (rx_foreign, rx_unknown). An id passes a filter when
  * (id & mask) == filter.id. They are NMT 0x000, SYNC 0x080, the host
- * heartbeat 0x77F, and every id of this node's node id (its RPDO1, RPDO2
- * and SDO requests, which it acts on, and the ids it sends on, on which
- * another sender counts in rx_own_cob_id: a duplicate node id). 29-bit
+ * heartbeat 0x77F, and exactly the ids of this node that matter: its
+ * RPDO1..4 and SDO requests, which it acts on or counts, and the ids it sends on
+ * (EMCY, TPDO1..4, SDO answer, heartbeat), on which another sender
+ * counts in rx_own_cob_id: a duplicate node id. 29-bit
  * frames are only counted (rx_extended) and need not pass. Fills filters[]
  * and returns how many (NODE_RX_FILTERS).
  */
@@ -410,7 +411,7 @@ typedef struct {
     uint32_t mask;
 } node_rx_filter_t;
 
-#define NODE_RX_FILTERS 4u
+#define NODE_RX_FILTERS 15u
 size_t node_rx_filters(const node_t *n, node_rx_filter_t filters[NODE_RX_FILTERS]);
 
 /* CiA 402: an axis's statusword (0x6041/0x6841), and a controlword

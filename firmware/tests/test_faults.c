@@ -451,7 +451,7 @@ static void check_rx_filters(const char *state)
     CHECK_MSG(missing == 0, "%s: %d ids the node acts on are filtered out", state, missing);
     CHECK_MSG(dropped_ok == dropped, "%s: %d of %d frames filtered out only counted", state,
               dropped_ok, dropped);
-    CHECK_MSG(passed == 3 + 16, "%s: %d ids pass", state, passed);  /* 3 + 16 function codes */
+    CHECK_MSG(passed == 3 + 12, "%s: %d ids pass", state, passed);  /* 3 + 12 of this node */
 }
 
 static void test_rx_filters(void)
@@ -482,6 +482,7 @@ static void test_rx_filters(void)
           passes(f, NODE_RX_FILTERS, 0x080));
     CHECK(!passes(f, NODE_RX_FILTERS, 0x601) && !passes(f, NODE_RX_FILTERS, 0x201) &&
           !passes(f, NODE_RX_FILTERS, 0x07F) && !passes(f, NODE_RX_FILTERS, 0x081));
+    CHECK(!passes(f, NODE_RX_FILTERS, 0x07E));  /* the node id without a function code */
     check_rx_filters("node 126");
 }
 
