@@ -302,7 +302,8 @@ def test_a_killed_node_is_found_within_three_heartbeats_and_the_run_kept(plan, c
     assert feedback_2 == len(cycles) - in_flight
     ref = simulate(plan_qs(plan)[: len(cycles)], cell.kp_1_s, cell.kv_1_s, cell.ts_s)
     assert np.max(np.abs(qs[:, :2] - ref[:, :2])) <= QUANTUM_RAD
-    assert np.max(np.abs(qs[:-1, 2:] - ref[:-1, 2:])) <= QUANTUM_RAD and np.all(np.isnan(qs[-1, 2:]))
+    kept = len(cycles) - in_flight
+    assert np.max(np.abs(qs[:kept, 2:] - ref[:kept, 2:])) <= QUANTUM_RAD and np.all(np.isnan(qs[kept:, 2:]))
 
 
 # --- the host killed mid-run ---------------------------------------------------------------
