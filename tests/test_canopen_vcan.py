@@ -463,7 +463,14 @@ def test_csp_by_an_independent_master(network, nodes):
                          [(k, pairs[k], round(ref[k] / QUANTUM_RAD)) for k in bad[:3]])
                 assert not bad, where
                 plan = [p[j] for p in plans[node.id]]
-                assert len(set(targets)) >= 0.9 * len(set(plan)), where
+                # the targets applied are the plan's, in its order (the plan is monotonic)...
+                index = {v: i for i, v in enumerate(plan)}
+                assert all(u in index for u in targets), where
+                order = [index[u] for u in targets]
+                assert order == sorted(order), where
+                # ...and most of them: how many SYNCs come before the master's callback thread
+                # sent the next target depends on the guest's speed (89-100 % seen here)
+                assert len(set(targets)) >= 0.5 * len(set(plan)), where
                 assert targets[-1] == plan[-1], where
         old_timeout = node1.sdo.RESPONSE_TIMEOUT
         for node in drives:   # the bus was busy: a slow guest answers late
