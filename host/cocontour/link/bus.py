@@ -194,7 +194,6 @@ class CanBus:
         self.error_frames = 0     # error frames seen (logged, not returned)
         self.other_frames = 0     # remote, extended or FD frames seen (logged, not returned)
         self.dropped = 0          # frames the receive queue dropped (kernel count): dropped_frames()
-        self.listening: tuple[int, ...] | None = None    # the kernel filter's ids; None = all
         self._queue: deque[Received] = deque()
         self._heartbeat: can.broadcastmanager.CyclicSendTaskABC | None = None
         self._heartbeat_id = -1
@@ -216,12 +215,10 @@ class CanBus:
 
     def listen(self, cob_ids: Iterable[int]) -> None:
         """Let only these 11-bit data-frame COB-IDs (and error frames) into the receive queue."""
-        ids = tuple(sorted(set(cob_ids)))
         if self._bus is None:
             return                       # over_socket: no kernel filter
         self._bus.set_filters([{"can_id": i, "can_mask": frames.CAN_SFF_MASK, "extended": False}
-                               for i in ids])
-        self.listening = ids
+                               for i in sorted(set(cob_ids))])
 
     # --- sending ---------------------------------------------------------------
 

@@ -66,6 +66,7 @@ CYCLE_MODULUS = 16          # the feedback carries the SYNC counter mod 16
 
 # --- positions ------------------------------------------------------------------
 QUANTUM_RAD = 5e-7
+RAW_PER_RAD = 2_000_000     # 1 / QUANTUM_RAD exactly: raw_to_rad divides by it
 RAW_MIN = -(1 << 23)
 RAW_MAX = (1 << 23) - 1
 POSITION_MIN_RAD = RAW_MIN * QUANTUM_RAD    # -4.194304
@@ -274,7 +275,7 @@ def raw_to_rad(raw: int) -> float:
     (raw / 2e6 is one correctly rounded division; raw * 5e-7 would carry the
     representation error of 5e-7 too, e.g. 1.1195009999999999 for 1.119501.)
     """
-    return raw / 2_000_000
+    return raw / RAW_PER_RAD
 
 
 # --- frames ---------------------------------------------------------------------

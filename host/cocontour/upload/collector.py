@@ -15,7 +15,6 @@ ROBOTS = ("A", "B")
 WINDOW = proto.CYCLE_MODULUS   # a feedback can only be matched to one of the last 16 cycles sent
 CYCLE_LIST_MAX = 1000       # cycles listed per node and flag in RUN.json (the count stays exact)
 
-RAW_PER_RAD = 2_000_000      # proto.raw_to_rad: raw / 2e6
 FEEDBACK_LEN = 7             # bytes of a TPDO1 (proto/cocontour.dbc)
 
 NAN = float("nan")
@@ -197,8 +196,8 @@ class Collector:
             return
         self._have[i] |= 1 << slot
         q = self._q[i]
-        q[2 * slot] = j1_raw / RAW_PER_RAD            # proto.raw_to_rad, inlined
-        q[2 * slot + 1] = j2_raw / RAW_PER_RAD
+        q[2 * slot] = j1_raw / proto.RAW_PER_RAD      # proto.raw_to_rad, inlined
+        q[2 * slot + 1] = j2_raw / proto.RAW_PER_RAD
         self._st[i][slot] = status
         self.received[slot] += 1
         if status:

@@ -78,7 +78,8 @@ from .summary import print_summary, summary
 from .watch import start_nodes, stop_nodes, wait_for_nodes
 
 
-def _check_args(args: argparse.Namespace) -> tuple[int, int]:
+def _check_args(args: argparse.Namespace) -> tuple[tuple[int, int], int]:
+    """(node ids of robot A and B, lockstep window) of valid arguments; InputError otherwise."""
     for name in ("timeout", "boot_timeout", "node_timeout"):
         v = getattr(args, name)
         if not (math.isfinite(v) and v > 0):
@@ -96,7 +97,7 @@ def _check_args(args: argparse.Namespace) -> tuple[int, int]:
     for opt, path in (("-o", args.output), ("--log", args.log)):
         if path is not None and not Path(path).resolve().parent.is_dir():
             raise InputError(f"{opt} {path}: the folder {Path(path).parent} does not exist; create it first")
-    return nodes
+    return nodes, window
 
 
 def run(args: argparse.Namespace, open_bus: OpenBus | None = None, clock: Clock | None = None) -> int:
@@ -109,7 +110,7 @@ def run(args: argparse.Namespace, open_bus: OpenBus | None = None, clock: Clock 
     """
     from ..files.planio import RunWriter, meta_path, read_plan
 
-    nodes = _check_args(args)
+    nodes, window = _check_args(args)
     plan = read_plan(args.plan)
     ts_s = float(plan.ts_s)
     raws = proto.quantise_array(plan.qs, JOINTS)  # refuses an out-of-range plan now
@@ -126,7 +127,6 @@ def run(args: argparse.Namespace, open_bus: OpenBus | None = None, clock: Clock 
 
         open_bus = open_can
     bus: HostBus = open_bus(args.channel, args.log)
-    window = getattr(args, "window", DEFAULT_WINDOW)
     failure: BaseException | None = None
     writer: RunWriter | None = None
     rows: RunRows | None = None
