@@ -21,6 +21,7 @@ servo model's.
 from __future__ import annotations
 
 import math
+import socket
 import threading
 import time
 from pathlib import Path
@@ -408,6 +409,16 @@ def test_csp_by_an_independent_master(network, nodes):
     every sample of the trajectory must have been applied.
     """
     net, node1 = network
+    # The reference below counts servo steps by the TPDOs received, so the master must
+    # not lose one: a queue deep enough for seconds of a stalled guest (the default,
+    # about 200 frames, overflowed once in CI). SYNC's arrival numbers each TPDO, to
+    # name any that went missing all the same.
+    net.bus.socket.setsockopt(socket.SOL_SOCKET, getattr(socket, "SO_RCVBUFFORCE", 33), 1 << 23)
+    syncs = [0]
+
+    def on_sync(*_) -> None:
+        syncs[0] += 1
+
     node2 = BaseNode402(2, str(EDS))
     net.add_node(node2)
     drives = (node1, node2)
@@ -415,6 +426,7 @@ def test_csp_by_an_independent_master(network, nodes):
     plans = {n.id: [[round(a * (1 - math.cos(math.pi * k / CSP_SAMPLES)) / QUANTUM_RAD)
                      for a in amplitudes[n.id]] for k in range(CSP_SAMPLES + 1)] for n in drives}
     seen: dict[tuple[int, int], list[tuple[int, int]]] = {(n.id, j): [] for n in drives for j in (0, 1)}
+    at_sync: dict[tuple[int, int], list[int]] = {key: [] for key in seen}
     done = threading.Event()
 
     def send(node, k: int) -> None:
@@ -425,6 +437,7 @@ def test_csp_by_an_independent_master(network, nodes):
     def on_axis(node, j: int):
         def cb(pdo):
             seen[(node.id, j)].append((pdo[0].raw, pdo[1].raw))   # (y_k, u_k)
+            at_sync[(node.id, j)].append(syncs[0])
             if j == 1:
                 send(node, len(seen[(node.id, 1)]))    # the next sample, before the next SYNC
             if all(len(v) > CSP_SAMPLES + 5 for v in seen.values()):
@@ -432,6 +445,7 @@ def test_csp_by_an_independent_master(network, nodes):
         return cb
 
     syncing = False
+    net.subscribe(0x080, on_sync)
     try:
         for node in drives:
             _configure_csp(node)
@@ -459,8 +473,12 @@ def test_csp_by_an_independent_master(network, nodes):
                 ref = simulate([u * QUANTUM_RAD for u in targets], 25.0, 150.0, 1e-3)
                 errors = [abs(y * QUANTUM_RAD - r) for y, r in zip(achieved, ref)]
                 bad = [k for k, e in enumerate(errors) if e > QUANTUM_RAD]
+                numbers = at_sync[(node.id, j)]
+                unanswered = [b for a, b in zip(numbers, numbers[1:]) if b != a + 1]
+                assert numbers[-1] >= len(numbers), (node.id, j, numbers[-5:])
                 where = (node.id, j, len(pairs), bad[:5],
-                         [(k, pairs[k], round(ref[k] / QUANTUM_RAD)) for k in bad[:3]])
+                         [(k, pairs[k], round(ref[k] / QUANTUM_RAD)) for k in bad[:3]],
+                         f"SYNCs without this TPDO before SYNC {unanswered[:5]}")
                 assert not bad, where
                 plan = [p[j] for p in plans[node.id]]
                 # the targets applied are the plan's, in its order (the plan is monotonic)...
@@ -483,6 +501,7 @@ def test_csp_by_an_independent_master(network, nodes):
     finally:
         if syncing:
             net.sync.stop()
+        net.unsubscribe(0x080, on_sync)
         for node in drives:
             node.tpdo[1].callbacks.clear()
             node.tpdo[2].callbacks.clear()
