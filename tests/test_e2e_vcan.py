@@ -13,6 +13,7 @@ import sys
 import time
 from pathlib import Path
 
+import cantools
 import numpy as np
 import pytest
 
@@ -54,13 +55,24 @@ def read_rows(path):
         return r.fieldnames, list(r)
 
 
-def decode_log(log: Path) -> dict[int, dict[int, tuple[float, float]]]:
-    """Feedback positions per node, in log order, decoded by the cantools CLI with proto's DBC."""
+def decode_log(log: Path, cli: bool) -> dict[int, list[tuple[float, float]]]:
+    """Feedback positions per node, in log order, decoded with proto's DBC by cantools:
+    by its CLI (`cantools decode`, about 50 s for the paper's run in the guest) or by its
+    log reader and database in this process."""
+    fb: dict[int, list[tuple[float, float]]] = {1: [], 2: []}
+    if not cli:
+        db = cantools.database.load_file(str(DBC))
+        node_of = {db.get_message_by_name(f"FEEDBACK_{n}").frame_id: n for n in fb}
+        with log.open() as f:
+            for _, frame in cantools.logreader.Parser(f).iterlines(keep_unknowns=False):
+                if frame is not None and frame.frame_id in node_of:
+                    msg = db.decode_message(frame.frame_id, frame.data)
+                    fb[node_of[frame.frame_id]].append((msg["Joint1ActualPosition"], msg["Joint2ActualPosition"]))
+        return fb
     out = subprocess.run(
         [sys.executable, "-m", "cantools", "decode", "--single-line", str(DBC)],
         stdin=log.open(), capture_output=True, text=True, check=True,
     ).stdout
-    fb: dict[int, list[tuple[float, float]]] = {1: [], 2: []}
     pat = re.compile(r"FEEDBACK_(\d)\(Joint1ActualPosition: ([-0-9.e]+) rad, Joint2ActualPosition: ([-0-9.e]+) rad")
     for line in out.splitlines():
         m = pat.search(line)
@@ -132,8 +144,9 @@ def test_lockstep_upload_reproduces_the_reference_servo_model(plans, tmp_path, w
     print(f"{which}: achieved contour error over vcan max {np.max(err) * 1e6:.4g} um, "
           f"rms {np.sqrt(np.mean(err**2)) * 1e6:.4g} um ({len(rows)} cycles)")
 
-    # the candump log decodes with cantools and proto's DBC, and agrees with RUN.csv
-    fb = decode_log(log)
+    # the candump log decodes with cantools and proto's DBC, and agrees with RUN.csv: by the
+    # CLI a user would run once, by cantools' own log reader for the other plans
+    fb = decode_log(log, cli=which == "coop" and binary == DEFAULT_BINARY)
     assert len(fb[1]) == len(fb[2]) == len(rows)
     np.testing.assert_allclose(np.array(fb[1]), qs_run[:, 0:2], atol=1e-9)
     np.testing.assert_allclose(np.array(fb[2]), qs_run[:, 2:4], atol=1e-9)
