@@ -37,7 +37,8 @@ class Rx:
 class FakeNodes:
     """Two nodes behind a mock bus object: apply the setpoint at SYNC, answer with feedback.
 
-    y_k = u_k (an ideal servo), so the achieved run must equal the quantised plan.
+    y_k = u_k (an ideal servo), so the achieved run must equal the quantised plan;
+    after follow_servo(kp, kv, ts) y_k is the eq. (8) servo's instead, as the firmware's.
     Each node sends a heartbeat every 100 ms of the fake clock, as the
     firmware does. latency_s delays each feedback; drop(node, k) and
     silent_from[node] make a live node lose feedback (its heartbeat goes
@@ -82,6 +83,8 @@ class FakeNodes:
         self.controlword = {(n, axis): 0x00 for n in nodes for axis in (1, 2)}
         self.held = {n: (0, 0) for n in nodes}
         self.gated = False
+        self.servo: tuple[np.ndarray, np.ndarray] | None = None   # follow_servo()
+        self.servo_state: dict[int, np.ndarray] = {}
         for n in nodes:
             for state in boot_states:
                 self._push(0.0, *proto.encode(proto.Heartbeat(n, state)))
@@ -134,11 +137,32 @@ class FakeNodes:
                 if sp is None:
                     sp = proto.Setpoint(n, *self.held[n], frame.counter)
                 self.held[n] = (sp.joint1_raw, sp.joint2_raw)
-                fb = proto.Feedback(n, sp.joint1_raw, sp.joint2_raw, proto.feedback_cycle(frame.counter), status)
+                y1, y2 = self._servo_step(n, sp.joint1_raw, sp.joint2_raw)
+                fb = proto.Feedback(n, y1, y2, proto.feedback_cycle(frame.counter), status)
                 self._push(self.latency_s, *proto.encode(fb))
                 if (self.k + 1) % 100 == 0:
                     self._push(self.latency_s, *proto.encode(proto.Status(n, 5, status, 0, 0, 0)))
             self.k += 1
+
+    def follow_servo(self, kp_1_s: float, kv_1_s: float, ts_s: float) -> None:
+        """From now on each axis answers with its eq. (8) servo's position (zero-order hold,
+        from rest at its first setpoint, rounded to the quantum), as the firmware, not y = u."""
+        from cocontour.core.servo import zoh
+
+        self.servo = zoh(kp_1_s, kv_1_s, ts_s)
+
+    def _servo_step(self, n: int, u1: int, u2: int) -> tuple[int, int]:
+        """(y1, y2) raw reported at this SYNC for setpoints (u1, u2) raw; the servo then moves."""
+        if self.servo is None:
+            return u1, u2
+        phi, gamma = self.servo
+        u = np.array([u1, u2], dtype=float) * proto.QUANTUM_RAD
+        x = self.servo_state.get(n)
+        if x is None:
+            x = np.stack([u, np.zeros(2)])          # (position, velocity) x axis
+        y = np.rint(x[0] / proto.QUANTUM_RAD).astype(int)
+        self.servo_state[n] = phi @ x + gamma[:, None] * u[None, :]
+        return int(y[0]), int(y[1])
 
     def enabled(self, n: int) -> bool:
         return not self.gated or all(self.controlword[(n, axis)] == 0x0F for axis in (1, 2))

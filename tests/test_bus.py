@@ -6,6 +6,7 @@ from __future__ import annotations
 import errno
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -51,7 +52,7 @@ def test_vcan0_on_a_kernel_without_can():
     (errno.EPERM, "ip link show vcan7", CREATE.format(ch="vcan7")),
 ])
 def test_open_error_messages(code, words, fix):
-    err = busmod._open_error("vcan7", OSError(code, "boom"))
+    err = busmod.open_error("vcan7", OSError(code, "boom"))
     assert isinstance(err, BusError)
     assert words in str(err) and fix in str(err)
 
@@ -122,3 +123,12 @@ def test_can_bus_and_the_fake_are_the_port_type():
     # here at run time: the methods are there, on the real bus and on the tests' stand-in
     assert issubclass(busmod.CanBus, port.HostBus) and issubclass(busmod.CanBus, port.BusLike)
     assert isinstance(FakeNodes(), port.HostBus)
+
+
+def test_binding_to_a_network_interface_that_is_not_can_says_so():
+    # binding a CAN socket to a non-CAN interface fails with ENODEV, as for a missing one:
+    # the loopback interface (type 772) is named as not CAN, not as missing
+    assert Path("/sys/class/net/lo/type").read_text().strip() == "772"
+    with pytest.raises(BusError, match="cannot use lo: it is a network interface but not a CAN one"):
+        raise busmod.open_error("lo", OSError(errno.ENODEV, "No such device"))
+    assert "no such network interface" in str(busmod.open_error("cctest-none0", OSError(errno.ENODEV, "x")))

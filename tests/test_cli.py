@@ -51,6 +51,30 @@ def test_plan_then_simulate_writes_the_documented_files(tmp_path, capsys):
     X, Y = K.relative(cell, rdata[:, 2:6])
     np.testing.assert_allclose(rdata[:, 6], X, atol=1e-15)
     np.testing.assert_allclose(rdata[:, 7], Y, atol=1e-15)
+    rmeta = json.loads((tmp_path / "run.json").read_text())
+    assert rmeta["accepted"] is True and rmeta["acceptance"]["reasons"] == []
+    assert capsys.readouterr().out.startswith("simulate: run accepted (joint limits, contour error within bounds)")
+
+
+def test_simulate_judges_the_run_against_the_limits_and_the_contour_bound(tmp_path, capsys):
+    from cocontour.core.acceptance import EXIT_NOT_ACCEPTED
+    from cocontour.files.planio import read_plan, write_plan
+
+    plan = tmp_path / "plan.csv"
+    assert main(["plan", "--no-compensation", "-o", str(plan)]) == 0
+    assert main(["simulate", str(plan), "-o", str(tmp_path / "r.csv"), "--max-contour-error", "1e-5"]) \
+        == EXIT_NOT_ACCEPTED                                  # the servo's lag is about 22 um
+    capsys.readouterr()
+    meta = json.loads((tmp_path / "r.json").read_text())
+    assert meta["accepted"] is False and meta["acceptance"]["contour_error"]["max_m"] > 1e-5
+    # the same motion in 4/5 of the time: accelerations x 25/16 = 0.98 rad/s^2 > 0.63
+    p = read_plan(plan)
+    fast = tmp_path / "fast.csv"
+    write_plan(fast, p.ts, p.qs[np.minimum(np.rint(np.arange(len(p.qs)) * 1.25).astype(int), len(p.qs) - 1)],
+               p.meta)
+    assert main(["simulate", str(fast), "-o", str(tmp_path / "f.csv")]) == EXIT_NOT_ACCEPTED
+    first = capsys.readouterr().out.splitlines()[0]
+    assert first.startswith("simulate: run NOT ACCEPTED: ") and "over its limit 0.63" in first, first
 
 
 def test_mono_plan_keeps_robot_b_still(tmp_path):

@@ -43,6 +43,7 @@ from cocontour.cli import main
 from cocontour.upload.nodes import DEFAULT_BINARY, Nodes
 from cocontour.upload.options import DEFAULT_WINDOW
 from cocontour.files.planio import write_plan
+from cocontour.core.acceptance import EXIT_NOT_ACCEPTED
 from cocontour.core.servo import simulate
 
 pytestmark = pytest.mark.vcan
@@ -429,9 +430,11 @@ def test_one_percent_lost_setpoints_are_each_flagged_and_nothing_else(plan, cell
             rcode, rerr, drops = relay.stop()
         statuses = nodes.stop()
     out, err = capsys.readouterr()
-    if code != 0:
+    if code not in (0, EXIT_NOT_ACCEPTED):
         print(out, err[-3000:])
-    assert code == 0 and rcode == 0 and statuses == {1: 0, 2: 0}, (err.splitlines()[-1], rerr, nodes.stderr)
+    # exit 3 where a held setpoint moved the servo by more than the band (checked below)
+    assert code in (0, EXIT_NOT_ACCEPTED) and rcode == 0 and statuses == {1: 0, 2: 0}, \
+        (err.splitlines()[-1:], rerr, nodes.stderr)
     cycles, qs, st, meta = read_run(run)
     n = len(plan_qs(plan))
     assert meta["complete"] is True and cycles == list(range(n))             # none lost or repeated
@@ -452,6 +455,14 @@ def test_one_percent_lost_setpoints_are_each_flagged_and_nothing_else(plan, cell
     held[:, :2] = held_setpoints(held[:, :2], st[:, 0] & proto.StatusBit.MISSED)
     held[:, 2:] = held_setpoints(held[:, 2:], st[:, 1] & proto.StatusBit.MISSED)
     assert np.max(np.abs(qs - simulate(held, cell.kp_1_s, cell.kv_1_s, cell.ts_s))) <= QUANTUM_RAD
+    # ...so the run is not quite the plan's motion: the acceptance measured how far, against
+    # the reference of the plan as sent (the test's own figure: the held servo's deviation)
+    ref = simulate(np.rint(plan_qs(plan) / QUANTUM_RAD) * QUANTUM_RAD, cell.kp_1_s, cell.kv_1_s, cell.ts_s)
+    want = np.max(np.abs(simulate(held, cell.kp_1_s, cell.kv_1_s, cell.ts_s) - ref))
+    band = meta["acceptance"]["servo_band"]
+    assert abs(band["deviation_max_rad"] - want) <= QUANTUM_RAD, (band, want)
+    assert meta["accepted"] is (code == 0) is (band["deviation_max_rad"] <= QUANTUM_RAD)
+    report("1 % setpoint loss: acceptance", deviation_max_rad=band["deviation_max_rad"], accepted=meta["accepted"])
     # the relay's record names the frames the host sent for those cycles (its log is on vcan1)
     sent = {}
     k = 0

@@ -25,6 +25,7 @@ from hypothesis import strategies as st
 from cocontour.files.cell_file import default_cell_text, load_cell
 from cocontour.cli import main
 from cocontour.files.contour_file import read_csv as read_contour_csv
+from cocontour.core.acceptance import EXIT_NOT_ACCEPTED
 from cocontour.core.errors import InputError
 from cocontour.files.planio import read_plan, write_plan
 
@@ -50,12 +51,17 @@ def run_cli(argv: list[str]) -> tuple[int, str]:
 
 
 def check_outcome(code: int, err: str, folder: Path, outputs: list[str]) -> None:
-    """Exit 0 with the outputs, or exit 1 with one error line and nothing written."""
+    """Exit 0 with the outputs; exit 3 with the outputs of a run marked not accepted, with
+    its reasons; or exit 1 with one error line and nothing written."""
     assert "Traceback" not in err
     leftovers = [p.name for p in folder.iterdir() if p.name.startswith(".") and p.name.endswith(".tmp")]
     assert leftovers == [], leftovers
-    if code == 0:
+    if code in (0, EXIT_NOT_ACCEPTED):
         assert all((folder / o).exists() for o in outputs)
+        for o in outputs:
+            if o.endswith(".json") and code == EXIT_NOT_ACCEPTED:
+                meta = json.loads((folder / o).read_text())
+                assert meta["accepted"] is False and meta["acceptance"]["reasons"], meta
         return
     assert code == 1, (code, err)
     lines = [line for line in err.splitlines() if not line.startswith(("plan:", "upload:"))]

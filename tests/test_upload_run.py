@@ -21,6 +21,11 @@ from cocontour.upload.stream import Progress
 from fakes import FakeNodes
 
 
+# The test plans' joints: each a sine about the cell's start, amplitude WIGGLE_RAD, up to
+# 0.1 rad a cycle: at most 2e-5 * 100^2 = 0.2 rad/s^2, within the 0.63 limit.
+WIGGLE_RAD = 2e-5
+
+
 @pytest.fixture
 def plan_file(tmp_path, cell):
     from cocontour.core import contour
@@ -28,7 +33,7 @@ def plan_file(tmp_path, cell):
 
     n = 300
     ts = np.arange(n) * cell.ts_s
-    qs = np.array(cell.start_q_rad) + 1e-3 * np.sin(np.arange(n)[:, None] / 40.0 * np.array([1, 2, 3, 4]))
+    qs = np.array(cell.start_q_rad) + WIGGLE_RAD * np.sin(np.arange(n)[:, None] / 40.0 * np.array([1, 2, 3, 4]))
     path = tmp_path / "plan.csv"
     write_plan(path, ts, qs, {"cell": cell.to_dict(), "contour": contour.s_curve(0.01).spec})
     return path
@@ -43,9 +48,15 @@ def upload_args(plan: Path, out: Path, **kw) -> argparse.Namespace:
     return p.parse_args(argv)
 
 
-def on_fake(fake: FakeNodes) -> dict:
-    """run()'s bus and clock: the fake, its drives gated (run() drives their state machine)."""
+def on_fake(fake: FakeNodes, servo: bool = True) -> dict:
+    """run()'s bus and clock: the fake, its drives gated (run() drives their state machine),
+    its axes the paper cell's eq. (8) servos (servo False: y = u)."""
+    from cocontour.files.cell_file import load_cell
+
     fake.gated = True
+    if servo:
+        cell = load_cell()
+        fake.follow_servo(cell.kp_1_s, cell.kv_1_s, cell.ts_s)
     return {"open_bus": lambda channel, log_path: fake, "clock": fake.clock}
 
 
@@ -205,7 +216,7 @@ def test_run_rows_reach_the_temporary_file_during_the_run(tmp_path, cell, monkey
 
     n = 6000
     path = tmp_path / "plan.csv"
-    qs = np.array(cell.start_q_rad) + 1e-3 * np.sin(np.arange(n)[:, None] / 40.0 * np.array([1, 2, 3, 4]))
+    qs = np.array(cell.start_q_rad) + WIGGLE_RAD * np.sin(np.arange(n)[:, None] / 40.0 * np.array([1, 2, 3, 4]))
     write_plan(path, np.arange(n) * cell.ts_s, qs, {"cell": cell.to_dict(), "contour": contour.line(0.01).spec})
     fake = FakeNodes()
     port = on_fake(fake)
@@ -261,3 +272,51 @@ def test_run_memory_does_not_grow_with_the_cycles(tmp_path, cell, monkeypatch):
     finally:
         tracemalloc.stop()
     assert held["bytes"] < 16 * (n - n // 4), held    # a kept row would be >= 48 bytes a cycle
+
+
+def test_a_run_that_is_not_the_plans_motion_is_written_but_not_accepted(tmp_path, plan_file, capsys):
+    # nodes that follow their setpoints exactly (y = u) have no servo lag: not the eq. (8)
+    # servo the plan was made for, so the run leaves the band, though every cycle came
+    from cocontour.core.acceptance import EXIT_NOT_ACCEPTED
+
+    fake = FakeNodes()
+    out = tmp_path / "run.csv"
+    assert upload_run.run(upload_args(plan_file, out), **on_fake(fake, servo=False)) == EXIT_NOT_ACCEPTED
+    meta = json.loads(out.with_suffix(".json").read_text())
+    assert meta["complete"] is True and meta["accepted"] is False
+    band = meta["acceptance"]["servo_band"]
+    assert band["deviation_max_rad"] > band["band_rad"] == proto.QUANTUM_RAD and band["cycles_judged"] == 300
+    assert "reference servo model" in meta["acceptance"]["reasons"][0]
+    first = capsys.readouterr().out.splitlines()[0]
+    assert first.startswith("upload (lockstep): run NOT ACCEPTED: the achieved joints left"), first
+
+
+def test_the_servo_run_is_accepted_and_says_so_first(tmp_path, plan_file, capsys):
+    out = tmp_path / "run.csv"
+    assert upload_run.run(upload_args(plan_file, out), **on_fake(FakeNodes())) == 0
+    meta = json.loads(out.with_suffix(".json").read_text())
+    assert meta["accepted"] is True and meta["acceptance"]["reasons"] == []
+    assert meta["acceptance"]["servo_band"]["deviation_max_rad"] <= proto.QUANTUM_RAD
+    assert capsys.readouterr().out.startswith(
+        "upload (lockstep): run accepted (servo band, joint limits, contour error within bounds)")
+
+
+def test_the_bounds_are_options(tmp_path, plan_file):
+    from cocontour.core.acceptance import EXIT_NOT_ACCEPTED
+
+    out = tmp_path / "run.csv"
+    assert upload_run.run(upload_args(plan_file, out, max_contour_error=0), **on_fake(FakeNodes())) \
+        == EXIT_NOT_ACCEPTED
+    assert "contour error reached" in json.loads(out.with_suffix(".json").read_text())["acceptance"]["reasons"][0]
+    assert upload_run.run(upload_args(plan_file, out, servo_band=1), **on_fake(FakeNodes(), servo=False)) == 0
+    for kw, words in (({"servo_band": 0}, "--servo-band"), ({"max_contour_error": "nan"}, "--max-contour-error")):
+        with pytest.raises(InputError, match=words):
+            upload_run.run(upload_args(plan_file, out, **kw))
+
+
+def test_an_incomplete_run_is_not_accepted(tmp_path, plan_file):
+    out = tmp_path / "run.csv"
+    with pytest.raises(NodeLost):
+        upload_run.run(upload_args(plan_file, out), **on_fake(FakeNodes(dead_from={2: 150})))
+    meta = json.loads(out.with_suffix(".json").read_text())
+    assert meta["accepted"] is False and meta["acceptance"]["reasons"][0] == "the run is incomplete (node_lost)"

@@ -6,7 +6,8 @@
   cocontour report    figures and a summary of a run (and its plan)
   cocontour cell      print the default cell file
 
-Errors print as `error: <what, where, what to do>` and exit 1.
+Errors print as `error: <what, where, what to do>` and exit 1. A run that
+`simulate` or `upload` wrote but did not accept (core/acceptance.py) exits 3.
 """
 
 from __future__ import annotations
@@ -54,6 +55,11 @@ def cmd_plan(args: argparse.Namespace) -> int:
     from .core.metrics import JOINTS, peak_jerks
     from .plan.paper import PlannerOptions, plan_paper
 
+    from .files.paths import check_distinct
+
+    contour_file = args.contour if args.contour is not None and Path(args.contour).is_file() else None
+    check_distinct([("--cell", args.cell), ("--contour", contour_file)],
+                   [("-o", args.output), ("-o's metadata", meta_path(args.output))])
     cell = load_cell(args.cell)
     from .files.contour_file import ContourOptions, describe, load_contour
 
@@ -253,6 +259,7 @@ def _print_metrics(title: str, m: dict, cell) -> None:
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
+    from .core.acceptance import EXIT_NOT_ACCEPTED, Acceptance, check_contour_bound, verdict_line
     from .core.servo import simulate
 
     plan = read_plan(args.plan)
@@ -260,22 +267,34 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     if "contour" not in plan.meta:
         raise InputError(f"{meta_path(args.plan)}: no \"contour\" entry, which simulate needs for the contour "
                          "error; a plan written by `cocontour plan` has one (copy its \"contour\" entry)")
+    from .files.paths import check_distinct
+
+    check_contour_bound(args.max_contour_error)
+    check_distinct([("the plan", args.plan), ("the plan's metadata", meta_path(args.plan))],
+                   [("-o", args.output), ("-o's metadata", meta_path(args.output))])
     ys = simulate(plan.qs, cell.kp_1_s, cell.kv_1_s, cell.ts_s)
     contour = contours.from_spec(plan.meta["contour"])
     metrics = motion_metrics(cell, contour, ys, at_rest=False)
+    # the run is the reference model itself: no servo band; limits and contour error are judged
+    verdict = Acceptance(plan.qs, cell.kp_1_s, cell.kv_1_s, cell.ts_s, band_rad=None).verdict(
+        metrics, cell.accel_limits,
+        cell.contour_error_max_m if args.max_contour_error is None else args.max_contour_error)
     meta = {
         "format": "cocontour-run/1",
         "source": "simulate",
         "plan": str(args.plan),
         "complete": True,
+        "accepted": verdict["accepted"],
         "cycles": len(ys),
         "metrics": metrics,
+        "acceptance": {"reasons": verdict["reasons"], **verdict["checks"]},
     }
     n = len(ys)
     write_run(args.output, plan.ts, np.arange(n), ys, cell, np.zeros((n, 2), dtype=int), meta)
+    print(verdict_line("simulate", verdict))
     _print_metrics("simulated run (reference servo model, eq. 8)", metrics, cell)
     print(f"  wrote {args.output} and {meta_path(args.output)}")
-    return 0
+    return 0 if verdict["accepted"] else EXIT_NOT_ACCEPTED
 
 
 def cmd_report(args: argparse.Namespace) -> int:
@@ -372,6 +391,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("simulate", help="run the reference servo model (eq. 8) on a plan")
     p.add_argument("plan", type=Path, help="PLAN.csv")
     p.add_argument("-o", "--output", type=Path, required=True, help="RUN.csv to write (RUN.json beside it)")
+    from .upload.options import add_acceptance_arguments
+
+    add_acceptance_arguments(p, servo_band=False)
     p.set_defaults(func=cmd_simulate)
 
     p = sub.add_parser("upload", help="stream a plan to the two firmware nodes over SocketCAN")

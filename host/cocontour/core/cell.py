@@ -27,6 +27,8 @@ import numpy as np
 DEFAULT_LINK_RADIUS_M = 0.02  # a 40 mm wide link
 DEFAULT_TOOL_LENGTH_M = 0.05  # the last 50 mm of link 3 is the tool / the workpiece holder
 DEFAULT_MIN_CLEARANCE_M = 0.005
+# The largest achieved contour error a run may have and be accepted (core/acceptance.py).
+DEFAULT_CONTOUR_ERROR_MAX_M = 1e-4
 
 # Ts as the firmware takes it (--ts-us 1..1000000), and the start joints within
 # the CAN protocol's position range (signed 24 bits of 5e-7 rad).
@@ -71,6 +73,7 @@ class Cell:
     ts_s: float
     segment_factor: int
     min_clearance_m: float = DEFAULT_MIN_CLEARANCE_M  # between the two arms' link capsules
+    contour_error_max_m: float = DEFAULT_CONTOUR_ERROR_MAX_M  # acceptance of a run
     source: str = "built-in paper cell"
     raw: dict[str, Any] = field(default_factory=dict, compare=False, repr=False)
 
@@ -120,4 +123,5 @@ class Cell:
                 "segment_factor": self.segment_factor,
             },
             "collision": {"min_clearance_m": self.min_clearance_m},
+            "acceptance": {"contour_error_max_m": self.contour_error_max_m},
         }

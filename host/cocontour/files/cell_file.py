@@ -13,8 +13,8 @@ from typing import Any
 
 import numpy as np
 
-from ..core.cell import (DEFAULT_LINK_RADIUS_M, DEFAULT_MIN_CLEARANCE_M, DEFAULT_TOOL_LENGTH_M,
-                   MAX_START_JOINT_RAD, TS_MAX_S, TS_MIN_S, Arm, Cell)
+from ..core.cell import (DEFAULT_CONTOUR_ERROR_MAX_M, DEFAULT_LINK_RADIUS_M, DEFAULT_MIN_CLEARANCE_M,
+                         DEFAULT_TOOL_LENGTH_M, MAX_START_JOINT_RAD, TS_MAX_S, TS_MIN_S, Arm, Cell)
 from ..core.errors import InputError, UnreachableError
 from ..core.kinematics import ik_arm_local
 
@@ -23,8 +23,9 @@ _ROBOT_KEYS = {"l2_m", "l3_m", "accel_limit_rad_s2", "vel_limit_rad_s", "elbow",
 _PLACEMENT_KEYS = {"x_b0_m", "meeting_point_m", "start_joints_rad"}
 _SERVO_KEYS = {"kp_1_s", "kv_1_s", "ts_s", "segment_factor"}
 _COLLISION_KEYS = {"min_clearance_m"}
+_ACCEPTANCE_KEYS = {"contour_error_max_m"}
 _TOP_KEYS = {"robot_a", "robot_b", "placement", "servo"}
-_OPTIONAL_TOP_KEYS = {"collision"}
+_OPTIONAL_TOP_KEYS = {"collision", "acceptance"}
 
 
 def _where(source: str, key: str) -> str:
@@ -37,7 +38,7 @@ def _where(source: str, key: str) -> str:
 MAX_LENGTH_M = 10.0
 _LIMITS: dict[str, tuple[float, str]] = {
     **{k: (MAX_LENGTH_M, "m") for k in ("l2_m", "l3_m", "x_b0_m", "meeting_point_m", "link_radius_m",
-                                        "tool_length_m", "min_clearance_m")},
+                                        "tool_length_m", "min_clearance_m", "contour_error_max_m")},
     "kp_1_s": (1e5, "1/s"), "kv_1_s": (1e5, "1/s"),
     "accel_limit_rad_s2": (1e4, "rad/s^2"), "vel_limit_rad_s": (1e3, "rad/s"),
 }
@@ -137,6 +138,9 @@ def cell_from_dict(d: dict[str, Any], source: str) -> Cell:
     col = d.get("collision", {})
     _check_keys(col, _COLLISION_KEYS, source, "collision")
     min_clearance = _optional_length(col, "min_clearance_m", f"{source} [collision]", DEFAULT_MIN_CLEARANCE_M)
+    acc = d.get("acceptance", {})
+    _check_keys(acc, _ACCEPTANCE_KEYS, source, "acceptance")
+    contour_max = _optional_length(acc, "contour_error_max_m", f"{source} [acceptance]", DEFAULT_CONTOUR_ERROR_MAX_M)
 
     n = sv.get("segment_factor")
     if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= MAX_SEGMENT_FACTOR:
@@ -173,6 +177,7 @@ def cell_from_dict(d: dict[str, Any], source: str) -> Cell:
         ts_s=_sample_time(sv, where_sv),
         segment_factor=n,
         min_clearance_m=min_clearance,
+        contour_error_max_m=contour_max,
         source=source,
         raw=d,
     )

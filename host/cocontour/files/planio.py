@@ -76,8 +76,12 @@ def atomic_files(*paths: str | Path) -> Iterator[list[TextIO]]:
     """Open temporary files beside each path; rename them all only on success."""
     files, handles = _open_temps(paths)
     try:
-        yield handles
-        files.commit()
+        try:
+            yield handles
+            files.commit()
+        except OSError as err:       # disk full, quota, I/O error: no traceback, no partial file
+            raise InputError(f"{paths[0]}: cannot write it: {err.strerror or err}; free space on its "
+                             "disk or choose another output path") from err
     finally:
         files.abort()
 

@@ -67,7 +67,7 @@ class Received(NamedTuple):
     data: bytes
 
 
-def _open_error(channel: str, err: OSError) -> BusError:
+def open_error(channel: str, err: OSError) -> BusError:
     """A BusError for a failed open, with the commands that fix it."""
     create = CREATE_VCAN.format(ch=channel)
     if err.errno == errno.EAFNOSUPPORT:
@@ -76,6 +76,7 @@ def _open_error(channel: str, err: OSError) -> BusError:
             f"(socket(AF_CAN) failed: {err.strerror}). Here, {VCAN_RUN}; on a kernel "
             f"with CAN, create the channel with: {create}")
     if err.errno == errno.ENODEV:
+        check_interface(channel)          # there, but not CAN (bind gives ENODEV then too): says so
         return BusError(
             f"cannot open CAN channel {channel}: no such network interface. "
             f"Create it with: {create}; or, where the kernel has no CAN, {VCAN_RUN}")
@@ -169,7 +170,7 @@ class CanBus:
         try:
             bus = can.Bus(interface="socketcan", channel=channel, receive_own_messages=False)
         except OSError as err:
-            raise _open_error(channel, err) from err
+            raise open_error(channel, err) from err
         except can.CanError as err:
             raise BusError(f"cannot open CAN channel {channel}: {err}") from err
         try:

@@ -57,6 +57,7 @@ import numpy as np
 
 from ..core.errors import InputError
 from ..files.atomic import write_files
+from ..files.paths import check_distinct
 from ..files.planio import meta_path
 from .cases import Case, compare_label, load_case
 from .figures import clearance_figure, contour_figure, error_figure, joint_figure
@@ -146,6 +147,11 @@ def write_report(
     contents[SUMMARY_MD] = markdown(summary).encode()
     contents[SUMMARY_JSON] = (json.dumps(summary, indent=2, allow_nan=False, ensure_ascii=False) + "\n").encode()
 
+    inputs = []
+    for label, case in [("the run", main)] + [(f"compare run {i + 1}", c) for i, c in enumerate(compares)]:
+        for what, path in ((label, case.run.path), (f"{label}'s plan", case.plan.path)):
+            inputs += [(what, path), (f"{what}'s metadata", meta_path(path))]
+    check_distinct(inputs, [("the report's", out / name) for name in contents])
     if create:
         try:
             out.mkdir()

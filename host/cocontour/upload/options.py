@@ -23,6 +23,17 @@ DEFAULT_NODE_TIMEOUT_S = 0.2
 DEFAULT_WINDOW = 8
 
 
+def add_acceptance_arguments(parser: argparse.ArgumentParser, servo_band: bool) -> None:
+    """The options of the run's acceptance (core/acceptance.py), of `upload` and `simulate`."""
+    if servo_band:
+        parser.add_argument("--servo-band", type=float, default=None, metavar="RAD",
+                            help="accept the run only if every achieved joint is within RAD of the reference "
+                                 "servo model of the plan (default: one feedback quantum, 5e-7 rad)")
+    parser.add_argument("--max-contour-error", type=float, default=None, metavar="M",
+                        help="accept the run only if its achieved contour error stays within M metres "
+                             "(default: the cell's [acceptance] contour_error_max_m, 1e-4 in the paper's cell)")
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The options of `cocontour upload`."""
     parser.add_argument("plan", type=Path, metavar="PLAN.csv", help="the plan to stream (PLAN.json beside it)")
@@ -46,3 +57,4 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="seconds to wait for both nodes' heartbeats before starting (default: 5)")
     parser.add_argument("--node-a", type=int, default=1, metavar="ID", help="node id of robot A (default: 1)")
     parser.add_argument("--node-b", type=int, default=2, metavar="ID", help="node id of robot B (default: 2)")
+    add_acceptance_arguments(parser, servo_band=True)

@@ -103,13 +103,15 @@ class AchievedMetrics:
 
 
 class RunRows:
-    """The row sink of a Collector: final cycles to RUN.csv's temporary file and to the metrics.
+    """The row sink of a Collector: final cycles to RUN.csv's temporary file, to the metrics
+    and to the acceptance's servo band.
 
     Rows are buffered ROW_CHUNK at a time; flush() writes what is buffered.
     """
 
-    def __init__(self, writer: Any, ts: np.ndarray, metrics: AchievedMetrics) -> None:
+    def __init__(self, writer: Any, ts: np.ndarray, metrics: AchievedMetrics, acceptance: Any = None) -> None:
         self.writer, self.ts, self.metrics = writer, np.asarray(ts, dtype=float), metrics
+        self.acceptance = acceptance        # core.acceptance.Acceptance, fed the same rows
         self._k = np.empty(ROW_CHUNK, dtype=np.int64)
         self._q = np.empty((ROW_CHUNK, 4))
         self._st = np.empty((ROW_CHUNK, 2), dtype=np.int64)
@@ -130,6 +132,8 @@ class RunRows:
             ks = self._k[:n]
             self.writer.write(self.ts[ks], ks, self._q[:n], self._st[:n])
             self.metrics.update(self._q[:n])
+            if self.acceptance is not None:
+                self.acceptance.update(int(ks[0]), self._q[:n])
             self.rows += n
 
 

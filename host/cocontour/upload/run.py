@@ -65,7 +65,10 @@ import math
 import time
 from pathlib import Path
 
+from ..core.acceptance import EXIT_NOT_ACCEPTED, Acceptance, check_contour_bound
 from ..core.errors import CocontourError, InputError
+from ..files.paths import check_distinct
+from ..files.planio import meta_path
 from ..link import cia402
 from ..link import proto
 from ..link.port import Clock, HostBus, OpenBus
@@ -94,9 +97,16 @@ def _check_args(args: argparse.Namespace) -> tuple[tuple[int, int], int]:
             raise InputError(f"{opt} {n}: a node id is 1..126 (127 is the host's heartbeat id)")
     if nodes[0] == nodes[1]:
         raise InputError(f"--node-a and --node-b are both {nodes[0]}: the two robots need different node ids")
+    band = getattr(args, "servo_band", None)
+    if band is not None and not (math.isfinite(band) and band > 0):
+        raise InputError(f"--servo-band must be an angle in rad > 0, got {band!r} (default: one quantum, "
+                         f"{proto.QUANTUM_RAD:g} rad)")
+    check_contour_bound(getattr(args, "max_contour_error", None))
     for opt, path in (("-o", args.output), ("--log", args.log)):
         if path is not None and not Path(path).resolve().parent.is_dir():
             raise InputError(f"{opt} {path}: the folder {Path(path).parent} does not exist; create it first")
+    check_distinct([("the plan", args.plan), ("the plan's metadata", meta_path(args.plan))],
+                   [("-o", args.output), ("-o's metadata", meta_path(args.output)), ("--log", args.log)])
     return nodes, window
 
 
@@ -108,7 +118,7 @@ def run(args: argparse.Namespace, open_bus: OpenBus | None = None, clock: Clock 
     host's monotonic clock for every deadline of the run (time.monotonic by
     default). Tests pass a fake bus and its clock.
     """
-    from ..files.planio import RunWriter, meta_path, read_plan
+    from ..files.planio import RunWriter, read_plan
 
     nodes, window = _check_args(args)
     plan = read_plan(args.plan)
@@ -119,7 +129,13 @@ def run(args: argparse.Namespace, open_bus: OpenBus | None = None, clock: Clock 
     del raws
     n_cycles = len(setpoints)
     col = Collector(n_cycles, nodes, codec, keep_all=False)
-    metrics = AchievedMetrics(plan.cell, plan_contour(plan), feedback_accel_stride(ts_s))
+    contour = plan_contour(plan)
+    metrics = AchievedMetrics(plan.cell, contour, feedback_accel_stride(ts_s))
+    band = args.servo_band if getattr(args, "servo_band", None) is not None else proto.QUANTUM_RAD
+    acceptance = Acceptance(plan.qs, plan.cell.kp_1_s, plan.cell.kv_1_s, ts_s, band,
+                            setpoint_quantum_rad=proto.QUANTUM_RAD)
+    contour_max = getattr(args, "max_contour_error", None)
+    contour_max = plan.cell.contour_error_max_m if contour_max is None else contour_max
 
     clock = clock or time.monotonic
     if open_bus is None:
@@ -132,6 +148,7 @@ def run(args: argparse.Namespace, open_bus: OpenBus | None = None, clock: Clock 
     rows: RunRows | None = None
     late = 0
     enabled = False
+    accepted = True
     try:
         try:
             bus.listen(proto.host_receive_ids(nodes))  # a flood on other ids never reaches the host
@@ -141,7 +158,7 @@ def run(args: argparse.Namespace, open_bus: OpenBus | None = None, clock: Clock 
             cia402.enable_all(bus, nodes, on_other=col.on_frame, clock=clock)   # both axes of both nodes
             enabled = True
             writer = RunWriter(args.output, plan.cell)
-            rows = RunRows(writer, plan.ts, metrics)
+            rows = RunRows(writer, plan.ts, metrics, acceptance)
             col.sink = rows
             progress = Progress(n_cycles, clock=clock)
             if args.realtime:
@@ -177,21 +194,27 @@ def run(args: argparse.Namespace, open_bus: OpenBus | None = None, clock: Clock 
                 reason = "interrupted"
             else:
                 reason = getattr(failure, "reason", "error")
+            verdict = acceptance.verdict(m, plan.cell.accel_limits, contour_max, quantum_rad=proto.QUANTUM_RAD,
+                                         incomplete=None if complete else (reason or "not every cycle was sent"),
+                                         has_contour=contour is not None)
+            accepted = verdict["accepted"]
             meta = {
                 "format": "cocontour-run/1",
                 "source": "upload",
                 "plan": str(args.plan),
                 "complete": complete,
+                "accepted": accepted,
                 "reason": reason,
                 "cycles": n,
                 "channel": args.channel,
                 "nodes": {"A": nodes[0], "B": nodes[1]},
                 "error": None if failure is None else (str(failure) or type(failure).__name__),
                 "metrics": m,
+                "acceptance": {"reasons": verdict["reasons"], **verdict["checks"]},
                 "summary": {k: v for k, v in s.items() if k != "metrics"},
             }
             writer.commit(meta)
-            print_summary(s, col, ts_s)
+            print_summary(s, col, ts_s, verdict=verdict)
             print(f"  wrote {args.output} and {meta_path(args.output)}"
                   + ("" if complete else f" (incomplete run: {reason})")
                   + (f"; CAN log {args.log}" if args.log else ""))
@@ -200,4 +223,4 @@ def run(args: argparse.Namespace, open_bus: OpenBus | None = None, clock: Clock 
             writer.abort()                              # no-op once committed
     if failure is not None:
         raise failure
-    return 0
+    return 0 if accepted else EXIT_NOT_ACCEPTED

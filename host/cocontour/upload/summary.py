@@ -6,6 +6,7 @@ from __future__ import annotations
 import sys
 from typing import Any
 
+from ..core.acceptance import verdict_line
 from ..link import proto
 from .collector import CYCLE_LIST_MAX, ROBOTS, Collector, node_label
 
@@ -82,10 +83,13 @@ def summary(col: Collector, ts_s: float, realtime: bool, late_syncs: int,
     }
 
 
-def print_summary(s: dict[str, Any], col: Collector, ts_s: float, out=None) -> None:
+def print_summary(s: dict[str, Any], col: Collector, ts_s: float, out=None,
+                  verdict: dict[str, Any] | None = None) -> None:
     def p(text: str) -> None:
         print(text, file=out or sys.stdout)
 
+    if verdict is not None:
+        p(verdict_line(f"upload ({s['mode']})", verdict))
     p(f"upload ({s['mode']}): {s['cycles_sent']}/{s['cycles_planned']} cycles sent at Ts = {ts_s * 1e3:g} ms")
     p("  cycles received: " + ", ".join(
         f"{node_label(n, i)} {col.received[i]}" for i, n in enumerate(col.nodes)))
