@@ -88,8 +88,21 @@ def test_feedback_short_path_equals_decode_and_on_frame():
     assert b.feedback(0, bytes(6)) == -1 and b.malformed == 1
 
 
-def test_frames_of_the_hosts_own_ids_are_counted_as_another_master():
+def test_frames_of_the_hosts_own_ids_are_another_master_and_stop_a_streaming_run():
+    from cocontour.upload.collector import ForeignFrame, check_frame
+    from cocontour.upload.stops import SecondMaster
+
     col = Collector(3, (1, 2), proto.codec())
-    for frame in (proto.Sync(3), proto.Setpoint(1, 0, 0, 1), proto.Nmt(proto.NmtCommand.START, 0)):
-        assert col.on_frame(*proto.encode(frame)) is None
-    assert col.foreign_master == 3
+    frames = [proto.encode(f) for f in (proto.Sync(3), proto.Setpoint(1, 0, 0, 1), proto.Nmt(proto.NmtCommand.START, 0))]
+    frames += [(0x302, bytes(4)), (0x601, bytes(8))]              # RPDO2 and an SDO request
+    reasons = ["foreign_sync", "foreign_setpoint", "foreign_nmt", "foreign_controlwords", "foreign_sdo"]
+    for (cob, data), reason in zip(frames, reasons):
+        got = col.on_frame(cob, data)
+        assert isinstance(got, ForeignFrame) and got.reason == reason and got.cob_id == cob
+        check_frame(col, got, 0, "vcan0")                        # not streaming: counted only
+    assert col.foreign_master == 5
+    assert col.on_frame(0x603, bytes(8)) is None                  # an SDO request to some other node
+    col.streaming = True
+    with pytest.raises(SecondMaster, match=r"sent the controlwords \(RPDO2\) of node 2 \(0x302#00000000\)") as e:
+        check_frame(col, col.on_frame(0x302, bytes(4)), 7, "vcan0")
+    assert e.value.reason == "foreign_controlwords" and e.value.cycle == 7

@@ -320,3 +320,36 @@ def test_an_incomplete_run_is_not_accepted(tmp_path, plan_file):
         upload_run.run(upload_args(plan_file, out), **on_fake(FakeNodes(dead_from={2: 150})))
     meta = json.loads(out.with_suffix(".json").read_text())
     assert meta["accepted"] is False and meta["acceptance"]["reasons"][0] == "the run is incomplete (node_lost)"
+
+
+def _inject_at(fake: FakeNodes, k_at: int, frame_of) -> None:
+    """After the fake handled SYNC k_at, put frame_of(counter) on the bus as another sender would."""
+    real_send = fake.send
+
+    def send(cob_id, data):
+        real_send(cob_id, data)
+        if cob_id == proto.SYNC_COB_ID and fake.k == k_at + 1:
+            fake._push(0.0, *frame_of(data[0]))
+
+    fake.send = send
+
+
+@pytest.mark.parametrize("name,frame_of,reason,words", [
+    ("a second SYNC", lambda c: proto.encode(proto.Sync(c)), "foreign_sync", "sent SYNC"),
+    ("a rogue NMT start", lambda c: proto.encode(proto.Nmt(proto.NmtCommand.START, 1)), "foreign_nmt", "sent NMT"),
+    ("a hijacked setpoint", lambda c: proto.encode(proto.Setpoint(2, 0, 0, c)), "foreign_setpoint",
+     "the setpoint \\(RPDO1\\) of node 2"),
+    ("a forged feedback", lambda c: proto.encode(proto.Feedback(1, 0, 0, proto.feedback_cycle(c), 0)),
+     "duplicate_feedback", "node 1 \\(robot A\\)'s feedback \\(0x181\\) came twice"),
+])
+def test_another_sender_on_the_hosts_ids_stops_the_run_with_its_own_reason(tmp_path, plan_file, name, frame_of,
+                                                                          reason, words):
+    fake = FakeNodes()
+    port = on_fake(fake)
+    _inject_at(fake, 100, frame_of)
+    out = tmp_path / "run.csv"
+    with pytest.raises(BusError, match=words):
+        upload_run.run(upload_args(plan_file, out), **port)
+    meta = json.loads(out.with_suffix(".json").read_text())
+    assert meta["complete"] is False and meta["accepted"] is False and meta["reason"] == reason, name
+    assert meta["cycles"] < 300

@@ -3,13 +3,13 @@
 
 from __future__ import annotations
 
-from typing import Any, Callable
+from typing import Any, Callable, NamedTuple
 
 import numpy as np
 
 from ..core.errors import InputError
 from ..link import proto
-from .stops import EMCY_MEANING, NodeFault, NodeReset
+from .stops import EMCY_MEANING, NodeFault, NodeReset, SecondMaster
 
 ROBOTS = ("A", "B")
 WINDOW = proto.CYCLE_MODULUS   # a feedback can only be matched to one of the last 16 cycles sent
@@ -67,7 +67,8 @@ class Collector:
         self.emcys: list[tuple[int, proto.Emcy]] = []        # (cycles sent, frame)
         self.other_bits = 0           # TPDO2, EMCY and heartbeat bits seen while streaming
         self.other_frames = 0
-        self.foreign_master = 0       # NMT, SYNC or setpoint frames read: another master sent them
+        self.foreign_master = 0       # frames read on COB-IDs only this host sends: another master's
+        self.master_ids = master_only_ids(nodes)
         self._slot = {nodes[0]: 0, nodes[1]: 1}
         self.feedback_ids = {proto.feedback_cob_id(nodes[0]): 0, proto.feedback_cob_id(nodes[1]): 1}
 
@@ -130,13 +131,13 @@ class Collector:
 
     def on_frame(self, cob_id: int, data: bytes) -> Any:
         """Sort one received frame (the host's own echoes are ignored); return it decoded, or None."""
+        if cob_id in self.master_ids:
+            self.foreign_master += 1                 # the host's socket does not read its own frames
+            return ForeignFrame(cob_id, bytes(data), *self.master_ids[cob_id])
         found = self.codec.classify(cob_id)
         if found is None:
             return None
         kind, node = found
-        if kind in (proto.Setpoint, proto.Sync, proto.Nmt):
-            self.foreign_master += 1                 # the host's socket does not read its own frames
-            return None
         if kind is not proto.HostHeartbeat and node not in self._slot:
             return None                              # some other node
         try:
@@ -217,13 +218,42 @@ class Collector:
         return None
 
 
+class ForeignFrame(NamedTuple):
+    """A frame read on a COB-ID that only this host may send: another master sent it."""
+
+    cob_id: int
+    data: bytes
+    what: str        # "SYNC", "the setpoint (RPDO1) of node 1", ...
+    reason: str      # RUN.json's reason if it stops the run
+
+
+def master_only_ids(nodes: tuple[int, int]) -> dict[int, tuple[str, str]]:
+    """{COB-ID: (what, reason)} of every frame only the host sends to these nodes: NMT, SYNC,
+    and each node's setpoint (RPDO1), controlwords (RPDO2) and SDO requests."""
+    ids = {proto.NMT_COB_ID: ("NMT", "foreign_nmt"), proto.SYNC_COB_ID: ("SYNC", "foreign_sync")}
+    for n in nodes:
+        ids[proto.setpoint_cob_id(n)] = (f"the setpoint (RPDO1) of node {n}", "foreign_setpoint")
+        ids[0x300 + n] = (f"the controlwords (RPDO2) of node {n}", "foreign_controlwords")
+        ids[0x600 + n] = (f"an SDO request to node {n}", "foreign_sdo")
+    return ids
+
+
 def node_label(node: int, slot: int) -> str:
     """How messages name a node: "node 2 (robot B)"."""
     return f"node {node} (robot {ROBOTS[slot]})"
 
 
 def check_frame(col: Collector, frame: Any, k: int, channel: str) -> None:
-    """Stop the run on a node's FAULT feedback or a boot-up message while streaming."""
+    """Stop the run on a node's FAULT feedback, a boot-up message or another master's frame
+    while streaming."""
+    if isinstance(frame, ForeignFrame):
+        if col.streaming:
+            raise SecondMaster(
+                f"another master is on {channel}: it sent {frame.what} (0x{frame.cob_id:03X}#"
+                f"{frame.data.hex().upper()}) after {col.sent} cycles sent, a frame only this host may "
+                f"send, so the run stopped at cycle {k}: the nodes may have followed it. Find the sender "
+                f"(candump {channel}) and stop it; one master per bus", None, k, frame.reason)
+        return
     if isinstance(frame, proto.Feedback) and frame.status & proto.StatusBit.FAULT:
         slot = col.slot(frame.node)
         e = col.last_emcy(frame.node)

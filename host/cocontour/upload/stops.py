@@ -46,3 +46,18 @@ class NodeReset(RunStopped):
     """A node sent a boot-up message in the middle of the run."""
 
     reason = "node_reset"
+
+
+class DuplicateFeedback(RunStopped):
+    """Lockstep: a node's feedback came twice for one cycle, so another sender uses its COB-ID."""
+
+    reason = "duplicate_feedback"
+
+
+class SecondMaster(RunStopped):
+    """A frame only this host may send came from another sender (NMT, SYNC, a setpoint,
+    controlwords, an SDO request to a node of the run); `reason` names which."""
+
+    def __init__(self, message: str, node: int | None, cycle: int | None, reason: str) -> None:
+        super().__init__(message, node, cycle)
+        self.reason = reason

@@ -14,7 +14,7 @@ from ..link import proto
 from ..link.port import Clock, FrameLike, HostBus
 from .collector import Collector, check_frame, node_label
 from .options import DEFAULT_NODE_TIMEOUT_S, DEFAULT_WINDOW
-from .stops import FeedbackTimeout
+from .stops import DuplicateFeedback, FeedbackTimeout
 from .watch import NodeWatch, lost_error
 
 PROGRESS_EVERY_S = 2.0
@@ -57,9 +57,11 @@ class Reader:
     that read.
     """
 
-    def __init__(self, col: Collector, watch: NodeWatch | None, channel: str) -> None:
+    def __init__(self, col: Collector, watch: NodeWatch | None, channel: str,
+                 one_feedback_per_cycle: bool = False) -> None:
         self.col, self.watch, self.channel = col, watch, channel
         self.fb_ids = col.feedback_ids
+        self.one_feedback = one_feedback_per_cycle     # lockstep: a second one is another sender's
 
     def take(self, batch: Sequence[FrameLike], k: int, now: float) -> None:
         col, fb_ids = self.col, self.fb_ids
@@ -79,6 +81,8 @@ class Reader:
             for slot in (0, 1):
                 if heard >> slot & 1:
                     self.watch.heard(col.nodes[slot], now)
+        if heard and self.one_feedback and (col.duplicates[0] or col.duplicates[1]):
+            raise _duplicate_feedback(col, k, self.channel)
 
 
 def stream_lockstep(bus: HostBus, col: Collector, setpoints: Sequence[tuple[bytes, bytes]],
@@ -106,7 +110,7 @@ def stream_lockstep(bus: HostBus, col: Collector, setpoints: Sequence[tuple[byte
     syncs = _syncs(col.codec)
     col.streaming = True
     watch = NodeWatch(col.nodes, node_timeout_s, clock) if node_timeout_s else None
-    reader = Reader(col, watch, channel)
+    reader = Reader(col, watch, channel, one_feedback_per_cycle=True)
     send, recv_many, cycle_done = bus.send, bus.recv_many, col.cycle_done
     sent = done = 0
     now = clock()
@@ -143,6 +147,18 @@ def stream_lockstep(bus: HostBus, col: Collector, setpoints: Sequence[tuple[byte
             raise lost_error(col, watch, silent, done, channel)
         if now >= deadline:
             raise _feedback_timeout(col, done, timeout_s, channel, bus.dropped_frames())
+
+
+def _duplicate_feedback(col: Collector, k: int, channel: str) -> DuplicateFeedback:
+    """A node's feedback came twice for one cycle: with at most 15 cycles in flight and the
+    cycle named modulo 16, only a second sender on its COB-ID (a forged frame) does that."""
+    slot = 0 if col.duplicates[0] else 1
+    node = col.nodes[slot]
+    return DuplicateFeedback(
+        f"{node_label(node, slot)}'s feedback (0x{proto.feedback_cob_id(node):03X}) came twice for one cycle "
+        f"after {col.sent} cycles sent on {channel}: another sender uses its COB-ID, so RUN.csv could hold "
+        f"its frames; the run stopped at cycle {k}. Find the sender (candump {channel}); one node per id",
+        node, k)
 
 
 def _waiting(col: Collector, k: int) -> list[int]:

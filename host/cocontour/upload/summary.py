@@ -107,7 +107,7 @@ def print_summary(s: dict[str, Any], col: Collector, ts_s: float, out=None,
               ("malformed_frames", s["malformed_frames"]),
               ("late_syncs", s["late_syncs"]),
               ("frames dropped by the host's receive queue", s.get("rx_dropped", 0)),
-              ("NMT, SYNC or setpoint frames of another master", s.get("foreign_master_frames", 0))) if v]
+              ("frames of another master (NMT, SYNC, setpoints, controlwords, SDO)", s.get("foreign_master_frames", 0))) if v]
     dups = sum(s["duplicate_feedback"].values())
     if dups:
         extra.append(f"duplicate feedback {dups}")
