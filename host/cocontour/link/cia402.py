@@ -60,6 +60,8 @@ ABORT_MEANING = {
     0x06010002: "attempt to write a read-only object",
     0x06020000: "object does not exist in the object dictionary",
     0x06040041: "object cannot be mapped to the PDO",
+    0x06040042: "the number and length of the objects to be mapped would exceed the PDO length",
+    0x06040043: "general parameter incompatibility reason",
     0x06070010: "data type does not match, length of service parameter does not match",
     0x06070012: "data type does not match, length of service parameter too high",
     0x06070013: "data type does not match, length of service parameter too low",

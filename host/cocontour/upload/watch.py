@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import math
 import time
-from typing import Any
+from typing import Any, Callable
 
 from ..core.errors import BusError
 from ..link import proto
@@ -101,8 +101,11 @@ def wait_for_nodes(bus: BusLike, col: Collector, timeout_s: float, channel: str,
 
 
 def start_nodes(bus: BusLike, col: Collector, states: dict[int, int], timeout_s: float = 5.0,
-                channel: str = "vcan0", clock: Clock | None = None) -> None:
-    """NMT reset both nodes, wait for their boot-up, then NMT start them.
+                channel: str = "vcan0", clock: Clock | None = None,
+                configure: Callable[[], Any] | None = None) -> None:
+    """NMT reset both nodes, wait for their boot-up, call configure() (both nodes are
+    pre-operational then, every communication parameter at its boot-up value), then
+    NMT start them.
 
     The reset re-seats each servo at rest at the first setpoint of this plan
     (a node keeps its servo state across stop and start), restarts its
@@ -124,6 +127,8 @@ def start_nodes(bus: BusLike, col: Collector, states: dict[int, int], timeout_s:
         rx = bus.recv(remaining)
         if rx is not None:
             col.on_frame(rx.cob_id, rx.data)
+    if configure is not None:
+        configure()
     for node in col.nodes:
         bus.send(*col.codec.encode(proto.Nmt(proto.NmtCommand.START, node)))
 
