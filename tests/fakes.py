@@ -52,13 +52,21 @@ class FakeNodes:
     standard values of those states). With gated (set for upload.run.run, which
     drives the state machine) setpoints are followed only while both axes
     are operation enabled: otherwise the feedback holds and says MISSED.
+
+    Any other expedited SDO write is stored in `od[node]` and confirmed,
+    unless refuse[(node, index, sub)] names an abort code for it; reads of
+    0x60C2:1/2 give ip_period (value, exponent: 1 ms by default) and any
+    stored object its value. A node whose RPDO1 mapping was written as
+    0x607A, 0x687A (--pdo standard) takes 8-byte target RPDOs and answers
+    each SYNC with TPDO1 = 0x6064, 0x6864 and TPDO2 = 0x6041, 0x6841.
     """
 
     STATUSWORD = {0x00: 0x0040, 0x06: 0x0021, 0x07: 0x0023, 0x0F: 0x0027}
 
     def __init__(self, clock: FakeClock | None = None, nodes=(1, 2), boot_states=(0, 127),
                  latency_s: float = 0.0, drop=lambda node, k: False, silent_from=None,
-                 ts_s: float = 0.001, dead_from=None, fault_from=None, heartbeat_s: float | None = 0.1) -> None:
+                 ts_s: float = 0.001, dead_from=None, fault_from=None, heartbeat_s: float | None = 0.1,
+                 refuse=None, ip_period=(1, -3)) -> None:
         self.clock = clock or FakeClock()
         self.nodes = nodes
         self.latency_s = latency_s
@@ -82,6 +90,9 @@ class FakeNodes:
         self.controlword = {(n, axis): 0x00 for n in nodes for axis in (1, 2)}
         self.held = {n: (0, 0) for n in nodes}
         self.gated = False
+        self.refuse = refuse or {}
+        self.ip_period = ip_period
+        self.od: dict[int, dict[tuple[int, int], int]] = {n: {} for n in nodes}
         for n in nodes:
             for state in boot_states:
                 self._push(0.0, *proto.encode(proto.Heartbeat(n, state)))
@@ -102,6 +113,12 @@ class FakeNodes:
             for axis in (1, 2):
                 self.controlword[(cob_id - 0x300, axis)] = int.from_bytes(data[2 * axis - 2: 2 * axis], "little")
             return
+        if cob_id - 0x200 in self.nodes and self.standard(cob_id - 0x200):      # standard RPDO1
+            assert len(data) == 8
+            n = cob_id - 0x200
+            self.pending[n] = proto.Setpoint(n, int.from_bytes(data[0:4], "little", signed=True),
+                                             int.from_bytes(data[4:8], "little", signed=True), -1)
+            return
         frame = proto.decode(cob_id, data)
         if isinstance(frame, proto.Nmt):
             for n in self.nodes:
@@ -109,6 +126,7 @@ class FakeNodes:
                     self.state[n] = {proto.NmtCommand.START: 5, proto.NmtCommand.STOP: 4,
                                      proto.NmtCommand.ENTER_PRE_OPERATIONAL: 127}.get(frame.command, 127)
                     if frame.command == proto.NmtCommand.RESET_NODE:  # boot-up, then pre-operational
+                        self.od[n].clear()
                         self._push(self.latency_s, *proto.encode(proto.Heartbeat(n, 0)))
         elif isinstance(frame, proto.Setpoint):
             assert frame.crc_ok
@@ -125,6 +143,8 @@ class FakeNodes:
                     continue
                 if not self.enabled(n):
                     sp = None                  # a drive not enabled ignores its setpoints and holds
+                if sp is not None and sp.counter == -1:
+                    sp = proto.Setpoint(n, sp.joint1_raw, sp.joint2_raw, frame.counter)   # standard: any SYNC
                 status = 0 if sp is not None and sp.counter == frame.counter else proto.StatusBit.MISSED
                 if n in self.fault_from and self.k >= self.fault_from[n][0]:
                     if self.k == self.fault_from[n][0]:
@@ -134,11 +154,22 @@ class FakeNodes:
                 if sp is None:
                     sp = proto.Setpoint(n, *self.held[n], frame.counter)
                 self.held[n] = (sp.joint1_raw, sp.joint2_raw)
+                if self.standard(n):
+                    sw = 0x0218 if status & proto.StatusBit.FAULT or not self.enabled(n) else 0x1237
+                    self._push(self.latency_s, 0x180 + n, sp.joint1_raw.to_bytes(4, "little", signed=True)
+                               + sp.joint2_raw.to_bytes(4, "little", signed=True))
+                    self._push(self.latency_s, 0x280 + n, sw.to_bytes(2, "little") * 2)
+                    continue
                 fb = proto.Feedback(n, sp.joint1_raw, sp.joint2_raw, proto.feedback_cycle(frame.counter), status)
                 self._push(self.latency_s, *proto.encode(fb))
-                if (self.k + 1) % 100 == 0:
+                if (self.k + 1) % 100 == 0 and not self.standard(n):
                     self._push(self.latency_s, *proto.encode(proto.Status(n, 5, status, 0, 0, 0)))
             self.k += 1
+
+    def standard(self, n: int) -> bool:
+        """RPDO1 mapped as 0x607A, 0x687A (by the SDO writes of upload/configure.py)."""
+        od = self.od[n]
+        return od.get((0x1600, 0)) == 2 and od.get((0x1600, 1)) == 0x607A0020 and od.get((0x1600, 2)) == 0x687A0020
 
     def enabled(self, n: int) -> bool:
         return not self.gated or all(self.controlword[(n, axis)] == 0x0F for axis in (1, 2))
@@ -154,6 +185,19 @@ class FakeNodes:
         elif data[0] == 0x40 and index & ~0x800 == 0x6041 and sub == 0:    # read
             reply[0] = 0x4B
             reply[4:6] = self.STATUSWORD.get(self.controlword[(n, axis)], 0x0008).to_bytes(2, "little")
+        elif (n, index, sub) in self.refuse:
+            reply[0] = 0x80
+            reply[4:8] = self.refuse[(n, index, sub)].to_bytes(4, "little")
+        elif data[0] in (0x23, 0x27, 0x2B, 0x2F):                          # any other expedited write
+            size = 4 - (data[0] >> 2 & 3)
+            self.od[n][(index, sub)] = int.from_bytes(data[4:4 + size], "little")
+            reply[0] = 0x60
+        elif data[0] == 0x40 and index == 0x60C2 and sub in (1, 2):
+            reply[0] = 0x4F
+            reply[4] = self.ip_period[sub - 1] & 0xFF
+        elif data[0] == 0x40 and (index, sub) in self.od[n]:
+            reply[0] = 0x43
+            reply[4:8] = self.od[n][(index, sub)].to_bytes(4, "little")
         else:
             reply[0] = 0x80
             reply[4:8] = (0x06020000).to_bytes(4, "little")

@@ -46,7 +46,7 @@ def upload_args(plan: Path, out: Path, **kw) -> argparse.Namespace:
 def on_fake(fake: FakeNodes) -> dict:
     """run()'s bus and clock: the fake, its drives gated (run() drives their state machine)."""
     fake.gated = True
-    return {"open_bus": lambda channel, log_path: fake, "clock": fake.clock}
+    return {"open_bus": lambda channel, log_path, **kw: fake, "clock": fake.clock}
 
 
 def test_run_writes_a_complete_run_and_stops_the_nodes(tmp_path, plan_file, capsys):

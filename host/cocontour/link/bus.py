@@ -47,7 +47,7 @@ from collections import deque
 from collections.abc import Iterable
 from pathlib import Path
 from types import TracebackType
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import can
 
@@ -393,6 +393,174 @@ class CanBus:
         self.close()
 
 
-def open_bus(channel: str, log_path: Path | None = None) -> CanBus:
-    """Open a SocketCAN channel (BusError with the fix when it is missing)."""
-    return CanBus(channel, log_path)
+SOCKETCAN = "socketcan"
+UNTESTED = ("pcan", "kvaser", "slcan", "socketcand")   # README: documented, never run here
+
+
+class PythonCanBus:
+    """Any other python-can interface (--interface pcan, kvaser, slcan, socketcand, ...),
+    through python-can's own Message API: send(), recv(), set_filters() and
+    send_periodic() (python-can's thread where the interface has no cyclic
+    sender). The same host interface as CanBus (port.HostBus) and the same
+    log; no drop count (dropped_frames() is 0: python-can does not report one).
+
+    Untested on hardware: the tests open it on python-can's "virtual"
+    interface only (tests/test_bus.py). bitrate is passed to the interface
+    when given (those that configure the controller use it).
+    """
+
+    def __init__(self, interface: str, channel: str, log_path: Path | None = None,
+                 bitrate: int | None = None) -> None:
+        self.channel = channel
+        self.interface = interface
+        kw: dict[str, Any] = {} if bitrate is None else {"bitrate": bitrate}
+        try:
+            self._bus: can.BusABC | None = can.Bus(interface=interface, channel=channel,
+                                                   receive_own_messages=False, **kw)
+        except (can.CanError, OSError, ValueError, TypeError, ImportError) as err:
+            raise _interface_error(interface, channel, bitrate, err) from err
+        self._queue: deque[Received] = deque()
+        self._heartbeat: can.broadcastmanager.CyclicSendTaskABC | None = None
+        self._log_file: CandumpLog | None = None
+        self.error_frames = 0
+        self.other_frames = 0
+        try:
+            if log_path is not None:
+                self._log_file = CandumpLog(log_path, channel)
+        except InputError:
+            self._bus.shutdown()
+            raise
+
+    def dropped_frames(self) -> int:
+        return 0
+
+    def listen(self, cob_ids: Iterable[int]) -> None:
+        if self._bus is not None:
+            self._bus.set_filters([{"can_id": i, "can_mask": frames.CAN_SFF_MASK, "extended": False}
+                                   for i in sorted(set(cob_ids))])
+
+    def send(self, cob_id: int, data: bytes) -> None:
+        msg = can.Message(arbitration_id=cob_id, data=data, is_extended_id=False)
+        try:
+            self._bus.send(msg, timeout=0.1)  # type: ignore[union-attr]
+        except (can.CanError, OSError) as err:
+            raise BusError(f"cannot send frame 0x{cob_id:03X} on {self.interface} channel "
+                           f"{self.channel}: {err}") from err
+        if self._log_file is not None:
+            self._log_file.write_frame(time.time(), cob_id, data, transmitted=True)
+
+    def start_heartbeat(self, cob_id: int = proto.HOST_HEARTBEAT_COB_ID,
+                        data: bytes = bytes((proto.NmtState.OPERATIONAL,)),
+                        period_s: float = proto.HOST_HEARTBEAT_PERIOD_S) -> None:
+        if self._heartbeat is not None or self._bus is None:
+            return
+        self.send(cob_id, data)
+        msg = can.Message(arbitration_id=cob_id, data=data, is_extended_id=False)
+        try:
+            self._heartbeat = self._bus.send_periodic(msg, period_s)
+        except (can.CanError, OSError) as err:
+            raise BusError(f"cannot start the host heartbeat on {self.interface} channel "
+                           f"{self.channel}: {err}") from err
+
+    def stop_heartbeat(self) -> None:
+        task, self._heartbeat = self._heartbeat, None
+        if task is not None:
+            try:
+                task.stop()
+            except (OSError, can.CanError):
+                pass
+
+    def _take(self, msg: can.Message | None) -> Received | None:
+        if msg is None:
+            return None
+        if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id or msg.is_fd:
+            if msg.is_error_frame:
+                self.error_frames += 1
+            else:
+                self.other_frames += 1
+            if self._log_file is not None:
+                self._log_file.write(msg)
+            return None
+        rx = Received(msg.timestamp, msg.arbitration_id, bytes(msg.data))
+        if self._log_file is not None:
+            self._log_file.write_frame(rx.timestamp_s, rx.cob_id, rx.data, transmitted=False)
+        return rx
+
+    def _recv(self, timeout_s: float) -> can.Message | None:
+        try:
+            return self._bus.recv(timeout_s)  # type: ignore[union-attr]
+        except (can.CanError, OSError) as err:
+            raise BusError(f"cannot receive on {self.interface} channel {self.channel}: {err}") from err
+
+    def recv_many(self, timeout_s: float) -> list[Received]:
+        out = list(self._queue)
+        self._queue.clear()
+        deadline = time.monotonic() + max(timeout_s, 0.0)
+        while not out:
+            left = deadline - time.monotonic()
+            msg = self._recv(max(left, 0.0))
+            if msg is None:
+                return out
+            rx = self._take(msg)
+            if rx is not None:
+                out.append(rx)
+            elif left <= 0:
+                return out
+        while len(out) < RECV_BATCH_MAX and (msg := self._recv(0.0)) is not None:
+            rx = self._take(msg)
+            if rx is not None:
+                out.append(rx)
+        return out
+
+    def recv(self, timeout_s: float) -> Received | None:
+        if not self._queue:
+            self._queue.extend(self.recv_many(timeout_s))
+        return self._queue.popleft() if self._queue else None
+
+    def drain(self, quiet_s: float = 0.05, max_s: float = 0.25) -> int:
+        n = 0
+        end = time.monotonic() + max_s
+        while (left := end - time.monotonic()) > 0 and (got := self.recv_many(min(quiet_s, left))):
+            n += len(got)
+        return n
+
+    def close(self) -> None:
+        self.stop_heartbeat()
+        log_file, self._log_file = self._log_file, None
+        try:
+            if log_file is not None:
+                log_file.close()
+        finally:
+            bus, self._bus = self._bus, None
+            if bus is not None:
+                bus.shutdown()
+
+    def __enter__(self) -> "PythonCanBus":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _interface_error(interface: str, channel: str, bitrate: int | None, err: Exception) -> BusError:
+    tested = f"only --interface {SOCKETCAN} is tested (README: CAN interfaces)"
+    setting = f" at --bitrate {bitrate}" if bitrate is not None else ""
+    return BusError(f"cannot open python-can interface {interface!r} channel {channel!r}{setting}: "
+                    f"{type(err).__name__}: {err}. Check its driver is installed and the channel "
+                    f"is the interface's own name for it (python-can's documentation); {tested}")
+
+
+def open_bus(channel: str, log_path: Path | None = None, *, interface: str = SOCKETCAN,
+             bitrate: int | None = None) -> CanBus | PythonCanBus:
+    """Open the host's channel: SocketCAN by CanBus (BusError with the fix when it is
+    missing; bitrate is not applied: the kernel interface has its own, `ip link`), any
+    other python-can interface by PythonCanBus; an interface python-can does not know
+    is a BusError that lists those it knows."""
+    if interface == SOCKETCAN:
+        return CanBus(channel, log_path)
+    known = sorted(can.interfaces.VALID_INTERFACES)
+    if interface not in known:
+        raise BusError(f"--interface {interface}: python-can has no such interface; it knows "
+                       f"{', '.join(known)}. Use {SOCKETCAN} (the default, the only one tested) "
+                       f"or one of {', '.join(UNTESTED)} (untested, README)")
+    return PythonCanBus(interface, channel, log_path, bitrate)

@@ -54,4 +54,8 @@ class HostBus(BusLike, Protocol):
     def close(self) -> None: ...
 
 
-OpenBus = Callable[[str, Path | None], HostBus]    # open_bus(channel, log_path): bus.open_bus
+class OpenBus(Protocol):
+    """open_bus(channel, log_path, interface=, bitrate=): bus.open_bus."""
+
+    def __call__(self, channel: str, log_path: Path | None, *, interface: str = "socketcan",
+                 bitrate: int | None = None) -> HostBus: ...

@@ -16,6 +16,16 @@ WINDOW = proto.CYCLE_MODULUS   # a feedback can only be matched to one of the la
 CYCLE_LIST_MAX = 1000       # cycles listed per node and flag in RUN.json (the count stays exact)
 
 FEEDBACK_LEN = 7             # bytes of a TPDO1 (proto/cocontour.dbc)
+STANDARD_POSITIONS_LEN = 8   # --pdo standard: TPDO1 = 0x6064, 0x6864 (INTEGER32 each)
+STANDARD_STATUS_LEN = 4      # --pdo standard: TPDO2 = 0x6041, 0x6841 (UNSIGNED16 each)
+SW_STATE_MASK, SW_OPERATION_ENABLED = 0x6F, 0x27
+SW_TARGET_FOLLOWED = 0x1000  # statusword bit 12 in CSP: the drive follows the target
+FAULT_BIT = int(proto.StatusBit.FAULT)
+
+
+def follows(statusword: int) -> bool:
+    """A CSP axis that follows its targets: operation enabled and bit 12 set."""
+    return statusword & SW_STATE_MASK == SW_OPERATION_ENABLED and bool(statusword & SW_TARGET_FOLLOWED)
 
 NAN = float("nan")
 RowSink = Callable[[int, list[float], list[int]], None]   # (cycle, joints (4), statuses (2))
@@ -34,10 +44,21 @@ class Collector:
     keep_all=True (the default) keeps every cycle in qs (N, 4) and statuses
     (N, 2) as well, for tests and small runs; keep_all=False keeps only the
     window (what `cocontour upload` uses: memory does not grow with N).
+
+    standard=True (--pdo standard): a node's feedback is two standard TPDOs,
+    its position actual values (TPDO1, 0x180 + node: slot 0 or 1 of
+    feedback_ids) and its statuswords (TPDO2, 0x280 + node: slot 2 or 3),
+    both sent at every SYNC. They carry no cycle number: the i-th TPDO of
+    each kind from a node is taken as the answer to the i-th SYNC sent (the
+    node sends exactly one per SYNC, in bus order), which is exact on a bus
+    that loses nothing; the stream keeps one cycle in flight so that a lost
+    one stops the run (upload/run.py). The status nibble of a cycle is FAULT
+    when either statusword is not "operation enabled, target followed",
+    else 0; MISSED, REJECTED and LIMIT are not carried by standard objects.
     """
 
     def __init__(self, n_cycles: int, nodes: tuple[int, int], codec: proto.Codec,
-                 sink: RowSink | None = None, keep_all: bool = True) -> None:
+                 sink: RowSink | None = None, keep_all: bool = True, standard: bool = False) -> None:
         self.n_cycles = n_cycles
         self.nodes = nodes
         self.codec = codec
@@ -70,6 +91,14 @@ class Collector:
         self.foreign_master = 0       # NMT, SYNC or setpoint frames read: another master sent them
         self._slot = {nodes[0]: 0, nodes[1]: 1}
         self.feedback_ids = {proto.feedback_cob_id(nodes[0]): 0, proto.feedback_cob_id(nodes[1]): 1}
+        self.standard = standard
+        self._full = 3                                       # _have of a cycle with every feedback
+        self._node_mask = (1, 2)                             # _have bits of each node's feedback
+        if standard:
+            self.feedback_ids |= {proto.status_cob_id(nodes[0]): 2, proto.status_cob_id(nodes[1]): 3}
+            self._full = 15
+            self._node_mask = (5, 10)
+            self._seq = [0, 0, 0, 0]                         # TPDOs taken per feedback slot
 
     # the per-cycle record
     def _i(self, k: int) -> int:
@@ -94,10 +123,11 @@ class Collector:
         return self._slot[node]
 
     def has_cycle(self, k: int, slot: int) -> bool:
-        return bool(self._have[self._i(k)] >> slot & 1)
+        m = self._node_mask[slot]
+        return self._have[self._i(k)] & m == m
 
     def cycle_done(self, k: int) -> bool:
-        return self._have[self._i(k)] == 3
+        return self._have[self._i(k)] == self._full
 
     def begin_cycle(self, k: int) -> None:
         """Cycle k is about to be sent: cycle k - WINDOW becomes final, and its slot is cleared."""
@@ -116,7 +146,7 @@ class Collector:
     def _finalise_to(self, end: int) -> None:
         for k in range(self._final, end):
             i = self._i(k)
-            if self._have[i] != 3:
+            if self._have[i] != self._full:
                 self._lost_final += 1
             if self._have[i]:
                 for slot, status in enumerate(self._st[i]):
@@ -134,6 +164,9 @@ class Collector:
         if found is None:
             return None
         kind, node = found
+        if self.standard and cob_id in self.feedback_ids:
+            self.feedback(self.feedback_ids[cob_id], data)
+            return None
         if kind in (proto.Setpoint, proto.Sync, proto.Nmt):
             self.foreign_master += 1                 # the host's socket does not read its own frames
             return None
@@ -168,7 +201,12 @@ class Collector:
     def feedback(self, slot: int, data: bytes) -> int:
         """Sort one feedback frame of the node in this slot, decoded here (the streaming loop's
         short path: equal to decode() + on_frame(), test_upload_collector checks it); its status
-        nibble, or -1 when data is not 7 bytes (counted as malformed)."""
+        nibble, or -1 when data is not 7 bytes (counted as malformed).
+
+        standard: slot 0..3 of feedback_ids (see the class docstring); the
+        status nibble of a statusword TPDO, else 0 (-1 when malformed)."""
+        if self.standard:
+            return self._standard(slot, data)
         if len(data) != FEEDBACK_LEN:
             self.malformed += 1
             return -1
@@ -205,6 +243,35 @@ class Collector:
                 if status >> bit & 1:
                     self.flag_counts[slot, bit] += 1
 
+    def _standard(self, slot: int, data: bytes) -> int:
+        positions = slot < 2
+        if len(data) != (STANDARD_POSITIONS_LEN if positions else STANDARD_STATUS_LEN):
+            self.malformed += 1
+            return -1
+        k = self._seq[slot]
+        if k >= self.sent:                 # more of these TPDOs than SYNCs sent: not an answer to ours
+            self.strays += 1
+            return 0
+        self._seq[slot] = k + 1
+        if k < self._final:
+            self.late += 1
+            return 0
+        node = slot & 1
+        i = self._i(k)
+        self._have[i] |= 1 << slot
+        if positions:
+            q = self._q[i]
+            q[2 * node] = int.from_bytes(data[0:4], "little", signed=True) / proto.RAW_PER_RAD
+            q[2 * node + 1] = int.from_bytes(data[4:8], "little", signed=True) / proto.RAW_PER_RAD
+            self.received[node] += 1
+            return 0
+        ok = follows(int.from_bytes(data[0:2], "little")) and follows(int.from_bytes(data[2:4], "little"))
+        status = 0 if ok else FAULT_BIT
+        self._st[i][node] = status
+        if status:
+            self.flag_counts[node, 3] += 1
+        return status
+
     def lost(self) -> int:
         """Cycles sent for which at least one node's feedback never came (so far)."""
         pending = sum(1 for k in range(self._final, self.sent) if not self.cycle_done(k))
@@ -222,21 +289,27 @@ def node_label(node: int, slot: int) -> str:
     return f"node {node} (robot {ROBOTS[slot]})"
 
 
+def fault_error(col: Collector, node: int, k: int, channel: str) -> NodeFault:
+    """The NodeFault of a node whose feedback said FAULT at cycle k (its last EMCY says why)."""
+    slot = col.slot(node)
+    e = col.last_emcy(node)
+    why = f": {EMCY_MEANING.get(e.code, f'EMCY 0x{e.code:04X}')}" if e is not None else ""
+    hint = {
+        0x8130: "it stopped hearing the host heartbeat 0x77F; check the bus (candump) and the host's load",
+        0x8250: "setpoints did not arrive valid for --max-missed SYNCs in a row; check the bus for lost "
+                "or rejected frames (candump, the TPDO2 rejected count)",
+    }.get(e.code if e is not None else -1, "see its EMCY and its stderr")
+    what = "a statusword not following its targets" if col.standard else "FAULT"
+    return NodeFault(
+        f"{node_label(node, slot)} reported {what} (quick stop) after {col.sent} cycles sent on "
+        f"{channel}{why}: it no longer follows setpoints, so the run stopped at cycle {k}; {hint}",
+        node, k)
+
+
 def check_frame(col: Collector, frame: Any, k: int, channel: str) -> None:
     """Stop the run on a node's FAULT feedback or a boot-up message while streaming."""
     if isinstance(frame, proto.Feedback) and frame.status & proto.StatusBit.FAULT:
-        slot = col.slot(frame.node)
-        e = col.last_emcy(frame.node)
-        why = f": {EMCY_MEANING.get(e.code, f'EMCY 0x{e.code:04X}')}" if e is not None else ""
-        hint = {
-            0x8130: "it stopped hearing the host heartbeat 0x77F; check the bus (candump) and the host's load",
-            0x8250: "setpoints did not arrive valid for --max-missed SYNCs in a row; check the bus for lost "
-                    "or rejected frames (candump, the TPDO2 rejected count)",
-        }.get(e.code if e is not None else -1, "see its EMCY and its stderr")
-        raise NodeFault(
-            f"{node_label(frame.node, slot)} reported FAULT (quick stop) after {col.sent} cycles sent on "
-            f"{channel}{why}: it no longer follows setpoints, so the run stopped at cycle {k}; {hint}",
-            frame.node, k)
+        raise fault_error(col, frame.node, k, channel)
     if isinstance(frame, proto.Heartbeat) and frame.state == proto.NmtState.BOOT_UP:
         slot = col.slot(frame.node)
         raise NodeReset(

@@ -21,21 +21,40 @@ DEFAULT_NODE_TIMEOUT_S = 0.2
 # run is the same for any window; more in flight hides the round trip
 # (README: cycles per second by window, measured in the guest).
 DEFAULT_WINDOW = 8
+PDO_MODES = ("protected", "standard")     # upload/configure.py's layouts
+DEFAULT_INTERFACE = "socketcan"
+DEFAULT_HOST_TIMEOUT_MS = 500             # the nodes' own default of --host-timeout-ms
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The options of `cocontour upload`."""
     parser.add_argument("plan", type=Path, metavar="PLAN.csv", help="the plan to stream (PLAN.json beside it)")
-    parser.add_argument("--channel", default="vcan0", help="SocketCAN interface (default: vcan0)")
+    parser.add_argument("--channel", default="vcan0",
+                        help="the CAN channel: a SocketCAN interface name (default: vcan0), or what "
+                             "--interface takes as its channel")
+    parser.add_argument("--interface", default=DEFAULT_INTERFACE, metavar="NAME",
+                        help="python-can interface (default: socketcan, the only one tested; pcan, kvaser, "
+                             "slcan, socketcand... untested, README)")
+    parser.add_argument("--bitrate", type=int, default=None, metavar="BIT_S",
+                        help="bit rate passed to python-can for interfaces that set it (pcan, kvaser, "
+                             "slcan); socketcan ignores it: set it with `ip link` (default: not passed)")
+    parser.add_argument("--pdo", choices=PDO_MODES, default="protected",
+                        help="protected: the project's setpoint frame with counter and CRC (default); "
+                             "standard: CiA 402 CSP targets 0x607A/0x687A and positions 0x6064/0x6864 "
+                             "(strict lockstep; README says what protection is lost)")
+    parser.add_argument("--host-timeout-ms", type=int, default=DEFAULT_HOST_TIMEOUT_MS, metavar="MS",
+                        help="written to each node's 0x1016:1: it quick-stops after MS ms without the host's "
+                             f"heartbeat (1..65535; default: {DEFAULT_HOST_TIMEOUT_MS})")
     parser.add_argument("-o", "--output", type=Path, required=True, metavar="RUN.csv",
                         help="run file to write (RUN.json beside it)")
     parser.add_argument("--log", type=Path, metavar="RUN.log",
                         help="write every frame of the run here in candump -L format (cantools decode reads it)")
     parser.add_argument("--realtime", action="store_true",
                         help="send a SYNC every Ts on the wall clock instead of waiting for the feedback")
-    parser.add_argument("--window", type=int, default=DEFAULT_WINDOW, metavar="W",
+    parser.add_argument("--window", type=int, default=None, metavar="W",
                         help="lockstep: cycles in flight, sent before the oldest one's feedback is in "
-                             f"(1 = strict lockstep; any W gives the same run; default: {DEFAULT_WINDOW})")
+                             f"(1 = strict lockstep; any W gives the same run; default: {DEFAULT_WINDOW}, "
+                             "and 1, the only one allowed, with --pdo standard)")
     parser.add_argument("--timeout", type=float, default=DEFAULT_TIMEOUT_S, metavar="S",
                         help="lockstep: seconds to wait for a cycle's feedback from a node that is still "
                              "alive; realtime: for the last feedback after the last SYNC (default: 1)")

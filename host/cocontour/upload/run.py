@@ -62,6 +62,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 import time
 from pathlib import Path
 
@@ -71,8 +72,9 @@ from ..link import proto
 from ..link.port import Clock, HostBus, OpenBus
 from .collector import Collector
 from .record import AchievedMetrics, RunRows, feedback_accel_stride, plan_contour
-from .setpoints import JOINTS, build_setpoints
-from .options import DEFAULT_WINDOW
+from .setpoints import JOINTS, build_setpoints, build_standard_setpoints
+from .configure import configure_all
+from .options import DEFAULT_HOST_TIMEOUT_MS, DEFAULT_INTERFACE, DEFAULT_WINDOW
 from .stream import WINDOW_MAX, Progress, stream_lockstep, stream_realtime
 from .summary import print_summary, summary
 from .watch import start_nodes, stop_nodes, wait_for_nodes
@@ -84,10 +86,30 @@ def _check_args(args: argparse.Namespace) -> tuple[tuple[int, int], int]:
         v = getattr(args, name)
         if not (math.isfinite(v) and v > 0):
             raise InputError(f"--{name.replace('_', '-')} must be a number of seconds > 0, got {v!r}")
-    window = getattr(args, "window", DEFAULT_WINDOW)
+    pdo = getattr(args, "pdo", "protected")
+    window = getattr(args, "window", None)
+    if pdo == "standard":
+        if window is not None and window != 1:
+            raise InputError(
+                f"--window {window} with --pdo standard: a standard TPDO does not say which SYNC it "
+                "answers, so the host numbers each node's TPDOs in the order they come, which is safe "
+                "only with one cycle in flight (a lost TPDO then stops the run instead of shifting "
+                "every later position by a cycle); use --window 1 (the default with --pdo standard) "
+                "or --pdo protected")
+        window = 1
+    elif window is None:
+        window = DEFAULT_WINDOW
     if not 1 <= window <= WINDOW_MAX:
         raise InputError(f"--window {window}: a lockstep window is 1 to {WINDOW_MAX} cycles in flight "
                          "(a feedback names its cycle modulo 16); 1 is strict lockstep")
+    host_timeout = getattr(args, "host_timeout_ms", DEFAULT_HOST_TIMEOUT_MS)
+    if not 1 <= host_timeout <= 0xFFFF:
+        raise InputError(f"--host-timeout-ms {host_timeout}: the consumer heartbeat time 0x1016:1 is "
+                         "1 to 65535 ms (a node with 0 would never notice a dead host)")
+    bitrate = getattr(args, "bitrate", None)
+    if bitrate is not None and not 1 <= bitrate <= 8_000_000:
+        raise InputError(f"--bitrate {bitrate}: a CAN bit rate is 1 .. 8000000 bit/s, "
+                         "e.g. 1000000 for the 1 Mbit/s the protocol is designed for")
     nodes = (args.node_a, args.node_b)
     for opt, n in zip(("--node-a", "--node-b"), nodes):
         if not proto.NODE_ID_MIN <= n < proto.HOST_NODE_ID:
@@ -113,12 +135,14 @@ def run(args: argparse.Namespace, open_bus: OpenBus | None = None, clock: Clock 
     nodes, window = _check_args(args)
     plan = read_plan(args.plan)
     ts_s = float(plan.ts_s)
+    pdo = getattr(args, "pdo", "protected")
+    standard = pdo == "standard"
     raws = proto.quantise_array(plan.qs, JOINTS)  # refuses an out-of-range plan now
     codec = proto.codec()
-    setpoints = build_setpoints(codec, raws, nodes)
+    setpoints = build_standard_setpoints(raws) if standard else build_setpoints(codec, raws, nodes)
     del raws
     n_cycles = len(setpoints)
-    col = Collector(n_cycles, nodes, codec, keep_all=False)
+    col = Collector(n_cycles, nodes, codec, keep_all=False, standard=standard)
     metrics = AchievedMetrics(plan.cell, plan_contour(plan), feedback_accel_stride(ts_s))
 
     clock = clock or time.monotonic
@@ -126,7 +150,12 @@ def run(args: argparse.Namespace, open_bus: OpenBus | None = None, clock: Clock 
         from ..link.bus import open_bus as open_can     # python-can only from here on
 
         open_bus = open_can
-    bus: HostBus = open_bus(args.channel, args.log)
+    interface = getattr(args, "interface", DEFAULT_INTERFACE)
+    if interface == DEFAULT_INTERFACE and getattr(args, "bitrate", None) is not None:
+        print(f"upload: --bitrate {args.bitrate} is not applied to a SocketCAN channel: its bit rate is "
+              f"the interface's own (ip link set {args.channel} type can bitrate {args.bitrate})",
+              file=sys.stderr)
+    bus: HostBus = open_bus(args.channel, args.log, interface=interface, bitrate=getattr(args, "bitrate", None))
     failure: BaseException | None = None
     writer: RunWriter | None = None
     rows: RunRows | None = None
@@ -137,7 +166,10 @@ def run(args: argparse.Namespace, open_bus: OpenBus | None = None, clock: Clock 
             bus.listen(proto.host_receive_ids(nodes))  # a flood on other ids never reaches the host
             bus.start_heartbeat()
             states = wait_for_nodes(bus, col, args.boot_timeout, args.channel, clock=clock)
-            start_nodes(bus, col, states, args.boot_timeout, args.channel, clock=clock)
+            host_timeout = getattr(args, "host_timeout_ms", DEFAULT_HOST_TIMEOUT_MS)
+            start_nodes(bus, col, states, args.boot_timeout, args.channel, clock=clock,
+                        configure=lambda: configure_all(bus, nodes, pdo, ts_s, host_timeout,
+                                                        on_other=col.on_frame, clock=clock))
             cia402.enable_all(bus, nodes, on_other=col.on_frame, clock=clock)   # both axes of both nodes
             enabled = True
             writer = RunWriter(args.output, plan.cell)
@@ -185,6 +217,8 @@ def run(args: argparse.Namespace, open_bus: OpenBus | None = None, clock: Clock 
                 "reason": reason,
                 "cycles": n,
                 "channel": args.channel,
+                "interface": interface,
+                "pdo": pdo,
                 "nodes": {"A": nodes[0], "B": nodes[1]},
                 "error": None if failure is None else (str(failure) or type(failure).__name__),
                 "metrics": m,

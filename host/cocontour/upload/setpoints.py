@@ -65,3 +65,28 @@ class SetpointFrames(Sequence):
 def build_setpoints(codec: proto.Codec, raws: np.ndarray, nodes: tuple[int, int]) -> SetpointFrames:
     """Data bytes of both setpoints of every cycle, from raw positions (N, 4)."""
     return SetpointFrames(codec, raws, nodes)
+
+
+class StandardSetpoints(Sequence):
+    """Both nodes' standard RPDO1 data bytes for every cycle (--pdo standard): the
+    targets 0x607A and 0x687A of each node as INTEGER32 little-endian increments of
+    5e-7 rad, 8 bytes a node, no counter and no CRC (upload/configure.py maps them)."""
+
+    def __init__(self, raws: np.ndarray) -> None:
+        raws = np.asarray(raws, dtype=np.int64)
+        if raws.ndim != 2 or raws.shape[1] != 4:
+            raise ValueError(f"raw positions must be (N, 4), got shape {raws.shape}")
+        self.data = np.ascontiguousarray(raws.astype("<i4").reshape(len(raws), 2, 2))
+
+    def __len__(self) -> int:
+        return len(self.data)
+
+    def __getitem__(self, k: int) -> tuple[bytes, bytes]:  # type: ignore[override]
+        if not -len(self.data) <= k < len(self.data):
+            raise IndexError(k)
+        return self.data[k, 0].tobytes(), self.data[k, 1].tobytes()
+
+
+def build_standard_setpoints(raws: np.ndarray) -> StandardSetpoints:
+    """Data bytes of both standard RPDO1s (0x607A, 0x687A) of every cycle, from raw positions (N, 4)."""
+    return StandardSetpoints(raws)

@@ -12,7 +12,7 @@ from typing import Callable
 
 from ..link import proto
 from ..link.port import Clock, FrameLike, HostBus
-from .collector import Collector, check_frame, node_label
+from .collector import Collector, check_frame, fault_error, node_label
 from .options import DEFAULT_NODE_TIMEOUT_S, DEFAULT_WINDOW
 from .stops import FeedbackTimeout
 from .watch import NodeWatch, lost_error
@@ -67,9 +67,11 @@ class Reader:
         for rx in batch:
             slot = fb_ids.get(rx.cob_id)
             if slot is not None:
-                heard |= 1 << slot
-                if col.feedback(slot, rx.data) & FAULT:
-                    check_frame(col, col.codec.decode(rx.cob_id, rx.data), k, self.channel)
+                node_slot = slot & 1                     # --pdo standard: slots 2, 3 are the statuswords
+                heard |= 1 << node_slot
+                status = col.feedback(slot, rx.data)     # -1: malformed (counted), not a FAULT
+                if status > 0 and status & FAULT:
+                    raise fault_error(col, col.nodes[node_slot], k, self.channel)
                 continue
             frame = col.on_frame(rx.cob_id, rx.data)
             if self.watch is not None:
