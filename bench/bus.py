@@ -64,7 +64,8 @@ def read_candump(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 # the guest sees a jump; the default 500 ms host-heartbeat timeout then trips
 # although nothing is wrong. Per-cycle work is unchanged.
 NODE_EXTRA = ["--host-timeout-ms", "5000"]
-UPLOAD_EXTRA = ["--timeout", "5", "--boot-timeout", "30", "--node-timeout", "5"]
+UPLOAD_EXTRA = ["--timeout", "5", "--boot-timeout", "30", "--node-timeout", "5",
+                "--host-timeout-ms", "5000"]     # upload writes it to each node's 0x1016:1
 
 # plans made with the real `cocontour plan` (the paper's cell; line plans are short)
 PLANS = {

@@ -23,6 +23,7 @@ PLANS = {
     "mono.csv": ["--mono"],
     "balanced.csv": ["--method", "balanced"],
     "coop-uncompensated.csv": ["--no-compensation"],
+    "short.csv": ["--contour", "line", "--length", "0.001"],   # about 450 cycles: the --pdo standard runs
 }
 STAMP = "e2e-plans.json"                     # what each file was made with
 

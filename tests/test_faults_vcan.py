@@ -492,7 +492,7 @@ def long_run(cell, tmp_path: Path, n: int, report) -> dict:
     # Not a test of fault detection (the tests above are): over minutes, a loaded guest
     # may not schedule a process for the 0.2 s / 0.5 s the timeouts allow.
     with Nodes(cell, "vcan0", DEFAULT_BINARY, log_dir=tmp_path, extra=["--host-timeout-ms", "3000"]) as nodes:
-        up = Upload(plan, run, "--node-timeout", "2")
+        up = Upload(plan, run, "--node-timeout", "2", "--host-timeout-ms", "3000")   # the nodes' 0x1016:1
         pids = {"host": up.proc.pid, "node 1": nodes.procs[1].pid, "node 2": nodes.procs[2].pid}
         t0 = time.monotonic()
         while up.proc.poll() is None:

@@ -52,6 +52,13 @@ def test_nominal_bus_load_is_the_protocols_design_figure():
     assert load < 0.60
 
 
+def test_nominal_bus_load_of_the_standard_pdos():
+    # SYNC (1 byte), 2 target RPDOs and 2 position TPDOs (8 bytes), 2 statusword TPDOs (4), every cycle
+    frames, load = nominal_bus_load(0.001, standard=True)
+    assert frames == pytest.approx(7 + 0.03)
+    assert load == pytest.approx((65 + 4 * 135 + 2 * 95 + 3 * 65 / 100) / 1000)   # 79.7 %
+
+
 def test_summary_lists_the_flagged_cycles(capsys):
     fake = FakeNodes(drop=lambda node, k: False)
     codec = proto.codec()

@@ -2,6 +2,8 @@
 
     cocontour upload PLAN.csv --channel vcan0 -o RUN.csv [--log RUN.log] [--window W]
                      [--realtime] [--timeout S] [--node-timeout S] [--node-a 1] [--node-b 2]
+                     [--pdo protected|standard] [--interface socketcan] [--bitrate B]
+                     [--host-timeout-ms MS]
 
 Sequence (proto/README.md):
   1. read the plan and quantise every joint position to 5e-7 rad (a plan
@@ -12,11 +14,15 @@ Sequence (proto/README.md):
      the run (proto.host_receive_ids: a flood on any other id never reaches
      the host), start the host heartbeat (0x77F every 100 ms);
   3. wait until both nodes have sent a heartbeat (any NMT state), NMT reset
-     them, wait for their boot-up, then NMT start both, and bring both CiA 402
+     them, wait for their boot-up, configure each by SDO (configure.py: SYNC
+     counter, 0x1006 = Ts, heartbeats, the PDOs of --pdo, CSP mode, 0x60C2
+     checked; a refused write stops here, before any SYNC), then NMT start
+     both, and bring both CiA 402
      axes of each node to "operation enabled" by SDO (controlwords 0x06,
      0x07, 0x0F, each checked on the statusword; cia402.py);
   4. for every cycle k = 0 .. N-1: setpoint of node A, setpoint of node B
-     (counter c_k = (k mod 240) + 1, CRC), then SYNC c_k;
+     (counter c_k = (k mod 240) + 1, CRC; --pdo standard: the targets
+     0x607A/0x687A only), then SYNC c_k;
        lockstep (default): cycle k goes out only when the feedback of both
          nodes for cycle k - W (cycle nibble c mod 16) has come, W = --window
          cycles in flight (default 8; 1 = strict lockstep; any W gives the

@@ -11,6 +11,14 @@ from .collector import CYCLE_LIST_MAX, ROBOTS, Collector, node_label
 
 CYCLE_FRAME_BITS = (proto.frame_bits(1) + 2 * proto.frame_bits(8) + 2 * proto.frame_bits(7))
 CYCLE_FRAMES = 5            # SYNC, 2 setpoints, 2 feedbacks
+# --pdo standard: SYNC, 2 target RPDOs (8 bytes), 2 position TPDOs (8), 2 statusword TPDOs (4)
+STANDARD_CYCLE_FRAME_BITS = (proto.frame_bits(1) + 4 * proto.frame_bits(8) + 2 * proto.frame_bits(4))
+STANDARD_CYCLE_FRAMES = 7
+
+
+def _cycle(standard: bool) -> tuple[int, int]:
+    """(frames, worst-case bits) of every cycle of a run of this PDO layout."""
+    return (STANDARD_CYCLE_FRAMES, STANDARD_CYCLE_FRAME_BITS) if standard else (CYCLE_FRAMES, CYCLE_FRAME_BITS)
 
 
 def bus_load(col: Collector, ts_s: float) -> tuple[float, float]:
@@ -21,8 +29,9 @@ def bus_load(col: Collector, ts_s: float) -> tuple[float, float]:
     """
     if col.sent == 0:
         return 0.0, 0.0
-    frames = (CYCLE_FRAMES * col.sent + col.other_frames) / col.sent
-    bits = CYCLE_FRAME_BITS * col.sent + col.other_bits
+    n_frames, n_bits = _cycle(col.standard)
+    frames = (n_frames * col.sent + col.other_frames) / col.sent
+    bits = n_bits * col.sent + col.other_bits
     return frames, bits / (col.sent * ts_s * proto.BITRATE_BIT_S)
 
 
@@ -30,17 +39,21 @@ HEARTBEAT_PERIOD_S = 0.1    # the nodes' and the host's heartbeat period
 STATUS_EVERY = 100          # a TPDO2 after every 100th SYNC
 
 
-def nominal_bus_load(ts_s: float) -> tuple[float, float]:
+def nominal_bus_load(ts_s: float, standard: bool = False) -> tuple[float, float]:
     """(frames per cycle, bus load 0..1 at 1 Mbit/s) of the protocol's cycle at Ts.
 
     The 5 frames of every cycle, both TPDO2s every 100th cycle and three
     heartbeats every 100 ms, worst-case stuffing: the design figure, which a
     lockstep run slower than real time cannot measure (its heartbeats follow
-    the wall clock, its cycles do not).
+    the wall clock, its cycles do not). standard (--pdo standard): the 7
+    frames of its cycle (the statusword TPDO2s are in every cycle) and the
+    heartbeats.
     """
     hb_per_cycle = 3 * ts_s / HEARTBEAT_PERIOD_S
-    frames = CYCLE_FRAMES + 2 / STATUS_EVERY + hb_per_cycle
-    bits = CYCLE_FRAME_BITS + 2 * proto.frame_bits(8) / STATUS_EVERY + hb_per_cycle * proto.frame_bits(1)
+    n_frames, n_bits = _cycle(standard)
+    status = 0.0 if standard else 2 / STATUS_EVERY
+    frames = n_frames + status + hb_per_cycle
+    bits = n_bits + status * proto.frame_bits(8) + hb_per_cycle * proto.frame_bits(1)
     return frames, bits / (ts_s * proto.BITRATE_BIT_S)
 
 
@@ -49,7 +62,7 @@ def summary(col: Collector, ts_s: float, realtime: bool, late_syncs: int,
     """The run's figures, as stored in RUN.json and printed (dropped: frames the host's
     receive queue dropped, window: lockstep cycles in flight)."""
     frames, load = bus_load(col, ts_s)
-    nominal_frames, nominal_load = nominal_bus_load(ts_s)
+    nominal_frames, nominal_load = nominal_bus_load(ts_s, col.standard)
     names = [b.name for b in proto.StatusBit]
     return {
         "mode": "realtime" if realtime else "lockstep",
@@ -92,7 +105,8 @@ def print_summary(s: dict[str, Any], col: Collector, ts_s: float, out=None) -> N
     p(f"  cycles lost: {s['cycles_lost']}")
     for i, n in enumerate(col.nodes):
         flags = s["status_flags"][f"node_{n}"]
-        p(f"  status flags, {node_label(n, i)}: " + ", ".join(f"{k} {v}" for k, v in flags.items()))
+        p(f"  status flags, {node_label(n, i)}: " + ", ".join(f"{k} {v}" for k, v in flags.items())
+          + (" (standard PDOs: FAULT from the statuswords; the others are not carried)" if col.standard else ""))
         for name, ks in s.get("flagged_cycles", {}).get(f"node_{n}", {}).items():
             more = flags[name] - min(len(ks), 10)
             p(f"    {name} at cycle{'s' if flags[name] > 1 else ''} " + ", ".join(map(str, ks[:10]))
