@@ -251,3 +251,65 @@ def test_the_python_can_path_sends_receives_filters_and_logs(tmp_path):
     assert any(" cctest 201#0102 T" in line for line in lines)
     assert any(" cctest 181#0708 R" in line for line in lines)
     assert not any("#09" in line for line in lines)
+
+
+def test_the_cli_names_an_unknown_interface_without_a_traceback(tmp_path, plan_file, capsys):
+    from cocontour.cli import main
+
+    out = tmp_path / "run.csv"
+    assert main(["upload", str(plan_file), "--interface", "nope", "-o", str(out)]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith("error: --interface nope: python-can has no such interface") and "Traceback" not in err
+    assert not out.exists()
+
+
+# --- node ids from the cell file ----------------------------------------------------------------
+
+def cell_with_ids(a, b):
+    from cocontour.files.cell_file import cell_from_dict, load_cell
+
+    d = load_cell(None).to_dict()
+    for key, node in (("robot_a", a), ("robot_b", b)):
+        if node is not None:
+            d[key]["node_id"] = node
+    return cell_from_dict(d, "test cell")
+
+
+def test_a_cell_without_node_ids_has_the_defaults_1_and_2():
+    from cocontour.files.cell_file import load_cell
+
+    cell = load_cell(None)
+    assert cell.node_ids == (1, 2) and "node_id" not in cell.to_dict()["robot_a"]
+    assert cell_with_ids(7, None).node_ids == (7, 2)
+    assert cell_with_ids(5, 9).to_dict()["robot_b"]["node_id"] == 9
+
+
+@pytest.mark.parametrize("a,b,words", [
+    (0, None, r"\[robot_a\]: key 'node_id' must be a CANopen node id 1..126"),
+    (None, 127, r"\[robot_b\]: key 'node_id' must be .*got 127"),
+    (2, None, "robot_a and robot_b both have node_id 2"),
+    ("1", None, r"\[robot_a\]: key 'node_id' must be .*got '1'"),
+])
+def test_bad_node_ids_in_a_cell_are_named(a, b, words):
+    with pytest.raises(InputError, match=words):
+        cell_with_ids(a, b)
+
+
+def test_upload_takes_the_node_ids_from_the_plans_cell(tmp_path):
+    from cocontour.core import contour
+    from cocontour.files.planio import write_plan
+
+    cell = cell_with_ids(5, 9)
+    n = 50
+    qs = np.array(cell.start_q_rad) + 1e-4 * np.sin(np.arange(n)[:, None] / 9.0 * np.array([1, 2, 3, 4]))
+    plan = tmp_path / "plan.csv"
+    write_plan(plan, np.arange(n) * cell.ts_s, qs, {"cell": cell.to_dict(), "contour": contour.s_curve(0.01).spec})
+    fake = FakeNodes(nodes=(5, 9))
+    out = tmp_path / "run.csv"
+    assert upload_run.run(upload_args(plan, out), **on_fake(fake)) == 0
+    meta = json.loads(out.with_suffix(".json").read_text())
+    assert meta["nodes"] == {"A": 5, "B": 9} and meta["complete"] is True
+    assert sdo_writes(fake, 5)[:1] == [(0x1006, 0, 0)] and (0x1400, 1, 0x209) in sdo_writes(fake, 9)
+    # an option still wins over the cell
+    with pytest.raises(InputError, match="would both be node 9"):
+        upload_run.run(upload_args(plan, out, node_a=9), open_bus=lambda *a, **k: pytest.fail("bus opened"))

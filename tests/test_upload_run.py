@@ -155,7 +155,7 @@ def test_run_on_a_missing_channel_gives_the_bus_error(tmp_path, plan_file):
 
 
 @pytest.mark.parametrize("kw,words", [
-    ({"node_a": 2}, "both 2"), ({"node_b": 127}, "127 is the host"), ({"timeout": 0}, "--timeout"),
+    ({"node_a": 2}, "both be node 2"), ({"node_b": 127}, "127 is the host"), ({"timeout": 0}, "--timeout"),
 ])
 def test_run_checks_its_options(tmp_path, plan_file, kw, words):
     with pytest.raises(InputError, match=words):

@@ -32,6 +32,9 @@ DEFAULT_MIN_CLEARANCE_M = 0.005
 # the CAN protocol's position range (signed 24 bits of 5e-7 rad).
 TS_MIN_S, TS_MAX_S = 1e-6, 1.0
 MAX_START_JOINT_RAD = 4.194304
+# Robot A's and robot B's firmware node ids where a cell file names none ([robot_a] node_id).
+DEFAULT_NODE_IDS = (1, 2)
+NODE_ID_MAX = 126           # 127 is the host's heartbeat id
 
 
 @dataclass(frozen=True)
@@ -45,6 +48,7 @@ class Arm:
     elbow: int  # sign of beta at the start: +1 or -1
     link_radius_m: float = DEFAULT_LINK_RADIUS_M  # the links are capsules of this radius
     tool_length_m: float = DEFAULT_TOOL_LENGTH_M  # end of link 3 left out of the collision check
+    node_id: int | None = None  # its firmware node's CANopen id; None: the default (Cell.node_ids)
 
     @property
     def reach_m(self) -> float:
@@ -73,6 +77,12 @@ class Cell:
     min_clearance_m: float = DEFAULT_MIN_CLEARANCE_M  # between the two arms' link capsules
     source: str = "built-in paper cell"
     raw: dict[str, Any] = field(default_factory=dict, compare=False, repr=False)
+
+    @property
+    def node_ids(self) -> tuple[int, int]:
+        """The CANopen node ids of robot A's and robot B's firmware node (defaults 1 and 2)."""
+        return (DEFAULT_NODE_IDS[0] if self.a.node_id is None else self.a.node_id,
+                DEFAULT_NODE_IDS[1] if self.b.node_id is None else self.b.node_id)
 
     @property
     def segment_s(self) -> float:
@@ -107,6 +117,8 @@ class Cell:
             }
             if x.vel_limit_rad_s is not None:
                 d["vel_limit_rad_s"] = list(x.vel_limit_rad_s)
+            if x.node_id is not None:
+                d["node_id"] = x.node_id
             return d
 
         return {

@@ -13,13 +13,14 @@ from typing import Any
 
 import numpy as np
 
-from ..core.cell import (DEFAULT_LINK_RADIUS_M, DEFAULT_MIN_CLEARANCE_M, DEFAULT_TOOL_LENGTH_M,
-                   MAX_START_JOINT_RAD, TS_MAX_S, TS_MIN_S, Arm, Cell)
+from ..core.cell import (DEFAULT_LINK_RADIUS_M, DEFAULT_MIN_CLEARANCE_M, DEFAULT_NODE_IDS, DEFAULT_TOOL_LENGTH_M,
+                   MAX_START_JOINT_RAD, NODE_ID_MAX, TS_MAX_S, TS_MIN_S, Arm, Cell)
 from ..core.errors import InputError, UnreachableError
 from ..core.kinematics import ik_arm_local
 
 DEFAULT_CELL_NAME = "paper.toml"
-_ROBOT_KEYS = {"l2_m", "l3_m", "accel_limit_rad_s2", "vel_limit_rad_s", "elbow", "link_radius_m", "tool_length_m"}
+_ROBOT_KEYS = {"l2_m", "l3_m", "accel_limit_rad_s2", "vel_limit_rad_s", "elbow", "link_radius_m", "tool_length_m",
+               "node_id"}
 _PLACEMENT_KEYS = {"x_b0_m", "meeting_point_m", "start_joints_rad"}
 _SERVO_KEYS = {"kp_1_s", "kv_1_s", "ts_s", "segment_factor"}
 _COLLISION_KEYS = {"min_clearance_m"}
@@ -105,7 +106,13 @@ def _arm(d: Any, source: str, name: str) -> Arm:
             f"but must be shorter than link 3 (l3_m = {l3:g} m): it is the end of link 3 left out of the "
             "collision check; set it below l3_m"
         )
+    node_id = d.get("node_id")
+    if node_id is not None and (isinstance(node_id, bool) or not isinstance(node_id, int)
+                                or not 1 <= node_id <= NODE_ID_MAX):
+        raise InputError(f"{_where(where, 'node_id')} must be a CANopen node id 1..{NODE_ID_MAX} "
+                         f"(127 is the host's), got {node_id!r}")
     return Arm(
+        node_id=node_id,
         l2_m=_number(d, "l2_m", where),
         l3_m=l3,
         accel_limit_rad_s2=_pair(d, "accel_limit_rad_s2", where),  # type: ignore[arg-type]
@@ -129,6 +136,12 @@ def cell_from_dict(d: dict[str, Any], source: str) -> Cell:
             raise InputError(f"{source}: table [{t}] is missing; see the default cell (`cocontour cell`)")
     a = _arm(d["robot_a"], source, "robot_a")
     b = _arm(d["robot_b"], source, "robot_b")
+    ids = (a.node_id if a.node_id is not None else DEFAULT_NODE_IDS[0],
+           b.node_id if b.node_id is not None else DEFAULT_NODE_IDS[1])
+    if ids[0] == ids[1]:
+        raise InputError(f"{source}: robot_a and robot_b both have node_id {ids[0]} (with the defaults "
+                         f"{DEFAULT_NODE_IDS[0]} and {DEFAULT_NODE_IDS[1]} where none is given): the two "
+                         "firmware nodes need different ids")
     _check_keys(d["placement"], _PLACEMENT_KEYS, source, "placement")
     _check_keys(d["servo"], _SERVO_KEYS, source, "servo")
     pl, sv = d["placement"], d["servo"]

@@ -417,7 +417,8 @@ class PythonCanBus:
         try:
             self._bus: can.BusABC | None = can.Bus(interface=interface, channel=channel,
                                                    receive_own_messages=False, **kw)
-        except (can.CanError, OSError, ValueError, TypeError, ImportError) as err:
+        except Exception as err:   # a driver's own failure: OSError, ValueError, TypeError, ImportError,
+            # CanError, even NameError (python-can 4.6.1's kvaser without canlib): all mean "cannot open"
             raise _interface_error(interface, channel, bitrate, err) from err
         self._queue: deque[Received] = deque()
         self._heartbeat: can.broadcastmanager.CyclicSendTaskABC | None = None
@@ -543,7 +544,7 @@ class PythonCanBus:
 
 
 def _interface_error(interface: str, channel: str, bitrate: int | None, err: Exception) -> BusError:
-    tested = f"only --interface {SOCKETCAN} is tested (README: CAN interfaces)"
+    tested = f"only --interface {SOCKETCAN} is tested (README, 'Other CAN interfaces')"
     setting = f" at --bitrate {bitrate}" if bitrate is not None else ""
     return BusError(f"cannot open python-can interface {interface!r} channel {channel!r}{setting}: "
                     f"{type(err).__name__}: {err}. Check its driver is installed and the channel "

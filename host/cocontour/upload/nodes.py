@@ -29,9 +29,12 @@ DEFAULT_BINARY = ROOT / "build" / "cocontour-node"
 
 
 def node_command(cell: Cell, node_id: int, channel: str, binary: Path = DEFAULT_BINARY,
-                 extra: list[str] | None = None) -> list[str]:
-    """The firmware command line for robot A (node 1) or B (node 2) of a cell."""
-    arm = cell.a if node_id == 1 else cell.b
+                 extra: list[str] | None = None, robot: int | None = None) -> list[str]:
+    """The firmware command line for robot A (robot 0) or B (1) of a cell, as node node_id;
+    robot None: the robot whose cell node id it is (cell.node_ids), else robot B."""
+    if robot is None:
+        robot = 0 if node_id == cell.node_ids[0] else 1
+    arm = cell.a if robot == 0 else cell.b
     cmd = [
         str(binary),
         "--node-id", str(node_id),
@@ -55,11 +58,12 @@ class Nodes:
     """
 
     def __init__(self, cell: Cell, channel: str = "vcan0", binary: Path = DEFAULT_BINARY,
-                 ids: tuple[int, int] = (1, 2), extra: list[str] | None = None, log_dir: Path | None = None,
+                 ids: tuple[int, int] | None = None, extra: list[str] | None = None, log_dir: Path | None = None,
                  env_extra: dict[str, str] | None = None):
         if not Path(binary).exists():
             raise BusError(f"{binary}: the firmware is not built; run `make firmware`")
-        self.cmds = {i: node_command(cell, i, channel, binary, extra) for i in ids}
+        ids = ids or cell.node_ids              # robot A's node, then robot B's
+        self.cmds = {i: node_command(cell, i, channel, binary, extra, robot) for robot, i in enumerate(ids)}
         self.procs: dict[int, subprocess.Popen] = {}
         self.log_dir = log_dir
         self.env = os.environ | env_extra if env_extra else None
@@ -134,7 +138,8 @@ def main(argv: list[str] | None = None) -> int:
             cell = load_cell(args.cell)
         nodes = Nodes(cell, args.channel, args.binary)
         with nodes:
-            print(f"nodes: robot A (node 1) and robot B (node 2) running on {args.channel}", file=sys.stderr)
+            a, b = cell.node_ids
+            print(f"nodes: robot A (node {a}) and robot B (node {b}) running on {args.channel}", file=sys.stderr)
             if cmd:
                 status = subprocess.call(cmd)
             else:

@@ -63,5 +63,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              f"and the run stops (default: {DEFAULT_NODE_TIMEOUT_S:g}, for 100 ms heartbeats)")
     parser.add_argument("--boot-timeout", type=float, default=DEFAULT_BOOT_TIMEOUT_S, metavar="S",
                         help="seconds to wait for both nodes' heartbeats before starting (default: 5)")
-    parser.add_argument("--node-a", type=int, default=1, metavar="ID", help="node id of robot A (default: 1)")
-    parser.add_argument("--node-b", type=int, default=2, metavar="ID", help="node id of robot B (default: 2)")
+    parser.add_argument("--node-a", type=int, default=None, metavar="ID",
+                        help="node id of robot A (default: the cell's [robot_a] node_id, else 1)")
+    parser.add_argument("--node-b", type=int, default=None, metavar="ID",
+                        help="node id of robot B (default: the cell's [robot_b] node_id, else 2)")

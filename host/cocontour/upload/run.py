@@ -86,8 +86,10 @@ from .summary import print_summary, summary
 from .watch import start_nodes, stop_nodes, wait_for_nodes
 
 
-def _check_args(args: argparse.Namespace) -> tuple[tuple[int, int], int]:
-    """(node ids of robot A and B, lockstep window) of valid arguments; InputError otherwise."""
+def _check_args(args: argparse.Namespace, cell_ids: tuple[int, int] | None = None) -> tuple[tuple[int, int], int]:
+    """(node ids of robot A and B, lockstep window) of valid arguments; InputError otherwise.
+    A node id not given as an option is the cell's (cell_ids; None: before the plan is
+    read, the ids given are checked alone)."""
     for name in ("timeout", "boot_timeout", "node_timeout"):
         v = getattr(args, name)
         if not (math.isfinite(v) and v > 0):
@@ -116,12 +118,15 @@ def _check_args(args: argparse.Namespace) -> tuple[tuple[int, int], int]:
     if bitrate is not None and not 1 <= bitrate <= 8_000_000:
         raise InputError(f"--bitrate {bitrate}: a CAN bit rate is 1 .. 8000000 bit/s, "
                          "e.g. 1000000 for the 1 Mbit/s the protocol is designed for")
-    nodes = (args.node_a, args.node_b)
-    for opt, n in zip(("--node-a", "--node-b"), nodes):
-        if not proto.NODE_ID_MIN <= n < proto.HOST_NODE_ID:
+    given = (getattr(args, "node_a", None), getattr(args, "node_b", None))
+    for opt, n in zip(("--node-a", "--node-b"), given):
+        if n is not None and not proto.NODE_ID_MIN <= n < proto.HOST_NODE_ID:
             raise InputError(f"{opt} {n}: a node id is 1..126 (127 is the host's heartbeat id)")
-    if nodes[0] == nodes[1]:
-        raise InputError(f"--node-a and --node-b are both {nodes[0]}: the two robots need different node ids")
+    ids = cell_ids or (1, 2)
+    nodes = (ids[0] if given[0] is None else given[0], ids[1] if given[1] is None else given[1])
+    if cell_ids is not None and nodes[0] == nodes[1]:
+        raise InputError(f"robot A and robot B would both be node {nodes[0]} (--node-a/--node-b, else the "
+                         "cell's node_id): the two robots need different node ids")
     for opt, path in (("-o", args.output), ("--log", args.log)):
         if path is not None and not Path(path).resolve().parent.is_dir():
             raise InputError(f"{opt} {path}: the folder {Path(path).parent} does not exist; create it first")
@@ -138,8 +143,9 @@ def run(args: argparse.Namespace, open_bus: OpenBus | None = None, clock: Clock 
     """
     from ..files.planio import RunWriter, meta_path, read_plan
 
-    nodes, window = _check_args(args)
+    _check_args(args)                              # the options alone, before the plan is read
     plan = read_plan(args.plan)
+    nodes, window = _check_args(args, plan.cell.node_ids)
     ts_s = float(plan.ts_s)
     pdo = getattr(args, "pdo", "protected")
     standard = pdo == "standard"
