@@ -37,8 +37,9 @@ def plan(tmp_path_factory) -> Path:
     return e2e_plans.provide(tmp_path_factory.mktemp("plans"), ["short.csv"]) / "short.csv"
 
 
-def upload(plan: Path, tmp: Path, *extra: str, node_extra: list[str] | None = None) -> tuple[int, Path, Path]:
-    run, log = tmp / "run.csv", tmp / "run.log"
+def upload(plan: Path, tmp: Path, *extra: str, node_extra: list[str] | None = None,
+           name: str = "run") -> tuple[int, Path, Path]:
+    run, log = tmp / f"{name}.csv", tmp / f"{name}.log"
     with Nodes(load_cell(None), "vcan0", DEFAULT_BINARY, extra=node_extra) as nodes:
         code = main(["upload", str(plan), "--channel", "vcan0", "-o", str(run), "--log", str(log), *extra])
         statuses = nodes.stop()
@@ -85,6 +86,10 @@ def test_standard_pdo_upload_reproduces_the_reference_servo_model(plan, tmp_path
         assert sws == {bytes.fromhex("37123712")}       # operation enabled, target followed, both axes
     report("standard pdo " + ("realtime" if mode else "lockstep"), cycles=n, max_error_rad=float(err),
            late_syncs=meta["summary"].get("late_syncs"))
+    if not mode:
+        # the same plan by the protected frame (the default): the same RUN.csv, byte for byte
+        code, protected, _ = upload(plan, tmp_path, name="protected")
+        assert code == 0 and protected.read_bytes() == run.read_bytes()
 
 
 def test_a_node_that_refuses_a_write_is_named_and_nothing_streams(plan, tmp_path, capsys):
