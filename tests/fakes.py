@@ -3,8 +3,10 @@
 FakeNodes plays both nodes behind a bus object (apply the setpoint at SYNC,
 answer with feedback) on a FakeClock; streamed() runs upload's steps on it.
 It is a unit-test double only: no python-can interface (virtual,
-udp_multicast) stands in for a real bus anywhere. End-to-end tests over vcan
-run the real firmware through tools/vcan-run.
+udp_multicast) stands in for the nodes' bus anywhere (python-can's virtual
+interface is opened only to test link/bus.py's own PythonCanBus, in
+test_upload_configure.py). End-to-end tests over vcan run the real firmware
+through tools/vcan-run.
 """
 
 from __future__ import annotations
