@@ -313,3 +313,18 @@ def test_upload_takes_the_node_ids_from_the_plans_cell(tmp_path):
     # an option still wins over the cell
     with pytest.raises(InputError, match="would both be node 9"):
         upload_run.run(upload_args(plan, out, node_a=9), open_bus=lambda *a, **k: pytest.fail("bus opened"))
+
+
+def test_a_bitrate_on_socketcan_is_passed_on_and_said_to_be_the_interfaces_own(tmp_path, plan_file, capsys):
+    fake = FakeNodes()
+    fake.gated = True
+    got = {}
+
+    def open_bus(channel, log_path, **kw):
+        got.update(kw)
+        return fake
+
+    assert upload_run.run(upload_args(plan_file, tmp_path / "run.csv", bitrate=500000),
+                          open_bus=open_bus, clock=fake.clock) == 0
+    assert got == {"interface": "socketcan", "bitrate": 500000}
+    assert "--bitrate 500000 is not applied to a SocketCAN channel" in capsys.readouterr().err
