@@ -57,7 +57,7 @@ class FakeNodes:
 
     Any other expedited SDO write is stored in `od[node]` and confirmed,
     unless refuse[(node, index, sub)] names an abort code for it; reads of
-    0x60C2:1/2 give ip_period (value, exponent: 1 ms by default) and any
+    0x60C2:1/2 and 0x68C2:1/2 give ip_period (value, exponent: 1 ms by default) and any
     stored object its value. A node whose RPDO1 mapping was written as
     0x607A, 0x687A (--pdo standard) takes 8-byte target RPDOs and answers
     each SYNC with TPDO1 = 0x6064, 0x6864 and TPDO2 = 0x6041, 0x6841.
@@ -194,7 +194,7 @@ class FakeNodes:
             size = 4 - (data[0] >> 2 & 3)
             self.od[n][(index, sub)] = int.from_bytes(data[4:4 + size], "little")
             reply[0] = 0x60
-        elif data[0] == 0x40 and index == 0x60C2 and sub in (1, 2):
+        elif data[0] == 0x40 and index in (0x60C2, 0x68C2) and sub in (1, 2):
             reply[0] = 0x4F
             reply[4] = self.ip_period[sub - 1] & 0xFF
         elif data[0] == 0x40 and (index, sub) in self.od[n]:

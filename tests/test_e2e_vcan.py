@@ -129,9 +129,9 @@ def test_lockstep_upload_reproduces_the_reference_servo_model(plans, tmp_path, w
                    if cob == 0x600 + node and d[0] == 0x2B and int.from_bytes(d[1:3], "little") == index]
             assert [cw for _, cw in cws] == [0x06, 0x07, 0x0F] and cws[-1][0] < syncs[0]
         answers = [d for cob, d in frames[: syncs[0]] if cob == 0x580 + node]
-        # the configuration (upload/configure.py: its writes and two reads of 0x60C2), then per
-        # axis a statusword read and 3 writes each checked by a read: 14 answers; no abort
-        assert len(answers) == len(writes(node, "protected", 1000)) + 2 + 14
+        # the configuration (upload/configure.py: its writes, and 0x60C2:1/2 and 0x68C2:1/2 read),
+        # then per axis a statusword read and 3 writes each checked by a read: 14 answers; no abort
+        assert len(answers) == len(writes(node, "protected", 1000)) + 4 + 14
         assert not any(d[0] == 0x80 for d in answers)
         off = [i for i, (cob, d) in enumerate(frames) if cob == 0x300 + node]
         assert len(off) == 1 and syncs[-1] < off[0] < stops[0] and frames[off[0]][1] == bytes(4)

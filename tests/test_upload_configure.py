@@ -92,9 +92,9 @@ def test_run_configures_both_nodes_after_their_reset_and_before_the_nmt_start(tm
     start = min(i for i, (cob, d) in enumerate(sent) if cob == 0 and d[0] == 0x01)
     config = [i for i, (cob, d) in enumerate(sent) if cob in (0x601, 0x602) and d[1:3] == b"\x06\x10"]
     assert reset < config[0] and config[-1] < start
-    reads_60c2 = [i for i, (cob, d) in enumerate(sent) if cob in (0x601, 0x602) and d[0] == 0x40
-                  and d[1:3] == b"\xc2\x60"]
-    assert len(reads_60c2) == 4 and max(reads_60c2) < start
+    reads_ip = [i for i, (cob, d) in enumerate(sent) if cob in (0x601, 0x602) and d[0] == 0x40
+                and d[1:3] in (b"\xc2\x60", b"\xc2\x68")]
+    assert len(reads_ip) == 8 and max(reads_ip) < start     # both axes' :1 and :2, both nodes
 
 
 def test_a_refused_mapping_is_a_named_error_before_any_sync(tmp_path, plan_file, capsys):

@@ -22,8 +22,9 @@ value) and before the NMT start, the host writes, node by node, in this order:
                0x6841 (statuswords), both TPDOs at every SYNC;
     and in both RPDO2 0x6040, 0x6840 (the controlwords the end of a run sends);
   0x6060 = 0x6860 = 8   cyclic synchronous position on both axes;
-and then reads 0x60C2:1/2 (the interpolation period, value x 10^index s,
-const on this node: derived from its Ts) and checks it is the plan's Ts.
+and then reads 0x60C2:1/2 and 0x68C2:1/2 (each axis's interpolation period,
+value x 10^index s, const on this node: derived from its Ts) and checks
+they are the plan's Ts.
 
 Every write is confirmed by the node; an abort or a silence stops the upload
 before any SYNC with ConfigError naming the node, the object (index:sub and
@@ -51,6 +52,7 @@ COB_NO_RTR = 0x40000000
 RPDO1_COMM, RPDO2_COMM, TPDO1_COMM, TPDO2_COMM = 0x1400, 0x1401, 0x1800, 0x1801
 MAPPING_OFFSET = 0x200                      # 0x1400 -> 0x1600, 0x1800 -> 0x1A00
 STATUS_PERIOD_SYNCS = 100                   # the protected TPDO2, every 100th SYNC
+IP_PERIODS = (0x60C2, 0x68C2)               # interpolation time period of axis 1 and axis 2 (read, const here)
 
 
 def map_entry(index: int, sub: int, bits: int) -> int:
@@ -174,14 +176,16 @@ def configure_node(bus: BusLike, node: int, mode: str, ts_s: float,
         except cia402.SdoTimeout as err:
             raise ConfigError(f"{what}: no answer within {timeout_s:g} s; is {who} running and not stopped? "
                               "No SYNC was sent", node) from err
-    value = cia402.read(bus, node, 0x60C2, 1, timeout_s=timeout_s, on_other=on_other, clock=clock)
-    exponent = cia402.read(bus, node, 0x60C2, 2, signed=True, timeout_s=timeout_s, on_other=on_other, clock=clock)
-    period = value * 10.0 ** exponent
-    if not math.isclose(period, ts_s, rel_tol=1e-9, abs_tol=1e-12):
-        raise ConfigError(
-            f"{who}: its interpolation time period 0x60C2 ({eds.name(0x60C2, 1)} {value}, "
-            f"{eds.name(0x60C2, 2)} {exponent}) is {period:g} s, not the plan's Ts = {ts_s:g} s: the node "
-            f"cannot interpolate this plan exactly; start it with --ts-us {ts_us}. No SYNC was sent", node)
+    for index in IP_PERIODS:                     # both axes' interpolation time period
+        value = cia402.read(bus, node, index, 1, timeout_s=timeout_s, on_other=on_other, clock=clock)
+        exponent = cia402.read(bus, node, index, 2, signed=True, timeout_s=timeout_s, on_other=on_other,
+                               clock=clock)
+        period = value * 10.0 ** exponent
+        if not math.isclose(period, ts_s, rel_tol=1e-9, abs_tol=1e-12):
+            raise ConfigError(
+                f"{who}: its interpolation time period 0x{index:04X} ({eds.name(index, 1)} {value}, "
+                f"{eds.name(index, 2)} {exponent}) is {period:g} s, not the plan's Ts = {ts_s:g} s: the node "
+                f"cannot interpolate this plan exactly; start it with --ts-us {ts_us}. No SYNC was sent", node)
     return len(todo)
 
 

@@ -15,7 +15,7 @@ Sequence (proto/README.md):
      the host), start the host heartbeat (0x77F every 100 ms);
   3. wait until both nodes have sent a heartbeat (any NMT state), NMT reset
      them, wait for their boot-up, configure each by SDO (configure.py: SYNC
-     counter, 0x1006 = Ts, heartbeats, the PDOs of --pdo, CSP mode, 0x60C2
+     counter, 0x1006 = Ts, heartbeats, the PDOs of --pdo, CSP mode, 0x60C2/0x68C2
      checked; a refused write stops here, before any SYNC), then NMT start
      both, and bring both CiA 402
      axes of each node to "operation enabled" by SDO (controlwords 0x06,
