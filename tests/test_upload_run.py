@@ -57,7 +57,7 @@ def on_fake(fake: FakeNodes, servo: bool = True) -> dict:
     if servo:
         cell = load_cell()
         fake.follow_servo(cell.kp_1_s, cell.kv_1_s, cell.ts_s)
-    return {"open_bus": lambda channel, log_path: fake, "clock": fake.clock}
+    return {"open_bus": lambda channel, log_path, **kw: fake, "clock": fake.clock}
 
 
 def test_run_writes_a_complete_run_and_stops_the_nodes(tmp_path, plan_file, capsys):
@@ -166,7 +166,7 @@ def test_run_on_a_missing_channel_gives_the_bus_error(tmp_path, plan_file):
 
 
 @pytest.mark.parametrize("kw,words", [
-    ({"node_a": 2}, "both 2"), ({"node_b": 127}, "127 is the host"), ({"timeout": 0}, "--timeout"),
+    ({"node_a": 2}, "both be node 2"), ({"node_b": 127}, "127 is the host"), ({"timeout": 0}, "--timeout"),
 ])
 def test_run_checks_its_options(tmp_path, plan_file, kw, words):
     with pytest.raises(InputError, match=words):

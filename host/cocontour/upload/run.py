@@ -2,6 +2,8 @@
 
     cocontour upload PLAN.csv --channel vcan0 -o RUN.csv [--log RUN.log] [--window W]
                      [--realtime] [--timeout S] [--node-timeout S] [--node-a 1] [--node-b 2]
+                     [--pdo protected|standard] [--interface socketcan] [--bitrate B]
+                     [--host-timeout-ms MS]
 
 Sequence (proto/README.md):
   1. read the plan and quantise every joint position to 5e-7 rad (a plan
@@ -12,11 +14,15 @@ Sequence (proto/README.md):
      the run (proto.host_receive_ids: a flood on any other id never reaches
      the host), start the host heartbeat (0x77F every 100 ms);
   3. wait until both nodes have sent a heartbeat (any NMT state), NMT reset
-     them, wait for their boot-up, then NMT start both, and bring both CiA 402
+     them, wait for their boot-up, configure each by SDO (configure.py: SYNC
+     counter, 0x1006 = Ts, heartbeats, the PDOs of --pdo, CSP mode, 0x60C2/0x68C2
+     checked; a refused write stops here, before any SYNC), then NMT start
+     both, and bring both CiA 402
      axes of each node to "operation enabled" by SDO (controlwords 0x06,
      0x07, 0x0F, each checked on the statusword; cia402.py);
   4. for every cycle k = 0 .. N-1: setpoint of node A, setpoint of node B
-     (counter c_k = (k mod 240) + 1, CRC), then SYNC c_k;
+     (counter c_k = (k mod 240) + 1, CRC; --pdo standard: the targets
+     0x607A/0x687A only), then SYNC c_k;
        lockstep (default): cycle k goes out only when the feedback of both
          nodes for cycle k - W (cycle nibble c mod 16) has come, W = --window
          cycles in flight (default 8; 1 = strict lockstep; any W gives the
@@ -62,6 +68,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 import time
 from pathlib import Path
 
@@ -74,29 +81,55 @@ from ..link import proto
 from ..link.port import Clock, HostBus, OpenBus
 from .collector import Collector
 from .record import AchievedMetrics, RunRows, feedback_accel_stride, plan_contour
-from .setpoints import JOINTS, build_setpoints
-from .options import DEFAULT_WINDOW
+from .setpoints import JOINTS, build_setpoints, build_standard_setpoints
+from .configure import configure_all
+from .options import DEFAULT_HOST_TIMEOUT_MS, DEFAULT_INTERFACE, DEFAULT_WINDOW
 from .stream import WINDOW_MAX, Progress, stream_lockstep, stream_realtime
 from .summary import print_summary, summary
 from .watch import start_nodes, stop_nodes, wait_for_nodes
 
 
-def _check_args(args: argparse.Namespace) -> tuple[tuple[int, int], int]:
-    """(node ids of robot A and B, lockstep window) of valid arguments; InputError otherwise."""
+def _check_args(args: argparse.Namespace, cell_ids: tuple[int, int] | None = None) -> tuple[tuple[int, int], int]:
+    """(node ids of robot A and B, lockstep window) of valid arguments; InputError otherwise.
+    A node id not given as an option is the cell's (cell_ids; None: before the plan is
+    read, the ids given are checked alone)."""
     for name in ("timeout", "boot_timeout", "node_timeout"):
         v = getattr(args, name)
         if not (math.isfinite(v) and v > 0):
             raise InputError(f"--{name.replace('_', '-')} must be a number of seconds > 0, got {v!r}")
-    window = getattr(args, "window", DEFAULT_WINDOW)
+    pdo = getattr(args, "pdo", "protected")
+    window = getattr(args, "window", None)
+    if pdo == "standard":
+        if window is not None and window != 1:
+            raise InputError(
+                f"--window {window} with --pdo standard: a standard TPDO does not say which SYNC it "
+                "answers, so the host numbers each node's TPDOs in the order they come, which is safe "
+                "only with one cycle in flight (a lost TPDO then stops the run instead of shifting "
+                "every later position by a cycle); use --window 1 (the default with --pdo standard) "
+                "or --pdo protected")
+        window = 1
+    elif window is None:
+        window = DEFAULT_WINDOW
     if not 1 <= window <= WINDOW_MAX:
         raise InputError(f"--window {window}: a lockstep window is 1 to {WINDOW_MAX} cycles in flight "
                          "(a feedback names its cycle modulo 16); 1 is strict lockstep")
-    nodes = (args.node_a, args.node_b)
-    for opt, n in zip(("--node-a", "--node-b"), nodes):
-        if not proto.NODE_ID_MIN <= n < proto.HOST_NODE_ID:
+    host_timeout = getattr(args, "host_timeout_ms", DEFAULT_HOST_TIMEOUT_MS)
+    if not 1 <= host_timeout <= 0xFFFF:
+        raise InputError(f"--host-timeout-ms {host_timeout}: the consumer heartbeat time 0x1016:1 is "
+                         "1 to 65535 ms (a node with 0 would never notice a dead host)")
+    bitrate = getattr(args, "bitrate", None)
+    if bitrate is not None and not 1 <= bitrate <= 8_000_000:
+        raise InputError(f"--bitrate {bitrate}: a CAN bit rate is 1 .. 8000000 bit/s, "
+                         "e.g. 1000000 for the 1 Mbit/s the protocol is designed for")
+    given = (getattr(args, "node_a", None), getattr(args, "node_b", None))
+    for opt, n in zip(("--node-a", "--node-b"), given):
+        if n is not None and not proto.NODE_ID_MIN <= n < proto.HOST_NODE_ID:
             raise InputError(f"{opt} {n}: a node id is 1..126 (127 is the host's heartbeat id)")
-    if nodes[0] == nodes[1]:
-        raise InputError(f"--node-a and --node-b are both {nodes[0]}: the two robots need different node ids")
+    ids = cell_ids or (1, 2)
+    nodes = (ids[0] if given[0] is None else given[0], ids[1] if given[1] is None else given[1])
+    if cell_ids is not None and nodes[0] == nodes[1]:
+        raise InputError(f"robot A and robot B would both be node {nodes[0]} (--node-a/--node-b, else the "
+                         "cell's node_id): the two robots need different node ids")
     band = getattr(args, "servo_band", None)
     if band is not None and not (math.isfinite(band) and band > 0):
         raise InputError(f"--servo-band must be an angle in rad > 0, got {band!r} (default: one quantum, "
@@ -120,15 +153,18 @@ def run(args: argparse.Namespace, open_bus: OpenBus | None = None, clock: Clock 
     """
     from ..files.planio import RunWriter, read_plan
 
-    nodes, window = _check_args(args)
+    _check_args(args)                              # the options alone, before the plan is read
     plan = read_plan(args.plan)
+    nodes, window = _check_args(args, plan.cell.node_ids)
     ts_s = float(plan.ts_s)
+    pdo = getattr(args, "pdo", "protected")
+    standard = pdo == "standard"
     raws = proto.quantise_array(plan.qs, JOINTS)  # refuses an out-of-range plan now
     codec = proto.codec()
-    setpoints = build_setpoints(codec, raws, nodes)
+    setpoints = build_standard_setpoints(raws) if standard else build_setpoints(codec, raws, nodes)
     del raws
     n_cycles = len(setpoints)
-    col = Collector(n_cycles, nodes, codec, keep_all=False)
+    col = Collector(n_cycles, nodes, codec, keep_all=False, standard=standard)
     contour = plan_contour(plan)
     metrics = AchievedMetrics(plan.cell, contour, feedback_accel_stride(ts_s))
     band = args.servo_band if getattr(args, "servo_band", None) is not None else proto.QUANTUM_RAD
@@ -142,7 +178,12 @@ def run(args: argparse.Namespace, open_bus: OpenBus | None = None, clock: Clock 
         from ..link.bus import open_bus as open_can     # python-can only from here on
 
         open_bus = open_can
-    bus: HostBus = open_bus(args.channel, args.log)
+    interface = getattr(args, "interface", DEFAULT_INTERFACE)
+    if interface == DEFAULT_INTERFACE and getattr(args, "bitrate", None) is not None:
+        print(f"upload: --bitrate {args.bitrate} is not applied to a SocketCAN channel: its bit rate is "
+              f"the interface's own (ip link set {args.channel} type can bitrate {args.bitrate})",
+              file=sys.stderr)
+    bus: HostBus = open_bus(args.channel, args.log, interface=interface, bitrate=getattr(args, "bitrate", None))
     failure: BaseException | None = None
     writer: RunWriter | None = None
     rows: RunRows | None = None
@@ -154,7 +195,10 @@ def run(args: argparse.Namespace, open_bus: OpenBus | None = None, clock: Clock 
             bus.listen(proto.host_receive_ids(nodes))  # a flood on other ids never reaches the host
             bus.start_heartbeat()
             states = wait_for_nodes(bus, col, args.boot_timeout, args.channel, clock=clock)
-            start_nodes(bus, col, states, args.boot_timeout, args.channel, clock=clock)
+            host_timeout = getattr(args, "host_timeout_ms", DEFAULT_HOST_TIMEOUT_MS)
+            start_nodes(bus, col, states, args.boot_timeout, args.channel, clock=clock,
+                        configure=lambda: configure_all(bus, nodes, pdo, ts_s, host_timeout,
+                                                        on_other=col.on_frame, clock=clock))
             cia402.enable_all(bus, nodes, on_other=col.on_frame, clock=clock)   # both axes of both nodes
             enabled = True
             writer = RunWriter(args.output, plan.cell)
@@ -207,6 +251,8 @@ def run(args: argparse.Namespace, open_bus: OpenBus | None = None, clock: Clock 
                 "reason": reason,
                 "cycles": n,
                 "channel": args.channel,
+                "interface": interface,
+                "pdo": pdo,
                 "nodes": {"A": nodes[0], "B": nodes[1]},
                 "error": None if failure is None else (str(failure) or type(failure).__name__),
                 "metrics": m,
