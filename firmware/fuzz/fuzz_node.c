@@ -24,7 +24,8 @@
  *    most one reason counter and rejected by at most one;
  *  - FAULT reasons known, the error register follows FAULT and LIMIT,
  *    a latched setpoint only when operational, not in FAULT, for the next
- *    SYNC; the limit history is in order and empty before the first SYNC;
+ *    SYNC; the limit history is in order, empty only while the servo is
+ *    not seated (NMT start keeps it);
  *    the missed run never exceeds max_missed; node_process() leaves no
  *    timer due (the main loop cannot spin);
  *  - SDO: every answer is 8 bytes on 0x580 + node id, a known server
@@ -34,6 +35,10 @@
  *    on disabled (the shown state is derived); with it, a setpoint is only
  *    accepted while both axes are operation enabled, and EMCY 0x8611 only
  *    with register bits 0x21 and a joint;
+ *  - the limit rule cannot be opened (check_motion(): an applied setpoint
+ *    moves the servo within the stride-1 bound for its hold weight, a
+ *    duplicated or out-of-order SYNC is no servo step, a refusal does not
+ *    widen the hold weight), whatever frames came before;
  *  - soundness of the limit rule (only while the PDOs and 0x1019 are the
  *    defaults, which the harness's host model assumes): while everything the node applied since
  *    NMT start came from a plan whose unrounded second differences are
@@ -100,6 +105,7 @@ typedef struct {
     double plan_vel[NODE_JOINTS];
     uint64_t plan_index;    /* host_index of its last sample */
     bool plan_valid;        /* all the node applied since NMT start is within the limits */
+    bool refused;           /* a setpoint was refused for LIMIT since the last SYNC */
     uint32_t sdo_answers;   /* SDO answers in the current drain */
 } run_t;
 
@@ -303,8 +309,9 @@ static void check_step(const before_t *b, const node_frame_t *frame, bool reset)
     }
     const uint32_t history = limit_history_count(&n->limit);
     INVARIANT(history <= NODE_LIMIT_HISTORY);
-    INVARIANT(n->sync_seen || (history == 0 && n->sync_index == 0));
-    INVARIANT(history == 0 || n->servo_seated);
+    /* positions from the seat on (a seat records two: y_0 and the step
+     * after it), until reset node; NMT start keeps them */
+    INVARIANT(n->servo_seated ? history >= 2 : history == 0);
     for (uint32_t s = 0; s < history; s++) {
         for (int j = 0; j < NODE_JOINTS; j++) {
             INVARIANT(isfinite(limit_history_at(&n->limit, s, j)));
@@ -357,6 +364,7 @@ static void check_step(const before_t *b, const node_frame_t *frame, bool reset)
                                    (c->rx_rtr_frames - b->counters.rx_rtr_frames) +
                                    (c->rx_bad_length - b->counters.rx_bad_length) +
                                    (c->rx_bad_value - b->counters.rx_bad_value) +
+                                   (c->sync_stale - b->counters.sync_stale) +
                                    (c->setpoint_accepted - b->counters.setpoint_accepted) +
                                    (c->setpoint_crc - b->counters.setpoint_crc) +
                                    (c->setpoint_stale - b->counters.setpoint_stale) +
@@ -386,6 +394,94 @@ static bool is_reset(const node_frame_t *f)
            (f->data[1] == 0 || f->data[1] == r.config.node_id);
 }
 
+/* What the limit rule knew of the servo's motion before a frame. */
+typedef struct {
+    bool seated;
+    double p0[NODE_JOINTS], p1[NODE_JOINTS];  /* P_0, P_1 */
+    double w;
+    bool sync_seen;
+    uint8_t last_counter;
+} motion_t;
+
+static motion_t motion_before(const node_t *n)
+{
+    motion_t m = {.seated = n->servo_seated,
+                  .w = limit_hold_weight(&n->limit),
+                  .sync_seen = n->sync_seen,
+                  .last_counter = n->last_sync_counter};
+    for (int j = 0; m.seated && j < NODE_JOINTS; j++) {
+        m.p0[j] = limit_history_at(&n->limit, 0, j);
+        m.p1[j] = limit_history_at(&n->limit, 1, j);
+    }
+    return m;
+}
+
+/*
+ * The limit rule cannot be opened, whatever frames came before (issue 15:
+ * an NMT start from another sender, duplicated or out-of-order SYNCs, a
+ * far setpoint sent again and again):
+ *  - a SYNC that applies a setpoint to a seated servo moves it within the
+ *    rule's stride-1 acceleration bound for the hold weight it had:
+ *    |P_0' - 2 P_0 + P_1| <= ((A_j + 2 q) G + w K_1 D)(1 + 1e-6); with w = 0
+ *    (nothing lost) that is the acceleration limit itself;
+ *  - with 0x1019 set, a SYNC whose counter is not ahead of the last one
+ *    (a duplicate, or out of order) is no servo step and leaves the hold
+ *    weight as it was;
+ *  - a SYNC after a refusal (LIMIT), with no SYNC lost before it, does not
+ *    widen the hold weight: a refusal is no loss.
+ * (Holding the last setpoint may brake harder than the limit: that is the
+ * quick stop, not the rule's doing.)
+ */
+static void check_motion(const motion_t *m, const before_t *b, const node_frame_t *f, bool reset)
+{
+    const node_t *n = &r.node;
+    if (reset) {
+        r.refused = false;
+        return;
+    }
+    const bool refused = r.refused;
+    if (n->counters.setpoint_limit != b->counters.setpoint_limit) {
+        r.refused = true;
+    }
+    if (n->counters.nmt_commands != b->counters.nmt_commands) {
+        /* NMT start restarts the cycle: a SYNC after it without a
+         * setpoint is a hold like any other, whatever was refused before */
+        r.refused = false;
+    }
+    if (n->counters.syncs != b->counters.syncs) {
+        r.refused = false;
+        if (refused && n->counters.sync_gaps == b->counters.sync_gaps) {
+            /* a refusal is no loss: the hold after it does not widen */
+            INVARIANT(limit_hold_weight(&n->limit) <= m->w);
+        }
+    }
+    if (!m->seated) {
+        return;
+    }
+    const limit_t *l = &n->limit;
+    if (n->counters.syncs != b->counters.syncs && n->applied_index == n->sync_index) {
+        for (int j = 0; j < NODE_JOINTS; j++) {
+            const double d2 = servo_position_rad(&n->servo[j]) - 2.0 * m->p0[j] + m->p1[j];
+            const double bound =
+                (l->accel_bound_rad[j][0] + m->w * l->hold_accel_rad[0]) * (1.0 + NODE_LIMIT_SLACK);
+            INVARIANT(fabs(d2) <= bound * (1.0 + 1e-12));
+        }
+    }
+    const bool sync = f->id == PROTO_COB_SYNC && f->flags == 0 && f->len == PROTO_SYNC_LEN;
+    if (sync && b->nmt_state == PROTO_STATE_OPERATIONAL && m->sync_seen && n->sync_overflow != 0) {
+        const unsigned mod = n->sync_overflow;
+        const unsigned c = f->data[0];
+        const unsigned distance = (c + mod - m->last_counter - 1u) % mod + 1u;
+        if (c >= 1u && c <= mod && distance > mod / 2u) {
+            INVARIANT(n->counters.syncs == b->counters.syncs);
+            INVARIANT(limit_hold_weight(l) == m->w);
+            for (int j = 0; j < NODE_JOINTS; j++) {
+                INVARIANT(servo_position_rad(&n->servo[j]) == m->p0[j]);
+            }
+        }
+    }
+}
+
 /* One frame as main.c does it. from_plan: a PLAN setpoint; sync_op: a SYNC the host counted. */
 static void deliver(const node_frame_t *f, bool from_plan, bool sync_op)
 {
@@ -394,8 +490,10 @@ static void deliver(const node_frame_t *f, bool from_plan, bool sync_op)
     before_t b = {.counters = n->counters, .nmt_state = n->nmt_state};
     const bool reset = is_reset(f);
     const bool was_seated = n->servo_seated;
+    const motion_t m = motion_before(n);
     node_on_frame(n, f, r.now_us);
     check_step(&b, f, reset);
+    check_motion(&m, &b, f, reset);
     if (!was_seated && n->servo_seated) {
         /* the servo starts at rest at the sample it is seated on: the plan
          * must be (nearly) at rest there too, not already moving on (a plan
@@ -416,6 +514,11 @@ static void deliver(const node_frame_t *f, bool from_plan, bool sync_op)
     if (!reset) {
         if (n->counters.setpoint_accepted != b.counters.setpoint_accepted && !from_plan) {
             r.plan_valid = false;  /* something else was accepted: not the plan */
+        }
+        if (n->counters.setpoint_limit != b.counters.setpoint_limit && !from_plan) {
+            /* something else was refused: if the plan's setpoint for that
+             * SYNC is lost, the hold does not widen the allowance (node.h) */
+            r.plan_valid = false;
         }
         if (n->counters.syncs != b.counters.syncs && !sync_op) {
             r.plan_valid = false;  /* a SYNC the host did not count */

@@ -79,14 +79,9 @@ void limit_init(limit_t *l, const servo_t *servo, const double accel_limit_rad_s
 
 void limit_reset(limit_t *l)
 {
-    limit_restart(l);
-    l->hold_weight = 0.0;
-}
-
-void limit_restart(limit_t *l)
-{
     l->head = 0;
     l->count = 0;
+    l->hold_weight = 0.0;
 }
 
 /* The servos' positions become P_0, the older ones move up by one. */

@@ -8,7 +8,6 @@
  * Use:
  *
  *     limit_init(&l, &servo[0], accel_rad_s2, vel_rad_s, ts_s);  // once, 16 KB of stack
- *     limit_restart(&l);                      // NMT start: the history is empty
  *     limit_seat(&l, servo);                  // the servo seated at its first setpoint
  *     v = limit_check(&l, servo, u, &joint);  // a candidate setpoint u, before it acts
  *     limit_lost_step(&l);                    // per SYNC lost before this one
@@ -19,8 +18,9 @@
  *   Notation: q = 5e-7 rad (one quantum), A_j = accel_limit_rad_s2[j] Ts^2,
  *   V_j = vel_limit_rad_s[j] Ts, D = LIMIT_HOLD_STEP_RAD = 1 mrad.
  *   The rule keeps the servo's positions after each of its last
- *   LIMIT_HISTORY = 20 steps since NMT start, P_0 (the current
- *   position) .. P_19 (one per SYNC processed). A candidate u gives the
+ *   LIMIT_HISTORY = 20 steps since the servo was seated, P_0 (the current
+ *   position) .. P_19 (one per SYNC processed; kept over NMT start, see
+ *   below). A candidate u gives the
  *   predicted next position p = phi11 P_0 + phi12 v + gamma1 u (v the
  *   servo's velocity), i.e. exactly where the servo will be if u is applied.
  *
@@ -38,9 +38,12 @@
  *   last applied one (1 for a single loss), for a step skipped by a lost
  *   SYNC, 1. K_s = max over a of T_s(a) / r^a, T_s(a) = sum over n >= a of
  *   |g_n - 2 g_(n-s) + g_(n-2s)| (K'_s with |g_n - g_(n-s)|); at the defaults
- *   K_1 D = 7.2 urad (11.5 A_j), K_10 D = 0.37 mrad (5.9 x 100 A_j). w is 0
- *   after a reset (node or application); it is kept over NMT start (it
- *   describes the servo's motion, which goes on).
+ *   K_1 D = 7.2 urad (11.5 A_j), K_10 D = 0.37 mrad (5.9 x 100 A_j). The
+ *   positions and w are cleared only by a servo reset (limit_reset(): reset
+ *   node); NMT start and reset communication keep both: they describe the
+ *   servo's motion, which goes on from where it was (it does not step
+ *   while the node is not operational), so a setpoint after an NMT start,
+ *   from the host or any other sender, meets the same check as any other.
  *
  *   Guaranteed: a valid plan is never refused. Let the host send u_k = the
  *   plan p_k, or its exact inversion (the setpoints whose response is p_k),
@@ -59,9 +62,12 @@
  *   of the plan one sample early, which is a valid plan plus the response to
  *   the earlier setpoint steps (each <= D), at most D T_s(a) too. The hold
  *   weight sums exactly these factors, so w K_s D bounds them all. Not
- *   covered: SYNCs lost across an NMT start (it restarts the counter rule,
- *   so the node cannot count them, and its servo is that many samples
- *   behind a plan that moved on; found by the fuzzer).
+ *   covered: a plan that moved on while the servo did not follow it (SYNCs
+ *   lost across an NMT start, which restarts the counter rule so the node
+ *   cannot count them; SYNCs ignored outside operational): the servo is
+ *   that many samples behind it, and its next setpoints are, for the
+ *   servo, the jump they are (found by the fuzzer). A plan after an NMT
+ *   start goes on from where the servo is.
  *   The paper's plans have setpoint steps of at most 0.38 mrad compensated
  *   (method paper), 0.21 mrad (mono), 0.04 mrad (balanced), so D leaves a
  *   factor 2.6; a plan with larger steps may be refused after a loss.
@@ -70,15 +76,14 @@
  *   through the last two positions: at rest, a step of more than 0.91 mrad;
  *   just after one lost setpoint (w = 1) of more than 4.9 mrad; (stride 10) a
  *   joint motion with a constant acceleration above about a_lim + 2 q / (10
- *   Ts)^2 (0.64 rad/s^2 at the defaults) held over 21 samples. Not caught:
- *   the first setpoint since NMT start has nothing to be compared with (the
- *   servo then moves towards it, and the next setpoints are checked against
- *   that motion: one far from the servo is followed by refusals); the
- *   second, when the first seated the servo (after boot or reset node: at
- *   rest there, P_1 = P_0), at stride 1 only, so a step of more than 0.91
- *   mrad from the first is refused (EMCY 0xFF01), but after an NMT start
- *   that finds the servo seated (one position kept) only against the
- *   velocity limit; for w > 0 steps up to the widened bound.
+ *   Ts)^2 (0.64 rad/s^2 at the defaults) held over 21 samples; after an NMT
+ *   start the same (the history is kept). Not caught: the first setpoint
+ *   after boot or reset node seats the servo at rest there (the node does
+ *   not know where the joint is) and has nothing to be compared with; the
+ *   second is checked at stride 1 only (P_1 = P_0), so a step of more than
+ *   0.91 mrad from the first is refused (EMCY 0xFF01); for w > 0 steps up
+ *   to the widened bound (w grows only with losses the node sees: held
+ *   setpoints, not refused ones, and SYNC counters that skip ahead; node.h).
  *   Positions beyond the int24 range cannot be sent, and an int24 is
  *   always finite: there is no "not finite" check.
  */
@@ -137,10 +142,6 @@ void limit_init(limit_t *l, const servo_t *servo, const double accel_limit_rad_s
 
 /* The servo was reset (put at rest somewhere new): no history, w = 0. */
 void limit_reset(limit_t *l);
-
-/* NMT start, a new plan: no history; w is kept (it describes the servo's
- * motion, which goes on). */
-void limit_restart(limit_t *l);
 
 /* The servo was seated at rest at its first setpoint: record where (P_0). */
 void limit_seat(limit_t *l, const servo_t servo[LIMIT_JOINTS]);

@@ -166,7 +166,7 @@ static void print_summary(const node_t *node, const char *channel, uint32_t tx_d
             "extended %u, foreign %u, own cob-id %u, unknown %u, unsupported %u, "
             "not operational %u\n"
             PROG ":   nmt %u, host heartbeats %u, host timeouts %u, own stalls %u, emcy %u, "
-            "sync gaps %u, feedback saturated %u, tx %u, tx queue overflow %u, tx dropped %u\n"
+            "sync gaps %u, sync stale %u, feedback saturated %u, tx %u, tx queue overflow %u, tx dropped %u\n"
             PROG ":   sdo %u (aborted %u), controlwords %u, following errors %u, "
             "ignored while disabled %u\n",
             (unsigned)node->config.node_id, channel, state_name(node_nmt_state(node)), fault,
@@ -181,6 +181,7 @@ static void print_summary(const node_t *node, const char *channel, uint32_t tx_d
             (unsigned)c->rx_unsupported, (unsigned)c->rx_not_operational,
             (unsigned)c->nmt_commands, (unsigned)c->host_heartbeats, (unsigned)c->host_timeouts,
             (unsigned)c->own_stalls, (unsigned)c->emcy_sent, (unsigned)c->sync_gaps,
+            (unsigned)c->sync_stale,
             (unsigned)c->feedback_saturated, (unsigned)c->tx_frames, (unsigned)c->tx_overflow,
             (unsigned)tx_dropped,
             (unsigned)c->sdo_requests, (unsigned)c->sdo_aborts, (unsigned)c->controlwords,

@@ -120,6 +120,8 @@ static void reset_application(node_t *n)
     }
     n->servo_seated = false;
     limit_reset(&n->limit);  /* the servo's motion, not bookkeeping: kept over NMT start */
+    n->sync_index = 0;
+    n->applied_index = 0;
 }
 
 /* The CiA 402 axes after a reset: switch on disabled, no following error. */
@@ -136,17 +138,22 @@ static void reset_axes(node_t *n)
     od_sdo_reset(&n->sdo);
 }
 
-/* What an NMT start begins afresh ("since NMT start" in proto/). */
+/*
+ * What an NMT start begins afresh ("since NMT start" in proto/). Not what
+ * the limit rule knows of the servo's motion (its positions, the hold
+ * weight, the SYNC index of the last applied setpoint): the servo did not
+ * move while the node was not operational, and goes on from there, so an
+ * NMT start (from the host or any other sender) cannot open the rule to a
+ * far setpoint. Only a servo reset (reset node) clears that.
+ */
 static void restart_cycle_bookkeeping(node_t *n)
 {
     n->sync_seen = false;
-    n->sync_index = 0;
     n->latch_full = false;
     n->latch_any = false;
     n->missed_run = 0;
-    limit_restart(&n->limit);
-    n->applied_index = 0;
     n->limit_active = false;
+    n->limit_refused = false;
     n->status_pending = 0;
     for (int t = 0; t < 2; t++) {
         n->tpdo_syncs_left[t] = n->pdo[OD_TPDO1 + t].type;

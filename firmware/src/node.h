@@ -25,7 +25,8 @@
  *    communication re-initialised, boot-up again), reset communication
  *    (counters and communication re-initialised, servo kept, boot-up again).
  *    Every NMT start also restarts the "since NMT start" bookkeeping: the
- *    setpoint counter rule, the TPDO2 counters and the 100-SYNC TPDO2 period.
+ *    setpoint counter rule, the TPDO2 counters and the 100-SYNC TPDO2 period;
+ *    not what the limit rule knows of the servo's motion (below).
  *  - PDOs (od.h): CiA 301 dynamic mapping; reset communication restores the
  *    defaults below (proto/README.md). An RPDO mapped as the protected
  *    setpoint (RPDO1's default) is checked as the next bullet says; any
@@ -41,7 +42,9 @@
  *    below. Rejected setpoints are counted and set REJECTED in the next
  *    feedback; the first valid one is kept.
  *  - SYNC (operational only; with a counter 1..0x1019, or without one when
- *    0x1019 is 0, counted by the node): sample y_k, apply the setpoint latched for this
+ *    0x1019 is 0, counted by the node; with a counter, one not ahead of the
+ *    last, a duplicate or out of order, is rejected as no new sample,
+ *    counted in sync_stale): sample y_k, apply the setpoint latched for this
  *    counter (the first one applied since the servo was reset seats the servo
  *    at rest there, so y_0 = u_0), or hold the last applied one and flag
  *    MISSED; step the servo, then send each TPDO whose n-th SYNC since NMT
@@ -105,8 +108,18 @@
  *
  * The rule itself, its guarantee (a valid plan is never refused, whatever
  * setpoints or SYNCs are lost) and what it catches: limit.h. The node
- * records the servo positions of its SYNCs since NMT start for it (once
- * the servo is seated) and tells it of lost setpoints and SYNCs.
+ * records the servo positions of its SYNCs for it (once the servo is
+ * seated, until reset node; kept over NMT start and reset communication,
+ * so that a start from any sender cannot open the rule) and tells it of
+ * lost setpoints and SYNCs: a SYNC that holds because no valid setpoint
+ * came, and the SYNCs a counter skips. Not a SYNC that holds because the
+ * rule refused its setpoint (a valid plan is never refused; counted as a
+ * loss, a far setpoint sent again and again got through after five
+ * refusals), nor a duplicated or out-of-order SYNC (above). What is left:
+ * any frame that makes a SYNC hold (a SYNC from another sender, an NMT
+ * command that drops the latched setpoint) looks like a lost setpoint and
+ * widens the allowance as one does, up to the setpoint timeout (README,
+ * "What the limit rule resists").
  */
 #ifndef COCONTOUR_NODE_H
 #define COCONTOUR_NODE_H
@@ -222,6 +235,7 @@ typedef struct {
     uint32_t host_heartbeats;
     uint32_t syncs;                 /* SYNCs processed in operational */
     uint32_t sync_gaps;             /* SYNC counter not the successor of the last one */
+    uint32_t sync_stale;            /* SYNC counter not ahead of the last: rejected */
     uint32_t missed;                /* SYNCs without a valid setpoint */
     uint32_t rejected;              /* all rejected frames */
     uint32_t feedback_saturated;    /* actual positions clamped to the int24 range */
@@ -274,17 +288,19 @@ typedef struct {
     /* SYNC and setpoint latch, since NMT start */
     bool sync_seen;
     uint8_t last_sync_counter;           /* 0 = none since reset */
-    uint64_t sync_index;                 /* of the last SYNC, since NMT start */
+    uint64_t sync_index;                 /* of the last SYNC, since the servo was reset */
     bool latch_full;
     bool latch_any;                      /* a CSP target: for the next SYNC */
     uint8_t latch_counter;
     int32_t latch_raw[NODE_JOINTS];
     uint32_t missed_run;                 /* consecutive SYNCs without a setpoint */
 
-    /* joint limit rule (limit.h): servo positions since NMT start, hold weight */
+    /* joint limit rule (limit.h): the servo's positions and hold weight since
+     * it was reset (kept over NMT start and reset communication) */
     limit_t limit;
     uint64_t applied_index;              /* sync_index of the last applied setpoint */
     bool limit_active;                   /* the last setpoint was refused (LIMIT) */
+    bool limit_refused;                  /* one was refused since the last SYNC */
     uint8_t status_pending;              /* REJECTED/LIMIT since the previous feedback */
     uint32_t tpdo_syncs_left[2];         /* SYNCs until TPDO1, TPDO2 (0x18xx:2) */
     uint32_t rejected_since_start;       /* TPDO2 */

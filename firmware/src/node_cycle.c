@@ -24,6 +24,7 @@ static void refuse_for_limit(node_t *n, limit_verdict_t verdict, uint8_t joint)
 {
     node_reject(n, &n->counters.setpoint_limit);
     n->status_pending |= PROTO_STATUS_LIMIT;
+    n->limit_refused = true;
     if (!n->limit_active) {  /* one EMCY per run of refusals */
         n->limit_active = true;
         node_errors_changed(n);
@@ -306,7 +307,13 @@ static void queue_tpdos(node_t *n, const double y_rad[NODE_JOINTS], uint8_t coun
 /*
  * A SYNC: with a counter (0x1019 = 2..240, one byte, 1..0x1019) or without
  * (0x1019 = 0: no byte, or one that is ignored; the node counts the SYNCs
- * itself, 1..240, and cannot see lost ones).
+ * itself, 1..240, and cannot see lost ones). With a counter, one whose
+ * counter is not ahead of the last one by 1 .. 0x1019 / 2 (a duplicate, or
+ * one out of order) is rejected (sync_stale): no servo step, no TPDO;
+ * ahead by more than one, the SYNCs between are lost ones. Without a
+ * counter every SYNC is a new one: a duplicate cannot be told from the
+ * next SYNC, and steps the servo with the setpoint held, as a lost
+ * setpoint does (README, "What the limit rule resists").
  */
 void node_on_sync(node_t *n, const node_frame_t *f)
 {
@@ -331,17 +338,25 @@ void node_on_sync(node_t *n, const node_frame_t *f)
         return;
     }
     if (n->sync_seen) {
+        /* SYNCs since the last one: the counter distance, 1..modulus (the
+         * modulus for the same counter again). */
+        const unsigned ahead = (unsigned)counter + modulus - n->last_sync_counter;
+        const unsigned distance = (ahead - 1u) % modulus + 1u;
+        if (counted && distance > modulus / 2u) {
+            /* Not ahead of the last one: a duplicate (the same counter) or
+             * one out of order. SYNCs are counted by their counter, not by
+             * arrival: it is no new sample, and taking it for a run of lost
+             * SYNCs would widen the limit rule's allowance (issue 15). */
+            node_reject(n, &n->counters.sync_stale);
+            return;
+        }
         if (counter != node_sync_next(n, n->last_sync_counter)) {
             node_count(&n->counters.sync_gaps);
         }
-        /* SYNCs since the last one: the counter distance, 1..modulus (the
-         * modulus for the same counter again; longer lost runs look shorter). */
-        const unsigned ahead = (unsigned)counter + modulus - n->last_sync_counter;
-        const unsigned distance = (ahead - 1u) % modulus + 1u;
         n->sync_index += distance;
         lost_syncs = distance - 1u;
     } else {
-        n->sync_index = 0;
+        n->sync_index++;  /* the first since NMT start: SYNCs lost before it are not seen */
     }
     n->sync_seen = true;
     n->last_sync_counter = counter;
@@ -411,8 +426,14 @@ void node_on_sync(node_t *n, const node_frame_t *f)
         }
         const uint64_t since =
             n->sync_index > n->applied_index ? n->sync_index - n->applied_index : 1u;
-        limit_step(&n->limit, n->servo, applied ? 0.0 : (double)since);
+        /* A setpoint held because the rule refused the one for this SYNC is
+         * no lost frame: a valid plan is never refused, and widening the
+         * allowance for it would let a setpoint sent again and again through
+         * after a few refusals (issue 15). */
+        const bool widen = !applied && !n->limit_refused;
+        limit_step(&n->limit, n->servo, widen ? (double)since : 0.0);
     }
+    n->limit_refused = false;
     check_following_error(n, u_rad, y_rad);
 
     status |= n->status_pending;

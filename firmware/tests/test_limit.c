@@ -59,7 +59,7 @@ static limit_verdict_t check_u(const limit_t *l, double u1, double u2, uint8_t *
 static void fill(limit_t *l, int count, double (*f)(int k))
 {
     servo_t sv[2];
-    limit_restart(l);
+    limit_reset(l);
     for (int k = count - 1; k >= 0; k--) {
         set_positions(sv, f(k), -f(k));
         if (k == count - 1) {
@@ -194,12 +194,10 @@ static void test_limit_hold_weight(void)
         limit_step(&l, sv, 0.0);
     }
     CHECK_NEAR(limit_hold_weight(&l), 1.0111674763, 1e-9);
-    /* NMT start keeps w (the servo's motion goes on); a reset clears it */
-    limit_restart(&l);
-    CHECK_EQ(limit_history_count(&l), 0);
-    CHECK_NEAR(limit_hold_weight(&l), 1.0111674763, 1e-9);
+    /* a reset clears w and the history */
     limit_reset(&l);
     CHECK(limit_hold_weight(&l) == 0.0);
+    CHECK_EQ(limit_history_count(&l), 0);
 }
 
 /* The history is a ring written twice: P_s is right across every wrap. */

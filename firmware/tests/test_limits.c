@@ -531,7 +531,8 @@ static void test_against_oracle(void)
         if (!hold[steps]) {
             last_applied = k;
         }
-        weight = r * weight + (hold[steps] ? (double)(k - last_applied) : 0.0);
+        /* a hold widens only for a lost setpoint, not a refused one */
+        weight = r * weight + (hold[steps] && lose ? (double)(k - last_applied) : 0.0);
         steps++;
         /* the node's servo is where the oracle's is */
         CHECK_MSG(fabs(servo_position_rad(&n.servo[0]) - sp[0]) < 1e-12, "k %d", k);
@@ -543,23 +544,126 @@ static void test_against_oracle(void)
               holds_seen);
 }
 
-/* NMT start begins a new plan: the history restarts (node.h says so). */
-static void test_history_restarts_at_nmt_start(void)
+/* The servo's largest second difference over the SYNCs since track_start(),
+ * per Ts^2: its applied acceleration, rad/s^2 (joint 1). */
+static double track_pos[3];
+static int track_n;
+static double track_max;
+
+static void track_start(void)
 {
+    track_n = 0;
+    track_max = 0.0;
+}
+
+static void track(void)
+{
+    track_pos[0] = track_pos[1];
+    track_pos[1] = track_pos[2];
+    track_pos[2] = servo_position_rad(&n.servo[0]);
+    if (++track_n >= 3) {
+        track_max = fmax(track_max, fabs(track_pos[2] - 2.0 * track_pos[1] + track_pos[0]) / 1e-6);
+    }
+}
+
+/* cycle_raw() and track() */
+static bool tracked(int k, int32_t j1, int32_t j2)
+{
+    const bool refused = cycle_raw(k, j1, j2);
+    track();
+    return refused;
+}
+
+/*
+ * Issue 15: an NMT start from another sender (to all nodes or to this
+ * one, also after a reset communication), then a setpoint 50 mrad from the
+ * servo with a correct CRC, as the first or the second setpoint after the
+ * start. NMT start keeps what the rule knows of the servo's motion: the
+ * far setpoint is refused (EMCY 0xFF01), and the servo's acceleration never
+ * goes beyond the limit (it went to 89 rad/s^2 when the start emptied the
+ * history). The host's plan then goes on.
+ */
+static void test_rogue_nmt_start(void)
+{
+    for (int variant = 0; variant < 4; variant++) {
+        start(0.63, 0.0, 1000, 0);
+        track_start();
+        int k = 0;
+        for (; k < 30; k++) {
+            CHECK(!tracked(k, 100000, -100000));  /* at rest at 0.05 rad */
+        }
+        if (variant == 2) {
+            rx_nmt(PROTO_NMT_RESET_COMMUNICATION, 0);
+        }
+        rx_nmt(PROTO_NMT_START, variant == 1 ? 1 : 0);
+        drain();
+        CHECK_EQ(node_nmt_state(&n), PROTO_STATE_OPERATIONAL);
+        CHECK_EQ(limit_history_count(&n.limit), 20);  /* kept */
+        if (variant == 3) {  /* a first one where the servo is, then the far one */
+            CHECK(!tracked(0, 100000, -100000));
+            k = 1;
+        } else {
+            k = 0;  /* any counter goes before the first SYNC since NMT start */
+        }
+        const uint32_t emcys = n.counters.emcy_sent;
+        CHECK_MSG(tracked(k, 200000, -100000), "variant %d", variant);  /* +50 mrad */
+        CHECK_EQ(n.counters.setpoint_limit, 1);
+        CHECK_EQ(n.counters.emcy_sent, emcys + 1);
+        proto_emcy_t e;
+        CHECK(emcy(&e) && e.code == PROTO_EMCY_SETPOINT_ACCEL && e.joint == 0);
+        CHECK(!tracked(k + 1, 100000, -100000));  /* the host's plan goes on */
+        for (int i = 0; i < 30; i++) {
+            CHECK(tracked(k + 2 + i, 200000, -100000));  /* the rogue keeps trying */
+        }
+        CHECK_MSG(track_max <= 0.63 * (1.0 + 1e-6) + 2.0 * Q / 1e-6, "variant %d: %g rad/s^2",
+                  variant, track_max);
+    }
+}
+
+/*
+ * Issue 15: the host's SYNC repeated (the same counter again), or an older
+ * one, then a setpoint 1.5 mrad from the servo at rest: a duplicate or an
+ * out-of-order SYNC is no new sample and no run of lost SYNCs (it widened
+ * the lost-frame allowance to 2.2 mrad): rejected (sync_stale, REJECTED in
+ * the next feedback), no servo step, no TPDO; the step is refused.
+ */
+static void test_duplicate_sync(void)
+{
+    for (int variant = 0; variant < 3; variant++) {
+        start(0.63, 0.0, 1000, 0);
+        track_start();
+        int k = 0;
+        for (; k < 30; k++) {
+            CHECK(!tracked(k, 100000, -100000));
+        }
+        const double before = servo_position_rad(&n.servo[0]);
+        const double w = limit_hold_weight(&n.limit);
+        const uint32_t syncs = n.counters.syncs;
+        /* the last counter again, the one before it, one 121 ahead (= 119 behind) */
+        const int back[3] = {k - 1, k - 2, k + 120};
+        rx_sync(counter_of(back[variant]));
+        drain();
+        CHECK_EQ(n_out, 0);  /* no TPDO */
+        CHECK_EQ(n.counters.sync_stale, 1);
+        CHECK_EQ(n.counters.syncs, syncs);
+        CHECK(servo_position_rad(&n.servo[0]) == before);
+        CHECK(limit_hold_weight(&n.limit) == w);
+        CHECK_MSG(tracked(k, 103000, -100000), "variant %d", variant);  /* +1.5 mrad */
+        proto_feedback_t fb;
+        CHECK(feedback(&fb) &&
+              fb.status == (PROTO_STATUS_REJECTED | PROTO_STATUS_LIMIT | PROTO_STATUS_MISSED));
+        CHECK(!tracked(k + 1, 100000, -100000));
+        CHECK_MSG(track_max <= 0.63 * (1.0 + 1e-6) + 2.0 * Q / 1e-6, "%g rad/s^2", track_max);
+    }
+    /* ahead by up to 0x1019 / 2 = 120 the SYNCs between are lost ones */
     start(0.63, 0.0, 1000, 0);
     for (int k = 0; k < 30; k++) {
-        CHECK(!cycle_raw(k, 100000, 100000));
+        CHECK(!cycle_raw(k, 100000, -100000));
     }
-    CHECK_EQ(limit_history_count(&n.limit), 20);
-    rx_nmt(PROTO_NMT_START, 1);
-    CHECK_EQ(limit_history_count(&n.limit), 0);
-    CHECK(limit_hold_weight(&n.limit) == 0.0);
-    /* the first since NMT start has nothing to be compared with (the servo
-     * then moves towards it: the next ones are checked against that motion) */
-    CHECK(!cycle_raw(0, -300000, 300000));
-    CHECK(!cycle_raw(1, -300000, 300000));  /* one position since: velocity only (none here) */
-    CHECK(cycle_raw(2, -300000, 300000));  /* the servo's motion towards it is far beyond */
-    CHECK_EQ(n.counters.setpoint_limit, 1);
+    rx_sync(counter_of(29 + 120));
+    CHECK_EQ(n.counters.sync_stale, 0);
+    CHECK_EQ(n.counters.sync_gaps, 1);
+    CHECK(limit_hold_weight(&n.limit) > 50.0);
 }
 
 void test_limits(void)
@@ -570,5 +674,6 @@ void test_limits(void)
     test_sustained_acceleration();
     test_velocity();
     test_against_oracle();
-    test_history_restarts_at_nmt_start();
+    test_rogue_nmt_start();
+    test_duplicate_sync();
 }

@@ -300,18 +300,17 @@ static void test_csp_protection(void)
     rx_sync(1);
     drain();
     CHECK_EQ(n.counters.setpoint_accepted, 1);
-    /* an NMT start that finds the servo seated keeps one position before
-     * the second setpoint: a 0.05 rad step passes (no velocity limit), the
-     * third setpoint is judged on the motion it started and refused */
+    /* an NMT start keeps what the rule knows of the servo's motion: a
+     * 0.05 rad step as the first or second setpoint after it is refused
+     * as any other (issue 15) */
     rx_nmt(PROTO_NMT_START, 1);
-    rx_targets(0, 0);
-    rx_sync(1);
-    rx_targets(raw_of(0.05), 0);
-    CHECK_EQ(n.counters.setpoint_limit, 0);
-    rx_sync(2);
-    drain();
     rx_targets(raw_of(0.05), 0);
     CHECK_EQ(n.counters.setpoint_limit, 1);
+    rx_targets(0, 0);
+    rx_sync(1);
+    drain();
+    rx_targets(raw_of(0.05), 0);
+    CHECK_EQ(n.counters.setpoint_limit, 2);
     drain();
     proto_emcy_t e;
     CHECK(emcy(&e) && e.code == PROTO_EMCY_SETPOINT_ACCEL && e.joint == 0);
