@@ -7,9 +7,11 @@
  *   c0  node id = 1 + c0 % 3
  *   c1  max_missed = (c1 + 20) % 25   (0 = off)
  *   c2  bits 0-1 heartbeat ms {100, 0, 1, 65535}, bits 2-3 host timeout ms
- *       {500, 0, 1, 65535}, bits 4-5 Ts us {1000, 250, 1, 1000000}, bits 6-7
- *       gains Kp/Kv {25/150 overdamped, 100/10 underdamped, 25/100
- *       critically damped, 100/1000 overdamped}
+ *       {500, 0, 1, 65535}, bits 4-5 Ts us {1000, 250, 2000, 1000000}, bits 6-7
+ *       gains Kp/Kv {25/150 overdamped, 100/225 underdamped (zeta 0.75),
+ *       25/100 critically damped, 100/400 stiff}; gains and Ts the node
+ *       refuses (servo.h: 100/225 at 2 ms, 100/400 at 2 ms, any at 1 s)
+ *       are checked to be refused, then run at the defaults
  *   c3  bits 0-1 accel limit rad/s^2 {0.63, 1e-3, 100, 1e9}, bits 2-3 vel
  *       limit rad/s {0 (none), 0.5, 0.01, 10}
  *

@@ -46,6 +46,7 @@
  *    the velocity limit (PLAN and CYCLE records, with lost SYNCs and
  *    setpoints allowed), no setpoint is refused for LIMIT.
  */
+#include <errno.h>
 #include <math.h>
 #include <stddef.h>
 #include <stdint.h>
@@ -111,13 +112,14 @@ typedef struct {
 
 static run_t r;
 
-static const double gains[4][2] = {{25.0, 150.0}, {100.0, 10.0}, {25.0, 100.0}, {100.0, 1000.0}};
+/* overdamped (the defaults), underdamped (zeta 0.75), critically damped, stiff (servo.h) */
+static const double gains[4][2] = {{25.0, 150.0}, {100.0, 225.0}, {25.0, 100.0}, {100.0, 400.0}};
 
 static void configure(const uint8_t c[FUZZ_CONFIG_LEN])
 {
     static const uint32_t heartbeat_ms[4] = {100, 0, 1, 65535};
     static const uint32_t host_ms[4] = {500, 0, 1, 65535};
-    static const uint32_t ts_us[4] = {1000, 250, 1, 1000000};
+    static const uint32_t ts_us[4] = {1000, 250, 2000, 1000000};
     static const double accel[4] = {0.63, 1e-3, 100.0, 1e9};
     static const double vel[4] = {0.0, 0.5, 0.01, 10.0};
     node_config_t *k = &r.config;
@@ -900,6 +902,17 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     memset(&r, 0, sizeof(r));
     configure(c);
     r.now_us = 1000000u;
+    if (servo_check_gains(r.config.kp_per_s, r.config.kv_per_s, (double)r.config.ts_us * 1e-6,
+                          NULL) != SERVO_GAINS_OK) {
+        /* gains the node refuses (servo.h): refused, then the defaults */
+        INVARIANT(node_init(&r.node, &r.config) == -EINVAL);
+        node_config_t d;
+        node_config_default(&d);
+        r.config.kp_per_s = d.kp_per_s;
+        r.config.kv_per_s = d.kv_per_s;
+        r.config.ts_us = d.ts_us;
+        r.tight_bound = true;
+    }
     INVARIANT(node_init(&r.node, &r.config) == 0);
     before_t b = {.counters = r.node.counters, .nmt_state = PROTO_STATE_BOOT_UP};
     check_step(&b, NULL, true);  /* the boot-up message */

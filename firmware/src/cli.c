@@ -268,6 +268,52 @@ static int node_cia402(void *o, const char *name, const char *value, char *err, 
     return 0;
 }
 
+/* The gains and Ts together (servo.h): one line saying which bound and how to meet it. */
+static int check_gains(const node_config_t *c, char *err, size_t err_size)
+{
+    servo_loop_t loop;
+    const servo_gains_t v =
+        servo_check_gains(c->kp_per_s, c->kv_per_s, (double)c->ts_us * 1e-6, &loop);
+    if (v == SERVO_GAINS_OK) {
+        return 0;
+    }
+    char why[CLI_ERROR_MAX];
+    switch (v) {
+    case SERVO_GAINS_UNDERDAMPED:
+        (void)snprintf(why, sizeof(why),
+                       "damping ratio sqrt(Kv/Kp)/2 = %.3g is below 0.707: the servo would ring "
+                       "(need Kv >= 2 Kp)",
+                       loop.zeta);
+        break;
+    case SERVO_GAINS_OVERDAMPED:
+        (void)snprintf(why, sizeof(why),
+                       "damping ratio sqrt(Kv/Kp)/2 = %.3g is above 3: the servo would creep "
+                       "(need Kv <= 36 Kp)",
+                       loop.zeta);
+        break;
+    case SERVO_GAINS_TS_COARSE:
+        (void)snprintf(why, sizeof(why),
+                       "the fastest closed-loop pole times Ts is %.3g, above 0.25: Ts is not "
+                       "small against the servo's time constants (a shorter --ts-us, or "
+                       "smaller gains)",
+                       loop.fast_ts);
+        break;
+    case SERVO_GAINS_TS_FINE:
+        (void)snprintf(why, sizeof(why),
+                       "the slowest closed-loop decay rate times Ts is %.3g, below 0.00407: "
+                       "the servo's response would not die out within the 4096 samples the "
+                       "limit rule sums (a longer --ts-us, or larger gains)",
+                       loop.slow_ts);
+        break;
+    default:
+        (void)snprintf(why, sizeof(why), "gains and Ts must be finite and positive");
+        break;
+    }
+    (void)snprintf(err, err_size, "--kp %g --kv %g --ts-us %u: %s", c->kp_per_s, c->kv_per_s,
+                   (unsigned)c->ts_us, why);
+    return -1;
+}
+
 int cli_parse_node(cli_node_options_t *opt, int argc, const char *const argv[], char *err,
                    size_t err_size)
 {
@@ -290,7 +336,11 @@ int cli_parse_node(cli_node_options_t *opt, int argc, const char *const argv[], 
     node_config_default(&opt->node);
     opt->node.cia402 = true;  /* the process is a CiA 402 drive; the library default is off */
     opt->channel = "vcan0";
-    return parse_options(specs, sizeof(specs) / sizeof(specs[0]), opt, argc, argv, err, err_size);
+    if (parse_options(specs, sizeof(specs) / sizeof(specs[0]), opt, argc, argv, err, err_size) !=
+        0) {
+        return -1;
+    }
+    return opt->help ? 0 : check_gains(&opt->node, err, err_size);
 }
 
 /* ---- servo-replay ------------------------------------------------------- */

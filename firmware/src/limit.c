@@ -6,7 +6,9 @@
 #include <math.h>
 #include <string.h>
 
-#define PULSE_LEN 2048u  /* samples of the pulse response (16 KB of stack, once) */
+/* samples of the pulse response (32 KB of stack, once): the node's gains
+ * make it die out within them (servo.h, SERVO_SLOW_TS_MIN) */
+#define PULSE_LEN SERVO_SETTLE_SAMPLES
 
 /*
  * The allowances per unit hold weight (limit.h): from the servo's unit

@@ -7,7 +7,7 @@
  *
  * Use:
  *
- *     limit_init(&l, &servo[0], accel_rad_s2, vel_rad_s, ts_s);  // once, 16 KB of stack
+ *     limit_init(&l, &servo[0], accel_rad_s2, vel_rad_s, ts_s);  // once, 32 KB of stack
  *     limit_seat(&l, servo);                  // the servo seated at its first setpoint
  *     v = limit_check(&l, servo, u, &joint);  // a candidate setpoint u, before it acts
  *     limit_lost_step(&l);                    // per SYNC lost before this one
@@ -135,7 +135,7 @@ typedef struct {
  * Derive the bounds for the limits (accel_limit_rad_s2[j] > 0; vel_limit_rad_s[j]
  * >= 0, 0 = no velocity limit) at sample time ts_s from servo's coefficients
  * (its pulse response: one servo_t, every joint has the same gains), and
- * start with no history and w = 0. Uses 16 KB of stack, once.
+ * start with no history and w = 0. Uses 32 KB of stack, once.
  */
 void limit_init(limit_t *l, const servo_t *servo, const double accel_limit_rad_s2[LIMIT_JOINTS],
                 const double vel_limit_rad_s[LIMIT_JOINTS], double ts_s);

@@ -230,7 +230,9 @@ static bool config_valid(const node_config_t *c)
             return false;
         }
     }
-    return true;  /* gains are checked by servo_init() */
+    /* damped, Ts small against the loop's time constants (servo.h) */
+    return servo_check_gains(c->kp_per_s, c->kv_per_s, (double)c->ts_us / US_PER_S, NULL) ==
+           SERVO_GAINS_OK;
 }
 
 int node_init(node_t *n, const node_config_t *config)

@@ -6,10 +6,47 @@
 
 #include <errno.h>
 #include <math.h>
+#include <stddef.h>
 
 static int is_positive_finite(double x)
 {
     return isfinite(x) && x > 0.0;
+}
+
+servo_gains_t servo_check_gains(double kp_per_s, double kv_per_s, double ts_s, servo_loop_t *loop)
+{
+    servo_loop_t l = {.zeta = (double)NAN, .fast_ts = (double)NAN, .slow_ts = (double)NAN};
+    servo_gains_t verdict = SERVO_GAINS_OK;
+    if (!is_positive_finite(kp_per_s) || !is_positive_finite(kv_per_s) ||
+        !is_positive_finite(ts_s)) {
+        verdict = SERVO_GAINS_NOT_POSITIVE;
+    } else {
+        l.zeta = 0.5 * sqrt(kv_per_s / kp_per_s);  /* no overflow, unlike Kv / (2 wn) */
+        if (l.zeta < SERVO_ZETA_MIN) {
+            verdict = SERVO_GAINS_UNDERDAMPED;
+        } else if (l.zeta > SERVO_ZETA_MAX) {
+            verdict = SERVO_GAINS_OVERDAMPED;
+        } else {
+            /* Kp and Kv within a factor 36 of each other here: wn may
+             * still be infinite (then |s|max Ts is too) */
+            const double wn = sqrt(kp_per_s) * sqrt(kv_per_s);
+            const double root = l.zeta >= 1.0 ? sqrt(l.zeta * l.zeta - 1.0) : 0.0;
+            const double fast = l.zeta >= 1.0 ? wn * (l.zeta + root) : wn;
+            /* the slow real pole as wn^2 / fast, without cancellation */
+            const double slow = l.zeta >= 1.0 ? wn / (l.zeta + root) : l.zeta * wn;
+            l.fast_ts = fast * ts_s;
+            l.slow_ts = slow * ts_s;
+            if (!(l.fast_ts <= SERVO_FAST_TS_MAX)) {
+                verdict = SERVO_GAINS_TS_COARSE;
+            } else if (!(l.slow_ts >= SERVO_SLOW_TS_MIN)) {
+                verdict = SERVO_GAINS_TS_FINE;
+            }
+        }
+    }
+    if (loop != NULL) {
+        *loop = l;
+    }
+    return verdict;
 }
 
 int servo_init(servo_t *s, double kp_per_s, double kv_per_s, double ts_s)

@@ -103,6 +103,28 @@ static void test_node_options(void)
     CHECK(strstr(cli_node_usage, "--max-missed N") != NULL);
 }
 
+/* Gains outside the physical range (servo.h): refused with the bound broken. */
+static void test_node_gain_bounds(void)
+{
+    const char *a1[] = {"x", "--kp", "1e300"};
+    check_node_error(ARGC(a1), a1, "--kp 1e+300 --kv 150 --ts-us 1000: damping ratio");
+    CHECK(strstr(err, "below 0.707") != NULL);
+    const char *a2[] = {"x", "--kp=1e-300"};
+    check_node_error(ARGC(a2), a2, "above 3");
+    const char *a3[] = {"x", "--ts-us", "10000"};
+    check_node_error(ARGC(a3), a3, "the fastest closed-loop pole times Ts is 1.18, above 0.25");
+    const char *a4[] = {"x", "--kp", "2.5", "--kv", "15", "--ts-us", "1000"};
+    check_node_error(ARGC(a4), a4, "below 0.00407");
+    /* the same gains at 10 ms: the loop scaled with Ts */
+    const char *a5[] = {"x", "--kp", "2.5", "--kv", "15", "--ts-us", "10000"};
+    cli_node_options_t opt;
+    CHECK_EQ(parse_node(&opt, ARGC(a5), a5), 0);
+    /* --help is not judged */
+    const char *a6[] = {"x", "--kp", "1e300", "--help"};
+    CHECK_EQ(parse_node(&opt, ARGC(a6), a6), 0);
+    CHECK(opt.help);
+}
+
 static void test_node_errors(void)
 {
     const char *a1[] = {"x", "--kp", "abc"};
@@ -179,5 +201,6 @@ void test_cli(void)
     test_node_defaults();
     test_node_options();
     test_node_errors();
+    test_node_gain_bounds();
     test_replay();
 }

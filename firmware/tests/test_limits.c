@@ -243,7 +243,7 @@ static void test_valid_plans_pass(void)
         check_valid_plans(0.63, 0.0, 250, 0.0, 20000, comp);  /* A = 0.08 q: rounding rules */
         /* compensated, these step by up to 0.05 rad: beyond the allowance for a hold */
         check_valid_plans(100.0, 0.5, 1000, comp ? 0.0 : 0.01, 20000, comp);
-        check_valid_plans(0.01, 0.0, 10000, 0.0, 5000, comp);
+        check_valid_plans(0.01, 0.0, 2000, 0.0, 5000, comp);  /* the longest Ts of the gains */
     }
 }
 

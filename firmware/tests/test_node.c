@@ -29,6 +29,17 @@ static void test_config(void)
     node_config_default(&c);
     c.ts_us = 0;
     CHECK_EQ(node_init(&n, &c), -EINVAL);
+    /* gains outside the physical range (servo.h; issue 15) */
+    node_config_default(&c);
+    c.kp_per_s = 1e300;
+    CHECK_EQ(node_init(&n, &c), -EINVAL);
+    c.kp_per_s = 1e-300;
+    CHECK_EQ(node_init(&n, &c), -EINVAL);
+    node_config_default(&c);
+    c.ts_us = 10000;  /* Ts beyond the fastest time constant, 8.5 ms */
+    CHECK_EQ(node_init(&n, &c), -EINVAL);
+    c.ts_us = 2113;
+    CHECK_EQ(node_init(&n, &c), 0);
     node_config_default(&c);
     c.accel_limit_rad_s2[1] = 0.0;
     CHECK_EQ(node_init(&n, &c), -EINVAL);

@@ -170,6 +170,63 @@ static void test_bad_arguments(void)
     CHECK_NEAR(servo_position_rad(&s), 0.25, 0.0);
 }
 
+/* The gains the node accepts (servo.h): each bound on both sides. */
+static void test_gain_bounds(void)
+{
+    servo_loop_t l;
+    CHECK_EQ(servo_check_gains(25.0, 150.0, 1e-3, &l), SERVO_GAINS_OK);  /* the defaults */
+    CHECK_NEAR(l.zeta, 0.5 * sqrt(6.0), 1e-15);
+    CHECK_NEAR(l.fast_ts, 0.11830127, 1e-8);  /* 75 + sqrt(1875) 1/s */
+    CHECK_NEAR(l.slow_ts, 0.03169873, 1e-8);  /* 75 - sqrt(1875) 1/s */
+    /* the absurd gains of issue 15 */
+    CHECK_EQ(servo_check_gains(1e300, 150.0, 1e-3, &l), SERVO_GAINS_UNDERDAMPED);
+    CHECK_EQ(servo_check_gains(1e-300, 150.0, 1e-3, &l), SERVO_GAINS_OVERDAMPED);
+    CHECK_EQ(servo_check_gains(25.0, 1e300, 1e-3, NULL), SERVO_GAINS_OVERDAMPED);
+    CHECK_EQ(servo_check_gains(1e300, 4e300, 1e-3, NULL), SERVO_GAINS_TS_COARSE);  /* wn = inf */
+    CHECK_EQ(servo_check_gains(1e-300, 4e-300, 1e-3, NULL), SERVO_GAINS_TS_FINE);
+    /* damping: Kv / Kp from 2 to 36 */
+    CHECK_EQ(servo_check_gains(25.0, 50.0, 1e-3, NULL), SERVO_GAINS_OK);
+    CHECK_EQ(servo_check_gains(25.0, 49.9, 1e-3, NULL), SERVO_GAINS_UNDERDAMPED);
+    CHECK_EQ(servo_check_gains(100.0, 10.0, 1e-3, NULL), SERVO_GAINS_UNDERDAMPED);
+    CHECK_EQ(servo_check_gains(10.0, 360.0, 7e-4, NULL), SERVO_GAINS_OK);  /* wn Ts 0.042 */
+    CHECK_EQ(servo_check_gains(10.0, 361.0, 7e-4, NULL), SERVO_GAINS_OVERDAMPED);
+    /* Ts at the default gains: 129 us .. 2113 us */
+    CHECK_EQ(servo_check_gains(25.0, 150.0, 128e-6, NULL), SERVO_GAINS_TS_FINE);
+    CHECK_EQ(servo_check_gains(25.0, 150.0, 129e-6, NULL), SERVO_GAINS_OK);
+    CHECK_EQ(servo_check_gains(25.0, 150.0, 2113e-6, NULL), SERVO_GAINS_OK);
+    CHECK_EQ(servo_check_gains(25.0, 150.0, 2114e-6, &l), SERVO_GAINS_TS_COARSE);
+    CHECK(l.fast_ts > 0.25 && l.fast_ts < 0.2501);
+    /* underdamped within the band: |s| = wn, decay zeta wn */
+    CHECK_EQ(servo_check_gains(100.0, 225.0, 1e-3, &l), SERVO_GAINS_OK);
+    CHECK_NEAR(l.fast_ts, 0.15, 1e-12);
+    CHECK_NEAR(l.slow_ts, 0.1125, 1e-12);
+    CHECK_EQ(servo_check_gains(100.0, 225.0, 1.7e-3, NULL), SERVO_GAINS_TS_COARSE);
+    /* not numbers */
+    CHECK_EQ(servo_check_gains(0.0, 150.0, 1e-3, NULL), SERVO_GAINS_NOT_POSITIVE);
+    CHECK_EQ(servo_check_gains(25.0, NAN, 1e-3, NULL), SERVO_GAINS_NOT_POSITIVE);
+    CHECK_EQ(servo_check_gains(25.0, 150.0, INFINITY, NULL), SERVO_GAINS_NOT_POSITIVE);
+    /* the decay bound is the limit rule's: the pulse response's tail
+     * beyond 4096 samples is at most 1e-6 of it at the slowest Ts, for a
+     * repeated pole (the worst case) and the defaults */
+    const double slowest[3][3] = {{25.0, 100.0, 4.0744e-3 / 50.0},
+                                  {25.0, 150.0, 129e-6},
+                                  {100.0, 200.0, 4.0745e-5}};  /* zeta 0.707, sigma 100 */
+    for (int c = 0; c < 3; c++) {
+        servo_t s;
+        CHECK_EQ(servo_init(&s, slowest[c][0], slowest[c][1], slowest[c][2]), 0);
+        CHECK_EQ(servo_check_gains(slowest[c][0], slowest[c][1], slowest[c][2], NULL),
+                 SERVO_GAINS_OK);
+        double sum = 0.0, tail = 0.0;
+        for (int i = 0; i < 40000; i++) {
+            const double g = fabs(servo_step(&s, i == 0 ? 1.0 : 0.0));
+            sum += g;
+            tail += i >= (int)SERVO_SETTLE_SAMPLES ? g : 0.0;
+        }
+        CHECK_MSG(tail <= 1e-6 * sum, "Kp %g Kv %g: tail %g of %g", slowest[c][0], slowest[c][1],
+                  tail, sum);
+    }
+}
+
 static void test_rest_and_timing(void)
 {
     servo_t s;
@@ -195,6 +252,7 @@ static void test_rest_and_timing(void)
 void test_servo(void)
 {
     test_bad_arguments();
+    test_gain_bounds();
     test_rest_and_timing();
 
     /* overdamped: the project's gains */
