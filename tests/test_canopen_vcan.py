@@ -46,7 +46,7 @@ pytestmark = pytest.mark.vcan
 ROOT = Path(__file__).resolve().parents[1]
 EDS = ROOT / "proto" / "cocontour.eds"
 CHANNEL = "vcan0"
-SIZES = {0x02: 1, 0x03: 2, 0x04: 4, 0x05: 1, 0x06: 2, 0x07: 4, 0x10: 3, 0x16: 3}
+SIZES = {0x02: 1, 0x03: 2, 0x04: 4, 0x05: 1, 0x06: 2, 0x07: 4, 0x08: 4, 0x10: 3, 0x16: 3}
 
 
 class SecondAxis402(BaseNode402):

@@ -5,7 +5,8 @@ CiA 306 (EDS 4.0): every object is a section [IIII] or [IIIIsubS]; a VAR
 (ObjectType 0x7) has a DataType of four hex digits naming a CiA 301 type, an
 AccessType of ro, wo, rw, rwr, rww or const, and PDOMapping 0 or 1 (1 only
 when the access lets a PDO read or write it); a DefaultValue is an integer
-(decimal, 0x hex, or $NODEID+ one) within its type's range; an ARRAY or
+(decimal, 0x hex, or $NODEID+ one) within its type's range, or for REAL32 a
+decimal number a 32-bit float holds exactly; an ARRAY or
 RECORD (0x8, 0x9) says its SubNumber; the object lists [MandatoryObjects]
 (0x1000, 0x1001, 0x1018), [OptionalObjects] (other 0x1000-0x1FFF and
 0x6000-0x9FFF) and [ManufacturerObjects] (0x2000-0x5FFF) count their
@@ -15,13 +16,16 @@ The firmware side is read from the source, independently of how od.c reads
 it: its table rows `{index, sub, type, access, var, joint, pdo, value}`, the
 two PDO macros, and axis 2 as axis 1's 0x6000 objects + 0x800. The C test
 firmware/tests/test_od.c reads every EDS object through the SDO server and
-compares the value; this test compares the declarations.
+compares the value; this test compares the declarations, and the servo
+model objects 0x2030..0x2032 with the defaults of node.c.
 """
 
 from __future__ import annotations
 
 import configparser
+import math
 import re
+import struct
 from pathlib import Path
 
 import pytest
@@ -29,6 +33,7 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 EDS = REPO / "proto" / "cocontour.eds"
 OD_C = REPO / "firmware" / "src" / "od.c"
+NODE_C = REPO / "firmware" / "src" / "node.c"
 
 # CiA 301 data types: size in bits (VISIBLE_STRING: none) and integer range.
 TYPES = {
@@ -39,6 +44,7 @@ TYPES = {
     0x0005: ("UNSIGNED8", 8, 0, (1 << 8) - 1),
     0x0006: ("UNSIGNED16", 16, 0, (1 << 16) - 1),
     0x0007: ("UNSIGNED32", 32, 0, (1 << 32) - 1),
+    0x0008: ("REAL32", 32, None, None),
     0x0009: ("VISIBLE_STRING", None, None, None),
     0x0010: ("INTEGER24", 24, -(1 << 23), (1 << 23) - 1),
     0x0016: ("UNSIGNED24", 24, 0, (1 << 24) - 1),
@@ -50,7 +56,7 @@ RPDO_ACCESS = {"rw", "rww", "wo"}
 OD_ACCESS = {"A_RO": "ro", "A_CONST": "const", "A_RW": "rw", "A_RPDO": "rww"}
 OD_TYPES = {"OD_INTEGER8": 0x02, "OD_INTEGER16": 0x03, "OD_INTEGER32": 0x04,
             "OD_UNSIGNED8": 0x05, "OD_UNSIGNED16": 0x06, "OD_UNSIGNED32": 0x07,
-            "OD_VISIBLE_STRING": 0x09, "OD_INTEGER24": 0x10}
+            "OD_REAL32": 0x08, "OD_VISIBLE_STRING": 0x09, "OD_INTEGER24": 0x10}
 SECTION = re.compile(r"^([0-9A-F]{4})(?:sub([0-9A-F]+))?$", re.IGNORECASE)
 
 
@@ -76,6 +82,10 @@ def objects(eds):
 
 def top_level(eds) -> set[int]:
     return {int(m.group(1), 16) for n in eds.sections() if (m := SECTION.match(n)) and not m.group(2)}
+
+
+def as_real32(v: float) -> float:
+    return struct.unpack("<f", struct.pack("<f", v))[0]
 
 
 def parse_int(text: str, node_id: int = 1) -> int:
@@ -110,6 +120,9 @@ def test_every_var_has_a_valid_type_access_mapping_and_default():
                     f"{where}: DefaultValue {default}"
                 v = parse_int(default)
                 assert lo <= v <= hi, f"{where}: {v} outside {name}"
+            elif name == "REAL32":
+                v = float(sec["DefaultValue"])
+                assert math.isfinite(v) and as_real32(v) == v, f"{where}: {v} is no REAL32"
         checked += 1
     assert checked >= 100
 
@@ -229,3 +242,19 @@ def test_the_csp_objects_are_writable(index, access):
     if index in (0x607A, 0x687A):
         assert objs[(index, 0)]["PDOMapping"] == "1"
     assert objs[(0x1016, 1)]["AccessType"] == "rw"
+
+
+def test_the_servo_objects_are_the_firmwares_default_model():
+    """0x2030..0x2032, REAL32 read-only: Kp, Kv (1/s) and Ts (s) of node_config_default()."""
+    src = NODE_C.read_text()
+    body = src[src.index("void node_config_default("):]
+    body = body[:body.index("\n}\n")]
+    kp = float(re.search(r"->kp_per_s = ([0-9.eE+-]+);", body).group(1))
+    kv = float(re.search(r"->kv_per_s = ([0-9.eE+-]+);", body).group(1))
+    ts = int(re.search(r"->ts_us = (\d+);", body).group(1)) * 1e-6
+    assert (kp, kv, ts) == (25.0, 150.0, 1e-3)
+    objs = objects(load_eds())
+    for index, want in ((0x2030, kp), (0x2031, kv), (0x2032, ts)):
+        sec = objs[(index, 0)]
+        assert (sec["DataType"], sec["AccessType"], sec["PDOMapping"]) == ("0x0008", "ro", "0"), hex(index)
+        assert float(sec["DefaultValue"]) == as_real32(want), hex(index)

@@ -9,11 +9,24 @@
 #include "node.h"
 #include "node_priv.h"
 
+#include <float.h>
 #include <string.h>
+
+_Static_assert(sizeof(float) == sizeof(uint32_t) && FLT_MANT_DIG == 24 && FLT_MAX_EXP == 128,
+               "REAL32 objects are IEEE 754 single precision");
 
 static uint32_t saturate_u16(uint32_t v)
 {
     return v > 0xFFFFu ? 0xFFFFu : v;
+}
+
+/* A REAL32 object's bits: the node's double, rounded to the nearest float. */
+static uint32_t real32_bits(double v)
+{
+    const float f = (float)v;
+    uint32_t bits;
+    memcpy(&bits, &f, sizeof(bits));
+    return bits;
 }
 
 /* The PDO of a PDO variable's axis, kept in range (od.c passes 0..3). */
@@ -84,6 +97,12 @@ static uint32_t node_od_read(const void *ctx, od_var_t var, int at)
         return (uint32_t)n->target_raw[axis];
     case OD_VAR_FE_ACTUAL:
         return (uint32_t)d->fe_actual;
+    case OD_VAR_KP:
+        return real32_bits(n->config.kp_per_s);
+    case OD_VAR_KV:
+        return real32_bits(n->config.kv_per_s);
+    case OD_VAR_TS:
+        return real32_bits((double)n->config.ts_us * 1e-6);
     case OD_VAR_PDO_COB_ID:
         return n->pdo[pdo_of(axis)].cob_id;
     case OD_VAR_PDO_TYPE:

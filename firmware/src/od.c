@@ -97,6 +97,10 @@ static const od_entry_t od_table[] = {
     {0x2020, 3, OD_UNSIGNED16, A_RO, OD_VAR_REJECTED, 0, P_T, 0},
     {0x2020, 4, OD_UNSIGNED16, A_RO, OD_VAR_MISSED, 0, P_T, 0},
     {0x2020, 5, OD_UNSIGNED16, A_RO, OD_VAR_LAST_EMCY, 0, P_T, 0},
+    /* the servo model (eq. 8) as the node was started */
+    {0x2030, 0, OD_REAL32, A_RO, OD_VAR_KP, 0, P_NO, 0},
+    {0x2031, 0, OD_REAL32, A_RO, OD_VAR_KV, 0, P_NO, 0},
+    {0x2032, 0, OD_REAL32, A_RO, OD_VAR_TS, 0, P_NO, 0},
     /* CiA 402, axis 1 */
     {0x6040, 0, OD_UNSIGNED16, A_RW, OD_VAR_CONTROLWORD, 0, P_RT, 0},
     {0x6041, 0, OD_UNSIGNED16, A_RO, OD_VAR_STATUSWORD, 0, P_T, 0},

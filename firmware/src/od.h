@@ -54,6 +54,9 @@
  *                           setpoints must pass the RPDO1 protection)
  *   0x2020 1-5  TPDO2 content: NMT state U8, flags U8, rejected U16,
  *                           missed U16, last EMCY U16 (ro)
+ *   0x2030      REAL32 ro   the servo model's Kp, 1/s (--kp), 0x2031 Kv, 1/s
+ *                           (--kv), 0x2032 Ts, s (--ts-us / 1e6): eq. (8)
+ *                           as the node runs it (a double, rounded to 32 bits)
  *   0x6040 controlword U16 rw, 0x6041 statusword U16 ro, 0x6060 modes of
  *   operation I8 rw (only 8, csp), 0x6061 display I8 ro, 0x6064 position
  *   actual I32 ro, 0x6065 following error window U32 rw (<= 0xFFFFFF or
@@ -114,6 +117,7 @@
 #define OD_UNSIGNED8 0x0005u
 #define OD_UNSIGNED16 0x0006u
 #define OD_UNSIGNED32 0x0007u
+#define OD_REAL32 0x0008u
 #define OD_VISIBLE_STRING 0x0009u
 #define OD_INTEGER24 0x0010u
 
@@ -204,6 +208,9 @@ typedef enum {
     OD_VAR_VELOCITY_ACTUAL,     /* 0x606C, increments per second */
     OD_VAR_TARGET,              /* 0x607A, increments, writable (od.c checks int24) */
     OD_VAR_FE_ACTUAL,           /* 0x60F4, increments */
+    OD_VAR_KP,                  /* 0x2030, REAL32 bits */
+    OD_VAR_KV,                  /* 0x2031, REAL32 bits */
+    OD_VAR_TS,                  /* 0x2032, REAL32 bits, s */
     /* PDO parameters, axis = the PDO (OD_RPDO1 ..), for a mapping entry
      * the PDO * OD_PDO_MAP_MAX + entry - 1; writable, od.c checks them */
     OD_VAR_PDO_COB_ID,

@@ -159,7 +159,12 @@ static void check_eds_object(const eds_obj_t *o, int *n_checked)
         return;
     }
     long long want;
-    if (strncmp(o->def, "$NODEID+", 8) == 0) {
+    if (o->type == OD_REAL32) {  /* the bits of the decimal rounded to a float */
+        const float f = (float)strtod(o->def, NULL);
+        uint32_t bits;
+        memcpy(&bits, &f, sizeof(bits));
+        want = bits;
+    } else if (strncmp(o->def, "$NODEID+", 8) == 0) {
         want = strtoll(o->def + 8, NULL, 0) + 1;  /* node 1 */
     } else {
         want = strtoll(o->def, NULL, 0);
@@ -610,6 +615,29 @@ static od_sdo_result_t fake_sdo(fake_app_t *f, od_sdo_t *sdo, uint8_t cmd, uint1
     return od_sdo_request(sdo, &fake_app, f, req, resp);
 }
 
+/* 0x2030..0x2032: the servo model as the node was started, read-only. */
+static void test_servo_objects(void)
+{
+    node_config_t c;
+    node_config_default(&c);
+    c.kp_per_s = 30.5;
+    c.kv_per_s = 120.0;
+    c.ts_us = 500;
+    boot(&c);
+    drain();
+    const double want[3] = {30.5, 120.0, 500e-6};
+    for (int i = 0; i < 3; i++) {
+        uint32_t v = 0;
+        uint8_t len = 0;
+        CHECK_EQ(sdo_read((uint16_t)(0x2030 + i), 0, &v, &len), 0);
+        float f;
+        memcpy(&f, &v, sizeof(f));
+        CHECK_EQ(len, 4);
+        CHECK_MSG((double)f == (double)(float)want[i], "0x%04X: %g", 0x2030 + i, (double)f);
+        CHECK_EQ(sdo_write((uint16_t)(0x2030 + i), 0, v, 4), OD_ABORT_READ_ONLY);
+    }
+}
+
 static void test_od_alone(void)
 {
     static fake_app_t f;
@@ -682,6 +710,7 @@ void test_od(const char *eds_path)
     test_od_alone();
     test_state_machine_pure();
     test_eds(eds_path);
+    test_servo_objects();
     test_aborts();
     test_cia402_off();
     test_cia402_on();
