@@ -10,6 +10,7 @@ some tests create interfaces (vcan1 if vcan-run did not, cctest-down0).
 - a channel that is down or missing: a clear error with the fix;
 - lost setpoints (tools/lossy-relay between host and nodes): exactly the
   dropped cycles are flagged MISSED, none lost, interpolated or repeated;
+- another sender's NMT start and far setpoint mid-upload (issue 15): refused;
 - long runs: nothing lost and memory flat (VmRSS from /proc/PID/status).
   test_long_run (600,000 cycles, 10 min of Ts = 1 ms) exists only with
   COCONTOUR_LONG=1 (marker `long`), so a plain run neither runs nor counts
@@ -367,6 +368,81 @@ def test_a_killed_host_leaves_both_nodes_holding_and_a_new_upload_recovers(plan,
     assert abs(fbs[-1].joint1_raw - last_sp.joint1_raw) < 10_000             # 5 mrad, not 0.5 rad
     cycles, _, st, meta = read_run(run2)
     assert meta["complete"] is True and cycles == list(range(len(plan_qs(plan)))) and np.all(st == 0)
+
+
+def test_a_rogue_nmt_start_and_a_far_setpoint_mid_upload_are_refused(cell, tmp_path, report):
+    """Issue 15: during a lockstep upload another sender sends NMT start to node 1 and, for the next
+    SYNC, a setpoint 50 mrad from the joint with a correct CRC (the start restarts the counter rule).
+    The node keeps what it knows of its servo's motion over the start, so it refuses the setpoint
+    (EMCY 0xFF01, LIMIT) and its joint never takes the step (it accelerated at 89 rad/s^2 before).
+    Node 2 is paused for 40 ms around each attack so that the host cannot send that SYNC's
+    setpoint first. A short synthetic plan keeps the wall time down."""
+    plan, run, dump_path = tmp_path / "plan.csv", tmp_path / "run.csv", tmp_path / "dump.log"
+    n = 4000
+    synthetic_plan(plan, cell, n)
+    with Nodes(cell, "vcan0", DEFAULT_BINARY, log_dir=tmp_path) as nodes:
+        with dump_path.open("w") as dump_file:
+            dump = subprocess.Popen(["stdbuf", "-oL", "candump", "-L", "vcan0"], stdout=dump_file,
+                                    stderr=subprocess.DEVNULL)
+        try:
+            time.sleep(0.3)
+            up = Upload(plan, run, "--window", "1")    # strict lockstep: nothing in flight after a SYNC
+            up.wait_cycles(100)
+            s = raw_socket("vcan0", timeout_s=0.05)
+            sp, c = None, None
+
+            def read_all() -> None:      # the last setpoint of node 1 and the last SYNC counter
+                nonlocal sp, c
+                try:
+                    while True:
+                        can_id, length, data = CAN_FRAME.unpack(s.recv(CAN_FRAME.size))
+                        if can_id == proto.setpoint_cob_id(1):
+                            sp = proto.decode(can_id, data[:length])
+                        elif can_id == proto.SYNC_COB_ID:
+                            c = data[0]
+                except socket.timeout:
+                    pass
+
+            t_attack, at_cycle, counters = time.time(), up.cycle, []
+            for _ in range(3):
+                assert up.proc.poll() is None, "the upload ended before the attack"
+                read_all()
+                # Node 2 paused: the host waits for its feedback, so no SYNC comes and the next
+                # one's setpoint is not sent yet; the rogue's frames come first, for that SYNC.
+                nodes.procs[2].send_signal(signal.SIGSTOP)
+                try:
+                    time.sleep(0.03)
+                    read_all()
+                    assert sp is not None and c is not None
+                    far = proto.Setpoint(1, sp.joint1_raw + 100_000, sp.joint2_raw, c % proto.SYNC_COUNTER_MAX + 1)
+                    send_frame(s, *proto.encode(proto.Nmt(proto.NmtCommand.START, 1)))
+                    send_frame(s, *proto.encode(far))
+                    counters.append(far.counter)
+                    time.sleep(0.01)
+                finally:
+                    nodes.procs[2].send_signal(signal.SIGCONT)
+                time.sleep(0.1)
+            s.close()
+            code, _, err = up.finish()
+        finally:
+            dump.send_signal(signal.SIGINT)
+            dump.wait(timeout=10)
+        statuses = nodes.stop()
+    assert code == 0 and statuses == {1: 0, 2: 0}, (err[-2000:], nodes.stderr)
+    cycles, qs, st, meta = read_run(run)
+    assert meta["complete"] is True and cycles == list(range(n))
+    limit_cycles = np.flatnonzero(st[:, 0] & proto.StatusBit.LIMIT).tolist()
+    emcy = [proto.decode(cob, d) for t, cob, d in read_log(dump_path)
+            if cob == proto.emcy_cob_id(1) and t >= t_attack - 0.05]
+    # the joint's motion: second differences of node 1's feedback (the synthetic plan's are
+    # 2e-8 rad, the feedback quantum's up to 1e-6 rad; the step would give 9e-5 rad)
+    d2 = np.abs(np.diff(qs[:, :2], n=2, axis=0))
+    report("rogue NMT start", attack_from_cycle=at_cycle, counters=counters, limit_cycles=limit_cycles[:5],
+           max_second_difference_rad=float(d2.max()),
+           max_acceleration_rad_s2=round(float(d2.max()) / cell.ts_s ** 2, 2))
+    assert any(e.code == 0xFF01 and e.joint == 0 for e in emcy), (emcy, nodes.stderr)
+    assert len(limit_cycles) >= 1 and np.all(st[:, 1] == 0)           # node 2 untouched
+    assert d2.max() <= 10 * QUANTUM_RAD                                 # 5 rad/s^2 at Ts, not 89
 
 
 # --- a channel that is down or missing --------------------------------------------------
