@@ -6,7 +6,9 @@
 #include <math.h>
 #include <string.h>
 
-#define PULSE_LEN 2048u  /* samples of the pulse response (16 KB of stack, once) */
+/* samples of the pulse response (32 KB of stack, once): the node's gains
+ * make it die out within them (servo.h, SERVO_SLOW_TS_MIN) */
+#define PULSE_LEN SERVO_SETTLE_SAMPLES
 
 /*
  * The allowances per unit hold weight (limit.h): from the servo's unit
@@ -79,14 +81,9 @@ void limit_init(limit_t *l, const servo_t *servo, const double accel_limit_rad_s
 
 void limit_reset(limit_t *l)
 {
-    limit_restart(l);
-    l->hold_weight = 0.0;
-}
-
-void limit_restart(limit_t *l)
-{
     l->head = 0;
     l->count = 0;
+    l->hold_weight = 0.0;
 }
 
 /* The servos' positions become P_0, the older ones move up by one. */
