@@ -98,6 +98,7 @@ class FakeNodes:
         self.refuse = refuse or {}
         self.ip_period = ip_period
         self.od: dict[int, dict[tuple[int, int], int]] = {n: {} for n in nodes}
+        self.set_gains(25.0, 150.0, ts_s)          # the firmware's defaults
         for n in nodes:
             for state in boot_states:
                 self._push(0.0, *proto.encode(proto.Heartbeat(n, state)))
@@ -172,12 +173,22 @@ class FakeNodes:
                     self._push(self.latency_s, *proto.encode(proto.Status(n, 5, status, 0, 0, 0)))
             self.k += 1
 
+    def set_gains(self, kp_1_s: float, kv_1_s: float, ts_s: float) -> None:
+        """The gains each node reports in 0x2030 Kp, 0x2031 Kv, 0x2032 Ts (REAL32), as the firmware
+        (read-only: a reset keeps them)."""
+        import struct
+
+        self.gains = {(index, 0): int.from_bytes(struct.pack("<f", v), "little")
+                      for index, v in zip((0x2030, 0x2031, 0x2032), (kp_1_s, kv_1_s, ts_s))}
+
     def follow_servo(self, kp_1_s: float, kv_1_s: float, ts_s: float) -> None:
         """From now on each axis answers with its eq. (8) servo's position (zero-order hold,
-        from rest at its first setpoint, rounded to the quantum), as the firmware, not y = u."""
+        from rest at its first setpoint, rounded to the quantum), as the firmware, not y = u,
+        and reports these gains."""
         from cocontour.core.servo import zoh
 
         self.servo = zoh(kp_1_s, kv_1_s, ts_s)
+        self.set_gains(kp_1_s, kv_1_s, ts_s)
 
     def _servo_step(self, n: int, u1: int, u2: int) -> tuple[int, int]:
         """(y1, y2) raw reported at this SYNC for setpoints (u1, u2) raw; the servo then moves."""
@@ -221,6 +232,9 @@ class FakeNodes:
         elif data[0] == 0x40 and index in (0x60C2, 0x68C2) and sub in (1, 2):
             reply[0] = 0x4F
             reply[4] = self.ip_period[sub - 1] & 0xFF
+        elif data[0] == 0x40 and (index, sub) in self.gains:
+            reply[0] = 0x43
+            reply[4:8] = self.gains[(index, sub)].to_bytes(4, "little")
         elif data[0] == 0x40 and (index, sub) in self.od[n]:
             reply[0] = 0x43
             reply[4:8] = self.od[n][(index, sub)].to_bytes(4, "little")

@@ -372,12 +372,13 @@ def test_a_killed_host_leaves_both_nodes_holding_and_a_new_upload_recovers(plan,
 
 
 def test_a_rogue_nmt_start_and_a_far_setpoint_mid_upload_are_refused(cell, tmp_path, report):
-    """Issue 15: during a lockstep upload another sender sends NMT start to node 1 and, for the next
-    SYNC, a setpoint 50 mrad from the joint with a correct CRC (the start restarts the counter rule).
-    The node keeps what it knows of its servo's motion over the start, so it refuses the setpoint
-    (EMCY 0xFF01, LIMIT) and its joint never takes the step (it accelerated at 89 rad/s^2 before).
-    Node 2 is paused for 40 ms around each attack so that the host cannot send that SYNC's
-    setpoint first. A short synthetic plan keeps the wall time down."""
+    """Issue 15: during a lockstep upload another sender sends NMT start to node 1, a setpoint
+    50 mrad from the joint with a correct CRC and the next SYNC itself (the start used to restart
+    the counter rule). The node keeps what it knows of its servo's motion over the start, so it
+    refuses the setpoint (EMCY 0xFF01, LIMIT in its feedback to that SYNC) and its joint never
+    takes the step (it accelerated at 89 rad/s^2 before); the host reads the NMT command, a frame
+    only it may send, and stops the run naming another master. Node 2 is paused for 30 ms so that
+    the host cannot send that SYNC's setpoint first. A short synthetic plan keeps the wall time down."""
     plan, run, dump_path = tmp_path / "plan.csv", tmp_path / "run.csv", tmp_path / "dump.log"
     n = 4000
     synthetic_plan(plan, cell, n)
@@ -387,7 +388,9 @@ def test_a_rogue_nmt_start_and_a_far_setpoint_mid_upload_are_refused(cell, tmp_p
                                     stderr=subprocess.DEVNULL)
         try:
             time.sleep(0.3)
-            up = Upload(plan, run, "--window", "1")    # strict lockstep: nothing in flight after a SYNC
+            # strict lockstep: nothing in flight after a SYNC; node 2's pause (tens of ms, more
+            # in a busy guest) is not a lost node here
+            up = Upload(plan, run, "--window", "1", "--node-timeout", "2", "--timeout", "5")
             up.wait_cycles(100)
             s = raw_socket("vcan0", timeout_s=0.05)
             sp, c = None, None
@@ -404,45 +407,48 @@ def test_a_rogue_nmt_start_and_a_far_setpoint_mid_upload_are_refused(cell, tmp_p
                 except socket.timeout:
                     pass
 
-            t_attack, at_cycle, counters = time.time(), up.cycle, []
-            for _ in range(3):
-                assert up.proc.poll() is None, "the upload ended before the attack"
+            t_attack, at_cycle = time.time(), up.cycle
+            read_all()
+            # Node 2 paused: the host waits for its feedback, so no SYNC comes and the next
+            # one's setpoint is not sent yet; the rogue's frames come first, for that SYNC.
+            nodes.procs[2].send_signal(signal.SIGSTOP)
+            try:
+                time.sleep(0.03)
                 read_all()
-                # Node 2 paused: the host waits for its feedback, so no SYNC comes and the next
-                # one's setpoint is not sent yet; the rogue's frames come first, for that SYNC.
-                nodes.procs[2].send_signal(signal.SIGSTOP)
-                try:
-                    time.sleep(0.03)
-                    read_all()
-                    assert sp is not None and c is not None
-                    far = proto.Setpoint(1, sp.joint1_raw + 100_000, sp.joint2_raw, c % proto.SYNC_COUNTER_MAX + 1)
-                    send_frame(s, *proto.encode(proto.Nmt(proto.NmtCommand.START, 1)))
-                    send_frame(s, *proto.encode(far))
-                    counters.append(far.counter)
-                    time.sleep(0.01)
-                finally:
-                    nodes.procs[2].send_signal(signal.SIGCONT)
-                time.sleep(0.1)
+                assert sp is not None and c is not None
+                counter = c % proto.SYNC_COUNTER_MAX + 1
+                far = proto.Setpoint(1, sp.joint1_raw + 100_000, sp.joint2_raw, counter)
+                send_frame(s, *proto.encode(proto.Nmt(proto.NmtCommand.START, 1)))
+                send_frame(s, *proto.encode(far))
+                send_frame(s, *proto.encode(proto.Sync(counter)))
+                time.sleep(0.01)
+            finally:
+                nodes.procs[2].send_signal(signal.SIGCONT)
             s.close()
-            code, _, err = up.finish()
+            code, out, err = up.finish()
         finally:
+            time.sleep(0.2)
             dump.send_signal(signal.SIGINT)
             dump.wait(timeout=10)
         statuses = nodes.stop()
-    assert code == 0 and statuses == {1: 0, 2: 0}, (err[-2000:], nodes.stderr)
-    cycles, qs, st, meta = read_run(run)
-    assert meta["complete"] is True and cycles == list(range(n))
-    limit_cycles = np.flatnonzero(st[:, 0] & proto.StatusBit.LIMIT).tolist()
-    emcy = [proto.decode(cob, d) for t, cob, d in read_log(dump_path)
-            if cob == proto.emcy_cob_id(1) and t >= t_attack - 0.05]
-    # the joint's motion: second differences of node 1's feedback (the synthetic plan's are
-    # 2e-8 rad, the feedback quantum's up to 1e-6 rad; the step would give 9e-5 rad)
-    d2 = np.abs(np.diff(qs[:, :2], n=2, axis=0))
-    report("rogue NMT start", attack_from_cycle=at_cycle, counters=counters, limit_cycles=limit_cycles[:5],
+    assert code == 1 and statuses == {1: 0, 2: 0}, (err[-2000:], nodes.stderr)
+    assert "another master is on vcan0: it sent NMT (0x000#0101)" in err, (err[-1000:], out[-2000:])
+    _, _, _, meta = read_run(run)
+    assert meta["complete"] is False and meta["accepted"] is False and meta["reason"] == "foreign_nmt"
+    frames = [(t, cob, d) for t, cob, d in read_log(dump_path) if t >= t_attack - 0.05]
+    emcy = [proto.decode(cob, d) for t, cob, d in frames if cob == proto.emcy_cob_id(1)]
+    fbs = [proto.decode(cob, d) for t, cob, d in read_log(dump_path) if cob == proto.feedback_cob_id(1)]
+    answer = [fb for fb in fbs if fb.cycle == proto.feedback_cycle(counter)]
+    # the joint's motion: second differences of node 1's feedback over the whole run (the
+    # synthetic plan's are 2e-8 rad, the feedback quantum's up to 1e-6 rad; the step 9e-5 rad)
+    ys = np.array([(fb.joint1_raw, fb.joint2_raw) for fb in fbs], dtype=float) / proto.RAW_PER_RAD
+    d2 = np.abs(np.diff(ys, n=2, axis=0))
+    report("rogue NMT start", attack_from_cycle=at_cycle, counter=counter, emcy=[hex(e.code) for e in emcy],
            max_second_difference_rad=float(d2.max()),
            max_acceleration_rad_s2=round(float(d2.max()) / cell.ts_s ** 2, 2))
     assert any(e.code == 0xFF01 and e.joint == 0 for e in emcy), (emcy, nodes.stderr)
-    assert len(limit_cycles) >= 1 and np.all(st[:, 1] == 0)           # node 2 untouched
+    assert any(fb.status & proto.StatusBit.LIMIT for fb in answer), answer[-3:]
+    assert not any(cob == proto.emcy_cob_id(2) and d[:2] == b"\x01\xff" for t, cob, d in frames)   # node 2: no limit
     assert d2.max() <= 10 * QUANTUM_RAD                                 # 5 rad/s^2 at Ts, not 89
 
 

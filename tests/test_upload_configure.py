@@ -333,3 +333,25 @@ def test_a_bitrate_on_socketcan_is_passed_on_and_said_to_be_the_interfaces_own(t
                           open_bus=open_bus, clock=fake.clock) == 0
     assert got == {"interface": "socketcan", "bitrate": 500000}
     assert "--bitrate 500000 is not applied to a SocketCAN channel" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("gains,words", [
+    ((30.0, 150.0, 1e-3), r"node 1 \(robot A\) runs Kp = 30 1/s \(0x2030\), the plan was made for Kp = 25 .* --kp 25"),
+    ((25.0, 100.0, 1e-3), r"runs Kv = 100 1/s \(0x2031\).* --kv 150"),
+    ((25.0, 150.0, 2e-3), r"runs Ts = 0.002 s \(0x2032\).* --ts-us 1000"),
+])
+def test_a_node_with_other_gains_than_the_plans_is_refused_before_any_sync(tmp_path, plan_file, gains, words):
+    fake = FakeNodes()
+    port = on_fake(fake)
+    fake.set_gains(*gains)                          # the node was started with other gains
+    with pytest.raises(ConfigError, match=words):
+        upload_run.run(upload_args(plan_file, tmp_path / "run.csv"), **port)
+    assert not any(cob == proto.SYNC_COB_ID for _, cob, _ in fake.sent)
+    assert not (tmp_path / "run.csv").exists()
+
+
+def test_real32_reads_as_ieee_single():
+    from cocontour.upload.configure import real32
+
+    assert real32(0x41C80000) == 25.0 and real32(0x43160000) == 150.0
+    assert real32(0x3A83126F) == pytest.approx(1e-3, rel=1e-7)

@@ -24,7 +24,10 @@ value) and before the NMT start, the host writes, node by node, in this order:
   0x6060 = 0x6860 = 8   cyclic synchronous position on both axes;
 and then reads 0x60C2:1/2 and 0x68C2:1/2 (each axis's interpolation period,
 value x 10^index s, const on this node: derived from its Ts) and checks
-they are the plan's Ts.
+they are the plan's Ts, and reads the gains the node runs, 0x2030 Kp, 0x2031
+Kv, 0x2032 Ts (REAL32), and checks they are the plan's cell's: a plan made
+for other gains is refused (its servo model, and so its compensation and
+the run's acceptance, would be another servo's).
 
 Every write is confirmed by the node; an abort or a silence stops the upload
 before any SYNC with ConfigError naming the node, the object (index:sub and
@@ -35,6 +38,7 @@ CiA 301 meaning.
 from __future__ import annotations
 
 import math
+import struct
 from dataclasses import dataclass
 from typing import Any, Callable
 
@@ -53,6 +57,8 @@ RPDO1_COMM, RPDO2_COMM, TPDO1_COMM, TPDO2_COMM = 0x1400, 0x1401, 0x1800, 0x1801
 MAPPING_OFFSET = 0x200                      # 0x1400 -> 0x1600, 0x1800 -> 0x1A00
 STATUS_PERIOD_SYNCS = 100                   # the protected TPDO2, every 100th SYNC
 IP_PERIODS = (0x60C2, 0x68C2)               # interpolation time period of axis 1 and axis 2 (read, const here)
+GAIN_OBJECTS = ((0x2030, "Kp", "1/s", "--kp"), (0x2031, "Kv", "1/s", "--kv"), (0x2032, "Ts", "s", "--ts-us"))
+GAIN_RTOL = 1e-6                            # REAL32 carries about 7 significant digits
 
 
 def map_entry(index: int, sub: int, bits: int) -> int:
@@ -152,8 +158,9 @@ def configure_node(bus: BusLike, node: int, mode: str, ts_s: float,
                    host_timeout_ms: int = DEFAULT_HOST_TIMEOUT_MS, slot: int | None = None,
                    timeout_s: float = cia402.DEFAULT_TIMEOUT_S,
                    on_other: Callable[[int, bytes], Any] | None = None,
-                   clock: Clock | None = None) -> int:
+                   clock: Clock | None = None, gains: tuple[float, float, float] | None = None) -> int:
     """Write one node's configuration (see the module docstring); return how many writes.
+    gains (Kp, Kv, Ts) of the plan's cell: checked against the node's 0x2030..0x2032.
 
     ConfigError on the first write the node refuses or leaves unanswered, or
     when its 0x60C2 is not the plan's Ts.
@@ -186,13 +193,35 @@ def configure_node(bus: BusLike, node: int, mode: str, ts_s: float,
                 f"{who}: its interpolation time period 0x{index:04X} ({eds.name(index, 1)} {value}, "
                 f"{eds.name(index, 2)} {exponent}) is {period:g} s, not the plan's Ts = {ts_s:g} s: the node "
                 f"cannot interpolate this plan exactly; start it with --ts-us {ts_us}. No SYNC was sent", node)
+    if gains is not None:
+        check_gains(bus, node, who, gains, timeout_s, on_other, clock)
     return len(todo)
+
+
+def real32(raw: int) -> float:
+    """The value of a REAL32 object read as its 4 bytes (little-endian, IEEE 754 single)."""
+    return float(struct.unpack("<f", (raw & 0xFFFFFFFF).to_bytes(4, "little"))[0])
+
+
+def check_gains(bus: BusLike, node: int, who: str, gains: tuple[float, float, float], timeout_s: float,
+                on_other: Callable[[int, bytes], Any] | None, clock: Clock | None) -> None:
+    """ConfigError unless the node's Kp, Kv, Ts (0x2030..0x2032) are the plan's (kp, kv, ts_s)."""
+    for (index, name, unit, option), want in zip(GAIN_OBJECTS, gains):
+        got = real32(cia402.read(bus, node, index, 0, timeout_s=timeout_s, on_other=on_other, clock=clock))
+        if not math.isclose(got, want, rel_tol=GAIN_RTOL):
+            node_opt = f"{option} {round(want * 1e6)}" if option == "--ts-us" else f"{option} {want:g}"
+            raise ConfigError(
+                f"{who} runs {name} = {got:.7g} {unit} (0x{index:04X}), the plan was made for {name} = "
+                f"{want:.7g} {unit} (its cell's [servo]): the run would be another servo's than the plan "
+                f"expects. Start the node with {node_opt}, or plan with a cell of the node's gains. "
+                "No SYNC was sent", node)
 
 
 def configure_all(bus: BusLike, nodes: tuple[int, int], mode: str, ts_s: float,
                   host_timeout_ms: int = DEFAULT_HOST_TIMEOUT_MS,
                   on_other: Callable[[int, bytes], Any] | None = None,
-                  clock: Clock | None = None) -> int:
+                  clock: Clock | None = None, gains: tuple[float, float, float] | None = None) -> int:
     """configure_node for robot A's node, then robot B's; the number of writes."""
-    return sum(configure_node(bus, n, mode, ts_s, host_timeout_ms, slot, on_other=on_other, clock=clock)
+    return sum(configure_node(bus, n, mode, ts_s, host_timeout_ms, slot, on_other=on_other, clock=clock,
+                              gains=gains)
                for slot, n in enumerate(nodes))

@@ -198,7 +198,8 @@ def run(args: argparse.Namespace, open_bus: OpenBus | None = None, clock: Clock 
             host_timeout = getattr(args, "host_timeout_ms", DEFAULT_HOST_TIMEOUT_MS)
             start_nodes(bus, col, states, args.boot_timeout, args.channel, clock=clock,
                         configure=lambda: configure_all(bus, nodes, pdo, ts_s, host_timeout,
-                                                        on_other=col.on_frame, clock=clock))
+                                                        on_other=col.on_frame, clock=clock,
+                                                        gains=(plan.cell.kp_1_s, plan.cell.kv_1_s, ts_s)))
             cia402.enable_all(bus, nodes, on_other=col.on_frame, clock=clock)   # both axes of both nodes
             enabled = True
             writer = RunWriter(args.output, plan.cell)
