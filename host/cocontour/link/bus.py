@@ -47,7 +47,7 @@ from collections import deque
 from collections.abc import Iterable
 from pathlib import Path
 from types import TracebackType
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, Self
 
 import can
 
@@ -156,7 +156,50 @@ RCVBUF_BYTES = 1 << 20        # asked for the receive queue (the kernel caps it 
 _ANC_SIZE = socket.CMSG_SPACE(16) + socket.CMSG_SPACE(4)   # timespec + u32 drop count
 
 
-class CanBus:
+class _BusEnds:
+    """What CanBus and PythonCanBus do alike: drain the queue, close the log and python-can's
+    bus (after the heartbeat), and `with`."""
+
+    _bus: can.BusABC | None
+    _log_file: CandumpLog | None
+
+    def recv_many(self, timeout_s: float) -> list[Received]:
+        raise NotImplementedError
+
+    def stop_heartbeat(self) -> None:
+        raise NotImplementedError
+
+    def drain(self, quiet_s: float = 0.05, max_s: float = 0.25) -> int:
+        """Read (and log) frames until none came for quiet_s, at most max_s; return how many."""
+        n = 0
+        end = time.monotonic() + max_s
+        while (left := end - time.monotonic()) > 0 and (got := self.recv_many(min(quiet_s, left))):
+            n += len(got)
+        return n
+
+    def _close_log_and_bus(self) -> None:
+        self.stop_heartbeat()
+        log_file, self._log_file = self._log_file, None
+        try:
+            if log_file is not None:
+                log_file.close()
+        finally:
+            bus, self._bus = self._bus, None
+            if bus is not None:
+                bus.shutdown()
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.close()
+
+    def close(self) -> None:
+        raise NotImplementedError
+
+
+class CanBus(_BusEnds):
     """A SocketCAN channel: send, receive with a timeout, host heartbeat, candump log.
 
     Every frame the host sends or reads while the bus is open is written to
@@ -361,44 +404,23 @@ class CanBus:
         return BusError(f"cannot receive on {self.channel}: {err.strerror or err}; check it is up: "
                         f"ip link show {self.channel}")
 
-    def drain(self, quiet_s: float = 0.05, max_s: float = 0.25) -> int:
-        """Read (and log) frames until none came for quiet_s, at most max_s; return how many."""
-        n = 0
-        end = time.monotonic() + max_s
-        while (left := end - time.monotonic()) > 0 and (got := self.recv_many(min(quiet_s, left))):
-            n += len(got)
-        return n
-
     # --- closing ---------------------------------------------------------------
 
     def close(self) -> None:
         """Stop the heartbeat, close the log and the sockets. Safe to call twice."""
-        self.stop_heartbeat()
-        log_file, self._log_file = self._log_file, None
         try:
-            if log_file is not None:
-                log_file.close()
+            self._close_log_and_bus()
         finally:
-            bus, self._bus = self._bus, None
-            if bus is not None:
-                bus.shutdown()
-            elif self._sock is not None:
-                self._sock.close()
+            if self._sock is not None:
+                self._sock.close()       # python-can's socket (closed by its shutdown), or ours
             self._sock = None  # type: ignore[assignment]
-
-    def __enter__(self) -> "CanBus":
-        return self
-
-    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
-                 tb: TracebackType | None) -> None:
-        self.close()
 
 
 SOCKETCAN = "socketcan"
 UNTESTED = ("pcan", "kvaser", "slcan", "socketcand")   # README: documented, never run here
 
 
-class PythonCanBus:
+class PythonCanBus(_BusEnds):
     """Any other python-can interface (--interface pcan, kvaser, slcan, socketcand, ...),
     through python-can's own Message API: send(), recv(), set_filters() and
     send_periodic() (python-can's thread where the interface has no cyclic
@@ -519,29 +541,8 @@ class PythonCanBus:
             self._queue.extend(self.recv_many(timeout_s))
         return self._queue.popleft() if self._queue else None
 
-    def drain(self, quiet_s: float = 0.05, max_s: float = 0.25) -> int:
-        n = 0
-        end = time.monotonic() + max_s
-        while (left := end - time.monotonic()) > 0 and (got := self.recv_many(min(quiet_s, left))):
-            n += len(got)
-        return n
-
     def close(self) -> None:
-        self.stop_heartbeat()
-        log_file, self._log_file = self._log_file, None
-        try:
-            if log_file is not None:
-                log_file.close()
-        finally:
-            bus, self._bus = self._bus, None
-            if bus is not None:
-                bus.shutdown()
-
-    def __enter__(self) -> "PythonCanBus":
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
+        self._close_log_and_bus()
 
 
 def _interface_error(interface: str, channel: str, bitrate: int | None, err: Exception) -> BusError:

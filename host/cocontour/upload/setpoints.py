@@ -12,7 +12,22 @@ from ..link import proto
 JOINTS = ("alpha_A", "beta_A", "alpha_B", "beta_B")   # the plan's joint columns, in setpoint order (robot A, robot B)
 
 
-class SetpointFrames(Sequence):
+class _FramePairs(Sequence):
+    """Both nodes' RPDO1 data bytes of every cycle, held as one array: data[k, slot] is the
+    8 bytes of that node's frame in cycle k."""
+
+    data: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.data)
+
+    def __getitem__(self, k: int) -> tuple[bytes, bytes]:  # type: ignore[override]
+        if not -len(self.data) <= k < len(self.data):
+            raise IndexError(k)
+        return self.data[k, 0].tobytes(), self.data[k, 1].tobytes()
+
+
+class SetpointFrames(_FramePairs):
     """Both nodes' RPDO1 data bytes for every cycle, 16 bytes a cycle.
 
     frames[k] is (node A's 8 bytes, node B's 8 bytes) of cycle k: positions
@@ -47,14 +62,6 @@ class SetpointFrames(Sequence):
         return (codec.encode(proto.Setpoint(self.nodes[0], row[0], row[1], c))[1],
                 codec.encode(proto.Setpoint(self.nodes[1], row[2], row[3], c))[1])
 
-    def __len__(self) -> int:
-        return len(self.data)
-
-    def __getitem__(self, k: int) -> tuple[bytes, bytes]:  # type: ignore[override]
-        if not -len(self.data) <= k < len(self.data):
-            raise IndexError(k)
-        return self.data[k, 0].tobytes(), self.data[k, 1].tobytes()
-
     def __setitem__(self, k: int, frames: tuple[bytes, bytes]) -> None:
         for slot in (0, 1):
             if len(frames[slot]) != 8:
@@ -67,7 +74,7 @@ def build_setpoints(codec: proto.Codec, raws: np.ndarray, nodes: tuple[int, int]
     return SetpointFrames(codec, raws, nodes)
 
 
-class StandardSetpoints(Sequence):
+class StandardSetpoints(_FramePairs):
     """Both nodes' standard RPDO1 data bytes for every cycle (--pdo standard): the
     targets 0x607A and 0x687A of each node as INTEGER32 little-endian increments of
     5e-7 rad, 8 bytes a node, no counter and no CRC (upload/configure.py maps them)."""
@@ -77,14 +84,6 @@ class StandardSetpoints(Sequence):
         if raws.ndim != 2 or raws.shape[1] != 4:
             raise ValueError(f"raw positions must be (N, 4), got shape {raws.shape}")
         self.data = np.ascontiguousarray(raws.astype("<i4").reshape(len(raws), 2, 2))
-
-    def __len__(self) -> int:
-        return len(self.data)
-
-    def __getitem__(self, k: int) -> tuple[bytes, bytes]:  # type: ignore[override]
-        if not -len(self.data) <= k < len(self.data):
-            raise IndexError(k)
-        return self.data[k, 0].tobytes(), self.data[k, 1].tobytes()
 
 
 def build_standard_setpoints(raws: np.ndarray) -> StandardSetpoints:
