@@ -55,7 +55,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
     from .core.metrics import JOINTS, peak_jerks
     from .plan.paper import PlannerOptions, plan_paper
 
-    from .files.paths import check_distinct
+    from .files.outputs import check_distinct
 
     contour_file = args.contour if args.contour is not None and Path(args.contour).is_file() else None
     check_distinct([("--cell", args.cell), ("--contour", contour_file)],
@@ -267,7 +267,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     if "contour" not in plan.meta:
         raise InputError(f"{meta_path(args.plan)}: no \"contour\" entry, which simulate needs for the contour "
                          "error; a plan written by `cocontour plan` has one (copy its \"contour\" entry)")
-    from .files.paths import check_distinct
+    from .files.outputs import check_distinct
 
     check_contour_bound(args.max_contour_error)
     check_distinct([("the plan", args.plan), ("the plan's metadata", meta_path(args.plan))],

@@ -57,7 +57,7 @@ import numpy as np
 
 from ..core.errors import InputError
 from ..files.atomic import write_files
-from ..files.paths import check_distinct
+from ..files.outputs import check_distinct
 from ..files.planio import meta_path
 from .cases import Case, compare_label, load_case
 from .figures import clearance_figure, contour_figure, error_figure, joint_figure

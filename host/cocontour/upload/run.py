@@ -74,7 +74,7 @@ from pathlib import Path
 
 from ..core.acceptance import EXIT_NOT_ACCEPTED, Acceptance, check_contour_bound
 from ..core.errors import CocontourError, InputError
-from ..files.paths import check_distinct
+from ..files.outputs import check_distinct
 from ..files.planio import meta_path
 from ..link import cia402
 from ..link import proto

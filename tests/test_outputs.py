@@ -1,4 +1,4 @@
-"""files/paths.py and the write errors: no output may destroy an input or another output,
+"""files/outputs.py and the write errors: no output may destroy an input or another output,
 and a full disk is an error line with the path, exit 1 and no file.
 
 Oracles: the inputs' bytes before and after; hard links for the inode rule;
@@ -16,7 +16,7 @@ import pytest
 from cocontour.cli import main
 from cocontour.core.errors import InputError
 from cocontour.files import atomic
-from cocontour.files.paths import check_distinct, same_file
+from cocontour.files.outputs import check_distinct, same_file
 from cocontour.upload import run as upload_run
 from test_upload_run import upload_args
 
