@@ -26,7 +26,7 @@ from cocontour.files.planio import read_plan
 from cocontour.core import contour as contours
 from cocontour.link import proto
 from cocontour.core.servo import simulate
-from cocontour.upload.configure import writes
+from cocontour.upload.configure import GAIN_OBJECTS, real32, writes
 
 pytestmark = pytest.mark.vcan
 
@@ -129,10 +129,14 @@ def test_lockstep_upload_reproduces_the_reference_servo_model(plans, tmp_path, w
                    if cob == 0x600 + node and d[0] == 0x2B and int.from_bytes(d[1:3], "little") == index]
             assert [cw for _, cw in cws] == [0x06, 0x07, 0x0F] and cws[-1][0] < syncs[0]
         answers = [d for cob, d in frames[: syncs[0]] if cob == 0x580 + node]
-        # the configuration (upload/configure.py: its writes, and 0x60C2:1/2 and 0x68C2:1/2 read),
-        # then per axis a statusword read and 3 writes each checked by a read: 14 answers; no abort
-        assert len(answers) == len(writes(node, "protected", 1000)) + 4 + 14
+        # the configuration (upload/configure.py: its writes, 0x60C2:1/2 and 0x68C2:1/2 read, and
+        # the gains 0x2030..0x2032 read), then per axis a statusword read and 3 writes each checked
+        # by a read: 14 answers; no abort
+        assert len(answers) == len(writes(node, "protected", 1000)) + 4 + len(GAIN_OBJECTS) + 14
         assert not any(d[0] == 0x80 for d in answers)
+        gains = {int.from_bytes(d[1:3], "little"): real32(int.from_bytes(d[4:8], "little"))
+                 for d in answers if d[0] == 0x43 and 0x2030 <= int.from_bytes(d[1:3], "little") <= 0x2032}
+        assert gains == {0x2030: 25.0, 0x2031: 150.0, 0x2032: pytest.approx(1e-3, rel=1e-7)}, gains
         off = [i for i, (cob, d) in enumerate(frames) if cob == 0x300 + node]
         assert len(off) == 1 and syncs[-1] < off[0] < stops[0] and frames[off[0]][1] == bytes(4)
 
