@@ -27,7 +27,7 @@ from cocontour.cli import main
 from cocontour.files.contour_file import read_csv as read_contour_csv
 from cocontour.core.acceptance import EXIT_NOT_ACCEPTED
 from cocontour.core.errors import InputError
-from cocontour.files.planio import read_plan, write_plan
+from cocontour.files.planio import PlanBlocks, read_plan, write_plan
 
 PROPERTY = settings(max_examples=1000, deadline=None, derandomize=True,
                     suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture,
@@ -395,12 +395,27 @@ def test_no_plan_file_gives_a_traceback_or_a_partial_run(tmp_path, plan_meta, te
     f = tmp_path / "p.csv"
     (tmp_path / "p.json").write_text(plan_meta)
     f.write_bytes(text)
+    want, plan = None, None
     try:
-        read_plan(f)
+        plan = read_plan(f)
     except InputError as err:
         assert str(f) in str(err)
+        want = str(err)
+    # the block reader (simulate's) refuses with read_plan's very message, whatever the blocks
+    for rows in (1, 3, 32):
+        try:
+            blocks = list(PlanBlocks(f, block_rows=rows))
+        except InputError as err:
+            assert str(err) == want, (rows, str(err), want)
+        else:
+            assert want is None and plan is not None, (rows, want)
+            assert [b.k0 for b in blocks] == list(range(0, len(plan.ts), rows))
+            np.testing.assert_array_equal(np.concatenate([b.ts for b in blocks]), plan.ts)
+            np.testing.assert_array_equal(np.concatenate([b.qs for b in blocks]), plan.qs)
     code, err = run_cli(["simulate", str(f), "-o", str(tmp_path / "r.csv")])
     check_outcome(code, err, tmp_path, ["r.csv", "r.json"])
+    if want is not None:
+        assert err.strip() == f"error: {want}", (err, want)
 
 
 def test_write_plan_then_read_plan_round_trips(tmp_path, cell):

@@ -24,7 +24,7 @@ from .core import contour as contours
 from .files.cell_file import default_cell_text, load_cell
 from .core.errors import CocontourError, InputError
 from .core.metrics import motion_metrics
-from .files.planio import meta_path, read_plan, write_plan, write_run
+from .files.planio import meta_path, write_plan
 from .plan.paper import DEFAULT_BUDGET
 from .core.profile import DEFAULT_JERK_RAD_S3, KnotProfile, Trapezoid
 
@@ -259,38 +259,50 @@ def _print_metrics(title: str, m: dict, cell) -> None:
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
-    from .core.acceptance import EXIT_NOT_ACCEPTED, Acceptance, check_contour_bound, verdict_line
-    from .core.servo import simulate
+    """The reference servo model over the plan, streamed: PLAN.csv is read, simulated, written
+    and measured one block at a time (planio.PlanBlocks), so memory does not grow with the plan."""
+    from .core.acceptance import EXIT_NOT_ACCEPTED, Acceptance, ServoReference, check_contour_bound, verdict_line
+    from .files.outputs import check_distinct
+    from .files.planio import PlanBlocks, RunWriter
+    from .upload.record import AchievedMetrics
 
-    plan = read_plan(args.plan)
+    plan = PlanBlocks(args.plan)
     cell = plan.cell
     if "contour" not in plan.meta:
         raise InputError(f"{meta_path(args.plan)}: no \"contour\" entry, which simulate needs for the contour "
                          "error; a plan written by `cocontour plan` has one (copy its \"contour\" entry)")
-    from .files.outputs import check_distinct
-
     check_contour_bound(args.max_contour_error)
     check_distinct([("the plan", args.plan), ("the plan's metadata", meta_path(args.plan))],
                    [("-o", args.output), ("-o's metadata", meta_path(args.output))])
-    ys = simulate(plan.qs, cell.kp_1_s, cell.kv_1_s, cell.ts_s)
     contour = contours.from_spec(plan.meta["contour"])
-    metrics = motion_metrics(cell, contour, ys, at_rest=False)
-    # the run is the reference model itself: no servo band; limits and contour error are judged
-    verdict = Acceptance(plan.qs, cell.kp_1_s, cell.kv_1_s, cell.ts_s, band_rad=None).verdict(
-        metrics, cell.accel_limits,
-        cell.contour_error_max_m if args.max_contour_error is None else args.max_contour_error)
-    meta = {
-        "format": "cocontour-run/1",
-        "source": "simulate",
-        "plan": str(args.plan),
-        "complete": True,
-        "accepted": verdict["accepted"],
-        "cycles": len(ys),
-        "metrics": metrics,
-        "acceptance": {"reasons": verdict["reasons"], **verdict["checks"]},
-    }
-    n = len(ys)
-    write_run(args.output, plan.ts, np.arange(n), ys, cell, np.zeros((n, 2), dtype=int), meta)
+    servo = ServoReference(cell.kp_1_s, cell.kv_1_s, cell.ts_s)
+    achieved = AchievedMetrics(cell, contour)          # motion_metrics(at_rest=False), in blocks
+    writer = RunWriter(args.output, cell)
+    try:
+        for block in plan:                             # InputError (file, line) on a bad plan
+            ys = servo.outputs(block.qs)
+            n = len(ys)
+            writer.write(block.ts, np.arange(block.k0, block.k0 + n), ys, np.zeros((n, 2), dtype=int))
+            achieved.update(ys)
+        metrics = achieved.result(min_complete=1)     # a plan has >= 1 row, all finite
+        assert metrics is not None
+        # the run is the reference model itself: no servo band; limits and contour error are judged
+        verdict = Acceptance(np.empty((0, 4)), cell.kp_1_s, cell.kv_1_s, cell.ts_s, band_rad=None).verdict(
+            metrics, cell.accel_limits,
+            cell.contour_error_max_m if args.max_contour_error is None else args.max_contour_error)
+        meta = {
+            "format": "cocontour-run/1",
+            "source": "simulate",
+            "plan": str(args.plan),
+            "complete": True,
+            "accepted": verdict["accepted"],
+            "cycles": writer.rows,
+            "metrics": metrics,
+            "acceptance": {"reasons": verdict["reasons"], **verdict["checks"]},
+        }
+        writer.commit(meta)
+    finally:
+        writer.abort()
     print(verdict_line("simulate", verdict))
     _print_metrics("simulated run (reference servo model, eq. 8)", metrics, cell)
     print(f"  wrote {args.output} and {meta_path(args.output)}")

@@ -245,18 +245,26 @@ def _read_meta(path: Path) -> dict[str, Any]:
     return meta
 
 
-def _read_table(path: Path, header: list[str], int_cols: frozenset[str] = frozenset(),
-                alt_header: list[str] | None = None) -> np.ndarray:
-    """Rows of a CSV with exactly `header`, as (n, len(header)) floats (NaN and inf parse; callers check).
+# Rows per block of the block readers: a multiple of core.servo.BLOCK, so that the servo
+# model run block by block (core.acceptance.ServoReference) gives the whole-array bits.
+PLAN_BLOCK_ROWS = 32768
 
-    Values are gathered in a flat array of doubles, 8 bytes each, so a long
-    plan does not cost a Python object per value.
+
+def _table_blocks(path: Path, header: list[str], int_cols: frozenset[str] = frozenset(),
+                  alt_header: list[str] | None = None, block_rows: int = PLAN_BLOCK_ROWS) -> Iterator[np.ndarray]:
+    """Rows of a CSV with exactly `header`, as blocks of (<= block_rows, len(header)) floats
+    (NaN and inf parse; callers check). The errors come in line order, as the file is read;
+    an empty table raises after the header.
+
+    Values are gathered in a flat array of doubles, 8 bytes each, so a block does not cost a
+    Python object per value.
     """
     try:
         f = path.open(newline="", encoding="utf-8-sig")
     except OSError as err:
         raise InputError(f"{path}: cannot read: {err.strerror}") from err
     values = array.array("d")
+    rows = 0
     with f:
         reader = csv.reader(f)
         try:
@@ -271,6 +279,7 @@ def _read_table(path: Path, header: list[str], int_cols: frozenset[str] = frozen
                 also = f" (or {','.join(alt_header)})" if alt_header is not None else ""
                 raise InputError(f"{path}: line 1: the header must be {','.join(header)}{also}, got {','.join(got)!r}")
             ncols = len(header)
+            block_values = block_rows * ncols
             for row in reader:
                 ln = reader.line_num
                 if len(row) != ncols:
@@ -284,6 +293,10 @@ def _read_table(path: Path, header: list[str], int_cols: frozenset[str] = frozen
                     if name in int_cols and math.isfinite(v) and v != int(v):
                         raise InputError(f"{path}: line {ln}: column {name}: must be a whole number, got {cell!r}")
                     values.append(v)
+                if len(values) >= block_values:
+                    rows += block_rows
+                    yield np.frombuffer(values, dtype=float).reshape(-1, ncols).copy()
+                    values = array.array("d")
         except csv.Error as err:
             raise InputError(f"{path}: line {reader.line_num}: {err}") from err
         except UnicodeDecodeError as err:
@@ -291,27 +304,96 @@ def _read_table(path: Path, header: list[str], int_cols: frozenset[str] = frozen
                              "a CSV file is expected") from None
         except OSError as err:
             raise InputError(f"{path}: cannot read: {err.strerror}") from err
-    if not values:
+    if not values and not rows:
         raise InputError(f"{path}: no data rows after the header")
-    return np.frombuffer(values, dtype=float).reshape(-1, ncols).copy()
+    if values:
+        yield np.frombuffer(values, dtype=float).reshape(-1, ncols).copy()
 
 
-def _check_times(path: Path, ts: np.ndarray, ts_s: float) -> None:
+def _read_table(path: Path, header: list[str], int_cols: frozenset[str] = frozenset(),
+                alt_header: list[str] | None = None) -> np.ndarray:
+    """Rows of a CSV with exactly `header`, as (n, len(header)) floats (NaN and inf parse; callers check)."""
+    blocks = list(_table_blocks(path, header, int_cols, alt_header))
+    return blocks[0] if len(blocks) == 1 else np.concatenate(blocks)
+
+
+def _time_error(path: Path, ts: np.ndarray, ts_s: float, k0: int = 0) -> str | None:
+    """The message for the first row of ts (rows k0.. of the file) off the time grid, or None."""
     if not np.all(np.isfinite(ts)):
         i = int(np.argmin(np.isfinite(ts)))
-        raise InputError(f"{path}: line {i + 2}: column t must be finite")
-    expect = np.arange(len(ts)) * ts_s
+        return f"{path}: line {k0 + i + 2}: column t must be finite"
+    expect = np.arange(k0, k0 + len(ts)) * ts_s
     bad = np.abs(ts - expect) > 1e-9 + 1e-12 * np.abs(expect)
     if np.any(bad):
         i = int(np.argmax(bad))
-        raise InputError(
-            f"{path}: line {i + 2}: t = {float(ts[i])!r} s, expected {float(expect[i])!r} s: time must start at 0 and "
-            f"step by the cell's Ts = {ts_s} s"
-        )
+        return (f"{path}: line {k0 + i + 2}: t = {float(ts[i])!r} s, expected {float(expect[i])!r} s: time must "
+                f"start at 0 and step by the cell's Ts = {ts_s} s")
+    return None
 
 
-def read_plan(path: str | Path) -> PlanFile:
-    """Read and validate PLAN.csv and its PLAN.json."""
+class _PlanChecks:
+    """The checks of a plan's values after its table has parsed, fed block by block in file order.
+
+    Each kind of fault keeps its first line; first() gives the message read_plan raises for the
+    whole file: the compensation columns against PLAN.json, then time, then finite and in-range
+    setpoints, then desired joints, then (finish) the contour spec. read_plan and PlanBlocks both
+    use it, so they refuse a file with the same message and line.
+    """
+
+    KINDS = ("time", "joint positions finite", "joint positions big",
+             "desired joint positions finite", "desired joint positions big")
+
+    def __init__(self, path: Path, cell: Cell, meta: dict[str, Any]) -> None:
+        self.path, self.cell, self.meta = path, cell, meta
+        self.found: dict[str, str] = {}
+        self.compensated: bool | None = None
+
+    def update(self, k0: int, ts: np.ndarray, qs: np.ndarray, desired: np.ndarray) -> None:
+        p = self.path
+        self.compensated = desired is not qs
+        if "time" not in self.found:
+            msg = _time_error(p, ts, self.cell.ts_s, k0)
+            if msg is not None:
+                self.found["time"] = msg
+        for what, arr in (("joint positions", qs), ("desired joint positions", desired)):
+            ok = np.all(np.isfinite(arr), axis=1)
+            if not np.all(ok) and f"{what} finite" not in self.found:
+                i = int(np.argmin(ok))
+                self.found[f"{what} finite"] = (f"{p}: line {k0 + i + 2}: {what} must be finite, got "
+                                                f"{','.join(map(repr, arr[i].tolist()))}")
+            with np.errstate(invalid="ignore"):
+                big = np.any(np.abs(arr) > MAX_JOINT_RAD, axis=1)
+            if np.any(big) and f"{what} big" not in self.found:
+                i = int(np.argmax(big))
+                self.found[f"{what} big"] = (f"{p}: line {k0 + i + 2}: a joint position beyond +-{MAX_JOINT_RAD:g} "
+                                             f"rad ({','.join(map(repr, arr[i].tolist()))}) is not a plan; "
+                                             "positions are in rad")
+
+    def first(self) -> str | None:
+        """The message read_plan gives for the blocks seen so far (None: none of these faults)."""
+        mp = meta_path(self.path)
+        comp = self.meta.get("compensation", {"method": "none"})
+        method = comp.get("method") if isinstance(comp, dict) else None
+        if method not in ("none", "exact-inversion"):
+            return f"{mp}: key 'compensation': method must be none or exact-inversion, got {comp!r}"[:300]
+        if self.compensated is not None and (method == "none") == self.compensated:
+            return (f"{self.path}: {'the' if self.compensated else 'no'} desired joint columns, but {mp.name} "
+                    f"says compensation {method}: the two files do not belong together; write the plan again")
+        for kind in self.KINDS:
+            if kind in self.found:
+                return self.found[kind]
+        return None
+
+    def finish(self) -> None:
+        """Raise read_plan's error for the whole file, if there is one."""
+        msg = self.first()
+        if msg is not None:
+            raise InputError(msg)
+        if "contour" in self.meta:
+            _check_contour_spec(meta_path(self.path), self.meta["contour"])
+
+
+def _plan_head(path: str | Path) -> tuple[Path, dict[str, Any], Cell]:
     p = Path(path)
     if not p.exists():
         raise InputError(f"{p}: no such plan file; write one with `cocontour plan -o {p.name}`")
@@ -319,31 +401,59 @@ def read_plan(path: str | Path) -> PlanFile:
     if "cell" not in meta:
         raise InputError(f"{meta_path(p)}: key 'cell' is missing")
     cell = cell_from_dict(meta["cell"], f"{meta_path(p)} (cell)")
+    return p, meta, cell
+
+
+def read_plan(path: str | Path) -> PlanFile:
+    """Read and validate PLAN.csv and its PLAN.json."""
+    p, meta, cell = _plan_head(path)
     data = _read_table(p, PLAN_HEADER, alt_header=COMPENSATED_PLAN_HEADER)
     ts, qs = data[:, 0], data[:, 1:5]
     desired = data[:, 5:9] if data.shape[1] == 9 else qs
-    comp = meta.get("compensation", {"method": "none"})
-    method = comp.get("method") if isinstance(comp, dict) else None
-    if method not in ("none", "exact-inversion"):
-        raise InputError(f"{meta_path(p)}: key 'compensation': method must be none or exact-inversion, got "
-                         f"{comp!r}"[:300])
-    if (method == "none") != (desired is qs):
-        raise InputError(f"{p}: {'no' if desired is qs else 'the'} desired joint columns, but {meta_path(p).name} "
-                         f"says compensation {method}: the two files do not belong together; write the plan again")
-    _check_times(p, ts, cell.ts_s)
-    for what, arr in (("joint positions", qs), ("desired joint positions", desired)):
-        ok = np.all(np.isfinite(arr), axis=1)
-        if not np.all(ok):
-            i = int(np.argmin(ok))
-            raise InputError(f"{p}: line {i + 2}: {what} must be finite, got {','.join(map(repr, arr[i].tolist()))}")
-        big = np.any(np.abs(arr) > MAX_JOINT_RAD, axis=1)
-        if np.any(big):
-            i = int(np.argmax(big))
-            raise InputError(f"{p}: line {i + 2}: a joint position beyond +-{MAX_JOINT_RAD:g} rad "
-                             f"({','.join(map(repr, arr[i].tolist()))}) is not a plan; positions are in rad")
-    if "contour" in meta:
-        _check_contour_spec(meta_path(p), meta["contour"])
+    checks = _PlanChecks(p, cell, meta)
+    checks.update(0, ts, qs, desired)
+    checks.finish()
     return PlanFile(p, ts, qs, cell, meta, desired)
+
+
+@dataclass
+class PlanBlock:
+    k0: int              # the first row's cycle (its line in PLAN.csv is k0 + 2)
+    ts: np.ndarray       # (n,) s
+    qs: np.ndarray       # (n, 4) rad, the setpoints to send
+    desired: np.ndarray  # (n, 4) rad (qs itself unless compensated)
+
+
+class PlanBlocks:
+    """PLAN.csv read block by block (PLAN_BLOCK_ROWS rows at a time), validated as read_plan does.
+
+    The constructor reads and checks PLAN.json (cell, meta) as read_plan does; iterating gives
+    PlanBlock's in cycle order. A block is given only while the file so far has none of
+    read_plan's faults; after the first fault the rest of the file is still parsed and checked
+    (a parse error further on, or a fault of a kind read_plan checks first, is what it
+    reports), then the InputError read_plan would raise,
+    same message and line, ends the iteration. So a consumer that writes as it goes must write
+    into a temporary file that it removes on error (RunWriter). Memory: one block.
+    """
+
+    def __init__(self, path: str | Path, block_rows: int | None = None) -> None:
+        self.path, self.meta, self.cell = _plan_head(path)
+        self.block_rows = int(PLAN_BLOCK_ROWS if block_rows is None else block_rows)
+        self.rows = 0                      # rows given so far
+
+    def __iter__(self) -> Iterator[PlanBlock]:
+        checks = _PlanChecks(self.path, self.cell, self.meta)
+        k0 = 0
+        for data in _table_blocks(self.path, PLAN_HEADER, alt_header=COMPENSATED_PLAN_HEADER,
+                                  block_rows=self.block_rows):
+            ts, qs = data[:, 0], data[:, 1:5]
+            desired = data[:, 5:9] if data.shape[1] == 9 else qs
+            checks.update(k0, ts, qs, desired)       # also past a fault: a later one of a kind
+            if checks.first() is None:               # read_plan checks first may be the one
+                yield PlanBlock(k0, ts, qs, desired)
+                self.rows = k0 + len(ts)
+            k0 += len(ts)
+        checks.finish()
 
 
 def _check_contour_spec(where: Path, spec: Any) -> None:

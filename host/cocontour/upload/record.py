@@ -83,8 +83,10 @@ class AchievedMetrics:
             self._tail = ext[-max(2, 2 * self.stride):]
         self.n += len(qs)
 
-    def result(self) -> dict[str, Any] | None:
-        if self.contour is None or self.finite < 3:
+    def result(self, min_complete: int = 3) -> dict[str, Any] | None:
+        """The metrics; None without a contour or with fewer than min_complete complete rows (a
+        run's feedback: 3, the fewest an acceleration needs; a simulated run: 1, as motion_metrics)."""
+        if self.contour is None or self.finite < max(1, min_complete):
             return None
         from ..core.metrics import JOINTS as names
 
