@@ -1,6 +1,6 @@
-"""python -m bench [--quick] [--json PATH] [planner] [fastest] [stream] [firmware]
+"""python -m bench [--quick] [--json PATH] [planner] [fastest] [stream] [firmware] [memory]
 
-Runs the named benchmarks (all four by default), prints their figures as a
+Runs the named benchmarks (all five by default), prints their figures as a
 Markdown table with the machine each came from, and writes them to
 out/bench/bench.json (--quick: out/bench/bench-quick.json). Sections run now
 replace the same sections in that file; the others are kept.
@@ -30,7 +30,7 @@ from .report import Section, print_table, write_json
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "out" / "bench"
-NAMES = ("planner", "fastest", "stream", "firmware")
+NAMES = ("planner", "fastest", "stream", "firmware", "memory")
 BUS_NAMES = ("stream", "firmware")
 
 
@@ -44,6 +44,9 @@ def _host_part(name: str, quick: bool) -> Section:
     if name == "stream":
         from . import stream
         return stream.host_part(quick)
+    if name == "memory":
+        from . import memory
+        return memory.run(quick)
     from . import firmware
     return firmware.host_part(quick, OUT / "bin")
 

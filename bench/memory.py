@@ -1,0 +1,111 @@
+"""Memory benchmark: peak RSS and wall time of `cocontour simulate` on long plans.
+
+Each size runs the real CLI in its own process; its peak resident set is
+that child's ru_maxrss (os.wait4), its wall time the parent's clock around
+it. The plan is synthetic but a real one: the paper's S-curve plan
+(`cocontour plan --no-compensation`, 4,348 rows), traced forward and back
+as many times as the size needs, so every row is a valid, limit-keeping
+setpoint and the run is judged as any other (five columns; a compensated
+plan's nine only parse longer). Plans are cached in out/bench/memory/.
+
+Sizes: --quick 100,000 rows; the full run 100,000, 1,000,000 and
+10,000,000 (COCONTOUR_BENCH_MEMORY_ROWS=N,M,... chooses others). Memory
+bounded by design means the peak stays flat as the rows grow, and the
+time per million rows stays about the same (linear time).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from cocontour.files.cell_file import cell_from_dict
+
+from .report import Section
+
+ROOT = Path(__file__).resolve().parents[1]
+WORK = ROOT / "out" / "bench" / "memory"
+QUICK_ROWS = (100_000,)
+FULL_ROWS = (100_000, 1_000_000, 10_000_000)
+CLI = "import sys; from cocontour.cli import main; sys.exit(main(sys.argv[1:]))"
+
+
+def _env() -> dict[str, str]:
+    host = str(ROOT / "host")
+    old = os.environ.get("PYTHONPATH")
+    return os.environ | {"PYTHONPATH": host if not old else f"{host}{os.pathsep}{old}"}
+
+
+def cli(args: list[str]) -> tuple[int, float, float]:
+    """Run `cocontour ARGS` in a child process: (exit code, wall s, peak RSS MB of that child)."""
+    t = time.perf_counter()
+    proc = subprocess.Popen([sys.executable, "-c", CLI, *args], env=_env(), stdout=subprocess.DEVNULL)
+    _, status, usage = os.wait4(proc.pid, 0)
+    wall = time.perf_counter() - t
+    proc.returncode = os.waitstatus_to_exitcode(status)
+    return proc.returncode, wall, usage.ru_maxrss / 1024.0           # Linux: ru_maxrss in KiB
+
+
+def synthetic_plan(rows: int, work: Path = WORK) -> Path:
+    """PLAN.csv (and .json) of `rows` rows: the paper's uncompensated plan forward and back, cached."""
+    work.mkdir(parents=True, exist_ok=True)
+    path = work / f"plan-{rows}.csv"
+    if path.exists() and path.with_suffix(".json").exists():
+        return path
+    seed = work / "paper-raw.csv"
+    if not seed.exists():
+        code, _, _ = cli(["plan", "--no-compensation", "-o", str(seed)])
+        if code != 0:
+            raise RuntimeError(f"cocontour plan exited {code}")
+    data = np.loadtxt(seed, delimiter=",", skiprows=1)
+    meta = json.loads(seed.with_suffix(".json").read_text())
+    ts_s = cell_from_dict(meta["cell"], str(seed)).ts_s
+    qs, n = data[:, 1:5], len(data)
+    tmp = path.with_name(f".{path.name}.tmp")
+    with tmp.open("w") as f:
+        f.write("t,alpha_A,beta_A,alpha_B,beta_B\n")
+        for k0 in range(0, rows, 65536):
+            k = np.arange(k0, min(rows, k0 + 65536))
+            m = k % (2 * n)
+            idx = np.where(m < n, m, 2 * n - 1 - m)   # forward, then back: at rest at each turn
+            block = np.hstack([(k * ts_s)[:, None], qs[idx]]).tolist()
+            f.write("".join(",".join(map(repr, r)) + "\n" for r in block))
+    path.with_suffix(".json").write_text(json.dumps(meta, indent=2) + "\n")
+    tmp.rename(path)
+    return path
+
+
+def _sizes(quick: bool) -> tuple[int, ...]:
+    env = os.environ.get("COCONTOUR_BENCH_MEMORY_ROWS")
+    if env:
+        return tuple(int(x.replace("_", "")) for x in env.split(","))
+    return QUICK_ROWS if quick else FULL_ROWS
+
+
+def run(quick: bool) -> Section:
+    sec = Section("memory", "python -m bench memory" + (" --quick" if quick else ""))
+    rows_done: dict[str, list[tuple[int, float, float]]] = {}
+    for rows in _sizes(quick):
+        plan = synthetic_plan(rows)
+        out = WORK / f"run-{rows}.csv"
+        code, wall, rss = cli(["simulate", str(plan), "-o", str(out)])
+        if code not in (0, 3):
+            sec.not_run.append(f"simulate, {rows:,} rows: exited {code}")
+            continue
+        rows_done.setdefault("simulate", []).append((rows, wall, rss))
+        sec.add(f"simulate, {rows:,} rows: peak RSS", rss, "MB", fmt="{:.0f}")
+        sec.add(f"simulate, {rows:,} rows: wall time", wall, "s", fmt="{:.1f}")
+        sec.add(f"simulate, {rows:,} rows: wall time per million rows", wall / rows * 1e6, "s", fmt="{:.1f}")
+        out.unlink(missing_ok=True)
+        out.with_suffix(".json").unlink(missing_ok=True)
+    sec.details["runs"] = {k: [{"rows": r, "wall_s": w, "peak_rss_mb": m} for r, w, m in v]
+                           for k, v in rows_done.items()}
+    sec.notes.append("peak RSS: the child process's ru_maxrss (the Python interpreter and numpy are ~40 MB "
+                     "of it); plan: the paper's uncompensated S-curve plan forward and back")
+    return sec
