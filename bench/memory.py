@@ -1,4 +1,4 @@
-"""Memory benchmark: peak RSS and wall time of `cocontour simulate` on long plans.
+"""Memory benchmark: peak RSS and wall time of `cocontour simulate` and `upload` on long plans.
 
 Each size runs the real CLI in its own process; its peak resident set is
 that child's ru_maxrss (os.wait4), its wall time the parent's clock around
@@ -7,6 +7,12 @@ it. The plan is synthetic but a real one: the paper's S-curve plan
 as many times as the size needs, so every row is a valid, limit-keeping
 setpoint and the run is judged as any other (five columns; a compensated
 plan's nine only parse longer). Plans are cached in out/bench/memory/.
+
+upload: the peak RSS and wall time of `cocontour upload` up to the moment
+it opens the bus (the plan read, checked, quantised and packed: all the
+plan costs it; the stream itself keeps a window of 16 cycles and a chunk
+of 1024 rows, upload/run.py), measured in the child from /proc VmHWM by
+an open_bus that stops the run there. No bus is needed.
 
 Sizes: --quick 100,000 rows; the full run 100,000, 1,000,000 and
 10,000,000 (COCONTOUR_BENCH_MEMORY_ROWS=N,M,... chooses others). Memory
@@ -34,6 +40,25 @@ WORK = ROOT / "out" / "bench" / "memory"
 QUICK_ROWS = (100_000,)
 FULL_ROWS = (100_000, 1_000_000, 10_000_000)
 CLI = "import sys; from cocontour.cli import main; sys.exit(main(sys.argv[1:]))"
+# upload.run up to open_bus, which prints VmHWM (kB) and the wall time so far, then stops the run
+UPLOAD_TO_BUS = """
+import argparse, json, sys, time
+t = time.perf_counter()
+from cocontour.upload import run as upload
+from cocontour.upload.options import add_arguments
+class Opened(Exception):
+    pass
+def probe(channel, log_path, **kw):
+    hwm = next(int(l.split()[1]) for l in open('/proc/self/status') if l.startswith('VmHWM'))
+    print(json.dumps({'vmhwm_kb': hwm, 'wall_s': time.perf_counter() - t}), flush=True)
+    raise Opened
+ap = argparse.ArgumentParser()
+add_arguments(ap)
+try:
+    upload.run(ap.parse_args(sys.argv[1:]), open_bus=probe)
+except Opened:
+    pass
+"""
 
 
 def _env() -> dict[str, str]:
@@ -50,6 +75,17 @@ def cli(args: list[str]) -> tuple[int, float, float]:
     wall = time.perf_counter() - t
     proc.returncode = os.waitstatus_to_exitcode(status)
     return proc.returncode, wall, usage.ru_maxrss / 1024.0           # Linux: ru_maxrss in KiB
+
+
+def upload_to_bus(plan: Path, out: Path) -> tuple[float, float]:
+    """(wall s, peak RSS MB) of `cocontour upload PLAN` up to the moment it opens the bus."""
+    r = subprocess.run([sys.executable, "-c", UPLOAD_TO_BUS, str(plan), "-o", str(out)], env=_env(),
+                       capture_output=True, text=True)
+    lines = [x for x in r.stdout.splitlines() if x.startswith("{")]
+    if r.returncode != 0 or not lines:
+        raise RuntimeError(f"upload exited {r.returncode}: {r.stderr.strip()[-300:]}")
+    d = json.loads(lines[-1])
+    return d["wall_s"], d["vmhwm_kb"] / 1024.0
 
 
 def synthetic_plan(rows: int, work: Path = WORK) -> Path:
@@ -104,6 +140,14 @@ def run(quick: bool) -> Section:
         sec.add(f"simulate, {rows:,} rows: wall time per million rows", wall / rows * 1e6, "s", fmt="{:.1f}")
         out.unlink(missing_ok=True)
         out.with_suffix(".json").unlink(missing_ok=True)
+        try:
+            wall, rss = upload_to_bus(plan, out)
+        except RuntimeError as err:
+            sec.not_run.append(f"upload, {rows:,} rows: {err}")
+            continue
+        rows_done.setdefault("upload_to_bus", []).append((rows, wall, rss))
+        sec.add(f"upload up to the bus, {rows:,} rows: peak RSS", rss, "MB", fmt="{:.0f}")
+        sec.add(f"upload up to the bus, {rows:,} rows: wall time", wall, "s", fmt="{:.1f}")
     sec.details["runs"] = {k: [{"rows": r, "wall_s": w, "peak_rss_mb": m} for r, w, m in v]
                            for k, v in rows_done.items()}
     sec.notes.append("peak RSS: the child process's ru_maxrss (the Python interpreter and numpy are ~40 MB "

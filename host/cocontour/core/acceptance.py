@@ -75,14 +75,14 @@ class ServoReference:
 class Acceptance:
     """The servo-band check of a run fed in chunks of consecutive cycles, and the verdict.
 
-    plan_us: (N, 4) setpoints (rad), rounded to setpoint_quantum_rad where
-    given, as the nodes received them. update(k0,
-    achieved) compares achieved (n, 4) for cycles k0 .. k0 + n - 1 with the
+    plan_us: (N, 4) setpoints (rad), or anything whose [a:b] gives those rows
+    (upload/plan_raws.py), rounded to setpoint_quantum_rad where given, as the
+    nodes received them. update(k0, achieved) compares achieved (n, 4) for cycles k0 .. k0 + n - 1 with the
     reference; chunks must come in cycle order from 0 without gaps (NaN rows
     for lost cycles). band_rad None: no servo band (the run is the model).
     """
 
-    def __init__(self, plan_us: np.ndarray, kp_1_s: float, kv_1_s: float, ts_s: float,
+    def __init__(self, plan_us: Any, kp_1_s: float, kv_1_s: float, ts_s: float,
                  band_rad: float | None, setpoint_quantum_rad: float | None = None) -> None:
         self.plan_us = plan_us
         self.quantum = setpoint_quantum_rad

@@ -250,11 +250,12 @@ def quantise(value_rad: float, what: str = "position") -> int:
     return raw
 
 
-def quantise_array(qs_rad: Any, names: tuple[str, ...] | None = None) -> np.ndarray:
+def quantise_array(qs_rad: Any, names: tuple[str, ...] | None = None, first: int = 0) -> np.ndarray:
     """Quantise an (N, J) array of positions (rad) to raw int64, all or nothing.
 
     names[j] names column j in the error message (e.g. "alpha_A"). Raises
-    InputError for the first sample that is not finite or out of range.
+    InputError for the first sample that is not finite or out of range; the
+    message counts samples from `first` (a block of a longer plan).
     """
     qs = np.asarray(qs_rad, dtype=float)
     if qs.ndim != 2:
@@ -265,7 +266,7 @@ def quantise_array(qs_rad: Any, names: tuple[str, ...] | None = None) -> np.ndar
     if bad.any():
         i, j = (int(v) for v in np.argwhere(bad)[0])
         name = names[j] if names is not None and j < len(names) else f"column {j}"
-        quantise(qs[i, j], f"{name} at sample {i}")   # raises with the message
+        quantise(qs[i, j], f"{name} at sample {first + i}")   # raises with the message
     return raws.astype(np.int64)
 
 

@@ -111,8 +111,10 @@ class RunRows:
     Rows are buffered ROW_CHUNK at a time; flush() writes what is buffered.
     """
 
-    def __init__(self, writer: Any, ts: np.ndarray, metrics: AchievedMetrics, acceptance: Any = None) -> None:
-        self.writer, self.ts, self.metrics = writer, np.asarray(ts, dtype=float), metrics
+    def __init__(self, writer: Any, ts: Any, metrics: AchievedMetrics, acceptance: Any = None) -> None:
+        # ts: each cycle's t, anything that takes ts[ks] for an int array (an array, plan_raws.PlanTimes)
+        self.writer, self.metrics = writer, metrics
+        self.ts = ts if hasattr(ts, "__getitem__") and not isinstance(ts, (list, tuple)) else np.asarray(ts, float)
         self.acceptance = acceptance        # core.acceptance.Acceptance, fed the same rows
         self._k = np.empty(ROW_CHUNK, dtype=np.int64)
         self._q = np.empty((ROW_CHUNK, 4))

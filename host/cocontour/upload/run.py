@@ -6,9 +6,11 @@
                      [--host-timeout-ms MS]
 
 Sequence (proto/README.md):
-  1. read the plan and quantise every joint position to 5e-7 rad (a plan
-     outside -4.194304 .. +4.1943035 rad is refused before the bus is opened);
-     both nodes' setpoint bytes are packed once, 16 bytes a cycle;
+  1. read the plan in blocks and quantise every joint position to 5e-7 rad
+     (a plan outside -4.194304 .. +4.1943035 rad is refused before the bus is
+     opened), keeping only the raw int32 positions (plan_raws.py); both
+     nodes' setpoint bytes are packed once, 16 bytes a cycle (--pdo standard:
+     the raws themselves). So the plan costs 32 bytes a cycle (16 standard);
   2. open the channel (a missing or down interface is refused with the
      commands that fix it), set its kernel receive filter to the COB-IDs of
      the run (proto.host_receive_ids: a flood on any other id never reaches
@@ -80,6 +82,7 @@ from ..link import cia402
 from ..link import proto
 from ..link.port import Clock, HostBus, OpenBus
 from .collector import Collector
+from .plan_raws import read_raw_plan
 from .record import AchievedMetrics, RunRows, feedback_accel_stride, plan_contour
 from .setpoints import JOINTS, build_setpoints, build_standard_setpoints
 from .configure import configure_all
@@ -151,24 +154,26 @@ def run(args: argparse.Namespace, open_bus: OpenBus | None = None, clock: Clock 
     host's monotonic clock for every deadline of the run (time.monotonic by
     default). Tests pass a fake bus and its clock.
     """
-    from ..files.planio import RunWriter, read_plan
+    from ..files.planio import RunWriter
 
     _check_args(args)                              # the options alone, before the plan is read
-    plan = read_plan(args.plan)
-    nodes, window = _check_args(args, plan.cell.node_ids)
+    checked: list[tuple[tuple[int, int], int]] = []
+    # the plan in blocks, kept as int32 raw positions (plan_raws.py); an out-of-range one is
+    # refused after the file's own checks and the options that need its cell, as before
+    plan = read_raw_plan(args.plan, JOINTS, check_cell=lambda cell: checked.append(_check_args(args, cell.node_ids)))
+    nodes, window = checked[0]
     ts_s = float(plan.ts_s)
     pdo = getattr(args, "pdo", "protected")
     standard = pdo == "standard"
-    raws = proto.quantise_array(plan.qs, JOINTS)  # refuses an out-of-range plan now
     codec = proto.codec()
-    setpoints = build_standard_setpoints(raws) if standard else build_setpoints(codec, raws, nodes)
-    del raws
+    # --pdo standard: the frames are a view of the raws; protected: 16 more bytes a cycle
+    setpoints = build_standard_setpoints(plan.raws) if standard else build_setpoints(codec, plan.raws, nodes)
     n_cycles = len(setpoints)
     col = Collector(n_cycles, nodes, codec, keep_all=False, standard=standard)
     contour = plan_contour(plan)
     metrics = AchievedMetrics(plan.cell, contour, feedback_accel_stride(ts_s))
     band = args.servo_band if getattr(args, "servo_band", None) is not None else proto.QUANTUM_RAD
-    acceptance = Acceptance(plan.qs, plan.cell.kp_1_s, plan.cell.kv_1_s, ts_s, band,
+    acceptance = Acceptance(plan.setpoints_rad, plan.cell.kp_1_s, plan.cell.kv_1_s, ts_s, band,
                             setpoint_quantum_rad=proto.QUANTUM_RAD)
     contour_max = getattr(args, "max_contour_error", None)
     contour_max = plan.cell.contour_error_max_m if contour_max is None else contour_max
@@ -203,7 +208,7 @@ def run(args: argparse.Namespace, open_bus: OpenBus | None = None, clock: Clock 
             cia402.enable_all(bus, nodes, on_other=col.on_frame, clock=clock)   # both axes of both nodes
             enabled = True
             writer = RunWriter(args.output, plan.cell)
-            rows = RunRows(writer, plan.ts, metrics, acceptance)
+            rows = RunRows(writer, plan.times, metrics, acceptance)
             col.sink = rows
             progress = Progress(n_cycles, clock=clock)
             if args.realtime:

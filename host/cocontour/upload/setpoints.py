@@ -12,6 +12,9 @@ from ..link import proto
 JOINTS = ("alpha_A", "beta_A", "alpha_B", "beta_B")   # the plan's joint columns, in setpoint order (robot A, robot B)
 
 
+PACK_ROWS = 1 << 16    # cycles packed at a time
+
+
 class _FramePairs(Sequence):
     """Both nodes' RPDO1 data bytes of every cycle, held as one array: data[k, slot] is the
     8 bytes of that node's frame in cycle k."""
@@ -39,22 +42,30 @@ class SetpointFrames(_FramePairs):
     """
 
     def __init__(self, codec: proto.Codec, raws: np.ndarray, nodes: tuple[int, int]) -> None:
-        raws = np.asarray(raws, dtype=np.int64)
+        raws = np.asarray(raws)
+        if not np.issubdtype(raws.dtype, np.integer):
+            raws = raws.astype(np.int64)
         n = len(raws)
         self.nodes = nodes
         self.data = np.zeros((n, 2, 8), dtype=np.uint8)
-        counters = (np.arange(n) % proto.SYNC_COUNTER_MAX + 1).astype(np.uint8)
-        for slot in (0, 1):
-            for j in (0, 1):
-                v = raws[:, 2 * slot + j] & 0xFFFFFF
-                for b in range(3):
-                    self.data[:, slot, 3 * j + b] = (v >> (8 * b)) & 0xFF
-            self.data[:, slot, 6] = counters
-            self.data[:, slot, 7] = proto.setpoint_crcs(proto.setpoint_cob_id(nodes[slot]), self.data[:, slot, :7])
+        for k0 in range(0, n, PACK_ROWS):            # in blocks: the temporaries stay small
+            self._pack(raws[k0:k0 + PACK_ROWS].astype(np.int64), k0)
         check = sorted({0, n - 1, *np.linspace(0, n - 1, num=min(n, 32)).astype(int).tolist()}) if n else []
         if any(self._encoded(codec, raws, k) != self[k] for k in check):
             for k in range(n):                    # the DBC changed its layout: trust cantools
                 self[k] = self._encoded(codec, raws, k)
+
+    def _pack(self, raws: np.ndarray, k0: int) -> None:
+        n = len(raws)
+        data = self.data[k0:k0 + n]
+        counters = ((k0 + np.arange(n)) % proto.SYNC_COUNTER_MAX + 1).astype(np.uint8)
+        for slot in (0, 1):
+            for j in (0, 1):
+                v = raws[:, 2 * slot + j] & 0xFFFFFF
+                for b in range(3):
+                    data[:, slot, 3 * j + b] = (v >> (8 * b)) & 0xFF
+            data[:, slot, 6] = counters
+            data[:, slot, 7] = proto.setpoint_crcs(proto.setpoint_cob_id(self.nodes[slot]), data[:, slot, :7])
 
     def _encoded(self, codec: proto.Codec, raws: np.ndarray, k: int) -> tuple[bytes, bytes]:
         c = proto.sync_counter(k)
@@ -80,10 +91,11 @@ class StandardSetpoints(_FramePairs):
     5e-7 rad, 8 bytes a node, no counter and no CRC (upload/configure.py maps them)."""
 
     def __init__(self, raws: np.ndarray) -> None:
-        raws = np.asarray(raws, dtype=np.int64)
+        raws = np.asarray(raws)
         if raws.ndim != 2 or raws.shape[1] != 4:
             raise ValueError(f"raw positions must be (N, 4), got shape {raws.shape}")
-        self.data = np.ascontiguousarray(raws.astype("<i4").reshape(len(raws), 2, 2))
+        # int32 raws (upload's) are the frames' bytes already: a view, no copy
+        self.data = np.ascontiguousarray(raws.astype("<i4", copy=False)).reshape(len(raws), 2, 2)
 
 
 def build_standard_setpoints(raws: np.ndarray) -> StandardSetpoints:
