@@ -14,7 +14,7 @@ plan costs it; the stream itself keeps a window of 16 cycles and a chunk
 of 1024 rows, upload/run.py), measured in the child from /proc VmHWM by
 an open_bus that stops the run there. No bus is needed.
 
-Sizes: --quick 100,000 rows; the full run 100,000, 1,000,000 and
+Sizes: --quick 100,000 and 1,000,000 rows (about 25 s here); the full run adds
 10,000,000 (COCONTOUR_BENCH_MEMORY_ROWS=N,M,... chooses others). Memory
 bounded by design means the peak stays flat as the rows grow, and the
 time per million rows stays about the same (linear time).
@@ -37,7 +37,7 @@ from .report import Section
 
 ROOT = Path(__file__).resolve().parents[1]
 WORK = ROOT / "out" / "bench" / "memory"
-QUICK_ROWS = (100_000,)
+QUICK_ROWS = (100_000, 1_000_000)
 FULL_ROWS = (100_000, 1_000_000, 10_000_000)
 CLI = "import sys; from cocontour.cli import main; sys.exit(main(sys.argv[1:]))"
 # upload.run up to open_bus, which prints VmHWM (kB) and the wall time so far, then stops the run

@@ -18,6 +18,11 @@ The readers refuse, naming the file and line: a wrong header or column
 count, a value that is not a number, non-finite or out-of-range values, time
 that does not start at 0 and step by Ts, an empty file, text that is not
 UTF-8, and a PLAN.json whose cell or contour cannot be rebuilt.
+
+PlanBlocks reads PLAN.csv PLAN_BLOCK_ROWS rows at a time (simulate and upload
+stream with it) and refuses a bad file with read_plan's very message and
+line: both feed the same checks (_PlanChecks), which keep the first line of
+each kind of fault and report them in one order, whatever the blocks.
 """
 
 from __future__ import annotations

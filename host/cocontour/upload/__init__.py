@@ -5,6 +5,7 @@
     collector  every frame read during a run, by kind and cycle; the FAULT/boot-up checks
     watch      when each node was last heard of; waiting for, starting and stopping the nodes
     configure  each node's SDO configuration before the first SYNC (--pdo, Ts, heartbeats, CSP)
+    plan_raws  the plan as upload keeps it: int32 raw positions read in blocks, the time grid
     setpoints  both nodes' setpoint bytes of every cycle, packed once
     stream     the lockstep and realtime stream loops, and their progress line
     record     the run file as it goes: final rows and the achieved metrics
