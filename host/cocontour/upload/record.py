@@ -112,9 +112,11 @@ class RunRows:
     """
 
     def __init__(self, writer: Any, ts: Any, metrics: AchievedMetrics, acceptance: Any = None) -> None:
-        # ts: each cycle's t, anything that takes ts[ks] for an int array (an array, plan_raws.PlanTimes)
+        from .plan_raws import PlanTimes
+
+        # ts: each cycle's t (s), an array or the plan's PlanTimes (no array when exactly k Ts)
         self.writer, self.metrics = writer, metrics
-        self.ts = ts if hasattr(ts, "__getitem__") and not isinstance(ts, (list, tuple)) else np.asarray(ts, float)
+        self.ts = ts if isinstance(ts, PlanTimes) else np.asarray(ts, dtype=float)
         self.acceptance = acceptance        # core.acceptance.Acceptance, fed the same rows
         self._k = np.empty(ROW_CHUNK, dtype=np.int64)
         self._q = np.empty((ROW_CHUNK, 4))
