@@ -12,7 +12,10 @@ upload: the peak RSS and wall time of `cocontour upload` up to the moment
 it opens the bus (the plan read, checked, quantised and packed: all the
 plan costs it; the stream itself keeps a window of 16 cycles and a chunk
 of 1024 rows, upload/run.py), measured in the child from /proc VmHWM by
-an open_bus that stops the run there. No bus is needed.
+an open_bus that stops the run there. No bus is needed. With
+COCONTOUR_BENCH_MEMORY_FAKE=1 the whole upload runs too, on tests/fakes.py's
+FakeNodes (about 250 us a cycle, the fake's own Python: 1,000,000 rows in
+about 4 min).
 
 Sizes: --quick 100,000 and 1,000,000 rows (about 25 s here); the full run adds
 10,000,000 (COCONTOUR_BENCH_MEMORY_ROWS=N,M,... chooses others). Memory
@@ -75,6 +78,47 @@ def cli(args: list[str]) -> tuple[int, float, float]:
     wall = time.perf_counter() - t
     proc.returncode = os.waitstatus_to_exitcode(status)
     return proc.returncode, wall, usage.ru_maxrss / 1024.0           # Linux: ru_maxrss in KiB
+
+
+# the whole upload on tests/fakes.py's FakeNodes (keep_sent=False: the fake keeps no frames),
+# as tests/test_upload_run.py drives it; prints VmHWM at the bus and at the end (stderr, JSON)
+UPLOAD_ON_FAKE = """
+import argparse, json, sys, time
+t = time.perf_counter()
+from cocontour.upload import run as upload
+from cocontour.upload.options import add_arguments
+from cocontour.files.cell_file import load_cell
+from fakes import FakeNodes
+
+plan, out = sys.argv[1], sys.argv[2]
+fake = FakeNodes()
+fake.keep_sent = False
+fake.gated = True
+cell = load_cell()
+fake.follow_servo(cell.kp_1_s, cell.kv_1_s, cell.ts_s)
+hwm_at_bus = {}
+def open_bus(channel, log_path, **kw):
+    hwm_at_bus["kb"] = next(int(l.split()[1]) for l in open('/proc/self/status') if l.startswith('VmHWM'))
+    hwm_at_bus["s"] = time.perf_counter() - t
+    return fake
+ap = argparse.ArgumentParser(); add_arguments(ap)
+code = upload.run(ap.parse_args([plan, "-o", out]), open_bus=open_bus, clock=fake.clock)
+hwm = next(int(l.split()[1]) for l in open('/proc/self/status') if l.startswith('VmHWM'))
+print(json.dumps({"code": code, "wall_s": time.perf_counter() - t, "vmhwm_mb": hwm / 1024,
+                  "at_bus_mb": hwm_at_bus["kb"] / 1024, "at_bus_s": hwm_at_bus["s"]}), file=sys.stderr)
+"""
+
+
+def upload_on_fake(plan: Path, out: Path) -> dict:
+    """The whole `cocontour upload` of PLAN on the fake nodes: {wall_s, vmhwm_mb, at_bus_mb, ...}."""
+    env = _env()
+    env["PYTHONPATH"] += os.pathsep + str(ROOT / "tests")
+    r = subprocess.run([sys.executable, "-c", UPLOAD_ON_FAKE, str(plan), str(out)], env=env,
+                       stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    lines = [x for x in r.stderr.splitlines() if x.startswith("{")]
+    if r.returncode != 0 or not lines:
+        raise RuntimeError(f"upload on the fake exited {r.returncode}: {r.stderr.strip()[-300:]}")
+    return json.loads(lines[-1])
 
 
 def upload_to_bus(plan: Path, out: Path) -> tuple[float, float]:
@@ -148,6 +192,17 @@ def run(quick: bool) -> Section:
         rows_done.setdefault("upload_to_bus", []).append((rows, wall, rss))
         sec.add(f"upload up to the bus, {rows:,} rows: peak RSS", rss, "MB", fmt="{:.0f}")
         sec.add(f"upload up to the bus, {rows:,} rows: wall time", wall, "s", fmt="{:.1f}")
+        if os.environ.get("COCONTOUR_BENCH_MEMORY_FAKE") == "1":     # ~250 us a cycle: opt-in
+            try:
+                d = upload_on_fake(plan, out)
+            except RuntimeError as err:
+                sec.not_run.append(f"upload on the fake nodes, {rows:,} rows: {err}")
+                continue
+            rows_done.setdefault("upload_on_fake", []).append((rows, d["wall_s"], d["vmhwm_mb"]))
+            sec.add(f"upload on the fake nodes, {rows:,} rows: peak RSS", d["vmhwm_mb"], "MB", fmt="{:.0f}")
+            sec.add(f"upload on the fake nodes, {rows:,} rows: wall time", d["wall_s"], "s", fmt="{:.1f}")
+            out.unlink(missing_ok=True)
+            out.with_suffix(".json").unlink(missing_ok=True)
     sec.details["runs"] = {k: [{"rows": r, "wall_s": w, "peak_rss_mb": m} for r, w, m in v]
                            for k, v in rows_done.items()}
     sec.notes.append("peak RSS: the child process's ru_maxrss (the Python interpreter and numpy are ~40 MB "
