@@ -83,8 +83,10 @@ class AchievedMetrics:
             self._tail = ext[-max(2, 2 * self.stride):]
         self.n += len(qs)
 
-    def result(self) -> dict[str, Any] | None:
-        if self.contour is None or self.finite < 3:
+    def result(self, min_complete: int = 3) -> dict[str, Any] | None:
+        """The metrics; None without a contour or with fewer than min_complete complete rows (a
+        run's feedback: 3, the fewest an acceleration needs; a simulated run: 1, as motion_metrics)."""
+        if self.contour is None or self.finite < max(1, min_complete):
             return None
         from ..core.metrics import JOINTS as names
 
@@ -109,8 +111,12 @@ class RunRows:
     Rows are buffered ROW_CHUNK at a time; flush() writes what is buffered.
     """
 
-    def __init__(self, writer: Any, ts: np.ndarray, metrics: AchievedMetrics, acceptance: Any = None) -> None:
-        self.writer, self.ts, self.metrics = writer, np.asarray(ts, dtype=float), metrics
+    def __init__(self, writer: Any, ts: Any, metrics: AchievedMetrics, acceptance: Any = None) -> None:
+        from .plan_raws import PlanTimes
+
+        # ts: each cycle's t (s), an array or the plan's PlanTimes (no array when exactly k Ts)
+        self.writer, self.metrics = writer, metrics
+        self.ts = ts if isinstance(ts, PlanTimes) else np.asarray(ts, dtype=float)
         self.acceptance = acceptance        # core.acceptance.Acceptance, fed the same rows
         self._k = np.empty(ROW_CHUNK, dtype=np.int64)
         self._q = np.empty((ROW_CHUNK, 4))
