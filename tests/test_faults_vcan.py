@@ -408,13 +408,14 @@ def test_a_rogue_nmt_start_and_a_far_setpoint_mid_upload_are_refused(cell, tmp_p
                     pass
 
             t_attack, at_cycle = time.time(), up.cycle
-            read_all()
             # Node 2 paused: the host waits for its feedback, so no SYNC comes and the next
             # one's setpoint is not sent yet; the rogue's frames come first, for that SYNC.
+            # (read_all returns at the first 50 ms without a frame: only once the bus is quiet.)
             nodes.procs[2].send_signal(signal.SIGSTOP)
             try:
                 time.sleep(0.03)
                 read_all()
+                assert up.proc.poll() is None, "the upload ended before the attack"
                 assert sp is not None and c is not None
                 counter = c % proto.SYNC_COUNTER_MAX + 1
                 far = proto.Setpoint(1, sp.joint1_raw + 100_000, sp.joint2_raw, counter)
@@ -431,7 +432,7 @@ def test_a_rogue_nmt_start_and_a_far_setpoint_mid_upload_are_refused(cell, tmp_p
             dump.send_signal(signal.SIGINT)
             dump.wait(timeout=10)
         statuses = nodes.stop()
-    assert code == 1 and statuses == {1: 0, 2: 0}, (err[-2000:], nodes.stderr)
+    assert code == 1 and statuses == {1: 0, 2: 0}, (err.splitlines()[-3:], out.splitlines()[:12], nodes.stderr)
     assert "another master is on vcan0: it sent NMT (0x000#0101)" in err, (err[-1000:], out[-2000:])
     _, _, _, meta = read_run(run)
     assert meta["complete"] is False and meta["accepted"] is False and meta["reason"] == "foreign_nmt"
