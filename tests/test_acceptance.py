@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cocontour.core.acceptance import Acceptance, ServoReference
+from cocontour.core.acceptance import Acceptance, ServoReference, motion_verdict
 from cocontour.core.metrics import JOINTS
 from cocontour.core.servo import simulate, zoh
 
@@ -42,12 +42,17 @@ def test_the_reference_in_chunks_is_the_recurrence_step_by_step(chunk):
 
 
 def judge(achieved: np.ndarray, us: np.ndarray, band: float | None = Q, chunk: int = 100, **kw):
-    acc = Acceptance(us, KP, KV, TS, band, setpoint_quantum_rad=Q)
-    for i in range(0, len(achieved), chunk):
-        acc.update(i, achieved[i:i + chunk])
+    """The verdict on a run of the plan us, sent rounded to the quantum; band None: the joint
+    limits and the contour error alone (motion_verdict, as simulate judges)."""
     peaks = np.max(np.abs(np.diff(achieved, 2, axis=0)), axis=0) / TS**2
     metrics = {"peak_acc_rad_s2": dict(zip(JOINTS, peaks)), "accel_stride": 1, "contour_error_max_m": 1e-6}
-    return acc.verdict(metrics, np.full(4, 0.63), kw.pop("contour_max", 1e-4), **kw)
+    contour_max = kw.pop("contour_max", 1e-4)
+    if band is None:
+        return motion_verdict(metrics, np.full(4, 0.63), contour_max, TS, **kw)
+    acc = Acceptance(np.rint(us / Q) * Q, KP, KV, TS, band)
+    for i in range(0, len(achieved), chunk):
+        acc.update(i, achieved[i:i + chunk])
+    return acc.verdict(metrics, np.full(4, 0.63), contour_max, **kw)
 
 
 def test_the_firmware_like_run_is_accepted_and_one_quantum_off_at_one_cycle_is_not():
@@ -95,7 +100,7 @@ def test_limits_contour_and_completeness_each_give_their_reason():
     assert not v["accepted"] and len(v["reasons"]) == 1 and v["reasons"][0].startswith("beta_A accelerated")
     v = judge(run, us, band=None, contour_max=1e-7)
     assert not v["accepted"] and "contour error reached 1 um" in v["reasons"][0]
-    v = judge(run, us, band=None, incomplete="node_lost")
+    v = judge(run, us, incomplete="node_lost")                              # within the band
     assert not v["accepted"] and v["reasons"] == ["the run is incomplete (node_lost)"]
     # the feedback's rounding: a quantum's noise on the second difference is not over the limit
     noisy = run + Q * (np.arange(len(us)) % 2)[:, None]                       # 2 q / Ts^2 = 1 rad/s^2

@@ -15,7 +15,7 @@ import pytest
 
 from cocontour.cli import main
 from cocontour.core import contour as contours
-from cocontour.core.acceptance import EXIT_NOT_ACCEPTED, Acceptance
+from cocontour.core.acceptance import EXIT_NOT_ACCEPTED, motion_verdict
 from cocontour.core.metrics import motion_metrics
 from cocontour.core.servo import simulate
 from cocontour.files import planio
@@ -30,8 +30,8 @@ def old_simulate(plan_path, out_path, max_contour_error=None) -> dict:
     ys = simulate(plan.qs, cell.kp_1_s, cell.kv_1_s, cell.ts_s)
     contour = contours.from_spec(plan.meta["contour"])
     metrics = motion_metrics(cell, contour, ys, at_rest=False)
-    verdict = Acceptance(plan.qs, cell.kp_1_s, cell.kv_1_s, cell.ts_s, band_rad=None).verdict(
-        metrics, cell.accel_limits, cell.contour_error_max_m if max_contour_error is None else max_contour_error)
+    verdict = motion_verdict(metrics, cell.accel_limits,
+                             cell.contour_error_max_m if max_contour_error is None else max_contour_error, cell.ts_s)
     meta = {"format": "cocontour-run/1", "source": "simulate", "plan": str(plan_path), "complete": True,
             "accepted": verdict["accepted"], "cycles": len(ys), "metrics": metrics,
             "acceptance": {"reasons": verdict["reasons"], **verdict["checks"]}}

@@ -100,8 +100,8 @@ def old_read(path, names, check_cell=None):
 
     class Old(RawPlan):
         @property
-        def setpoints_rad(self):
-            return plan.qs
+        def setpoints_rad(self):              # what the old Acceptance judged by: plan.qs rounded
+            return np.rint(plan.qs / proto.QUANTUM_RAD) * proto.QUANTUM_RAD
     return Old(plan.path, plan.cell, plan.meta, raws, PlanTimes(plan.cell.ts_s, plan.ts))
 
 

@@ -261,7 +261,7 @@ def _print_metrics(title: str, m: dict, cell) -> None:
 def cmd_simulate(args: argparse.Namespace) -> int:
     """The reference servo model over the plan, streamed: PLAN.csv is read, simulated, written
     and measured one block at a time (planio.PlanBlocks), so memory does not grow with the plan."""
-    from .core.acceptance import EXIT_NOT_ACCEPTED, Acceptance, ServoReference, check_contour_bound, verdict_line
+    from .core.acceptance import EXIT_NOT_ACCEPTED, ServoReference, contour_bound, motion_verdict, verdict_line
     from .files.outputs import check_distinct
     from .files.planio import PlanBlocks, RunWriter
     from .upload.record import AchievedMetrics
@@ -271,7 +271,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     if "contour" not in plan.meta:
         raise InputError(f"{meta_path(args.plan)}: no \"contour\" entry, which simulate needs for the contour "
                          "error; a plan written by `cocontour plan` has one (copy its \"contour\" entry)")
-    check_contour_bound(args.max_contour_error)
+    contour_max = contour_bound(cell, args.max_contour_error)
     check_distinct([("the plan", args.plan), ("the plan's metadata", meta_path(args.plan))],
                    [("-o", args.output), ("-o's metadata", meta_path(args.output))])
     contour = contours.from_spec(plan.meta["contour"])
@@ -287,9 +287,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         metrics = achieved.result(min_complete=1)     # a plan has >= 1 row, all finite
         assert metrics is not None
         # the run is the reference model itself: no servo band; limits and contour error are judged
-        verdict = Acceptance(np.empty((0, 4)), cell.kp_1_s, cell.kv_1_s, cell.ts_s, band_rad=None).verdict(
-            metrics, cell.accel_limits,
-            cell.contour_error_max_m if args.max_contour_error is None else args.max_contour_error)
+        verdict = motion_verdict(metrics, cell.accel_limits, contour_max, cell.ts_s)
         meta = {
             "format": "cocontour-run/1",
             "source": "simulate",

@@ -49,6 +49,12 @@ def check_contour_bound(bound_m: float | None) -> None:
                          "(default: the cell's [acceptance] contour_error_max_m)")
 
 
+def contour_bound(cell: Any, bound_m: float | None) -> float:
+    """The contour-error bound of a run: --max-contour-error (checked), else the cell's."""
+    check_contour_bound(bound_m)
+    return cell.contour_error_max_m if bound_m is None else bound_m
+
+
 class ServoReference:
     """The reference servo model of a plan, one chunk of cycles at a time (constant memory).
 
@@ -75,17 +81,15 @@ class ServoReference:
 class Acceptance:
     """The servo-band check of a run fed in chunks of consecutive cycles, and the verdict.
 
-    plan_us: (N, 4) setpoints (rad), or anything whose [a:b] gives those rows
-    (upload/plan_raws.py), rounded to setpoint_quantum_rad where given, as the
-    nodes received them. update(k0, achieved) compares achieved (n, 4) for cycles k0 .. k0 + n - 1 with the
-    reference; chunks must come in cycle order from 0 without gaps (NaN rows
-    for lost cycles). band_rad None: no servo band (the run is the model).
+    plan_us: (N, 4) setpoints (rad) as the nodes received them (already
+    quantised), or anything whose [a:b] gives those rows (upload/plan_raws.py).
+    update(k0, achieved) compares achieved (n, 4) for cycles k0 .. k0 + n - 1
+    with the reference; chunks must come in cycle order from 0 without gaps
+    (NaN rows for lost cycles).
     """
 
-    def __init__(self, plan_us: Any, kp_1_s: float, kv_1_s: float, ts_s: float,
-                 band_rad: float | None, setpoint_quantum_rad: float | None = None) -> None:
+    def __init__(self, plan_us: Any, kp_1_s: float, kv_1_s: float, ts_s: float, band_rad: float) -> None:
         self.plan_us = plan_us
-        self.quantum = setpoint_quantum_rad
         self.band_rad = band_rad
         self.ts_s = ts_s
         self.reference = ServoReference(kp_1_s, kv_1_s, ts_s)
@@ -95,15 +99,12 @@ class Acceptance:
         self.judged = 0
 
     def update(self, k0: int, achieved: np.ndarray) -> None:
-        if self.band_rad is None or len(achieved) == 0:
+        if len(achieved) == 0:
             return
         if k0 != self.next_k:
             raise ValueError(f"acceptance: cycles {k0}.. came after {self.next_k - 1}: chunks must be consecutive")
         achieved = np.asarray(achieved, dtype=float)
-        us = np.asarray(self.plan_us[k0:k0 + len(achieved)], dtype=float)
-        if self.quantum is not None:
-            us = np.rint(us / self.quantum) * self.quantum
-        ref = self.reference.outputs(us)
+        ref = self.reference.outputs(np.asarray(self.plan_us[k0:k0 + len(achieved)], dtype=float))
         self.next_k = k0 + len(achieved)
         ok = np.all(np.isfinite(achieved), axis=1)
         if not ok.any():
@@ -118,49 +119,59 @@ class Acceptance:
     def verdict(self, metrics: dict[str, Any] | None, accel_limits: np.ndarray, contour_max_m: float,
                 quantum_rad: float | None = None, incomplete: str | None = None,
                 has_contour: bool = True) -> dict[str, Any]:
-        """{"accepted", "reasons", "checks"}: metrics is the run's (core.metrics / record's;
-        None where the plan names no contour, has_contour False, or too few cycles came),
-        accel_limits (4,) rad/s^2, quantum_rad the feedback's rounding (None: exact),
-        incomplete the reason a run stopped early (None: complete)."""
+        """{"accepted", "reasons", "checks"}: the servo band judged here, then motion_verdict's
+        checks (its arguments)."""
         reasons: list[str] = []
-        checks: dict[str, Any] = {}
         if incomplete is not None:
             reasons.append(f"the run is incomplete ({incomplete})")
-        if self.band_rad is not None:
-            dev = float(np.max(self.deviation))
-            checks["servo_band"] = {"deviation_max_rad": dev, "band_rad": self.band_rad,
-                                    "deviation_rad": dict(zip(JOINTS, map(float, self.deviation))),
-                                    "worst_cycle": self.worst_cycle, "cycles_judged": self.judged}
-            if self.judged == 0:
-                reasons.append("no cycle's feedback was recorded: the servo band cannot be judged")
-            elif dev > self.band_rad:
-                j = int(np.argmax(self.deviation))
-                reasons.append(f"the achieved joints left the reference servo model's band: {JOINTS[j]} by "
-                               f"{dev:.3g} rad at cycle {self.worst_cycle} (band {self.band_rad:.3g} rad)")
-        if metrics is None:
-            checks["joint_limits"] = checks["contour_error"] = "not judged: " + (
-                "the plan names no contour" if not has_contour else "fewer than 3 cycles recorded")
-            if has_contour:
-                reasons.append("fewer than 3 cycles recorded: the joint limits cannot be judged")
-        else:
-            stride = int(metrics.get("accel_stride", 1))
-            margin = 0.0 if quantum_rad is None else quantisation_bound(quantum_rad, self.ts_s, stride)
-            peaks = np.array([metrics["peak_acc_rad_s2"][j] for j in JOINTS])
-            bounds = np.asarray(accel_limits, dtype=float) * (1 + LIMIT_RTOL) + margin
-            over = [j for j in range(4) if peaks[j] > bounds[j]]
-            checks["joint_limits"] = {"peak_acc_rad_s2": dict(zip(JOINTS, map(float, peaks))),
-                                      "bound_rad_s2": dict(zip(JOINTS, map(float, bounds))),
-                                      "accel_stride": stride}
-            for j in over:
-                reasons.append(f"{JOINTS[j]} accelerated at {peaks[j]:.4g} rad/s^2, over its limit "
-                               f"{accel_limits[j]:.4g} (+{margin:.2g} for the feedback's rounding)")
-            if "contour_error_max_m" in metrics:
-                err = float(metrics["contour_error_max_m"])
-                checks["contour_error"] = {"max_m": err, "bound_m": contour_max_m}
-                if err > contour_max_m:
-                    reasons.append(f"the achieved contour error reached {err * 1e6:.4g} um, over the bound "
-                                   f"{contour_max_m * 1e6:.4g} um (--max-contour-error)")
+        dev = float(np.max(self.deviation))
+        checks: dict[str, Any] = {
+            "servo_band": {"deviation_max_rad": dev, "band_rad": self.band_rad,
+                           "deviation_rad": dict(zip(JOINTS, map(float, self.deviation))),
+                           "worst_cycle": self.worst_cycle, "cycles_judged": self.judged}}
+        if self.judged == 0:
+            reasons.append("no cycle's feedback was recorded: the servo band cannot be judged")
+        elif dev > self.band_rad:
+            j = int(np.argmax(self.deviation))
+            reasons.append(f"the achieved joints left the reference servo model's band: {JOINTS[j]} by "
+                           f"{dev:.3g} rad at cycle {self.worst_cycle} (band {self.band_rad:.3g} rad)")
+        motion = motion_verdict(metrics, accel_limits, contour_max_m, self.ts_s, quantum_rad, has_contour)
+        return {"accepted": not (reasons or motion["reasons"]), "reasons": reasons + motion["reasons"],
+                "checks": {**checks, **motion["checks"]}}
+
+
+def motion_verdict(metrics: dict[str, Any] | None, accel_limits: np.ndarray, contour_max_m: float, ts_s: float,
+                   quantum_rad: float | None = None, has_contour: bool = True) -> dict[str, Any]:
+    """{"accepted", "reasons", "checks"} of the joint limits and the contour error alone (a
+    simulated run, which is the servo model itself, has no servo band). metrics is the run's
+    (core.metrics / record's; None where the plan names no contour, has_contour False, or too
+    few cycles came), accel_limits (4,) rad/s^2, quantum_rad the feedback's rounding (None: exact)."""
+    reasons: list[str] = []
+    checks: dict[str, Any] = {}
+    if metrics is None:
+        checks["joint_limits"] = checks["contour_error"] = "not judged: " + (
+            "the plan names no contour" if not has_contour else "fewer than 3 cycles recorded")
+        if has_contour:
+            reasons.append("fewer than 3 cycles recorded: the joint limits cannot be judged")
         return {"accepted": not reasons, "reasons": reasons, "checks": checks}
+    stride = int(metrics.get("accel_stride", 1))
+    margin = 0.0 if quantum_rad is None else quantisation_bound(quantum_rad, ts_s, stride)
+    peaks = np.array([metrics["peak_acc_rad_s2"][j] for j in JOINTS])
+    bounds = np.asarray(accel_limits, dtype=float) * (1 + LIMIT_RTOL) + margin
+    checks["joint_limits"] = {"peak_acc_rad_s2": dict(zip(JOINTS, map(float, peaks))),
+                              "bound_rad_s2": dict(zip(JOINTS, map(float, bounds))),
+                              "accel_stride": stride}
+    for j in range(4):
+        if peaks[j] > bounds[j]:
+            reasons.append(f"{JOINTS[j]} accelerated at {peaks[j]:.4g} rad/s^2, over its limit "
+                           f"{accel_limits[j]:.4g} (+{margin:.2g} for the feedback's rounding)")
+    if "contour_error_max_m" in metrics:
+        err = float(metrics["contour_error_max_m"])
+        checks["contour_error"] = {"max_m": err, "bound_m": contour_max_m}
+        if err > contour_max_m:
+            reasons.append(f"the achieved contour error reached {err * 1e6:.4g} um, over the bound "
+                           f"{contour_max_m * 1e6:.4g} um (--max-contour-error)")
+    return {"accepted": not reasons, "reasons": reasons, "checks": checks}
 
 
 def verdict_line(what: str, verdict: dict[str, Any]) -> str:

@@ -45,7 +45,7 @@ class PlanTimes:
 
 class QuantisedSetpoints:
     """The setpoints as the nodes receive them (rad): us[a:b] = raws[a:b] * 5e-7, a block at a
-    time, for core.acceptance.Acceptance (which rounds to the quantum again: the same values)."""
+    time, for core.acceptance.Acceptance."""
 
     def __init__(self, raws: np.ndarray) -> None:
         self.raws = raws

@@ -74,7 +74,7 @@ import sys
 import time
 from pathlib import Path
 
-from ..core.acceptance import EXIT_NOT_ACCEPTED, Acceptance, check_contour_bound
+from ..core.acceptance import EXIT_NOT_ACCEPTED, Acceptance, check_contour_bound, contour_bound
 from ..core.errors import CocontourError, InputError
 from ..files.outputs import check_distinct
 from ..files.planio import meta_path
@@ -173,10 +173,8 @@ def run(args: argparse.Namespace, open_bus: OpenBus | None = None, clock: Clock 
     contour = plan_contour(plan)
     metrics = AchievedMetrics(plan.cell, contour, feedback_accel_stride(ts_s))
     band = args.servo_band if getattr(args, "servo_band", None) is not None else proto.QUANTUM_RAD
-    acceptance = Acceptance(plan.setpoints_rad, plan.cell.kp_1_s, plan.cell.kv_1_s, ts_s, band,
-                            setpoint_quantum_rad=proto.QUANTUM_RAD)
-    contour_max = getattr(args, "max_contour_error", None)
-    contour_max = plan.cell.contour_error_max_m if contour_max is None else contour_max
+    acceptance = Acceptance(plan.setpoints_rad, plan.cell.kp_1_s, plan.cell.kv_1_s, ts_s, band)
+    contour_max = contour_bound(plan.cell, getattr(args, "max_contour_error", None))
 
     clock = clock or time.monotonic
     if open_bus is None:
