@@ -157,17 +157,24 @@ _ANC_SIZE = socket.CMSG_SPACE(16) + socket.CMSG_SPACE(4)   # timespec + u32 drop
 
 
 class _BusEnds:
-    """What CanBus and PythonCanBus do alike: drain the queue, close the log and python-can's
-    bus (after the heartbeat), and `with`."""
+    """What CanBus and PythonCanBus do alike: stop the heartbeat, drain the queue, close the
+    log and python-can's bus (after the heartbeat), and `with`."""
 
     _bus: can.BusABC | None
     _log_file: CandumpLog | None
+    _heartbeat: can.broadcastmanager.CyclicSendTaskABC | None
 
     def recv_many(self, timeout_s: float) -> list[Received]:
         raise NotImplementedError
 
     def stop_heartbeat(self) -> None:
-        raise NotImplementedError
+        """Stop the host heartbeat (nodes then fault after their heartbeat timeout)."""
+        task, self._heartbeat = self._heartbeat, None
+        if task is not None:
+            try:
+                task.stop()
+            except (OSError, can.CanError):
+                pass    # the socket is gone already: nothing more is sent
 
     def drain(self, quiet_s: float = 0.05, max_s: float = 0.25) -> int:
         """Read (and log) frames until none came for quiet_s, at most max_s; return how many."""
@@ -316,15 +323,6 @@ class CanBus(_BusEnds):
                 f"broadcast manager is unavailable ({err.strerror}): sudo modprobe can-bcm") from err
         except can.CanError as err:
             raise BusError(f"cannot start the host heartbeat on {self.channel}: {err}") from err
-
-    def stop_heartbeat(self) -> None:
-        """Stop the host heartbeat (nodes then fault after their heartbeat timeout)."""
-        task, self._heartbeat = self._heartbeat, None
-        if task is not None:
-            try:
-                task.stop()
-            except (OSError, can.CanError):
-                pass    # the socket is gone already: nothing more is sent
 
     # --- receiving -------------------------------------------------------------
 
@@ -485,14 +483,6 @@ class PythonCanBus(_BusEnds):
         except (can.CanError, OSError) as err:
             raise BusError(f"cannot start the host heartbeat on {self.interface} channel "
                            f"{self.channel}: {err}") from err
-
-    def stop_heartbeat(self) -> None:
-        task, self._heartbeat = self._heartbeat, None
-        if task is not None:
-            try:
-                task.stop()
-            except (OSError, can.CanError):
-                pass
 
     def _take(self, msg: can.Message | None) -> Received | None:
         if msg is None:
