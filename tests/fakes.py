@@ -266,7 +266,8 @@ class FakeNodes:
         while self.heartbeat_s and self.next_heartbeat <= self.clock.now + max(timeout_s, 0.0):
             for n in self.nodes:
                 if n not in self.dead:
-                    self.queue.append((self.next_heartbeat, *proto.encode(proto.Heartbeat(n, self.state[n]))))
+                    # its state is read when it goes out (recv below), as a node's heartbeat carries it
+                    self.queue.append((self.next_heartbeat, proto.heartbeat_cob_id(n), None))
             if self.heartbeat_started:       # the kernel's BCM heartbeat, read back like any frame
                 self.queue.append((self.next_heartbeat, *proto.encode(proto.HostHeartbeat())))
             self.queue.sort(key=lambda e: e[0])
@@ -274,6 +275,8 @@ class FakeNodes:
         if self.queue and self.queue[0][0] <= self.clock.now + timeout_s:
             t, cob, data = self.queue.pop(0)
             self.clock.now = max(self.clock.now, t)
+            if data is None:
+                data = proto.encode(proto.Heartbeat(cob - 0x700, self.state[cob - 0x700]))[1]
             return Rx(cob, data)
         self.clock.now += max(timeout_s, 0.0)
         return None

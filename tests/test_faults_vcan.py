@@ -453,6 +453,44 @@ def test_a_rogue_nmt_start_and_a_far_setpoint_mid_upload_are_refused(cell, tmp_p
     assert d2.max() <= 10 * QUANTUM_RAD                                 # 5 rad/s^2 at Ts, not 89
 
 
+def test_a_second_device_with_node_2s_id_stops_the_upload_naming_it(cell, tmp_path, report):
+    """Issue 15: mid-upload another device with node id 2 starts sending only heartbeats
+    (0x702#05, operational, every 100 ms, as a drive that is not in this run would): no frame
+    the host alone may send, no feedback. One node sends one heartbeat a period, so the host
+    stops the run naming a duplicate node id, and both real nodes keep running."""
+    plan, run = tmp_path / "plan.csv", tmp_path / "run.csv"
+    synthetic_plan(plan, cell, 20_000)
+    with Nodes(cell, "vcan0", DEFAULT_BINARY, log_dir=tmp_path) as nodes:
+        up = Upload(plan, run)
+        at = up.wait_cycles(200)
+        stop = threading.Event()
+        s = raw_socket("vcan0")
+        t_first = time.time()
+
+        def beat() -> None:
+            while not stop.is_set():
+                send_frame(s, proto.heartbeat_cob_id(2), bytes((proto.NmtState.OPERATIONAL,)))
+                stop.wait(HEARTBEAT_PERIOD_S)
+
+        beater = threading.Thread(target=beat, daemon=True)
+        beater.start()
+        try:
+            code, out, err = up.finish()
+            t_end = time.time()
+        finally:
+            stop.set()
+            beater.join(timeout=2)
+            s.close()
+        statuses = nodes.stop()
+    assert code == 1 and statuses == {1: 0, 2: 0}, (err.splitlines()[-3:], nodes.stderr)
+    assert "another device on the bus uses node id 2 (a duplicate node id)" in err.splitlines()[-1], err[-1000:]
+    _, _, _, meta = read_run(run)
+    assert meta["complete"] is False and meta["accepted"] is False and meta["reason"] == "duplicate_node_id"
+    assert meta["cycles"] < 20_000
+    report("duplicate node id (heartbeats only)", from_cycle=at, stopped_at_cycle=meta["cycles"],
+           upload_end_after_first_duplicate_heartbeat_s=round(t_end - t_first, 2))
+
+
 # --- a channel that is down or missing --------------------------------------------------
 
 def test_a_down_channel_is_refused_with_the_command_that_brings_it_up(plan, tmp_path, capsys, report):

@@ -132,3 +132,90 @@ def test_the_node_watch_can_be_switched_off():
     fake = FakeNodes(dead_from={2: 40})
     with pytest.raises(FeedbackTimeout, match="node 2"):
         streamed_watched(fake, 100, node_timeout_s=None)
+
+
+def _beats_of(watch: NodeWatch, node: int, clock, times, host_every: int | None = 1):
+    """Feed watch node's heartbeats read at times (and a host heartbeat with every host_every-th);
+    the index of the first one it flags, or None."""
+    for i, t in enumerate(times):
+        clock.now = t
+        if host_every and i % host_every == 0:
+            watch.saw(proto.HostHeartbeat(), t)
+        if watch.saw(proto.Heartbeat(node, 5), t) is not None:
+            return i
+    return None
+
+
+def test_one_nodes_heartbeats_are_never_too_many_however_they_are_read():
+    from fakes import FakeClock
+
+    clock = FakeClock()
+    # the host was not scheduled for 2 s: 20 heartbeats of the node and 20 of its own, read at once
+    watch = NodeWatch((1, 2), 0.2, clock)
+    assert _beats_of(watch, 1, clock, [clock.now + 1e-3] * 20) is None
+    # the kernel skipped every host heartbeat: the clock still allows one a period
+    watch = NodeWatch((1, 2), 0.2, clock)
+    assert _beats_of(watch, 2, clock, [clock.now + 0.1 * (i + 1) for i in range(100)], host_every=None) is None
+    # a node's heartbeat late by 90 ms, then the next on its schedule (no drift): still one a period
+    watch = NodeWatch((1, 2), 0.2, clock)
+    t0 = clock.now
+    times = sorted(t0 + 0.1 * i + (0.09 if i % 2 else 0.0) for i in range(1, 60))
+    assert _beats_of(watch, 1, clock, times) is None
+
+
+@pytest.mark.parametrize("host_every", [1, None])
+def test_two_devices_beating_with_one_node_id_are_found_within_two_seconds(host_every):
+    from fakes import FakeClock
+
+    clock = FakeClock()
+    watch = NodeWatch((1, 2), 0.2, clock)
+    t0 = clock.now
+    first = _beats_of(watch, 1, clock, [t0 + 0.05 * (i + 1) for i in range(100)], host_every=host_every and 2)
+    assert first is not None and 0.05 * (first + 1) <= 2.0, first   # 1.5 e / P + 5.5 < 2 e / P
+    watch = NodeWatch((1, 2), 0.2, clock)
+    assert watch.saw(proto.Heartbeat(7, 5)) is None    # another node's: not counted
+
+
+def _push_at(fake: FakeNodes, k_at: int, frames) -> None:
+    """After the fake handled SYNC k_at, queue frames [(delay_s, frame)] as another device would."""
+    orig = fake.send
+
+    def send(cob, data):
+        orig(cob, data)
+        if cob == proto.SYNC_COB_ID and fake.k == k_at + 1:
+            for delay, frame in frames:
+                fake._push(delay, *proto.encode(frame))
+    fake.send = send
+
+
+@pytest.mark.parametrize("realtime", [False, True])
+def test_a_second_device_with_a_runs_node_id_stops_the_run(realtime):
+    from cocontour.upload.stops import DuplicateNodeId
+
+    fake = FakeNodes(latency_s=1e-3)    # lockstep: a cycle takes 1 ms of the fake clock
+    _push_at(fake, 200, [(0.05 + 0.1 * i, proto.Heartbeat(2, 5)) for i in range(60)])   # operational, like 2
+    with pytest.raises(DuplicateNodeId, match=r"node 2 \(robot B\) sent \d+ heartbeats in") as info:
+        streamed_watched(fake, 4000, realtime=realtime)
+    assert info.value.reason == "duplicate_node_id" and "node id 2 (a duplicate node id)" in str(info.value)
+    assert 200 < info.value.cycle < 200 + 2000, info.value.cycle    # within 2 s of the fake's clock
+
+
+@pytest.mark.parametrize("state,name", [(0x7F, "pre-operational"), (0x04, "stopped")])
+def test_a_heartbeat_in_a_state_the_host_did_not_command_stops_the_run(state, name):
+    from cocontour.upload.stops import DuplicateNodeId
+
+    fake = FakeNodes(latency_s=1e-4)
+    _push_at(fake, 100, [(0.0, proto.Heartbeat(1, state))])
+    with pytest.raises(DuplicateNodeId, match=rf"node 1 \(robot A\) sent a heartbeat in NMT state {name} "
+                                              rf"\(0x{state:02X}\) after its feedback showed it operational"):
+        streamed_watched(fake, 300)
+    # before the node's first feedback a pre-operational heartbeat is its own, sent before NMT start
+    fake = FakeNodes(latency_s=1e-4)
+    orig = fake.send
+
+    def send(cob, data):
+        if cob == proto.SYNC_COB_ID and fake.k == 0:
+            fake._push(0.0, *proto.encode(proto.Heartbeat(1, 0x7F)))
+        orig(cob, data)
+    fake.send = send
+    streamed_watched(fake, 300)

@@ -9,7 +9,7 @@ import numpy as np
 
 from ..core.errors import InputError
 from ..link import proto
-from .stops import EMCY_MEANING, NodeFault, NodeReset, SecondMaster
+from .stops import EMCY_MEANING, DuplicateNodeId, NodeFault, NodeReset, SecondMaster
 
 ROBOTS = ("A", "B")
 WINDOW = proto.CYCLE_MODULUS   # a feedback can only be matched to one of the last 16 cycles sent
@@ -346,3 +346,27 @@ def check_frame(col: Collector, frame: Any, k: int, channel: str) -> None:
             f"{node_label(frame.node, slot)} sent a boot-up message after {col.sent} cycles sent on "
             f"{channel}: it was reset or restarted mid-run, so the run stopped at cycle {k}; "
             "check its stderr and what else sends NMT on the bus", frame.node, k)
+    if (isinstance(frame, proto.Heartbeat) and col.streaming and frame.state != proto.NmtState.OPERATIONAL
+            and col.received[col.slot(frame.node)]):
+        # A node leaves operational only by an NMT command, and another master's NMT stops the
+        # run first (ForeignFrame); its heartbeats after its first feedback carry that state.
+        raise duplicate_node_error(col, frame.node, k, channel,
+                                   f"a heartbeat in NMT state {state_name(frame.state)} after its feedback "
+                                   "showed it operational, with no NMT command read from anyone")
+
+
+def state_name(state: int) -> str:
+    try:
+        return f"{proto.NmtState(state).name.lower().replace('_', '-')} (0x{state:02X})"
+    except ValueError:
+        return f"0x{state:02X} (no NMT state)"
+
+
+def duplicate_node_error(col: Collector, node: int, k: int, channel: str, what: str) -> DuplicateNodeId:
+    """The run stops on heartbeats of node that one node cannot send (`what` says which)."""
+    return DuplicateNodeId(
+        f"{node_label(node, col.slot(node))} sent {what}, after {col.sent} cycles sent on {channel}: "
+        f"another device on the bus uses node id {node} (a duplicate node id), so the run stopped at "
+        f"cycle {k}. Give every device on the bus its own node id (candump {channel} shows the heartbeats "
+        f"0x{proto.heartbeat_cob_id(node):03X}); the run's ids come from the cell file's node_id, or "
+        "--node-a/--node-b", node, k)

@@ -54,6 +54,13 @@ class DuplicateFeedback(RunStopped):
     reason = "duplicate_feedback"
 
 
+class DuplicateNodeId(RunStopped):
+    """Heartbeats of a run's node that one node cannot send: a state it was not commanded to,
+    or more of them than its heartbeat period allows. Another device has its node id."""
+
+    reason = "duplicate_node_id"
+
+
 class SecondMaster(RunStopped):
     """A frame only this host may send came from another sender (NMT, SYNC, a setpoint,
     controlwords, an SDO request to a node of the run); `reason` names which."""

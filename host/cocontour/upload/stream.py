@@ -12,7 +12,7 @@ from typing import Callable
 
 from ..link import proto
 from ..link.port import Clock, FrameLike, HostBus
-from .collector import Collector, check_frame, fault_error, node_label
+from .collector import Collector, check_frame, duplicate_node_error, fault_error, node_label
 from .options import DEFAULT_NODE_TIMEOUT_S, DEFAULT_WINDOW
 from .stops import DuplicateFeedback, FeedbackTimeout
 from .watch import NodeWatch, lost_error
@@ -53,8 +53,9 @@ class Reader:
 
     Feedback (two frames a cycle) goes by the Collector's short path; any
     other frame is decoded, and a FAULT or boot-up stops the run
-    (check_frame). The watch hears of a node once per read, at the time of
-    that read.
+    (check_frame), as do more heartbeats of a node than one node sends
+    (the watch counts them). The watch hears of a node once per read, at
+    the time of that read.
     """
 
     def __init__(self, col: Collector, watch: NodeWatch | None, channel: str,
@@ -76,8 +77,8 @@ class Reader:
                     raise fault_error(col, col.nodes[node_slot], k, self.channel)
                 continue
             frame = col.on_frame(rx.cob_id, rx.data)
-            if self.watch is not None:
-                self.watch.saw(frame, now)
+            if self.watch is not None and (excess := self.watch.saw(frame, now)) is not None:
+                raise duplicate_node_error(col, frame.node, k, self.channel, excess)
             check_frame(col, frame, k, self.channel)
         if heard and self.watch is not None:
             for slot in (0, 1):

@@ -11,6 +11,7 @@ from ..core.errors import BusError
 from ..link import proto
 from ..link.port import BusLike, Clock
 from .collector import Collector, node_label
+from .configure import NODE_HEARTBEAT_MS
 from .stops import NodeLost
 
 
@@ -24,26 +25,53 @@ class NodeWatch:
     scheduled for a while does not take that for a dead node. The stream
     only asks after a recv() that returned nothing, i.e. with the receive
     queue empty, so a frame still queued is never taken for a silence.
+
+    It also counts each node's heartbeats: one node sends at most one a
+    period (NODE_HEARTBEAT_MS, which the host configures; it never sends a
+    burst to catch up). More than HEARTBEAT_EXCESS times as many as both the
+    host's clock and the host's own heartbeats allow, plus HEARTBEAT_SLACK,
+    come from two devices with one node id. Both yardsticks must be beaten:
+    heartbeats that queued while this process was not scheduled are read in
+    a burst, but the host heartbeats queued with them; the kernel may skip
+    host heartbeats on a loaded machine, but not the clock.
     """
 
     MIN_HOST_BEATS = 2
+    HEARTBEAT_EXCESS = 1.5
+    HEARTBEAT_SLACK = 4
 
-    def __init__(self, nodes: tuple[int, int], timeout_s: float, clock: Clock) -> None:
+    def __init__(self, nodes: tuple[int, int], timeout_s: float, clock: Clock,
+                 heartbeat_s: float = NODE_HEARTBEAT_MS / 1000) -> None:
         self.timeout_s = timeout_s
         self.clock = clock
-        now = clock()
+        self.heartbeat_s = heartbeat_s
+        self.t0 = now = clock()
         self.last = {n: now for n in nodes}
         self.beats = 0
         self.beats_at = {n: 0 for n in nodes}
+        self.node_beats = {n: 0 for n in nodes}
 
-    def saw(self, frame: Any, now: float | None = None) -> None:
-        """A decoded frame was read (at now, default: the clock's time)."""
+    def saw(self, frame: Any, now: float | None = None) -> str | None:
+        """A decoded frame was read (at now, default: the clock's time). Returns what is
+        wrong when it is a heartbeat one node cannot have sent (too many), else None."""
         if isinstance(frame, proto.HostHeartbeat):
             self.beats += 1
-            return
+            return None
         node = getattr(frame, "node", None)
-        if node in self.last:
-            self.heard(node, self.clock() if now is None else now)
+        if node not in self.last:
+            return None
+        now = self.clock() if now is None else now
+        self.heard(node, now)
+        if isinstance(frame, proto.Heartbeat):
+            self.node_beats[node] = count = self.node_beats[node] + 1
+            by_clock = (now - self.t0) / self.heartbeat_s + 1
+            by_beats = self.beats * proto.HOST_HEARTBEAT_PERIOD_S / self.heartbeat_s + 1
+            allowed = self.HEARTBEAT_EXCESS * max(by_clock, by_beats) + self.HEARTBEAT_SLACK
+            if count > allowed:
+                return (f"{count} heartbeats in {now - self.t0:.2f} s (with {self.beats} of the host's own), "
+                        f"where one node with a {self.heartbeat_s * 1e3:g} ms period sends about "
+                        f"{min(by_clock, by_beats):.0f}")
+        return None
 
     def heard(self, node: int, now: float) -> None:
         """Something of this node was read at now."""
