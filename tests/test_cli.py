@@ -156,6 +156,9 @@ def test_infeasible_search_names_segment_and_suggests(tmp_path, capsys):
         (lambda t: t.replace("x_b0_m = 0.60", "x_b0_m = 0.60\ncolour = 1"), r"unknown key 'placement.colour'"),
         (lambda t: t.replace("[servo]", "[servo"), r"not valid TOML"),
         (lambda t: t.replace("meeting_point_m = [0.30, 0.30]", "meeting_point_m = [0.9, 0.30]"), r"outside a robot's reach"),
+        (lambda t: t.replace("kv_1_s = 150.0", "kv_1_s = 10.0"),
+         r"\[servo\]: kp_1_s = 25, kv_1_s = 10 at ts_s = 0.001: damping ratio .* below 0.707.* the nodes refuse"),
+        (lambda t: t.replace("ts_s = 0.001", "ts_s = 0.005"), r"fastest closed-loop pole times Ts is 0.592"),
     ],
 )
 def test_bad_cell_file_names_the_key(tmp_path, capsys, edit, match):

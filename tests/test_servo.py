@@ -88,3 +88,31 @@ def test_blocked_recurrence_equals_the_plain_loop():
             ys[k] = pos
             pos, vel = phi[0, 0] * pos + phi[0, 1] * vel + gamma[0] * us[k], phi[1, 0] * pos + phi[1, 1] * vel + gamma[1] * us[k]
         assert np.max(np.abs(simulate(us, 25.0, 150.0, 1e-3) - ys)) < 1e-13
+
+
+def test_the_hosts_gains_check_decides_as_the_node_does():
+    """core.servo.gains_problem against the node binary's own check (it refuses bad gains at
+    start-up, before it opens a socket), on random gains and sample times around every bound:
+    the same verdict and the same first clause of the reason, except within 1e-9 of a bound."""
+    exe = ROOT / "build" / "cocontour-node"
+    assert exe.exists(), "build/cocontour-node is missing: run `make firmware` (make test does)"
+    rng = np.random.default_rng(15)
+    agree = refused = 0
+    for _ in range(150):
+        kp = float(10 ** rng.uniform(-1, 4))
+        kv = kp * float(10 ** rng.uniform(0, 2.0))        # zeta from 0.5 to 5
+        ts_us = int(10 ** rng.uniform(1, 4.5))
+        out = subprocess.run([str(exe), "--kp", repr(kp), "--kv", repr(kv), "--ts-us", str(ts_us),
+                              "--channel", "cc-no-such0"], capture_output=True, text=True, timeout=10)
+        node_refused = f": --kp {kp:g} --kv {kv:g} --ts-us {ts_us}: " in out.stderr
+        assert out.returncode != 0 and (node_refused or "cc-no-such0" in out.stderr), out.stderr
+        why = servo.gains_problem(kp, kv, ts_us * 1e-6)
+        if (why is not None) != node_refused:
+            nearby = {servo.gains_problem(kp * (1 + e), kv, ts_us * 1e-6) is None for e in (-1e-9, 1e-9)}
+            assert len(nearby) == 2, (kp, kv, ts_us, why, out.stderr)
+            continue
+        agree += 1
+        if why is not None:
+            refused += 1
+            assert why.split(":")[0] in out.stderr, (why, out.stderr)
+    assert agree >= 145 and 30 <= refused <= 140, (agree, refused)

@@ -97,3 +97,32 @@ def simulate(us: np.ndarray, kp_1_s: float, kv_1_s: float, ts_s: float) -> np.nd
     xs = linear_recurrence(phi, x0, gamma[None, :, None] * us[:-1, None, :])
     ys = xs[:, 0, :]
     return ys[:, 0] if squeeze else ys
+
+
+# The gains the nodes accept at Ts (the firmware's servo.h derives the bounds): the loop
+# damped (1/sqrt(2) <= zeta <= 3), Ts small against its fastest pole, and its slowest
+# decay within the 4096 samples its limit rule sums.
+ZETA_MIN, ZETA_MAX = 1.0 / np.sqrt(2.0), 3.0
+FAST_TS_MAX = 0.25
+SLOW_TS_MIN = 4.0744e-3
+
+
+def gains_problem(kp_1_s: float, kv_1_s: float, ts_s: float) -> str | None:
+    """Why a node refuses Kp, Kv (> 0) at Ts, with what to change; None when it takes them.
+
+    Found from the closed loop's poles, the roots of s^2 + Kv s + Kp Kv."""
+    zeta = 0.5 * float(np.sqrt(kv_1_s / kp_1_s))
+    if zeta < ZETA_MIN:
+        return f"damping ratio sqrt(Kv/Kp)/2 = {zeta:.3g} is below 0.707: the servo would ring (need Kv >= 2 Kp)"
+    if zeta > ZETA_MAX:
+        return f"damping ratio sqrt(Kv/Kp)/2 = {zeta:.3g} is above 3: the servo would creep (need Kv <= 36 Kp)"
+    poles = np.roots([1.0, kv_1_s, kp_1_s * kv_1_s])
+    fast, slow = float(np.max(np.abs(poles))) * ts_s, float(np.min(-poles.real)) * ts_s
+    if fast > FAST_TS_MAX:
+        return (f"the fastest closed-loop pole times Ts is {fast:.3g}, above {FAST_TS_MAX}: Ts is not small "
+                "against the servo's time constants (a shorter ts_s, or smaller gains)")
+    if slow < SLOW_TS_MIN:
+        return (f"the slowest closed-loop decay rate times Ts is {slow:.3g}, below {SLOW_TS_MIN:.3g}: the "
+                "servo's response would not die out within the 4096 samples the nodes' limit rule sums "
+                "(a longer ts_s, or larger gains)")
+    return None

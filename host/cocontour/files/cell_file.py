@@ -18,6 +18,7 @@ from ..core.cell import (DEFAULT_CONTOUR_ERROR_MAX_M, DEFAULT_LINK_RADIUS_M, DEF
                          TS_MIN_S, Arm, Cell)
 from ..core.errors import InputError, UnreachableError
 from ..core.kinematics import ik_arm_local
+from ..core.servo import gains_problem
 
 DEFAULT_CELL_NAME = "paper.toml"
 _ROBOT_KEYS = {"l2_m", "l3_m", "accel_limit_rad_s2", "vel_limit_rad_s", "elbow", "link_radius_m", "tool_length_m",
@@ -181,14 +182,18 @@ def cell_from_dict(d: dict[str, Any], source: str) -> Cell:
                 f"{_where(where_pl, 'meeting_point_m')}: ({X}, {Y}) m is outside a robot's reach: {err}"
             ) from None
         q0 = (float(qa[0]), float(qa[1]), float(qb[0]), float(qb[1]))
+    kp, kv, ts = _number(sv, "kp_1_s", where_sv), _number(sv, "kv_1_s", where_sv), _sample_time(sv, where_sv)
+    if (why := gains_problem(kp, kv, ts)) is not None:
+        raise InputError(f"{where_sv}: kp_1_s = {kp:g}, kv_1_s = {kv:g} at ts_s = {ts:g}: {why}; "
+                         "the nodes refuse such gains at start-up")
     return Cell(
         a=a,
         b=b,
         x_b0_m=x_b0,
         start_q_rad=q0,  # type: ignore[arg-type]
-        kp_1_s=_number(sv, "kp_1_s", where_sv),
-        kv_1_s=_number(sv, "kv_1_s", where_sv),
-        ts_s=_sample_time(sv, where_sv),
+        kp_1_s=kp,
+        kv_1_s=kv,
+        ts_s=ts,
         segment_factor=n,
         min_clearance_m=min_clearance,
         contour_error_max_m=contour_max,
