@@ -2,7 +2,7 @@
  * cycle_driver.c - N lockstep cycles of one firmware node through its pure
  * API, for callgrind (instructions per cycle) and memcheck (heap use).
  *
- *     cc -O2 -Ifirmware/src bench/cycle_driver.c firmware/src/{servo,proto,cia402,drive,limit,od,node_od,node,node_cycle}.c -lm
+ *     cc -O2 -Ifirmware/src bench/cycle_driver.c firmware/src/{servo,proto,cia402,drive,limit,od,node_od,node,node_cycle,node_rx}.c -lm
  *     valgrind --tool=callgrind ./cycle-driver 2000
  *
  * The node is robot A (node 1) with cocontour-node's defaults. Start-up:

@@ -43,7 +43,7 @@ FW_ASAN_FLAGS := -fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanit
 # The pure node: no sockets, no clock, no printing (bench/firmware.py builds
 # the same set: firmware/src/*.c but main.c, cli.c and the port).
 FW_PURE_SRCS := $(addprefix firmware/src/,servo.c proto.c cia402.c drive.c limit.c od.c node_od.c node.c \
-                                           node_cycle.c)
+                                           node_cycle.c node_rx.c)
 FW_CORE_SRCS := $(FW_PURE_SRCS) firmware/src/cli.c
 FW_PORT_SRCS := firmware/src/port_socketcan.c
 FW_NODE_SRCS := $(FW_CORE_SRCS) $(FW_PORT_SRCS) firmware/src/main.c

@@ -1,8 +1,9 @@
 /*
  * node.c - the node state machine; behaviour summarised in node.h. This
  * file: init and resets, NMT, the heartbeats, EMCY and the error register,
- * the transmit queue, SDO and the frame dispatch; the servo cycle is in
- * node_cycle.c (node_priv.h), the object dictionary's view in node_od.c.
+ * the transmit queue and SDO; the servo cycle is in node_cycle.c
+ * (node_priv.h), the frame dispatch in node_rx.c, the object dictionary's
+ * view in node_od.c.
  */
 #include "node.h"
 
@@ -275,25 +276,6 @@ void node_reject(node_t *n, uint32_t *reason)
     n->status_pending |= PROTO_STATUS_REJECTED;
 }
 
-/* The valid RPDO on this COB-ID (OD_RPDO1, OD_RPDO2), or -1. */
-static int rpdo_on(const node_t *n, uint32_t id)
-{
-    for (int i = OD_RPDO1; i <= OD_RPDO2; i++) {
-        const uint32_t cob = n->pdo[i].cob_id;
-        if ((cob & OD_COB_NOT_VALID) == 0 && (cob & PROTO_COB_ID_MAX) == id) {
-            return i;
-        }
-    }
-    return -1;
-}
-
-/* Ids whose frames this node acts on. */
-static bool is_consumed_id(const node_t *n, uint32_t id)
-{
-    return id == PROTO_COB_NMT || id == PROTO_COB_SYNC || id == PROTO_COB_HOST_HEARTBEAT ||
-           rpdo_on(n, id) >= 0 || id == node_own_cob(n, PROTO_COB_SDO_RX_BASE);
-}
-
 size_t node_rx_filters(const node_t *n, node_rx_filter_t filters[NODE_RX_FILTERS])
 {
     /* Exact ids, not "any function code of this node id": a mask on the node id
@@ -328,44 +310,6 @@ size_t node_rx_filters(const node_t *n, node_rx_filter_t filters[NODE_RX_FILTERS
     return k;
 }
 
-/* Everything not consumed: sort by CANopen function code and node id. */
-static void classify_other(node_t *n, uint32_t id)
-{
-    const uint32_t function = id & 0x780u;
-    const uint32_t node_id = id & 0x07Fu;
-    bool tx_function;  /* a node transmits on it */
-    switch (function) {
-    case PROTO_COB_EMCY_BASE:
-    case PROTO_COB_TPDO1_BASE:
-    case PROTO_COB_TPDO2_BASE:
-    case 0x380u:  /* TPDO3 */
-    case 0x480u:  /* TPDO4 */
-    case PROTO_COB_SDO_TX_BASE:
-    case PROTO_COB_HEARTBEAT_BASE:
-        tx_function = true;
-        break;
-    case PROTO_COB_RPDO1_BASE:
-    case PROTO_COB_RPDO2_BASE:
-    case 0x400u:  /* RPDO3 */
-    case 0x500u:  /* RPDO4 */
-    case PROTO_COB_SDO_RX_BASE:
-        tx_function = false;
-        break;
-    default:
-        node_count(&n->counters.rx_unknown);
-        return;
-    }
-    if (id > PROTO_COB_ID_MAX || node_id == 0) {
-        node_count(&n->counters.rx_unknown);
-    } else if (node_id != n->config.node_id) {
-        node_count(&n->counters.rx_foreign);
-    } else if (tx_function) {
-        node_count(&n->counters.rx_own_cob_id);
-    } else {
-        node_count(&n->counters.rx_unsupported);  /* an RPDO not valid (bit 31) */
-    }
-}
-
 /* ---- NMT ---------------------------------------------------------------- */
 
 /* NMT start: a new plan may begin; faults whose cause is gone clear. */
@@ -380,7 +324,7 @@ static void enter_operational(node_t *n)
     node_errors_changed(n);
 }
 
-static void on_nmt(node_t *n, const node_frame_t *f)
+void node_on_nmt(node_t *n, const node_frame_t *f)
 {
     proto_nmt_t nmt;
     if (proto_nmt_unpack(&nmt, f->data, f->len) != 0) {
@@ -426,7 +370,7 @@ static bool is_nmt_state(uint8_t s)
            s == PROTO_STATE_PRE_OPERATIONAL;
 }
 
-static void on_host_heartbeat(node_t *n, const node_frame_t *f, uint64_t now_us)
+void node_on_host_heartbeat(node_t *n, const node_frame_t *f, uint64_t now_us)
 {
     proto_heartbeat_t hb;
     if (proto_heartbeat_unpack(&hb, f->data, f->len) != 0) {
@@ -523,7 +467,7 @@ void node_on_rx_batch(node_t *n, const node_rx_batch_t *batch, uint64_t now_us)
 
 /* ---- SDO (od.h; node_od.c is the node's side) --------------------------- */
 
-static void on_sdo(node_t *n, const node_frame_t *f)
+void node_on_sdo(node_t *n, const node_frame_t *f)
 {
     if (f->len != PROTO_MAX_LEN) {
         node_reject(n, &n->counters.rx_bad_length);
@@ -545,52 +489,6 @@ static void on_sdo(node_t *n, const node_frame_t *f)
 }
 
 /* ---- entry points ------------------------------------------------------- */
-
-void node_on_frame(node_t *n, const node_frame_t *f, uint64_t now_us)
-{
-    node_count(&n->counters.rx_frames);
-    /* No host timeout verdict here, though a setpoint read after the host
-     * deadline must find the fault already set: this frame may have waited
-     * in the receive queue ahead of the host's heartbeat. The verdict comes
-     * once the queue was read empty: node_on_rx_batch() gives it before the
-     * batch's frames are handed in unless a host heartbeat is among them
-     * (then the host was alive when they were read), node_process() after
-     * them. */
-
-    if (f->flags & NODE_FRAME_ERR) {
-        node_count(&n->counters.rx_error_frames);
-        return;
-    }
-    if (f->flags & NODE_FRAME_EFF) {
-        node_count(&n->counters.rx_extended);
-        return;
-    }
-    const bool consumed = is_consumed_id(n, f->id);
-    if (f->flags & (NODE_FRAME_FD | NODE_FRAME_RTR)) {
-        uint32_t *reason =
-            (f->flags & NODE_FRAME_FD) ? &n->counters.rx_fd_frames : &n->counters.rx_rtr_frames;
-        if (consumed) {
-            node_reject(n, reason);
-        } else {
-            node_count(reason);
-        }
-        return;
-    }
-
-    if (f->id == PROTO_COB_NMT) {
-        on_nmt(n, f);
-    } else if (f->id == PROTO_COB_SYNC) {
-        node_on_sync(n, f);
-    } else if (f->id == PROTO_COB_HOST_HEARTBEAT) {
-        on_host_heartbeat(n, f, now_us);
-    } else if (rpdo_on(n, f->id) >= 0) {
-        node_on_rpdo(n, rpdo_on(n, f->id), f);
-    } else if (f->id == node_own_cob(n, PROTO_COB_SDO_RX_BASE)) {
-        on_sdo(n, f);
-    } else {
-        classify_other(n, f->id);
-    }
-}
 
 static void heartbeat_producer(node_t *n, uint64_t now_us)
 {

@@ -3,9 +3,12 @@
  * own files: the rest of the firmware uses node.h.
  *
  *   node.c        init, resets, NMT, heartbeats, EMCY and the error
- *                 register, the transmit queue, SDO, the frame dispatch
+ *                 register, the transmit queue, SDO
  *   node_cycle.c  RPDOs (the protected setpoint, mapped CSP targets and
  *                 controlwords), the SYNC cycle (TPDOs), the CiA 402 drives
+ *   node_rx.c     the frame dispatch: which of their handlers a frame goes to
+ *
+ * node_rx.c calls both, node_cycle.c calls node.c, node.c neither.
  */
 #ifndef COCONTOUR_NODE_PRIV_H
 #define COCONTOUR_NODE_PRIV_H
@@ -57,6 +60,11 @@ void node_errors_changed(node_t *n);
 
 /* A frame this node consumes was refused: count it by reason and in total. */
 void node_reject(node_t *n, uint32_t *reason);
+
+/* The handlers of node.c's frames (node_rx.c hands them in). */
+void node_on_nmt(node_t *n, const node_frame_t *f);
+void node_on_host_heartbeat(node_t *n, const node_frame_t *f, uint64_t now_us);
+void node_on_sdo(node_t *n, const node_frame_t *f);
 
 /* ---- node_cycle.c ------------------------------------------------------- */
 
