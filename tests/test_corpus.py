@@ -35,10 +35,10 @@ METHODS = {
     "adaptive": ["--profile", "adaptive"],
     "balanced": ["--method", "balanced"],
 }
-# The cells whose tree search still runs out of its budget (about 10 s; README, the corpus): any other
-# cell plans or is refused at once. Each is at the last segments of the contour, where both robots
-# must come to rest (square.csv with --profile adaptive: a stretch where robot B's stream breaks).
-EXHAUSTS = {("ellipse.csv", "paper"), ("spiral.csv", "adaptive"), ("square.csv", "adaptive")}
+# The cells whose tree search runs out of its budget: none. At grid 11 alone three did (ellipse.csv with
+# the trapezoid, spiral.csv and square.csv with --profile adaptive); the grids in turn (plan/grids.py,
+# the CLI's default) plan them on 21, 21 and 15.
+EXHAUSTS: set[tuple[str, str]] = set()
 # --fastest searches many plans (30-70 s a contour): the test takes three cells, the bench all of them
 FASTEST = {"fastest": ["--fastest"], "fastest-balanced": ["--fastest", "--method", "balanced"]}
 
@@ -184,7 +184,7 @@ def test_corpus_fastest(tmp_path, capsys, name, method):
 
 def test_the_paper_method_plans_the_smooth_corpus_at_its_defaults(tmp_path, capsys):
     # the contours whose curvature the default speed allows: no refusal, no exhausted search
-    for name in ("circle.csv", "lemniscate.csv", "spiral.csv"):
+    for name in ("circle.csv", "ellipse.csv", "lemniscate.csv", "spiral.csv"):
         outcome, detail = check_outcome(tmp_path, name, [], capsys)
         assert outcome == "planned", detail
         for p in tmp_path.iterdir():

@@ -53,6 +53,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
     from .plan import speed
     from .core import profile as profiles
     from .core.metrics import JOINTS, peak_jerks
+    from .plan.grids import GRIDS, plan_grids
     from .plan.paper import PlannerOptions, plan_paper
 
     from .files.outputs import check_distinct
@@ -65,7 +66,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
 
     contour = load_contour(args.contour, ContourOptions.from_args(args))
     print(describe(contour))
-    if args.grid < 2:
+    if args.grid is not None and args.grid < 2:
         raise InputError(f"--grid must be at least 2, got {args.grid}")
     if args.budget < 1:
         raise InputError(f"--budget must be at least 1, got {args.budget}")
@@ -102,8 +103,12 @@ def cmd_plan(args: argparse.Namespace) -> int:
         else:
             profile = profiles.trapezoids(contour.length, stops, args.speed, args.accel)
         speed.check(cell, contour, profile, mono=args.mono)  # refuses at once what no search can plan
-        opts = PlannerOptions(grid=args.grid, budget=args.budget, mono=args.mono, progress=_progress_printer("plan"))
-        plan = plan_paper(cell, contour, profile, opts)
+        opts = PlannerOptions(grid=args.grid or GRIDS[0], budget=args.budget, mono=args.mono,
+                              progress=_progress_printer("plan"))
+        if args.grid is None and not args.mono:   # the grids take turns (plan/grids.py)
+            plan = plan_grids(cell, contour, profile, opts, progress=lambda msg: print(f"plan: {msg}", file=sys.stderr))
+        else:
+            plan = plan_paper(cell, contour, profile, opts)
     label = f"{'mono' if plan.mono else 'cooperative'} plan (method {plan.method})"
     clearance = collision.check(cell, plan.qs, f"the {label}")  # raises before anything is written
     metrics = motion_metrics(cell, contour, plan.qs)
@@ -175,6 +180,9 @@ def cmd_plan(args: argparse.Namespace) -> int:
         print(
             f"  planner: {st['segments']} segments of T = {cell.segment_s * 1e3:g} ms, grid {st['grid']}x{st['grid']}, "
             f"{st['nodes_expanded']} nodes expanded, {st['fold_backs']} fold-backs, {st['wall_s']:.3f} s"
+            + (f" (grids in turn: {st['expansions_all_grids']} expansions in all, "
+               + ", ".join(f"{g}: {n}" for g, n in st["grids_tried"].items()) + ")"
+               if len(st.get("grids_tried", ())) > 1 else "")
         )
     if args.fastest:
         print(f"  fastest traversal found: {plan.profile.duration_s:.4f} s ({st['fastest']})")
@@ -205,7 +213,7 @@ def _plan_fastest(args: argparse.Namespace, cell, contour):
     unused = [("--accel", args.accel != DEFAULT_ACCEL_M_S2), ("--budget", args.budget != DEFAULT_BUDGET),
               ("--jerk", args.jerk != DEFAULT_JERK_RAD_S3)]
     if args.method == "balanced":
-        unused += [("--speed", args.speed != DEFAULT_SPEED_M_S), ("--grid", args.grid != 11)]
+        unused += [("--speed", args.speed != DEFAULT_SPEED_M_S), ("--grid", args.grid is not None)]
         if args.mono:
             raise InputError("--mono is the paper's mono-robot baseline: with --fastest use it with --method paper")
     given = [name for name, set_ in unused if set_]
@@ -229,13 +237,14 @@ def _plan_fastest(args: argparse.Namespace, cell, contour):
                 + (f"{best_s:.4f} s" if np.isfinite(best_s) else "none"))
 
     trials: list = []
-    search = mono_planner() if args.mono else cooperative_planner(grid=args.grid)
+    grid = args.grid or 11                    # --fastest searches one grid: the paper's, unless given
+    search = mono_planner() if args.mono else cooperative_planner(grid=grid)
 
     def planner(cell, contour, profile):  # a trapezoid the pair cannot follow costs no search
         speed.check(cell, contour, profile, mono=args.mono)
         return search(cell, contour, profile)
 
-    say(f"searching the trapezoid for the {'mono baseline' if args.mono else f'tree search (grid {args.grid})'}")
+    say(f"searching the trapezoid for the {'mono baseline' if args.mono else f'tree search (grid {grid})'}")
     def progress(trial, best) -> None:
         trials.append(trial)
         show(trial, best)
@@ -381,7 +390,9 @@ def build_parser() -> argparse.ArgumentParser:
              "(trapezoid: no jerk bound, for comparison)",
     )
     p.add_argument("--mono", action="store_true", help="the paper's mono-robot baseline: robot B holds still")
-    p.add_argument("--grid", type=int, default=11, help="k1 x k2 grid points per axis in [-1, 1] (default 11)")
+    p.add_argument("--grid", type=int, default=None,
+                   help="k1 x k2 grid points per axis in [-1, 1] (default: 11, the paper's, then 21, 15, 13, 17, 9 "
+                        "and 19 in turn if 11 does not plan at once; with --fastest 11)")
     p.add_argument("--budget", type=int, default=DEFAULT_BUDGET,
                    help=f"node expansions before the search gives up (default {DEFAULT_BUDGET})")
     p.add_argument(

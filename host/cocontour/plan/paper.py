@@ -67,7 +67,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import Callable, Generator
 
 import numpy as np
 
@@ -253,6 +253,19 @@ def plan_paper(cell: Cell, contour: Contour, profile, opts: PlannerOptions | Non
     """Run the paper's tree search (or its mono baseline with opts.mono).
 
     profile: any speed profile with `duration_s` and a vectorised `s(t)`."""
+    search = paper_search(cell, contour, profile, opts)
+    while True:
+        try:
+            next(search)
+        except StopIteration as done:
+            return done.value
+
+
+def paper_search(cell: Cell, contour: Contour, profile, opts: PlannerOptions | None = None
+                 ) -> Generator[int, None, Plan]:
+    """plan_paper as a generator: it yields the expansions so far after each node expansion
+    (so a caller can run several searches in turn, plan/grids.py) and returns the Plan;
+    InfeasibleError when its tree or its budget is exhausted."""
     opts = opts or PlannerOptions()
     t_start = time.perf_counter()
     q0 = np.array(cell.start_q_rad, dtype=float)
@@ -523,6 +536,7 @@ def plan_paper(cell: Cell, contour: Contour, profile, opts: PlannerOptions | Non
         levels.append(expand(len(levels), child(lvl, lvl.ptr)[1]))
         if opts.progress and stats["nodes_expanded"] % report_every == 0:
             opts.progress(len(levels), n_seg, int(stats["nodes_expanded"]))
+        yield int(stats["nodes_expanded"])
 
     # the path: the chosen child at every level
     qs = np.empty((n_seg * n_sub + 1, 4))
