@@ -53,7 +53,11 @@ ACCESS = {"ro", "wo", "rw", "rwr", "rww", "const"}
 # A PDO reads what can be read, writes what can be written (CiA 306 4.6.3).
 TPDO_ACCESS = {"ro", "rw", "rwr"}
 RPDO_ACCESS = {"rw", "rww", "wo"}
-OD_ACCESS = {"A_RO": "ro", "A_CONST": "const", "A_RW": "rw", "A_RPDO": "rww"}
+# AccessType is the SDO access; CiA 306 has no value for an object that only an RPDO
+# writes (rww and wo say an SDO may write it). The protected setpoint 0x2010..0x2012
+# is such an object (od.c's A_RPDO): `ro` with PDOMapping=1, mapped by the default
+# RPDO1, is how the EDS says it (README, "CANopen"), and only these may be `ro` in an RPDO.
+OD_ACCESS = {"A_RO": "ro", "A_CONST": "const", "A_RW": "rw", "A_RPDO": "ro"}
 OD_TYPES = {"OD_INTEGER8": 0x02, "OD_INTEGER16": 0x03, "OD_INTEGER32": 0x04,
             "OD_UNSIGNED8": 0x05, "OD_UNSIGNED16": 0x06, "OD_UNSIGNED32": 0x07,
             "OD_REAL32": 0x08, "OD_VISIBLE_STRING": 0x09, "OD_INTEGER24": 0x10}
@@ -185,7 +189,10 @@ def test_default_pdo_mappings_map_mappable_objects_of_their_length():
             index, sub, length = entry >> 16, (entry >> 8) & 0xFF, entry & 0xFF
             target = objs[(index, sub)]
             assert target["PDOMapping"] == "1", f"0x{mapping:04X}:{s}"
-            assert target["AccessType"] in (RPDO_ACCESS if rpdo else TPDO_ACCESS), f"0x{mapping:04X}:{s}"
+            if rpdo and (index, sub) in rpdo_only_objects():
+                assert target["AccessType"] == "ro", f"0x{mapping:04X}:{s}"
+            else:
+                assert target["AccessType"] in (RPDO_ACCESS if rpdo else TPDO_ACCESS), f"0x{mapping:04X}:{s}"
             assert TYPES[int(target["DataType"], 16)][1] == length, f"0x{mapping:04X}:{s}"
             bits += length
         assert bits <= 64
@@ -222,6 +229,34 @@ def firmware_table() -> dict[tuple[int, int], tuple[int, str, bool]]:
         if 0x6000 <= index < 0x6800:
             rows[(index + 0x800, sub)] = v
     return rows
+
+
+def rpdo_only_objects() -> set[tuple[int, int]]:
+    """The entries od.c declares A_RPDO: read-only by SDO, written by the protected RPDO1."""
+    src = OD_C.read_text()
+    return {(int(m.group(1), 16), int(m.group(2)))
+            for m in re.finditer(r"\{(0x[0-9A-F]{4}),\s*(\d+),\s*OD_\w+,\s*A_RPDO,", src)}
+
+
+def test_the_protected_setpoint_is_sdo_read_only_and_mapped_by_rpdo1_only():
+    """0x2010:1/2, 0x2011, 0x2012: `ro`, PDOMapping=1, in the default RPDO1 (0x1600) and in
+    no TPDO. That the node refuses their SDO write as read-only (0x06010002), reads them,
+    and refuses them in a TPDO (0x06040041) is checked on the node: firmware/tests/test_od.c
+    writes every `ro` object of this EDS, tests/test_canopen_vcan.py over vcan."""
+    only = rpdo_only_objects()
+    assert only == {(0x2010, 1), (0x2010, 2), (0x2011, 0), (0x2012, 0)}
+    eds = load_eds()
+    objs = objects(eds)
+    for key in only:
+        sec = objs[key]
+        assert (sec["AccessType"], sec["PDOMapping"]) == ("ro", "1"), key
+    mapped = {}
+    for mapping in sorted(i for i in top_level(eds) if 0x1600 <= i < 0x1800 or 0x1A00 <= i < 0x1C00):
+        for s in range(1, parse_int(objs[(mapping, 0)]["DefaultValue"]) + 1):
+            entry = parse_int(objs[(mapping, s)]["DefaultValue"])
+            mapped.setdefault((entry >> 16, (entry >> 8) & 0xFF), set()).add(mapping)
+    for key in only:
+        assert mapped.get(key) == {0x1600}, (key, mapped.get(key))
 
 
 def test_the_eds_declares_exactly_the_firmware_objects():

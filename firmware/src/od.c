@@ -21,6 +21,9 @@ enum {
     V_IP_INDEX,
 };
 
+/* A_RPDO: read-only by SDO (0x06010002, as A_RO), written only by the
+ * protected RPDO1, whose counter and CRC an SDO write of one field could not
+ * pass; the EDS says `ro` with PDOMapping=1 (tests/test_eds.py). */
 enum od_access { A_RO = 0, A_CONST, A_RW, A_RPDO };
 
 /* PDO mappability: P_T in a TPDO, P_R in an RPDO, P_RT both; P_PROT only
@@ -435,11 +438,8 @@ uint32_t od_check_value(const od_app_t *app, const void *ctx, od_var_t var, int 
 static uint32_t write_value(const od_app_t *app, void *ctx, const od_entry_t *e, int axis,
                             uint32_t v)
 {
-    if (e->access == A_RO || e->access == A_CONST) {
+    if (e->access == A_RO || e->access == A_CONST || e->access == A_RPDO) {
         return OD_ABORT_READ_ONLY;
-    }
-    if (e->access == A_RPDO) {
-        return OD_ABORT_STORE;
     }
     const int at = axis + e->joint;
     const uint32_t code = od_check_value(app, ctx, (od_var_t)e->var, at, v);
@@ -554,7 +554,7 @@ static od_sdo_result_t download_initiate(od_sdo_t *sdo, const od_app_t *app, voi
         return put_abort(sdo, resp, index, sub,
                          index_exists ? OD_ABORT_NO_SUB : OD_ABORT_NO_OBJECT);
     }
-    if (e->access == A_RO || e->access == A_CONST) {
+    if (e->access == A_RO || e->access == A_CONST || e->access == A_RPDO) {
         return put_abort(sdo, resp, index, sub, OD_ABORT_READ_ONLY);
     }
     const bool expedited = (req[0] & 0x02u) != 0;

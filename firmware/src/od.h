@@ -48,10 +48,11 @@
  *   the defaults (the project's frames of proto/README.md)
  *   0x2000 1-2  INTEGER24 ro   joint actual positions of the last TPDO1
  *   0x2001      U8   ro     TPDO1 byte 6: cycle (low nibble) | status << 4
- *   0x2010 1-2  INTEGER24 rww  joint target positions of the last accepted RPDO1
- *   0x2011      U8   rww    its counter, 0x2012 U8 rww its CRC (RPDO only:
- *                           an SDO write is refused with 0x08000020, since
- *                           setpoints must pass the RPDO1 protection)
+ *   0x2010 1-2  INTEGER24 ro   joint target positions of the last accepted RPDO1
+ *   0x2011      U8   ro     its counter, 0x2012 U8 ro its CRC: read-only by
+ *                           SDO (0x06010002), RPDO-mappable (protected
+ *                           layout only), since setpoints must pass the
+ *                           RPDO1 protection
  *   0x2020 1-5  TPDO2 content: NMT state U8, flags U8, rejected U16,
  *                           missed U16, last EMCY U16 (ro)
  *   0x2030      REAL32 ro   the servo model's Kp, 1/s (--kp), 0x2031 Kv, 1/s
@@ -99,8 +100,8 @@
  * 0x06070010 segmented download initiate whose size is not the object's,
  * 0x06090030 value not allowed (modes of operation other than 8),
  * 0x06090031 value too high (following error window), 0x06090032 value
- * too low (heartbeat producer 1..9 ms), 0x08000020 SDO write of an
- * RPDO-only object, or a target refused by the limit rule, 0x08000022
+ * too low (heartbeat producer 1..9 ms), 0x08000020 a target refused by
+ * the limit rule, 0x08000022
  * (device state, above), and the PDO codes above: 0x06010000,
  * 0x06040041, 0x06040042, 0x06040043.
  */

@@ -282,8 +282,11 @@ static void test_aborts(void)
     CHECK_EQ(sdo_read(0x6865, 0, &v, &len), 0);
     CHECK_EQ(v, 0xFFFFFFFFu);
     CHECK_EQ(sdo_write(0x1017, 0, 5, 2), OD_ABORT_VALUE_LOW);
-    CHECK_EQ(sdo_write(0x2010, 1, 5, 3), OD_ABORT_STORE);
-    CHECK_EQ(sdo_write(0x2011, 0, 5, 1), OD_ABORT_STORE);
+    CHECK_EQ(sdo_write(0x2010, 1, 5, 3), OD_ABORT_READ_ONLY);   /* RPDO1 only */
+    CHECK_EQ(sdo_write(0x2010, 2, 5, 3), OD_ABORT_READ_ONLY);
+    CHECK_EQ(sdo_write(0x2011, 0, 5, 1), OD_ABORT_READ_ONLY);
+    CHECK_EQ(sdo_write(0x2012, 0, 5, 1), OD_ABORT_READ_ONLY);
+    CHECK_EQ(sdo_write(0x2010, 1, 5, 4), OD_ABORT_READ_ONLY);   /* before the length check */
     CHECK_EQ(raw_request(0xE0, 0x1000, 0, 0), OD_ABORT_COMMAND);   /* ccs 7 */
     CHECK_EQ(raw_request(0xA0, 0x1008, 0, 0), OD_ABORT_COMMAND);   /* block upload */
     CHECK_EQ(raw_request(0xC0, 0x6040, 0, 0), OD_ABORT_COMMAND);   /* block download */
@@ -684,7 +687,7 @@ static void test_od_alone(void)
     CHECK_EQ(fake_sdo(&f, &sdo, 0x23, 0x6065, 0, 0x01000000u, r), OD_SDO_ABORTED);
     CHECK_EQ(fake_sdo(&f, &sdo, 0x2B, 0x6041, 0, 6, r), OD_SDO_ABORTED);
     CHECK_EQ(fake_sdo(&f, &sdo, 0x27, 0x2010, 1, 6, r), OD_SDO_ABORTED);  /* RPDO only */
-    CHECK_EQ(le32(&r[4]), OD_ABORT_STORE);
+    CHECK_EQ(le32(&r[4]), OD_ABORT_READ_ONLY);
     CHECK_EQ(seen.writes, 0);
     CHECK_EQ(fake_sdo(&f, &sdo, 0x2B, 0x6840, 0, 0x000F, r), OD_SDO_RESPONSE);
     CHECK(r[0] == 0x60 && seen.writes == 1 && seen.var == OD_VAR_CONTROLWORD && seen.axis == 1 &&
