@@ -3,6 +3,9 @@ the firmware nodes as started by default (a CiA 402 drive each), and host/cocont
 
     tools/vcan-run -- .venv/bin/python -m pytest -m vcan tests/test_canopen_vcan.py -x -q
 
+(with COCONTOUR_E2E_PLANS set as `make test-e2e` sets it, the paper's plan is
+made on the host before the guest boots; else the guest plans it, minutes.)
+
 Node 1 is driven by canopen with proto/cocontour.eds: every object of the EDS
 is read by SDO and compared with the EDS's type and default (right after a
 reset node, as the EDS's defaults are those at boot-up), objects are written
@@ -12,15 +15,18 @@ a small subclass: BaseNode402 knows only 0x6040/0x6041, see SecondAxis402),
 and bad requests get the standard abort codes. Node 2 is driven by
 cocontour.link.cia402 over python-can, including the raw requests canopen cannot
 make (an unknown command specifier). Both nodes are then driven as standard
-CSP drives by canopen alone (test_csp_by_an_independent_master): its own PDO
-configuration maps 0x607A on both axes and 0x6064 back, its SYNC producer
-sends SYNCs without a counter, and the achieved joints are the reference
-servo model's.
+CSP drives by canopen alone: its own PDO configuration maps 0x607A on both
+axes and 0x6064 back, its SYNC producer sends SYNCs without a counter, and
+the achieved joints are the reference servo model's; periodically
+(`sync.start`) on a smooth trajectory (test_csp_by_an_independent_master),
+and the paper's whole plan paced by `sync.transmit()` in lockstep
+(test_paper_plan_by_an_independent_lockstep_master; each docstring says why).
 """
 
 from __future__ import annotations
 
 import math
+import os
 import socket
 import threading
 import time
@@ -36,9 +42,11 @@ from canopen.objectdictionary import ODArray, ODRecord, ODVariable  # noqa: E402
 from canopen.profiles.p402 import BaseNode402  # noqa: E402
 from canopen.sdo import SdoAbortedError, SdoCommunicationError  # noqa: E402
 
+import e2e_plans  # noqa: E402
 from cocontour.core.servo import simulate  # noqa: E402
-from cocontour.link import cia402  # noqa: E402
 from cocontour.files.cell_file import load_cell  # noqa: E402
+from cocontour.files.planio import read_plan  # noqa: E402
+from cocontour.link import cia402, proto  # noqa: E402
 from cocontour.upload.nodes import Nodes  # noqa: E402
 
 pytestmark = pytest.mark.vcan
@@ -318,7 +326,7 @@ def test_abort_codes(network):
         (lambda: node.sdo.download(0x6060, 0, b"\x01"), 0x06090030),
         (lambda: node.sdo.download(0x6065, 0, (0x01000000).to_bytes(4, "little")), 0x06090031),
         (lambda: node.sdo.download(0x1017, 0, b"\x05\x00"), 0x06090032),
-        (lambda: node.sdo.download(0x2010, 1, b"\x00\x00\x00"), 0x08000020),
+        (lambda: node.sdo.download(0x2010, 1, b"\x00\x00\x00"), 0x06010002),
     ]
     for call, code in cases:
         with pytest.raises(SdoAbortedError) as e:
@@ -329,6 +337,30 @@ def test_abort_codes(network):
         with node.sdo[0x1008].open("rb", block_transfer=True) as f:
             f.read()
     assert e.value.code == 0x05040001
+
+
+def test_the_protected_setpoint_is_what_the_eds_says(network):
+    """0x2010:1/2, 0x2011, 0x2012 are `ro` with PDOMapping=1 in the EDS: the node reads
+    them, refuses their SDO write as read-only, maps them in RPDO1 (its default) and
+    refuses them in a TPDO. CiA 306 has no AccessType for "written by an RPDO only"."""
+    net, node = network
+    reset_node(node)
+    od = node.object_dictionary
+    for index, sub, size in ((0x2010, 1, 3), (0x2010, 2, 3), (0x2011, 0, 1), (0x2012, 0, 1)):
+        var = od[index][sub] if sub else od[index]
+        assert (var.readable, var.writable, var.access_type) == (True, False, "ro"), hex(index)
+        assert node.sdo.upload(index, sub) == bytes(size)          # nothing received yet
+        with pytest.raises(SdoAbortedError) as e:
+            node.sdo.download(index, sub, bytes(size))
+        assert e.value.code == 0x06010002, hex(index)               # read-only
+    node.rpdo[1].read()
+    assert [(v.index, v.subindex) for v in node.rpdo[1]] == [(0x2010, 1), (0x2010, 2), (0x2011, 0), (0x2012, 0)]
+    node.sdo[0x1800][1].raw = node.sdo[0x1800][1].raw | 0x80000000  # TPDO1 not valid
+    node.sdo[0x1A00][0].raw = 0
+    with pytest.raises(SdoAbortedError) as e:
+        node.sdo[0x1A00][1].raw = 0x20100118
+    assert e.value.code == 0x06040041                               # cannot be mapped
+    reset_node(node, "RESET COMMUNICATION")                         # the default PDOs back
 
 
 def test_host_cia402_module(nodes, raw_bus):
@@ -377,36 +409,77 @@ SYNC_PERIOD_S = 0.02
 def _configure_csp(node) -> None:
     """Both axes' targets in RPDO1; TPDO1 axis 1's position and applied target,
     TPDO2 axis 2's: canopen's own PDO configuration (read, change, save by the
-    CiA 301 procedure). Each TPDO pairs y_k with the u_k of the same SYNC."""
+    CiA 301 procedure). Each TPDO pairs y_k with the u_k of the same SYNC.
+
+    Only the three PDOs used are read and saved (PdoMap.read/save): canopen's
+    PdoBase.read/save would also read RPDO2 twice and rewrite it at its
+    default, 17 SDO transfers more per node."""
     reset_node(node)
     node.sdo[0x1006].raw = 0          # 0x1019 may change only while 0x1006 is 0
     node.sdo[0x1019].raw = 0          # SYNC without a counter, as sync.start() sends it
     node.sdo[0x1006].raw = 1000
-    node.rpdo.read()
-    node.tpdo.read()
     layout = [(node.rpdo[1], (0x607A, 0x687A)), (node.tpdo[1], (0x6064, 0x607A)),
               (node.tpdo[2], (0x6864, 0x687A))]
     for pdo, indices in layout:
+        pdo.read()
         pdo.clear()
         for index in indices:
             pdo.add_variable(index)
         pdo.trans_type = 1
         pdo.enabled = True
-    node.rpdo.save()
-    node.tpdo.save()
-    node.rpdo.read()
-    node.tpdo.read()
+        pdo.save()
     for pdo, indices in layout:
+        pdo.read()
         assert tuple(v.index for v in pdo) == indices
+        assert (pdo.trans_type, pdo.enabled) == (1, True)
+
+
+def _enable_csp(drives) -> None:
+    """NMT start, then both axes of each node to operation enabled by SDO (0x06, 0x07, 0x0F)."""
+    for node in drives:
+        node.nmt.state = "OPERATIONAL"
+    time.sleep(0.05)
+    for node in drives:
+        for index in (0x6040, 0x6840):
+            for cw in (0x06, 0x07, 0x0F):
+                node.sdo[index].raw = cw
+        assert node.sdo[0x6041].raw == 0x1237 and node.sdo[0x6841].raw == 0x1237
+
+
+def _payloads(pdo, samples) -> list[bytes]:
+    """Each sample's data for an RPDO, made before the run by canopen's own encoding
+    (ODVariable.encode_raw) at its mapping's offsets; the run then sets PdoMap.data and
+    calls transmit(). PdoVariable.raw's setter would do the same work per SYNC plus two
+    debug messages per value, formatted even with logging off (a hexlified copy of the
+    data and the variable's name): about a quarter of canopen's CPU per SYNC, measured
+    natively, in a master that is CPU-bound in the guest."""
+    size = len(pdo.data)
+    out = []
+    for values in samples:
+        data = bytearray(size)
+        for var, value in zip(pdo, values):
+            data[var.offset // 8:(var.offset + var.length) // 8] = var.od.encode_raw(value)
+        out.append(bytes(data))
+    return out
 
 
 def test_csp_by_an_independent_master(network, nodes):
-    """canopen alone streams a smooth joint trajectory to both axes of both nodes in CSP.
+    """canopen alone streams a smooth joint trajectory to both axes of both nodes in CSP,
+    with its periodic SYNC producer, `sync.start(0.02)`.
 
     Each axis reports y_k (0x6064) with the target applied at SYNC k (0x607A)
     in its TPDO; the reference servo (eq. 8, from rest at the first target)
-    driven by those targets must give every y_k within a quantum, and nearly
-    every sample of the trajectory must have been applied.
+    driven by those targets must give every y_k within a quantum, the targets
+    applied must be the trajectory's in its order, ending with its last, and
+    most samples must have been applied. The next target is sent from the TPDO
+    callback on canopen's receive thread while the SYNCs come from its timer,
+    so a callback the guest runs late leaves a target held for a SYNC. That is
+    why this test streams a smooth 1 - cos trajectory of a few mrad and the
+    paper's plan goes by sync.transmit() in lockstep
+    (test_paper_plan_by_an_independent_lockstep_master): on the plan, whose
+    joints accelerate up to the 0.63 rad/s^2 limit, a held sample followed by
+    the jump to the next is an acceleration step the node's limit rule
+    refuses (EMCY 0xFF01).
     """
     net, node1 = network
     # The reference below counts servo steps by the TPDOs received, so the master must
@@ -422,25 +495,29 @@ def test_csp_by_an_independent_master(network, nodes):
     node2 = BaseNode402(2, str(EDS))
     net.add_node(node2)
     drives = (node1, node2)
+    by_id = {n.id: n for n in drives}
     amplitudes = {1: (0.004, -0.003), 2: (-0.002, 0.0035)}   # rad: within 0.63 rad/s^2
     plans = {n.id: [[round(a * (1 - math.cos(math.pi * k / CSP_SAMPLES)) / QUANTUM_RAD)
                      for a in amplitudes[n.id]] for k in range(CSP_SAMPLES + 1)] for n in drives}
-    seen: dict[tuple[int, int], list[tuple[int, int]]] = {(n.id, j): [] for n in drives for j in (0, 1)}
+    seen: dict[tuple[int, int], list[bytes]] = {(n.id, j): [] for n in drives for j in (0, 1)}
     at_sync: dict[tuple[int, int], list[int]] = {key: [] for key in seen}
+    payloads: dict[int, list[bytes]] = {}
     done = threading.Event()
 
     def send(node, k: int) -> None:
         rpdo = node.rpdo[1]
-        rpdo[0].raw, rpdo[1].raw = plans[node.id][min(k, CSP_SAMPLES)]
+        rpdo.data[:] = payloads[node.id][min(k, CSP_SAMPLES)]
         rpdo.transmit()
 
     def on_axis(node, j: int):
         def cb(pdo):
-            seen[(node.id, j)].append((pdo[0].raw, pdo[1].raw))   # (y_k, u_k)
+            seen[(node.id, j)].append(bytes(pdo.data))   # (y_k, u_k), decoded after the run
             at_sync[(node.id, j)].append(syncs[0])
             if j == 1:
                 send(node, len(seen[(node.id, 1)]))    # the next sample, before the next SYNC
-            if all(len(v) > CSP_SAMPLES + 5 for v in seen.values()):
+            # the end: every axis has answered the plan's SYNCs and applied its last target
+            if all(len(v) > CSP_SAMPLES for v in seen.values()) and all(
+                    _decode(by_id[i].tpdo[1 + a], v[-1])[1] == plans[i][-1][a] for (i, a), v in seen.items()):
                 done.set()
         return cb
 
@@ -451,13 +528,9 @@ def test_csp_by_an_independent_master(network, nodes):
             _configure_csp(node)
             node.tpdo[1].add_callback(on_axis(node, 0))
             node.tpdo[2].add_callback(on_axis(node, 1))
-            node.nmt.state = "OPERATIONAL"
-        time.sleep(0.05)
+            payloads[node.id] = _payloads(node.rpdo[1], plans[node.id])
+        _enable_csp(drives)
         for node in drives:
-            for index in (0x6040, 0x6840):                # to operation enabled by SDO
-                for cw in (0x06, 0x07, 0x0F):
-                    node.sdo[index].raw = cw
-            assert node.sdo[0x6041].raw == 0x1237 and node.sdo[0x6841].raw == 0x1237
             send(node, 0)
         net.sync.start(SYNC_PERIOD_S)
         syncing = True
@@ -467,7 +540,7 @@ def test_csp_by_an_independent_master(network, nodes):
         time.sleep(0.1)
         for node in drives:
             for j in (0, 1):
-                pairs = list(seen[(node.id, j)])
+                pairs = [_decode(node.tpdo[1 + j], d) for d in seen[(node.id, j)]]
                 achieved = [y for y, _ in pairs]
                 targets = [u for _, u in pairs]
                 ref = simulate([u * QUANTUM_RAD for u in targets], 25.0, 150.0, 1e-3)
@@ -502,6 +575,153 @@ def test_csp_by_an_independent_master(network, nodes):
         if syncing:
             net.sync.stop()
         net.unsubscribe(0x080, on_sync)
+        for node in drives:
+            node.tpdo[1].callbacks.clear()
+            node.tpdo[2].callbacks.clear()
+            node.nmt.state = "PRE-OPERATIONAL"
+            reset_node(node)
+        del net[2]
+
+
+PAPER_PLAN = "coop.csv"    # the paper's case, compensated for the servo's lag (e2e_plans.PLANS)
+
+
+@pytest.fixture(scope="module")
+def paper_raws(tmp_path_factory):
+    """The paper's plan as the host streams it: (N, 4) raw positions, 5e-7 rad each
+    (proto.quantise_array of PLAN.csv's joint columns alpha_A, beta_A, alpha_B, beta_B).
+    Made on the host before the guest boots (COCONTOUR_E2E_PLANS, tests/e2e_plans.py)."""
+    folder = e2e_plans.provide(tmp_path_factory.mktemp("plans"), [PAPER_PLAN])
+    plan = read_plan(folder / PAPER_PLAN)
+    return proto.quantise_array(plan.qs)
+
+
+def _cpu_s(pid: int) -> float:
+    """User + system CPU seconds of a process so far (/proc/PID/stat, fields 14 and 15)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _decode(pdo, data: bytes) -> tuple[int, ...]:
+    """A TPDO's values from its bytes, by canopen's mapping and its OD's decoding."""
+    return tuple(v.od.decode_raw(data[v.offset // 8:(v.offset + v.length) // 8]) for v in pdo)
+
+
+def test_paper_plan_by_an_independent_lockstep_master(network, nodes, paper_raws, report):
+    """canopen alone streams the paper's whole plan in CSP to both axes of both nodes.
+
+    The master is canopen's API only: its PDO configuration (_configure_csp),
+    RPDO1 = 0x607A, 0x687A written through its PdoMap variables and
+    transmit(), and its SYNC producer's `sync.transmit()`, sent from the TPDO
+    callback that completes a SYNC (the fourth of TPDO1, TPDO2 of both nodes),
+    right after that callback has sent the next sample's RPDOs. So every
+    target is on the bus before its SYNC, whatever the guest's speed: the
+    paper's plan (4,348 samples at Ts = 1 ms, joint accelerations up to the
+    0.63 rad/s^2 limit) cannot take a late target. A late one is a held
+    setpoint followed by a jump, an acceleration step that the node's limit
+    rule rightly refuses (EMCY 0xFF01), so a periodic `sync.start` master,
+    whose callback thread the guest sometimes runs late, is tested on a smooth
+    trajectory instead (test_csp_by_an_independent_master), and at its 20 ms
+    period the paper's plan would take 87 s.
+
+    Asserted: the target each TPDO reports applied at SYNC k (0x607A, 0x687A)
+    is sample k of the plan, for every k (none held, none skipped); every
+    achieved position (0x6064, 0x6864 at SYNC k) is within one quantum of the
+    reference servo (eq. 8, Kp 25, Kv 150, Ts 1 ms, from rest at sample 0)
+    driven by the plan; no EMCY, error register 0, both axes still
+    "operation enabled, target followed"; the node's missed and rejected
+    counts (0x2020:4, :3) unchanged over the run.
+    """
+    net, node1 = network
+    # a queue deep enough for seconds of a stalled guest (as the periodic test)
+    net.bus.socket.setsockopt(socket.SOL_SOCKET, getattr(socket, "SO_RCVBUFFORCE", 33), 1 << 23)
+    node2 = BaseNode402(2, str(EDS))
+    net.add_node(node2)
+    drives = (node1, node2)
+    samples = len(paper_raws)
+    assert samples == 4348
+    targets = {1: paper_raws[:, 0:2].tolist(), 2: paper_raws[:, 2:4].tolist()}
+    keys = [(n.id, j) for n in drives for j in (0, 1)]
+    got: dict[tuple[int, int], list[bytes]] = {key: [] for key in keys}
+    cycle = [0]                    # the SYNCs sent
+    done = threading.Event()
+
+    payloads: dict[int, list[bytes]] = {}
+
+    def send(k: int) -> None:
+        """Sample k's RPDO1 to each node, then the SYNC that applies it (counted first:
+        its TPDOs may be handled before this returns when called from the main thread)."""
+        cycle[0] = k + 1
+        for node in drives:
+            rpdo = node.rpdo[1]
+            rpdo.data[:] = payloads[node.id][k]
+            rpdo.transmit()
+        net.sync.transmit()
+
+    def on_tpdo(key):
+        def cb(pdo) -> None:
+            got[key].append(bytes(pdo.data))
+            # the SYNC is complete when each of the four TPDOs has answered it
+            if all(len(v) >= cycle[0] for v in got.values()):
+                if cycle[0] < samples:
+                    send(cycle[0])
+                else:
+                    done.set()
+        return cb
+
+    try:
+        for node in drives:
+            _configure_csp(node)
+            node.tpdo[1].add_callback(on_tpdo((node.id, 0)))
+            node.tpdo[2].add_callback(on_tpdo((node.id, 1)))
+            payloads[node.id] = _payloads(node.rpdo[1], targets[node.id])
+        _enable_csp(drives)
+        before = {n.id: (n.sdo[0x2020][3].raw, n.sdo[0x2020][4].raw) for n in drives}
+        for node in drives:
+            node.emcy.reset()
+        cpu0 = time.process_time(), {i: _cpu_s(p.pid) for i, p in nodes.procs.items()}
+        t0 = time.monotonic()
+        send(0)
+        finished = done.wait(samples * 0.2 + 30)
+        elapsed = time.monotonic() - t0
+        cpu = time.process_time() - cpu0[0], {i: _cpu_s(p.pid) - cpu0[1][i] for i, p in nodes.procs.items()}
+        assert finished, ("the master stalled", cycle[0], {k: len(v) for k, v in got.items()})
+        time.sleep(0.1)                          # any TPDO without a SYNC would come now
+        for node in drives:
+            for j in (0, 1):
+                pdo = node.tpdo[1 + j]
+                pairs = [_decode(pdo, d) for d in got[(node.id, j)]]
+                assert len(pairs) == samples, (node.id, j, len(pairs))
+                achieved = [y for y, _ in pairs]
+                applied = [u for _, u in pairs]
+                plan = [t[j] for t in targets[node.id]]
+                wrong = [k for k in range(samples) if applied[k] != plan[k]]
+                assert not wrong, (node.id, j, "held or skipped at", wrong[:5],
+                                   [(k, applied[k], plan[k]) for k in wrong[:3]])
+                ref = simulate([u * QUANTUM_RAD for u in plan], 25.0, 150.0, 1e-3)
+                bad = [k for k in range(samples) if abs(achieved[k] * QUANTUM_RAD - ref[k]) > QUANTUM_RAD]
+                assert not bad, (node.id, j, bad[:5],
+                                 [(k, achieved[k], round(ref[k] / QUANTUM_RAD)) for k in bad[:3]])
+        for node in drives:
+            assert node.emcy.log == [], (node.id, [(hex(e.code), e.register) for e in node.emcy.log])
+            old = node.sdo.RESPONSE_TIMEOUT
+            node.sdo.RESPONSE_TIMEOUT = 2.0          # the bus was busy: a slow guest answers late
+            try:
+                after = (node.sdo[0x2020][3].raw, node.sdo[0x2020][4].raw)
+                register = node.sdo[0x1001].raw
+                status = (node.sdo[0x6041].raw, node.sdo[0x6841].raw)
+            finally:
+                node.sdo.RESPONSE_TIMEOUT = old
+            assert after == before[node.id], (node.id, "rejected, missed", before[node.id], after)
+            assert register == 0, (node.id, hex(register))     # no LIMIT, no FAULT
+            assert status == (0x1237, 0x1237), (node.id, [hex(s) for s in status])
+        # where the time goes: the master's CPU (canopen and python-can, all threads) and
+        # the nodes' against the wall clock; the rest is waiting for the scheduler
+        report("paper plan by canopen in lockstep", samples=samples, seconds=round(elapsed, 1),
+               ms_per_sync=round(elapsed / samples * 1e3, 2),
+               master_cpu_ms_per_sync=round(cpu[0] / samples * 1e3, 2),
+               node_cpu_ms_per_sync={i: round(c / samples * 1e3, 2) for i, c in cpu[1].items()})
+    finally:
         for node in drives:
             node.tpdo[1].callbacks.clear()
             node.tpdo[2].callbacks.clear()
