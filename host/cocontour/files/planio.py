@@ -23,6 +23,7 @@ PlanBlocks reads PLAN.csv PLAN_BLOCK_ROWS rows at a time (simulate and upload
 stream with it) and refuses a bad file with read_plan's very message and
 line: both feed the same checks (_PlanChecks), which keep the first line of
 each kind of fault and report them in one order, whatever the blocks.
+RunBlocks does the same for RUN.csv (report streams with it).
 """
 
 from __future__ import annotations
@@ -476,13 +477,59 @@ def _check_contour_spec(where: Path, spec: Any) -> None:
                          f"{err}); write the plan again with `cocontour plan`") from None
 
 
-def read_run(path: str | Path) -> RunFile:
-    """Read RUN.csv and its RUN.json (joints may be NaN where feedback was lost)."""
+_RUN_INT_COLS = frozenset({"cycle", "status_A", "status_B"})
+
+
+def _run_head(path: str | Path) -> tuple[Path, dict[str, Any]]:
     p = Path(path)
     if not p.exists():
         raise InputError(f"{p}: no such run file; write one with `cocontour simulate` or `cocontour upload`")
-    meta = _read_meta(p)
-    data = _read_table(p, RUN_HEADER, frozenset({"cycle", "status_A", "status_B"}))
+    return p, _read_meta(p)
+
+
+def _run_fault(p: Path) -> str:
+    return f"{p}: columns t, cycle, status_A, status_B must be finite"
+
+
+def read_run(path: str | Path) -> RunFile:
+    """Read RUN.csv and its RUN.json (joints may be NaN where feedback was lost)."""
+    p, meta = _run_head(path)
+    data = _read_table(p, RUN_HEADER, _RUN_INT_COLS)
     if not np.all(np.isfinite(data[:, [0, 1, 8, 9]])):
-        raise InputError(f"{p}: columns t, cycle, status_A, status_B must be finite")
+        raise InputError(_run_fault(p))
     return RunFile(p, data[:, 0], data[:, 1].astype(int), data[:, 2:6], data[:, 6:8], data[:, 8:10].astype(int), meta)
+
+
+@dataclass
+class RunBlock:
+    k0: int                # the first row's index (its line in RUN.csv is k0 + 2)
+    ts: np.ndarray         # (n,) s
+    cycles: np.ndarray     # (n,) int
+    qs: np.ndarray         # (n, 4) rad, NaN where feedback was lost
+    rel: np.ndarray        # (n, 2) X_in, Y_in
+    statuses: np.ndarray   # (n, 2) int
+
+
+class RunBlocks:
+    """RUN.csv read block by block (PLAN_BLOCK_ROWS rows at a time), refused as read_run refuses it.
+
+    The constructor reads RUN.json (meta) as read_run does; iterating gives RunBlock's in row
+    order while the file so far has no fault; a non-finite t, cycle or status stops the blocks,
+    the rest is still parsed (a parse error further on is what read_run reports), then
+    read_run's InputError ends the iteration. Memory: one block.
+    """
+
+    def __init__(self, path: str | Path, block_rows: int | None = None) -> None:
+        self.path, self.meta = _run_head(path)
+        self.block_rows = int(PLAN_BLOCK_ROWS if block_rows is None else block_rows)
+
+    def __iter__(self) -> Iterator[RunBlock]:
+        k0, fault = 0, False
+        for data in _table_blocks(self.path, RUN_HEADER, _RUN_INT_COLS, block_rows=self.block_rows):
+            fault = fault or not np.all(np.isfinite(data[:, [0, 1, 8, 9]]))
+            if not fault:
+                yield RunBlock(k0, data[:, 0], data[:, 1].astype(int), data[:, 2:6], data[:, 6:8],
+                               data[:, 8:10].astype(int))
+            k0 += len(data)
+        if fault:
+            raise InputError(_run_fault(self.path))
