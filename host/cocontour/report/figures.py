@@ -11,6 +11,15 @@ in memory; write.py writes the files. Velocities and accelerations are those
 of `metrics`: differences at Ts, a run's accelerations over its stride
 (`cases.AccelStride`, named over the acceleration panels). Cycles whose
 feedback was lost (joints NaN, status -1) show as gaps, shaded.
+
+Every series comes from the one pass of `cases.load_case` as a min/max
+envelope (`series.Envelope`): a motion of up to 8,192 samples is drawn
+sample for sample; a longer one as 4,096 to 8,192 bins of w samples, each
+drawn as its smallest and largest value in time order, so peaks, spikes and
+the envelope show as with every sample (a gap shows where a whole bin has
+no feedback; the shading still marks every lost cycle's bin). A figure that
+draws a decimated series says so under its title, and the numbers in
+labels (peaks, maxima, minimum clearance) are of every sample.
 """
 
 from __future__ import annotations
@@ -21,12 +30,9 @@ from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
-from ..core import collision
 from ..core.cell import Cell
-from ..core.contour import Contour
-from ..core.kinematics import relative
-from ..core.metrics import accelerations, contour_errors, velocities
-from .cases import AccelStride, Case, compare_label
+from .cases import AccelStride, Case, RunStatus, compare_label
+from .motion import Motion
 
 if TYPE_CHECKING:  # matplotlib itself is imported where a figure is made
     from matplotlib.artist import Artist
@@ -46,50 +52,6 @@ MORE_COMPARE_STYLES = ("-.", ":", (0, (5, 1)), (0, (3, 1, 1, 1, 1, 1)))
 def _compare_style(i: int) -> tuple[str, Any]:
     return (COMPARE_COLOUR, "--") if i == 0 else (MORE_COMPARE_COLOURS[(i - 1) % 4], MORE_COMPARE_STYLES[(i - 1) % 4])
 
-
-
-def _start_rel(cell: Cell) -> np.ndarray:
-    """(2,) relative position (eq. 5) at the cell's start: where the desired contour's (0, 0) is."""
-    return np.array(relative(cell, np.array(cell.start_q_rad)))
-
-
-def _along_contour(contour: Contour, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Arc length s (m), signed normal error d (m, + left of travel) and unit normal of pts (N, 2).
-
-    The foot is found coarse to fine: the nearest of 400 points along the
-    contour, then the nearest of 121 points within 1.5 coarse spacings of it
-    (s good to ~L/30000; the normal there is good to far better than the
-    errors it shows). |d| is the exact distance of `Contour.distance`. NaN
-    points give NaN.
-    """
-    n = len(pts)
-    s_out, d_out, n_out = np.full(n, np.nan), np.full(n, np.nan), np.full((n, 2), np.nan)
-    idx = np.flatnonzero(np.all(np.isfinite(pts), axis=1))
-    if idx.size == 0:
-        return s_out, d_out, n_out
-    p = pts[idx]
-    length = contour.length
-    coarse = np.linspace(0.0, length, 400)
-    cps = contour.points(coarse)
-    step = coarse[1] - coarse[0]
-    offsets = np.linspace(-1.5 * step, 1.5 * step, 121)
-    s = np.empty(len(p))
-    for lo in range(0, len(p), 2048):  # chunks keep the (chunk, 400) and (chunk, 121) arrays small
-        c = p[lo : lo + 2048]
-        k = np.argmin(np.sum((c[:, None, :] - cps[None, :, :]) ** 2, axis=2), axis=1)
-        fine = np.clip(coarse[k][:, None] + offsets[None, :], 0.0, length)
-        fps = contour.points(fine.ravel()).reshape(len(c), -1, 2)
-        kk = np.argmin(np.sum((fps - c[:, None, :]) ** 2, axis=2), axis=1)
-        s[lo : lo + 2048] = fine[np.arange(len(c)), kk]
-    h = 1e-6 * length
-    tang = contour.points(np.minimum(s + h, length)) - contour.points(np.maximum(s - h, 0.0))
-    tang /= np.linalg.norm(tang, axis=1, keepdims=True)
-    normals = np.stack([-tang[:, 1], tang[:, 0]], axis=1)
-    side = np.sum((p - contour.points(s)) * normals, axis=1)
-    s_out[idx] = s
-    d_out[idx] = np.where(side < 0, -1.0, 1.0) * contour.distance(p)
-    n_out[idx] = normals
-    return s_out, d_out, n_out
 
 
 def _nice_magnification(extent_m: float, max_err_m: float) -> float:
@@ -124,13 +86,16 @@ def _png(fig) -> bytes:
     return buf.getvalue()
 
 
-def joint_figure(title: str, ts: np.ndarray, qs: np.ndarray, cell: Cell, at_rest: bool, holds_still: str = "",
-                  note: str = "", statuses: np.ndarray | None = None, accel: AccelStride | None = None) -> bytes:
+
+
+def joint_figure(title: str, motion: Motion, cell: Cell, at_rest: bool, holds_still: str = "",
+                 note: str = "", status: RunStatus | None = None, accel: AccelStride | None = None) -> bytes:
     """The 3 x 2 grid of Figs. 5-7: rows position / velocity / acceleration, columns robot A / B.
 
-    holds_still: "A" or "B" for a robot that does not move (the mono case), named in its column title.
-    statuses (n, 2): a run's status of node A and B; cycles whose feedback was lost (-1) and cycles
-    with another non-zero status are shaded in that robot's column.
+    motion: the plan's or the run's `motion.Motion` (its envelopes: every sample of a short
+    motion, each bin's min and max of a long one). holds_still: "A" or "B" for a robot that does
+    not move (the mono case), named in its column title. status: a run's statuses; cycles whose
+    feedback was lost (-1) and cycles with another non-zero status are shaded in that robot's column.
     accel: a run's acceleration stride (at_rest=False only), its label over each acceleration panel;
     None: second differences at Ts, unlabelled (a plan).
     """
@@ -141,14 +106,6 @@ def joint_figure(title: str, ts: np.ndarray, qs: np.ndarray, cell: Cell, at_rest
     stride = 1 if accel is None else accel.stride
     if at_rest and stride != 1:
         raise ValueError("a stride is for an achieved motion (at_rest=False) only")
-    vs = velocities(qs, ts_s, at_rest)
-    accs = accelerations(qs, ts_s, at_rest, stride)
-    if at_rest:  # one step before the first sample and after the last; centred on each sample
-        t_v = (np.arange(len(vs)) - 0.5) * ts_s
-        t_a = ts
-    else:  # centred on samples stride .. n - 1 - stride
-        t_v = 0.5 * (ts[:-1] + ts[1:])
-        t_a = ts[stride : len(ts) - stride]
     q0 = np.array(cell.start_q_rad)
     limits = cell.accel_limits
     vlimits = cell.vel_limits
@@ -175,27 +132,31 @@ def joint_figure(title: str, ts: np.ndarray, qs: np.ndarray, cell: Cell, at_rest
         js = [2 * col, 2 * col + 1]
         ax_q, ax_v, ax_a = axes[:, col]
         for c, j in zip(JOINT_COLOURS, js):
-            ax_q.plot(ts, qs[:, j] - q0[j], color=c, lw=1.2)
-            ax_v.plot(t_v, vs[:, j], color=c, lw=1.2)
-            ax_a.plot(t_a, accs[:, j], color=c, lw=0.9)
+            k, y, _ = motion.q.points(j)
+            ax_q.plot(k * ts_s, y - q0[j], color=c, lw=1.2)
+            k, y, _ = motion.v.points(j)
+            ax_v.plot((k + motion.v_off) * ts_s, y, color=c, lw=1.2)
+            k, y, _ = motion.a.points(j)
+            ax_a.plot((k + motion.a_off) * ts_s, y, color=c, lw=0.9)
         for c, j in zip(ls_colours, js):
             for sgn in (1, -1):
                 ax_a.axhline(sgn * limits[j], color=c, ls="--", lw=1.0)
                 if vlimits is not None and math.isfinite(vlimits[j]):
                     ax_v.axhline(sgn * vlimits[j], color=c, ls="-.", lw=1.0)
-        if statuses is not None:
-            for mask, colour, what in (
-                (statuses[:, col] == -1, "tab:red", "feedback lost (status −1)"),
-                ((statuses[:, col] != 0) & (statuses[:, col] != -1), "0.5", "other status ≠ 0"),
+        if status is not None:
+            lost = status.lost[col]
+            for flag, count, colour, what in (
+                (2 * col, lost, "tab:red", "feedback lost (status −1)"),
+                (2 * col + 1, status.nonzero[col] - lost, "0.5", "other status ≠ 0"),
             ):
-                if np.any(mask):
+                if count:
+                    centre, hit = status.flags.maxima(flag)
+                    mask = hit > 0
                     for ax in (ax_q, ax_v, ax_a):
-                        ax.fill_between(ts, 0, 1, where=mask, step="mid", color=colour, alpha=0.45, lw=0,
-                                        transform=ax.get_xaxis_transform())
-                    handles.append(Patch(color=colour, alpha=0.45,
-                                         label=f"node {robot}: {what}, {int(mask.sum())} cycles"))
-        finite = accs[:, js][np.isfinite(accs[:, js])]
-        amax = max(float(np.max(np.abs(finite))) if finite.size else 0.0, float(limits[js].max()))
+                        ax.fill_between(centre * ts_s, 0, 1, where=mask, step="mid", color=colour, alpha=0.45,
+                                        lw=0, transform=ax.get_xaxis_transform())
+                    handles.append(Patch(color=colour, alpha=0.45, label=f"node {robot}: {what}, {count} cycles"))
+        amax = max(float(max(motion.peak_acc[j] for j in js)), float(limits[js].max()))
         ax_a.set_ylim(-1.15 * amax, 1.15 * amax)
         head = f"robot {robot}" + (" (holds still)" if holds_still == robot else "")
         start = (f"start $\\alpha_{robot}$ = {q0[js[0]]:.3f} rad, $\\beta_{robot}$ = {q0[js[1]]:.3f} rad")
@@ -228,7 +189,8 @@ def _finite_extent(ys) -> tuple[float, ...]:
 
 class _Trace(NamedTuple):
     """One run in Fig. 8: its style, its relative contour (n, 2), and along the desired contour its
-    arc length s, signed normal error d and unit normal at each sample (`_along_contour`)."""
+    arc length s, signed normal error d and unit normal at each sample drawn (`motion.along_contour`:
+    every sample of a short run, each bin's smallest and largest d of a long one)."""
 
     colour: str
     ls: Any
@@ -237,6 +199,7 @@ class _Trace(NamedTuple):
     s: np.ndarray
     d: np.ndarray
     normals: np.ndarray
+    d_max: float  # the largest |d| of every sample (m), drawn or not
 
 
 def contour_figure(main: Case, compares: list[Case]) -> bytes:
@@ -247,10 +210,11 @@ def contour_figure(main: Case, compares: list[Case]) -> bytes:
         cases.append((c, *_compare_style(i), f"{compare_label(i, len(compares))} ({c.name})"))
     traces = []
     for case, colour, ls, label in cases:
-        pts = case.run.rel - _start_rel(case.cell)
-        s, d, normals = _along_contour(case.contour, pts)
-        traces.append(_Trace(colour, ls, label, pts, s, d, normals))
-    max_err = max(float(np.nanmax(np.abs(t.d))) for t in traces)
+        along = case.run_motion.along
+        assert along is not None
+        _, d, pay = along.points(0)
+        traces.append(_Trace(colour, ls, label, pay[:, 0:2], pay[:, 2], d, pay[:, 3:5], case.run_motion.err_max_d))
+    max_err = max(t.d_max for t in traces)
     desired = contour.points(np.linspace(0.0, contour.length, 2000))
     span = np.ptp(desired, axis=0)
     extent = float(max(span.max(), 1e-9))
@@ -262,7 +226,8 @@ def contour_figure(main: Case, compares: list[Case]) -> bytes:
     top_in = 9.8 * aspect + 1.4  # the axes' width times the aspect (margins 6%), + titles and the legend below
     fig = _new_figure(width_in, top_in + 4.5)
     ax_c, ax_e = fig.subplots(2, 1, height_ratios=[top_in, 3.0])
-    fig.suptitle("Relative contour (eq. 5): desired, achieved and compared, cf. the paper's Fig. 8", fontsize=12)
+    fig.suptitle("Relative contour (eq. 5): desired, achieved and compared, cf. the paper's Fig. 8"
+                 + _decimation_note([(label, c.run_motion) for c, _, _, label in cases]), fontsize=12)
     ax_c.plot(desired[:, 0] * 1e3, desired[:, 1] * 1e3, color=DESIRED_COLOUR, lw=3.0, alpha=0.3,
               label="desired contour")
     for t in traces:
@@ -289,7 +254,7 @@ def contour_figure(main: Case, compares: list[Case]) -> bytes:
 
     for t in traces:
         ax_e.plot(t.s * 1e3, t.d * 1e6, color=t.colour, ls=t.ls, lw=1.3,
-                  label=f"{t.label}: max |error| {np.nanmax(np.abs(t.d)) * 1e6:.3g} µm")
+                  label=f"{t.label}: max |error| {t.d_max * 1e6:.3g} µm")
     ax_e.axhline(0.0, color=DESIRED_COLOUR, lw=0.8, alpha=0.5)
     ax_e.set_xlabel("arc length along the desired contour (mm)")
     ax_e.set_ylabel("normal error (µm)\n+ = left of travel")
@@ -303,18 +268,15 @@ def error_figure(main: Case, compares: list[Case]) -> bytes:
     """Normal contour error (µm) over time of the commanded stream, the run and the compare runs."""
     fig = _new_figure(11.0, 5.5)
     ax = fig.subplots()
-    fig.suptitle("Normal contour error over time", fontsize=12)
-    series = [
-        (main.plan.ts, contour_errors(main.cell, main.contour, main.plan.desired), PLAN_COLOUR, "-",
-         f"commanded ({main.name} plan)"),
-        (main.run.ts, contour_errors(main.cell, main.contour, main.run.qs), RUN_COLOUR, "-", f"run ({main.name})"),
-    ]
+    series = [(main.plan_motion, PLAN_COLOUR, "-", f"commanded ({main.name} plan)"),
+              (main.run_motion, RUN_COLOUR, "-", f"run ({main.name})")]
     for i, c in enumerate(compares):
-        series.append((c.run.ts, contour_errors(c.cell, c.contour, c.run.qs), *_compare_style(i),
-                       f"{compare_label(i, len(compares))} ({c.name})"))
-    for ts, errs, colour, ls, label in series:
-        e_max = float(np.nanmax(errs)) * 1e6 if np.any(np.isfinite(errs)) else float("nan")
-        ax.plot(ts, errs * 1e6, color=colour, ls=ls, lw=1.3, label=f"{label}: max {e_max:.3g} µm")
+        series.append((c.run_motion, *_compare_style(i), f"{compare_label(i, len(compares))} ({c.name})"))
+    fig.suptitle("Normal contour error over time" + _decimation_note([(x[3], x[0]) for x in series]), fontsize=12)
+    for motion, colour, ls, label in series:
+        k, errs, _ = motion.err.points(0)
+        e_max = motion.metrics["contour_error_max_m"] * 1e6
+        ax.plot(k * main.cell.ts_s, errs * 1e6, color=colour, ls=ls, lw=1.3, label=f"{label}: max {e_max:.3g} µm")
     ax.set_xlabel("time (s)")
     ax.set_ylabel("normal contour error (µm)")
     top = ax.get_ylim()[1]
@@ -324,22 +286,34 @@ def error_figure(main: Case, compares: list[Case]) -> bytes:
     return _png(fig)
 
 
+def _decimation_note(motions: list[tuple[str, Motion]]) -> str:
+    """A second title line when a series is drawn decimated: how (series.Envelope), else ''."""
+    long = [(label, m) for label, m in motions if m.decimated]
+    if not long:
+        return ""
+    w = max(m.q.w for _, m in long)
+    return (f"\n(long series drawn as bins of up to {w:,} samples, each bin's smallest and largest value: "
+            f"{', '.join(f'{label} {m.rows:,} samples' for label, m in long)})")
+
+
 def clearance_figure(main: Case, compares: list[Case]) -> bytes:
     """Clearance (mm) between the arms' link capsules over time: each plan (commanded) and run (achieved),
     the minimum of each marked and named, and the cell's minimum clearance."""
     fig = _new_figure(11.0, 5.5)
     ax = fig.subplots()
-    fig.suptitle("Clearance between the two arms' link capsules (tool ends left out)", fontsize=12)
     cases = [(main, RUN_COLOUR, "-", main.name)]
     for i, c in enumerate(compares):
         cases.append((c, _compare_style(i)[0], "-", f"{compare_label(i, len(compares))}: {c.name}"))
+    fig.suptitle("Clearance between the two arms' link capsules (tool ends left out)" + _decimation_note(
+        [(f"{label} {what}", m) for c, _, _, label in cases
+         for what, m in (("plan", c.plan_motion), ("run", c.run_motion))]), fontsize=12)
     required = set()
     for case, colour, _, label in cases:
         required.add(case.cell.min_clearance_m)
-        for qs, ls, what in ((case.plan.desired, "-", "commanded"), (case.run.qs, ":", "achieved")):
-            ts = np.arange(len(qs)) * case.cell.ts_s
-            clr = collision.min_clearance(case.cell, qs)
-            ax.plot(ts, clr.series_m * 1e3, color=colour, ls=ls, lw=1.3 if ls == "-" else 1.6,
+        for motion, ls, what in ((case.plan_motion, "-", "commanded"), (case.run_motion, ":", "achieved")):
+            k, series_m, _ = motion.clr.points(0)
+            clr = motion.clearance
+            ax.plot(k * case.cell.ts_s, series_m * 1e3, color=colour, ls=ls, lw=1.3 if ls == "-" else 1.6,
                     label=f"{label}, {what}: min {clr.min_m * 1e3:.3g} mm at {clr.t_s:.2f} s "
                           f"(A{clr.link_a}-B{clr.link_b})")
             if what == "commanded":

@@ -17,13 +17,9 @@ import json
 import math
 from typing import Any, Callable
 
-import numpy as np
-
-from ..core import collision
-from ..core.cell import Cell
-from ..core.metrics import JOINTS, peak_jerks
-from ..files.planio import PlanFile, RunFile
-from .cases import AccelStride, Case, compare_label
+from ..core.metrics import JOINTS
+from .cases import AccelStride, Case, PlanHead, compare_label
+from .motion import Motion
 
 FIG5 = "fig5_plan_joints.png"
 FIG6 = "fig6_run_joints.png"
@@ -50,31 +46,31 @@ def fig7_name(i: int) -> str:
     return FIG7 if i == 0 else f"fig7_compare{i + 1}_joints.png"
 
 
-def _run_info(run: RunFile, plan: PlanFile) -> dict[str, Any]:
-    st = run.statuses
+def _run_info(c: Case) -> dict[str, Any]:
+    run, st = c.run, c.status
     info: dict[str, Any] = {
         "path": str(run.path),
         "source": run.meta.get("source"),
         "complete": run.meta.get("complete"),
-        "cycles": run.meta.get("cycles", len(run.ts)),
-        "rows": int(len(run.ts)),
-        "plan_samples": int(len(plan.ts)),
-        "nonzero_status_cycles": {"A": int(np.sum(st[:, 0] != 0)), "B": int(np.sum(st[:, 1] != 0))},
-        "lost_cycles": {"A": int(np.sum(st[:, 0] == -1)), "B": int(np.sum(st[:, 1] == -1))},
-        "cycles_without_joints": int(np.sum(~np.all(np.isfinite(run.qs), axis=1))),
+        "cycles": run.meta.get("cycles", run.rows),
+        "rows": int(run.rows),
+        "plan_samples": int(c.plan.rows),
+        "nonzero_status_cycles": {"A": st.nonzero[0], "B": st.nonzero[1]},
+        "lost_cycles": {"A": st.lost[0], "B": st.lost[1]},
+        "cycles_without_joints": st.without_joints,
     }
     if "bus" in run.meta:
         info["bus"] = run.meta["bus"]
     return info
 
 
-def _plan_info(plan: PlanFile) -> dict[str, Any]:
+def _plan_info(plan: PlanHead) -> dict[str, Any]:
     return {
         "path": str(plan.path),
         "mono": plan.meta.get("mono"),
         "method": plan.meta.get("method"),
         "contour": plan.meta.get("contour"),
-        "samples": int(len(plan.ts)),
+        "samples": int(plan.rows),
         "ts_s": plan.ts_s,
         "planner": plan.meta.get("planner"),
         "compensation": plan.meta.get("compensation", {"method": "none"}),
@@ -91,21 +87,20 @@ def _accel_info(a: AccelStride) -> dict[str, Any]:
     }
 
 
-def _extras(cell: Cell, qs: np.ndarray, at_rest: bool) -> dict[str, Any]:
+def _extras(motion: Motion) -> dict[str, Any]:
     """What motion_metrics does not hold: the clearance, and for a commanded stream the peak jerk."""
-    c = collision.min_clearance(cell, qs)
-    out: dict[str, Any] = {"clearance": {k: v for k, v in c.to_dict().items()}}
-    if at_rest:
-        out["peak_jerk_rad_s3"] = dict(zip(JOINTS, map(float, peak_jerks(qs, cell.ts_s))))
+    out: dict[str, Any] = {"clearance": dict(motion.clearance.to_dict())}
+    if motion.peak_jerk is not None:
+        out["peak_jerk_rad_s3"] = dict(zip(JOINTS, map(float, motion.peak_jerk)))
     return out
 
 
 def build_summary(main: Case, compares: list[Case], files: list[str]) -> dict[str, Any]:
     def case(c: Case) -> dict[str, Any]:
         return {
-            "run": {**_run_info(c.run, c.plan), "metrics": c.run_metrics, "acceleration": _accel_info(c.accel),
-                    **_extras(c.cell, c.run.qs, False)},
-            "plan": {**_plan_info(c.plan), "metrics": c.plan_metrics, **_extras(c.cell, c.plan.desired, True)},
+            "run": {**_run_info(c), "metrics": c.run_metrics, "acceleration": _accel_info(c.accel),
+                    **_extras(c.run_motion)},
+            "plan": {**_plan_info(c.plan), "metrics": c.plan_metrics, **_extras(c.plan_motion)},
         }
 
     out: dict[str, Any] = {
@@ -121,12 +116,18 @@ def build_summary(main: Case, compares: list[Case], files: list[str]) -> dict[st
                          "plan")
     named = [("run", main)] + [(compare_label(i, len(compares)), c) for i, c in enumerate(compares)]
     for name, c in named:
-        gaps = int(np.sum(~np.all(np.isfinite(c.run.qs), axis=1)))
+        gaps = c.status.without_joints
         if gaps:
             notes.append(
                 f"the {name} has {gaps} cycles without feedback; its peaks and H leave out every "
                 f"difference that touches one of them (fig. 6 shows the gaps as they are)"
             )
+    for name, c in named:
+        for what, m in ((f"the {name}'s plan", c.plan_motion), (f"the {name}", c.run_motion)):
+            if m.decimated:
+                notes.append(f"{what} has {m.rows:,} samples: its figures draw each series as {m.q.bins:,} bins of "
+                             f"{m.q.w:,} samples, each bin's smallest and largest value (peaks kept); every "
+                             "number here is of every sample")
     if notes:
         out["notes"] = notes
     out["files"] = files

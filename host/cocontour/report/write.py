@@ -50,10 +50,9 @@ never mixes two reports.
 from __future__ import annotations
 
 import contextlib
+import gc
 import json
 from pathlib import Path
-
-import numpy as np
 
 from ..core.errors import InputError
 from ..files.atomic import write_files
@@ -83,6 +82,17 @@ def _write_all(out_dir: Path, contents: dict[str, bytes]) -> list[Path]:
         return write_files({out_dir / name: data for name, data in contents.items()})
     except OSError as err:
         raise InputError(f"{out_dir}: cannot write the report: {err.strerror or err}") from err
+
+
+def _collected(png: bytes) -> bytes:
+    """A figure's PNG once the figure is gone: a figure is a web of reference cycles that only the
+    collector frees, so the report's peak memory is one figure's, not the sum of them all."""
+    gc.collect()
+    return png
+
+
+def _note(*parts: str) -> str:
+    return "\n".join(p for p in parts if p)
 
 
 def write_report(
@@ -117,30 +127,31 @@ def write_report(
                                   f"it name the PLAN.csv that run followed"))
 
     figs: dict[str, bytes] = {}
-    figs[FIG5] = joint_figure(
+    figs[FIG5] = _collected(joint_figure(
         f"Commanded joint motion of the plan ({main.mode}, method {main.plan.meta.get('method', '?')}), "
         "cf. the paper's Fig. 5",
-        main.plan.ts, main.plan.desired, main.cell, at_rest=True, holds_still=main.holds_still,
-        note=str(main.plan.path),
-    )
-    lost = int(np.sum(~np.all(np.isfinite(main.run.qs), axis=1)))
-    figs[FIG6] = joint_figure(
+        main.plan_motion, main.cell, at_rest=True, holds_still=main.holds_still,
+        note=_note(str(main.plan.path), main.plan_motion.decimation("drawn decimated")),
+    ))
+    lost = main.status.without_joints
+    figs[FIG6] = _collected(joint_figure(
         f"Achieved joint motion of the run ({main.mode} plan, source {main.run.meta.get('source', '?')}), "
         f"cf. the paper's Fig. 6",
-        main.run.ts, main.run.qs, main.cell, at_rest=False, holds_still=main.holds_still,
-        note=str(main.run.path) + (f"; {lost} cycles without feedback show as gaps" if lost else ""),
-        statuses=main.run.statuses, accel=main.accel,
-    )
+        main.run_motion, main.cell, at_rest=False, holds_still=main.holds_still,
+        note=_note(str(main.run.path) + (f"; {lost} cycles without feedback show as gaps" if lost else ""),
+                   main.run_motion.decimation("drawn decimated")),
+        status=main.status, accel=main.accel,
+    ))
     for i, compare in enumerate(compares):
-        figs[fig7_name(i)] = joint_figure(
+        figs[fig7_name(i)] = _collected(joint_figure(
             f"Commanded joint motion of the {compare_label(i, len(compares))}'s plan ({compare.mode}, method "
             f"{compare.plan.meta.get('method', '?')}), cf. the paper's Fig. 7",
-            compare.plan.ts, compare.plan.desired, compare.cell, at_rest=True, holds_still=compare.holds_still,
-            note=str(compare.plan.path),
-        )
-    figs[FIG8] = contour_figure(main, compares)
-    figs[ERR] = error_figure(main, compares)
-    figs[CLEARANCE] = clearance_figure(main, compares)
+            compare.plan_motion, compare.cell, at_rest=True, holds_still=compare.holds_still,
+            note=_note(str(compare.plan.path), compare.plan_motion.decimation("drawn decimated")),
+        ))
+    figs[FIG8] = _collected(contour_figure(main, compares))
+    figs[ERR] = _collected(error_figure(main, compares))
+    figs[CLEARANCE] = _collected(clearance_figure(main, compares))
     names = list(figs) + [SUMMARY_MD, SUMMARY_JSON]
     summary = finite_or_none(build_summary(main, compares, names))
     contents = dict(figs)
