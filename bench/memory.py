@@ -1,4 +1,4 @@
-"""Memory benchmark: peak RSS and wall time of `cocontour simulate` and `upload` on long plans.
+"""Memory benchmark: peak RSS and wall time of `cocontour simulate`, `report` and `upload` on long plans.
 
 Each size runs the real CLI in its own process; its peak resident set is
 that child's ru_maxrss (os.wait4), its wall time the parent's clock around
@@ -7,6 +7,10 @@ it. The plan is synthetic but a real one: the paper's S-curve plan
 as many times as the size needs, so every row is a valid, limit-keeping
 setpoint and the run is judged as any other (five columns; a compensated
 plan's nine only parse longer). Plans are cached in out/bench/memory/.
+
+report: `cocontour report` of the run simulate has just written (RUN.csv and
+the plan, read in one streaming pass; the figures and summary written to
+out/bench/memory/report-N/), in its own process as simulate is.
 
 upload: the peak RSS and wall time of `cocontour upload` up to the moment
 it opens the bus (the plan read, checked, quantised and packed: all the
@@ -17,8 +21,9 @@ COCONTOUR_BENCH_MEMORY_FAKE=1 the whole upload runs too, on tests/fakes.py's
 FakeNodes (about 250 us a cycle, the fake's own Python: 1,000,000 rows in
 about 4 min).
 
-Sizes: --quick 100,000 and 1,000,000 rows (about 25 s here); the full run adds
-10,000,000 (COCONTOUR_BENCH_MEMORY_ROWS=N,M,... chooses others). Memory
+Sizes: --quick 100,000 and 1,000,000 rows (about 2 min here, most of it report's); the full
+run adds 10,000,000 (COCONTOUR_BENCH_MEMORY_ROWS=N,M,... chooses others).
+COCONTOUR_BENCH_MEMORY_ONLY=report runs simulate (to make the run) and report only. Memory
 bounded by design means the peak stays flat as the rows grow, and the
 time per million rows stays about the same (linear time).
 """
@@ -27,6 +32,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 import time
@@ -171,6 +177,7 @@ def _sizes(quick: bool) -> tuple[int, ...]:
 def run(quick: bool) -> Section:
     sec = Section("memory", "python -m bench memory" + (" --quick" if quick else ""))
     rows_done: dict[str, list[tuple[int, float, float]]] = {}
+    only = os.environ.get("COCONTOUR_BENCH_MEMORY_ONLY", "")
     for rows in _sizes(quick):
         plan = synthetic_plan(rows)
         out = WORK / f"run-{rows}.csv"
@@ -182,8 +189,21 @@ def run(quick: bool) -> Section:
         sec.add(f"simulate, {rows:,} rows: peak RSS", rss, "MB", fmt="{:.0f}")
         sec.add(f"simulate, {rows:,} rows: wall time", wall, "s", fmt="{:.1f}")
         sec.add(f"simulate, {rows:,} rows: wall time per million rows", wall / rows * 1e6, "s", fmt="{:.1f}")
+        if only in ("", "report"):
+            report_dir = WORK / f"report-{rows}"
+            shutil.rmtree(report_dir, ignore_errors=True)
+            code, wall, rss = cli(["report", str(out), "-o", str(report_dir)])   # the run simulate just wrote
+            if code != 0:
+                sec.not_run.append(f"report, {rows:,} rows: exited {code}")
+            else:
+                rows_done.setdefault("report", []).append((rows, wall, rss))
+                sec.add(f"report, {rows:,} rows: peak RSS", rss, "MB", fmt="{:.0f}")
+                sec.add(f"report, {rows:,} rows: wall time", wall, "s", fmt="{:.1f}")
+                sec.add(f"report, {rows:,} rows: wall time per million rows", wall / rows * 1e6, "s", fmt="{:.1f}")
         out.unlink(missing_ok=True)
         out.with_suffix(".json").unlink(missing_ok=True)
+        if only == "report":
+            continue
         try:
             wall, rss = upload_to_bus(plan, out)
         except RuntimeError as err:
@@ -205,6 +225,7 @@ def run(quick: bool) -> Section:
             out.with_suffix(".json").unlink(missing_ok=True)
     sec.details["runs"] = {k: [{"rows": r, "wall_s": w, "peak_rss_mb": m} for r, w, m in v]
                            for k, v in rows_done.items()}
+    sec.notes.append("report: of simulate's run of the same plan, in one pass over RUN.csv and PLAN.csv")
     sec.notes.append("peak RSS: the child process's ru_maxrss (the Python interpreter and numpy are ~40 MB "
                      "of it); plan: the paper's uncompensated S-curve plan forward and back")
     return sec
