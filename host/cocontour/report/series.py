@@ -59,7 +59,7 @@ class Diffs:
 
     def _take(self, ext: np.ndarray) -> tuple[int, np.ndarray] | None:
         keep = self.width - 1
-        self._tail = ext[len(ext) - keep:] if keep else ext[:0]
+        self._tail = ext[max(0, len(ext) - keep):] if keep else ext[:0]
         if len(ext) < self.width:
             return None
         out = self.fn(ext)
