@@ -36,7 +36,8 @@ from ..core.metrics import quantisation_bound, quantised_stride
 from ..files.planio import PlanBlocks, RunBlock, RunBlocks, meta_path
 from ..link.proto import QUANTUM_RAD
 from .motion import Motion, MotionStream
-from .series import MAX_BINS, Envelope
+from . import series
+from .series import Envelope
 
 
 def compare_label(i: int, n: int) -> str:
@@ -297,7 +298,7 @@ class _RunPass:
 
 
 def load_case(run_path: Path, plan_path: Path | None, hint: str, block_rows: int | None = None,
-              max_bins: int = MAX_BINS) -> Case:
+              max_bins: int | None = None) -> Case:
     """The run, its plan (plan_path, else the one RUN.json names) and their metrics; hint ends every
     error about the plan (how to name the right one).
 
@@ -305,8 +306,10 @@ def load_case(run_path: Path, plan_path: Path | None, hint: str, block_rows: int
     memory independent of their length. A bad file is refused with the error the whole-file
     readers gave, in their order: the run's file first (its fault wins wherever it is), then
     the plan's, then a run that does not follow the plan (sample count, then time), the
-    contour, too few cycles with feedback, the stride in RUN.json.
+    contour, too few cycles with feedback, the stride in RUN.json. max_bins: the figures'
+    envelopes (series.Envelope; default series.MAX_BINS).
     """
+    max_bins = series.MAX_BINS if max_bins is None else max_bins
     run = RunBlocks(run_path, block_rows)
     later: list[InputError] = []   # errors of the plan, raised after the whole run has been read
     try:

@@ -37,9 +37,17 @@ every difference touching them out of the summary's numbers (a note says so). A 
 the plan's Ts and sample count, except an upload that stopped early
 ("complete": false), which is reported against the first part of its plan.
 
-The parts: cases.py finds and loads each run and its plan, figures.py
-renders the figures (the only module that imports matplotlib), summary.py
-makes the summary; this module prepares OUT and writes the files. Every
+Memory does not grow with the run: each run and its plan are read in one
+pass, block by block, and every number and drawn series is taken as the
+blocks go. Every number is of every sample; a series of more than 8,192
+samples is drawn as bins of its min and max (peaks kept), which the figure's
+title and the summary's notes say.
+
+The parts: cases.py finds each run and its plan and reads them in one pass,
+motion.py takes a motion's metrics and series block by block, series.py the
+differences and min/max envelopes it uses, figures.py renders the figures
+(the only module that imports matplotlib), summary.py makes the summary;
+this module prepares OUT and writes the files. Every
 figure is rendered in memory first; the files are then written atomically
 (files/atomic.py: temporaries in OUT, fsynced, renamed), so an error leaves
 no half-written figure. OUT is created if its parent exists; a fig7 left in
