@@ -180,6 +180,22 @@ def test_envelope_keeps_each_bins_min_and_max_in_sample_order(n, max_bins, seed)
     assert np.nanmax(vals) == 1e6
 
 
+def test_by_position_keeps_each_stretchs_min_and_max_with_its_payload():
+    rng = np.random.default_rng(6)
+    x, y = rng.uniform(0, 10, size=20_000), rng.normal(size=20_000)
+    y[::97] = np.nan
+    b = series.ByPosition(10.0, 2, bins=50)
+    for k in range(0, len(x), 777):
+        b.add(x[k : k + 777], y[k : k + 777], np.column_stack([x, y])[k : k + 777])
+    (lo, plo), (hi, phi) = b.curves()
+    which = np.minimum((x / 10 * 50).astype(int), 49)
+    for i in range(50):
+        mine = y[(which == i) & np.isfinite(y)]
+        assert (lo[i], hi[i]) == (mine.min(), mine.max())
+        assert plo[i, 1] == lo[i] and phi[i, 1] == hi[i]          # the payload of that very sample
+        assert int(plo[i, 0] / 10 * 50) == i
+
+
 def test_diffs_over_blocks_equal_the_whole_array_difference():
     rng = np.random.default_rng(5)
     q = rng.normal(size=(500, 4))
@@ -238,7 +254,8 @@ def test_a_run_longer_than_a_block_gets_every_file_and_says_what_was_decimated(f
     assert len(notes) == 2 and all(f"{rows:,} samples" in n for n in notes), s["notes"]
     assert "bins of" in (out / "summary.md").read_text()
     for title, fig in figs.items():
-        assert "bins of" in fig.get_suptitle(), title
+        what = "per stretch of contour" if title.startswith("Relative contour") else "bins of"
+        assert what in fig.get_suptitle(), title
 
 
 def test_the_decimated_figures_keep_the_peaks(oracles, long_report):
@@ -258,6 +275,12 @@ def test_the_decimated_figures_keep_the_peaks(oracles, long_report):
     assert set(traces) == {"paper, commanded", "paper, achieved"}, set(traces)
     assert np.nanmin(traces["paper, commanded"]) == pytest.approx(want["plan_clr"].min_m * 1e3, rel=1e-15)
     assert np.nanmin(traces["paper, achieved"]) == pytest.approx(want["run_clr"].min_m * 1e3, rel=1e-15)
+    fig8 = next(f for t, f in figs.items() if t.startswith("Relative contour"))
+    bottom = fig8.axes[1].get_lines()[:2]                  # the smallest and largest d at each stretch
+    d_drawn = np.concatenate([np.asarray(line.get_ydata(), dtype=float) for line in bottom])
+    assert np.nanmax(np.abs(d_drawn)) == pytest.approx(want["run"]["contour_error_max_m"] * 1e6, rel=1e-9)
+    s_drawn = np.asarray(bottom[0].get_xdata(), dtype=float)
+    assert np.all(np.diff(s_drawn[np.isfinite(s_drawn)]) > 0)   # along the contour, not back and forth
     err = next(f for t, f in figs.items() if t.startswith("Normal contour error"))
     run_err = np.asarray(err.axes[0].get_lines()[1].get_ydata(), dtype=float)
     assert np.nanmax(run_err) == pytest.approx(want["run"]["contour_error_max_m"] * 1e6, rel=1e-15)

@@ -17,7 +17,10 @@ envelope (`series.Envelope`): a motion of up to 8,192 samples is drawn
 sample for sample; a longer one as 4,096 to 8,192 bins of w samples, each
 drawn as its smallest and largest value in time order, so peaks, spikes and
 the envelope show as with every sample (a gap shows where a whole bin has
-no feedback; the shading still marks every lost cycle's bin). A figure that
+no feedback; the shading still marks every lost cycle's bin). Fig. 8 of such
+a run, a path that passes the same stretch of contour many times, is drawn
+by position instead (`series.ByPosition`): the achieved point of smallest
+and of largest normal error in each of 2,048 stretches, two lines. A figure that
 draws a decimated series says so under its title, and the numbers in
 labels (peaks, maxima, minimum clearance) are of every sample.
 """
@@ -210,10 +213,17 @@ def contour_figure(main: Case, compares: list[Case]) -> bytes:
         cases.append((c, *_compare_style(i), f"{compare_label(i, len(compares))} ({c.name})"))
     traces = []
     for case, colour, ls, label in cases:
-        along = case.run_motion.along
-        assert along is not None
-        _, d, pay = along.points(0)
-        traces.append(_Trace(colour, ls, label, pay[:, 0:2], pay[:, 2], d, pay[:, 3:5], case.run_motion.err_max_d))
+        along, by_s = case.run_motion.along, case.run_motion.along_s
+        assert along is not None and by_s is not None
+        stretches = by_s.bins
+        if not along.decimated:   # every sample, in time order
+            _, d, pay = along.points(0)
+            parts = [(d, pay)]
+        else:                     # a long run: the smallest and the largest d at each stretch of contour
+            parts = list(by_s.curves())
+        for k, (d, pay) in enumerate(parts):
+            traces.append(_Trace(colour, ls, label if k == 0 else "", pay[:, 0:2], pay[:, 2], d, pay[:, 3:5],
+                                 case.run_motion.err_max_d))
     max_err = max(t.d_max for t in traces)
     desired = contour.points(np.linspace(0.0, contour.length, 2000))
     span = np.ptp(desired, axis=0)
@@ -226,17 +236,21 @@ def contour_figure(main: Case, compares: list[Case]) -> bytes:
     top_in = 9.8 * aspect + 1.4  # the axes' width times the aspect (margins 6%), + titles and the legend below
     fig = _new_figure(width_in, top_in + 4.5)
     ax_c, ax_e = fig.subplots(2, 1, height_ratios=[top_in, 3.0])
+    long = [f"{label}: {c.run_motion.rows:,} samples" for c, _, _, label in cases if c.run_motion.decimated]
     fig.suptitle("Relative contour (eq. 5): desired, achieved and compared, cf. the paper's Fig. 8"
-                 + _decimation_note([(label, c.run_motion) for c, _, _, label in cases]), fontsize=12)
+                 + (f"\n({', '.join(long)}; drawn per stretch of contour, {stretches:,} of them: "
+                    "the points of smallest and largest error there)"
+                    if long else ""), fontsize=12)
     ax_c.plot(desired[:, 0] * 1e3, desired[:, 1] * 1e3, color=DESIRED_COLOUR, lw=3.0, alpha=0.3,
               label="desired contour")
     for t in traces:
-        ax_c.plot(t.pts[:, 0] * 1e3, t.pts[:, 1] * 1e3, color=t.colour, ls=t.ls, lw=1.0, label=f"{t.label}, achieved")
+        ax_c.plot(t.pts[:, 0] * 1e3, t.pts[:, 1] * 1e3, color=t.colour, ls=t.ls, lw=1.0,
+                  label=f"{t.label}, achieved" if t.label else None)
     if mag > 1:
         for t in traces:
             shown = t.pts + (mag - 1.0) * t.d[:, None] * t.normals
             ax_c.plot(shown[:, 0] * 1e3, shown[:, 1] * 1e3, color=t.colour, ls=t.ls, lw=1.4,
-                      label=f"{t.label}, normal error ×{mag:g}")
+                      label=f"{t.label}, normal error ×{mag:g}" if t.label else None)
     for s0, mk, name in ((0.0, "o", "start"), (contour.length, "s", "end")):
         p = contour.points(s0)[0] * 1e3
         ax_c.plot(*p, marker=mk, color=DESIRED_COLOUR, ls="none", ms=6, label=name)
@@ -254,7 +268,7 @@ def contour_figure(main: Case, compares: list[Case]) -> bytes:
 
     for t in traces:
         ax_e.plot(t.s * 1e3, t.d * 1e6, color=t.colour, ls=t.ls, lw=1.3,
-                  label=f"{t.label}: max |error| {t.d_max * 1e6:.3g} µm")
+                  label=f"{t.label}: max |error| {t.d_max * 1e6:.3g} µm" if t.label else None)
     ax_e.axhline(0.0, color=DESIRED_COLOUR, lw=0.8, alpha=0.5)
     ax_e.set_xlabel("arc length along the desired contour (mm)")
     ax_e.set_ylabel("normal error (µm)\n+ = left of travel")
@@ -291,9 +305,10 @@ def _decimation_note(motions: list[tuple[str, Motion]]) -> str:
     long = [(label, m) for label, m in motions if m.decimated]
     if not long:
         return ""
-    w = max(m.q.w for _, m in long)
-    return (f"\n(long series drawn as bins of up to {w:,} samples, each bin's smallest and largest value: "
-            f"{', '.join(f'{label} {m.rows:,} samples' for label, m in long)})")
+    w = max(m.q.drawn().w for _, m in long)
+    n = max(m.rows for _, m in long)
+    return (f"\n(long series, up to {n:,} samples, drawn as bins of up to {w:,}: each bin's smallest and "
+            "largest value)")
 
 
 def clearance_figure(main: Case, compares: list[Case]) -> bytes:

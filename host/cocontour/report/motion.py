@@ -25,7 +25,7 @@ from ..core.cell import Cell
 from ..core.contour import Contour
 from ..core.kinematics import relative
 from ..core.metrics import JOINTS, contour_errors, h_objective
-from .series import MAX_BINS, Diffs, Envelope
+from .series import MAX_BINS, ByPosition, Diffs, Envelope
 
 
 def _nanmax_abs(x: np.ndarray) -> np.ndarray:
@@ -86,7 +86,7 @@ class Motion:
     draws `clr`); peak_acc: per joint; peak_jerk: (4,) for a commanded stream, else None. Envelopes, by sample index:
     q (4 joints), v and a (their index j is at time (j + v_off) Ts, (j + a_off) Ts), err (contour
     error), clr (clearance), along (signed normal error d with payload x, y, s, nx, ny of the
-    relative contour; runs only), finite: rows with all four joints.
+    relative contour; runs only; along_s: the same by arc length), finite: rows with all four joints.
     """
 
     metrics: dict[str, Any]
@@ -101,6 +101,7 @@ class Motion:
     err: Envelope
     clr: Envelope
     along: Envelope | None
+    along_s: ByPosition | None  # the same d binned by arc length (what Fig. 8 draws of a long run)
     err_max_d: float  # largest |signed normal error| of `along` (m), nan without
     rows: int
     finite: int
@@ -113,7 +114,7 @@ class Motion:
         """'' when every sample is drawn, else what a figure says about it."""
         if not self.decimated:
             return ""
-        return (f"{what}: {self.rows:,} samples drawn as {self.q.bins:,} bins of {self.q.w:,}, each bin's "
+        return (f"{what}: {self.rows:,} samples drawn as {self.q.drawn().bins:,} bins of {self.q.drawn().w:,}, each bin's "
                 "smallest and largest value (peaks kept)")
 
 
@@ -137,6 +138,7 @@ class MotionStream:
         self.q, self.v, self.a = (Envelope(4, max_bins=max_bins) for _ in range(3))
         self.err, self.clr = Envelope(1, max_bins=max_bins), Envelope(1, max_bins=max_bins)
         self.along = Envelope(1, payload=5, max_bins=max_bins) if along else None
+        self.along_s = ByPosition(contour.length, 5) if along and contour is not None else None
         self.n = self.finite = 0
         self.err_max, self.err_sq, self.err_n = 0.0, 0.0, 0
         self.h_max, self.h_sum, self.h_n = 0.0, 0.0, 0
@@ -212,7 +214,10 @@ class MotionStream:
             if np.any(np.isfinite(d)):
                 self.d_max = float(np.nanmax(np.abs(d))) if np.isnan(self.d_max) else \
                     max(self.d_max, float(np.nanmax(np.abs(d))))
-            self.along.add(k0, d, np.column_stack([pts, s, normals]))
+            pay = np.column_stack([pts, s, normals])
+            self.along.add(k0, d, pay)
+            if self.along_s is not None:
+                self.along_s.add(s, d, pay)
         self.n += n
 
     def finish(self) -> Motion:
@@ -242,4 +247,4 @@ class MotionStream:
             v_off, a_off = 0.5, float(self.stride)
         jerk = self.peak_jerk if self._jerk is not None else None
         return Motion(metrics, clearance, self.peak_acc.copy(), jerk, self.q, self.v, self.a, v_off, a_off,
-                      self.err, self.clr, self.along, self.d_max, n, self.finite)
+                      self.err, self.clr, self.along, self.along_s, self.d_max, n, self.finite)

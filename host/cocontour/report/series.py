@@ -3,6 +3,7 @@ draws of a long series (`Envelope`).
 
     d = Diffs(width, fn, pad)      d.feed(rows) -> (j0, out) | None; d.finish() -> (j0, out) | None
     e = Envelope(columns)          e.add(k0, values [, payload]); e.points(col) -> (idx, vals [, payload])
+    b = ByPosition(length, P)      b.add(x, y, payload); b.curves() -> the min and the max of y per stretch of x
 
 `Diffs` gives fn over the rows of a stream fed in blocks, as if fn saw the whole stream at once:
 fn(e) must give one row per window of `width` consecutive rows of e (a difference: np.diff,
@@ -214,3 +215,39 @@ def _merge(a, b):
     return (np.where(take_lo, blo, alo), np.where(take_lo, bklo, aklo),
             np.where(take_hi, bhi, ahi), np.where(take_hi, bkhi, akhi),
             np.where(take_lo[:, :, None], bplo, aplo), np.where(take_hi[:, :, None], bphi, aphi))
+
+
+class ByPosition:
+    """The smallest and largest y in each of `bins` equal bins of a coordinate x in [0, length]
+    (x: arc length along the contour), each with a payload row: what Fig. 8 draws of a long run,
+    whose passes over the same stretch of contour a min/max over time would join across it.
+    Memory: O(bins), whatever the length of the run.
+    """
+
+    def __init__(self, length: float, payload: int, bins: int = 2048) -> None:
+        self.length, self.bins = float(length), int(bins)
+        self.lo, self.hi = np.full(self.bins, np.inf), np.full(self.bins, -np.inf)
+        self.plo, self.phi = np.full((self.bins, payload), np.nan), np.full((self.bins, payload), np.nan)
+
+    def add(self, x: np.ndarray, y: np.ndarray, payload: np.ndarray) -> None:
+        ok = np.isfinite(x) & np.isfinite(y)
+        if not ok.any():
+            return
+        x, y, payload = x[ok], y[ok], payload[ok]
+        b = np.clip((x / max(self.length, 1e-300) * self.bins).astype(np.int64), 0, self.bins - 1)
+        order = np.lexsort((y, b))                      # by bin, then y
+        bs = b[order]
+        first = np.flatnonzero(np.r_[True, bs[1:] != bs[:-1]])
+        last = np.r_[first[1:] - 1, len(bs) - 1]
+        ub, ilo, ihi = bs[first], order[first], order[last]
+        lower = y[ilo] < self.lo[ub]
+        self.lo[ub[lower]], self.plo[ub[lower]] = y[ilo][lower], payload[ilo][lower]
+        higher = y[ihi] > self.hi[ub]
+        self.hi[ub[higher]], self.phi[ub[higher]] = y[ihi][higher], payload[ihi][higher]
+
+    def curves(self) -> tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]:
+        """((y, payload) of each bin's smallest y, the same of its largest), in x order; NaN where a
+        bin was never reached."""
+        lo = np.where(np.isfinite(self.lo), self.lo, np.nan)
+        hi = np.where(np.isfinite(self.hi), self.hi, np.nan)
+        return (lo, self.plo), (hi, self.phi)

@@ -125,8 +125,8 @@ def build_summary(main: Case, compares: list[Case], files: list[str]) -> dict[st
     for name, c in named:
         for what, m in ((f"the {name}'s plan", c.plan_motion), (f"the {name}", c.run_motion)):
             if m.decimated:
-                notes.append(f"{what} has {m.rows:,} samples: its figures draw each series as {m.q.bins:,} bins of "
-                             f"{m.q.w:,} samples, each bin's smallest and largest value (peaks kept); every "
+                notes.append(f"{what} has {m.rows:,} samples: its figures draw each series as {m.q.drawn().bins:,} bins of "
+                             f"{m.q.drawn().w:,} samples, each bin's smallest and largest value (peaks kept); every "
                              "number here is of every sample")
     if notes:
         out["notes"] = notes
