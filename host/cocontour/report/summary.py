@@ -125,9 +125,12 @@ def build_summary(main: Case, compares: list[Case], files: list[str]) -> dict[st
     for name, c in named:
         for what, m in ((f"the {name}'s plan", c.plan_motion), (f"the {name}", c.run_motion)):
             if m.decimated:
-                notes.append(f"{what} has {m.rows:,} samples: its figures draw each series as {m.q.drawn().bins:,} bins of "
-                             f"{m.q.drawn().w:,} samples, each bin's smallest and largest value (peaks kept); every "
-                             "number here is of every sample")
+                d = m.q.drawn()
+                fig8 = "" if m.along_s is None else \
+                    f" (fig. 8: the smallest and largest normal error in each of {m.along_s.bins:,} stretches of contour)"
+                notes.append(f"{what} has {m.rows:,} samples: its figures draw each series as {d.bins:,} bins of "
+                             f"{d.w:,} samples, each bin's smallest and largest value{fig8}; peaks are kept, and "
+                             "every number here is of every sample")
     if notes:
         out["notes"] = notes
     out["files"] = files
