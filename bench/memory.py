@@ -21,7 +21,7 @@ COCONTOUR_BENCH_MEMORY_FAKE=1 the whole upload runs too, on tests/fakes.py's
 FakeNodes (about 250 us a cycle, the fake's own Python: 1,000,000 rows in
 about 4 min).
 
-Sizes: --quick 100,000 and 1,000,000 rows (about 2 min here, most of it report's); the full
+Sizes: --quick 100,000 and 1,000,000 rows (376 s here under heavy load, most of it report's); the full
 run adds 10,000,000 (COCONTOUR_BENCH_MEMORY_ROWS=N,M,... chooses others).
 COCONTOUR_BENCH_MEMORY_ONLY=report runs simulate (to make the run) and report only. Memory
 bounded by design means the peak stays flat as the rows grow, and the
