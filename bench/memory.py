@@ -21,8 +21,9 @@ COCONTOUR_BENCH_MEMORY_FAKE=1 the whole upload runs too, on tests/fakes.py's
 FakeNodes (about 250 us a cycle, the fake's own Python: 1,000,000 rows in
 about 4 min).
 
-Sizes: --quick 100,000 and 1,000,000 rows (376 s here under heavy load, most of it report's); the full
-run adds 10,000,000 (COCONTOUR_BENCH_MEMORY_ROWS=N,M,... chooses others).
+Sizes: --quick 100,000 and 1,000,000 rows, report at 100,000 only (its 1,000,000 took 245 s of the
+376 s of a --quick run under heavy load, so make test leaves it to the full run); the full run has
+every size for all three and adds 10,000,000 (COCONTOUR_BENCH_MEMORY_ROWS=N,M,... chooses others).
 COCONTOUR_BENCH_MEMORY_ONLY=report runs simulate (to make the run) and report only. Memory
 bounded by design means the peak stays flat as the rows grow, and the
 time per million rows stays about the same (linear time).
@@ -47,6 +48,7 @@ from .report import Section
 ROOT = Path(__file__).resolve().parents[1]
 WORK = ROOT / "out" / "bench" / "memory"
 QUICK_ROWS = (100_000, 1_000_000)
+QUICK_REPORT_ROWS_MAX = 100_000
 FULL_ROWS = (100_000, 1_000_000, 10_000_000)
 CLI = "import sys; from cocontour.cli import main; sys.exit(main(sys.argv[1:]))"
 # upload.run up to open_bus, which prints VmHWM (kB) and the wall time so far, then stops the run
@@ -189,7 +191,7 @@ def run(quick: bool) -> Section:
         sec.add(f"simulate, {rows:,} rows: peak RSS", rss, "MB", fmt="{:.0f}")
         sec.add(f"simulate, {rows:,} rows: wall time", wall, "s", fmt="{:.1f}")
         sec.add(f"simulate, {rows:,} rows: wall time per million rows", wall / rows * 1e6, "s", fmt="{:.1f}")
-        if only in ("", "report"):
+        if only in ("", "report") and (not quick or rows <= QUICK_REPORT_ROWS_MAX or only == "report"):
             report_dir = WORK / f"report-{rows}"
             shutil.rmtree(report_dir, ignore_errors=True)
             code, wall, rss = cli(["report", str(out), "-o", str(report_dir)])   # the run simulate just wrote
