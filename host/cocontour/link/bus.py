@@ -40,8 +40,10 @@ remote and extended frames are logged and counted, not returned.
 from __future__ import annotations
 
 import errno
+import os
 import select
 import socket
+import struct
 import time
 from collections import deque
 from collections.abc import Iterable
@@ -51,7 +53,7 @@ from typing import Any, NamedTuple, Self
 
 import can
 
-from . import frames, proto
+from . import frames, outbox, proto
 from ..core.errors import BusError, InputError
 
 CREATE_VCAN = "sudo modprobe vcan; sudo ip link add dev {ch} type vcan; sudo ip link set up {ch}"
@@ -140,12 +142,27 @@ class CandumpLog:
 
     def write_frame(self, timestamp_s: float, cob_id: int, data: bytes, transmitted: bool) -> None:
         """Log a classical data frame with an 11-bit id."""
+        self._file.write(frames.candump_line(self._clamped(timestamp_s), self.channel, cob_id, data, transmitted))
+
+    def write_frames(self, received: list[tuple[float, int, bytes]], transmitted_id: int) -> None:
+        """Log classical data frames read, (timestamp_s, cob_id, data) each, in one write; those on
+        transmitted_id (the host heartbeat, sent by the kernel for the host) marked T."""
+        ch = self.channel
+        self._clamped(received[0][0])
+        first = self._writer.last_timestamp      # the writer's rule: never before its first frame's time
+        self._file.write("".join(
+            f"({ts if ts > first else first:f}) {ch} {cob:03X}#{data.hex().upper()} {'T' if cob == transmitted_id else 'R'}\n"
+            for ts, cob, data in received))
+
+    def write_sent(self, timestamp_s: float, cycles: outbox.CycleFrames, i0: int, i1: int) -> None:
+        """Log records i0 .. i1-1 of cycles' current block, sent at timestamp_s (T)."""
+        self._file.write(cycles.text(i0, i1, f"({self._clamped(timestamp_s):f}) {self.channel} "))
+
+    def _clamped(self, timestamp_s: float) -> float:
         w = self._writer                 # the writer's rule: never before its first frame's time
         if w.last_timestamp is None:
             w.last_timestamp = timestamp_s or 0.0
-        if timestamp_s < w.last_timestamp:
-            timestamp_s = w.last_timestamp
-        self._file.write(frames.candump_line(timestamp_s, self.channel, cob_id, data, transmitted))
+        return w.last_timestamp if timestamp_s < w.last_timestamp else timestamp_s
 
     def close(self) -> None:
         self._writer.stop()
@@ -154,6 +171,9 @@ class CandumpLog:
 RECV_BATCH_MAX = 256          # frames read by one recv_many() call at most
 RCVBUF_BYTES = 1 << 20        # asked for the receive queue (the kernel caps it at net.core.rmem_max)
 _ANC_SIZE = socket.CMSG_SPACE(16) + socket.CMSG_SPACE(4)   # timespec + u32 drop count
+_HEAD = struct.Struct("=IB")          # struct can_frame's can_id and len
+_TIMESPEC = struct.Struct("@ll")
+_U32 = struct.Struct("=I")
 
 
 class _BusEnds:
@@ -292,6 +312,51 @@ class CanBus(_BusEnds):
         if self._log_file is not None:
             self._log_file.write_frame(time.time(), cob_id, data, transmitted=True)
 
+    def send_cycles(self, cycles: outbox.CycleFrames, k0: int, k1: int, timeout_s: float = 0.1) -> None:
+        """Send cycles k0 .. k1-1 of cycles, a block's burst in one sendmmsg(2) (frame by frame
+        where the C library has none), logged with one timestamp: the time after it went out.
+        BusError as send()'s, whose frames_sent says how many of these frames went out."""
+        f, done = cycles.per_cycle, 0
+        while k0 < k1:
+            base = cycles.load(k0)
+            end = min(k1, base + cycles.block_cycles)
+            start = i = (k0 - base) * f
+            try:
+                while i < (end - base) * f:
+                    i += self._send_records(cycles, i, (end - base) * f, timeout_s)
+            except BusError as err:
+                err.frames_sent = done + i - start      # type: ignore[attr-defined]
+                raise
+            finally:
+                if self._log_file is not None and i > start:
+                    self._log_file.write_sent(time.time(), cycles, start, i)
+            done += i - start
+            k0 = end
+
+    def _send_records(self, cycles: outbox.CycleFrames, i: int, end: int, timeout_s: float) -> int:
+        """Send records i .. end-1 of the current block; how many went out (at least one)."""
+        deadline = 0.0
+        while True:
+            if outbox.SENDMMSG is not None:
+                got = outbox.sendmmsg(self._sock.fileno(), cycles.mmsg(), i, end - i, socket.MSG_DONTWAIT)
+                if got > 0:
+                    return got
+                code = -got
+            else:
+                try:
+                    self._sock.send(cycles.record(i), socket.MSG_DONTWAIT)
+                    return 1
+                except OSError as err:
+                    code = err.errno or errno.EIO
+            if code in (errno.ENOBUFS, errno.EAGAIN):     # transmit queue full: let it drain
+                now = time.monotonic()
+                deadline = deadline or now + timeout_s
+                if now < deadline:
+                    time.sleep(0.0005)
+                    continue
+            cob_id = cycles.cob_ids[i % cycles.per_cycle]
+            raise self._send_error(cob_id, OSError(code, os.strerror(code)), code)
+
     def _send_error(self, cob_id: int, err: Exception, code: int | None) -> BusError:
         if code == errno.ENETDOWN:
             return BusError(f"cannot send frame 0x{cob_id:03X} on {self.channel}: the interface "
@@ -357,28 +422,42 @@ class CanBus(_BusEnds):
                 return []
 
     def _read_queued(self) -> list[Received]:
+        # frames.unpack and frames.ancillary, inlined: this runs for every frame read
         out: list[Received] = []
-        sock, log = self._sock, self._log_file
+        recvmsg, log, hb = self._sock.recvmsg, self._log_file, self._heartbeat_id
+        head, timespec, new = _HEAD.unpack_from, _TIMESPEC.unpack_from, tuple.__new__
+        odd = frames.CAN_ERR_FLAG | frames.CAN_EFF_FLAG | frames.CAN_RTR_FLAG
+        overflow = None
+        lines: list[tuple[float, int, bytes]] = []
         while len(out) < RECV_BATCH_MAX:
             try:
-                record, anc, _, _ = sock.recvmsg(frames.CANFD_MTU, _ANC_SIZE, socket.MSG_DONTWAIT)
+                record, anc, _, _ = recvmsg(frames.CANFD_MTU, _ANC_SIZE, socket.MSG_DONTWAIT)
             except (BlockingIOError, InterruptedError):
                 break
             except OSError as err:
                 raise self._recv_error(err) from err
-            can_id, data = frames.unpack(record)
-            ts, dropped = frames.ancillary(anc)
+            can_id, length = head(record)
+            data = record[8:8 + length]
+            ts = None
+            for level, kind, item in anc:
+                if level == frames.SOL_SOCKET:
+                    if kind == frames.SO_TIMESTAMPNS and len(item) >= _TIMESPEC.size:
+                        sec, nsec = timespec(item)
+                        ts = sec + nsec * 1e-9
+                    elif kind == frames.SO_RXQ_OVFL and len(item) >= 4:
+                        overflow = item
             if ts is None:
                 ts = time.time()
-            if dropped is not None:
-                self.dropped = dropped
-            if can_id & (frames.CAN_ERR_FLAG | frames.CAN_EFF_FLAG | frames.CAN_RTR_FLAG) \
-                    or len(record) > frames.CAN_MTU:
+            if can_id & odd or len(record) > frames.CAN_MTU:
                 self._odd_frame(record, can_id, data, ts)
                 continue
             if log is not None:
-                log.write_frame(ts, can_id, data, transmitted=can_id == self._heartbeat_id)
-            out.append(Received(ts, can_id, data))
+                lines.append((ts, can_id, data))
+            out.append(new(Received, (ts, can_id, data)))
+        if overflow is not None:
+            self.dropped = _U32.unpack_from(overflow)[0]
+        if lines and log is not None:
+            log.write_frames(lines, hb)
         return out
 
     def _odd_frame(self, record: bytes, can_id: int, data: bytes, ts: float) -> None:

@@ -10,7 +10,11 @@ import time
 from collections.abc import Sequence
 from typing import Callable
 
+import numpy as np
+
+from ..core.errors import BusError
 from ..link import proto
+from ..link.outbox import CycleFrames, send_cycles
 from ..link.port import Clock, FrameLike, HostBus
 from .collector import Collector, check_frame, fault_error, node_label
 from .options import DEFAULT_NODE_TIMEOUT_S, DEFAULT_WINDOW
@@ -46,6 +50,32 @@ class Progress:
 
 def _syncs(codec: proto.Codec) -> list[bytes]:
     return [codec.encode(proto.Sync(c))[1] for c in range(1, proto.SYNC_COUNTER_MAX + 1)]
+
+
+def cycle_frames(col: Collector, setpoints: Sequence[tuple[bytes, bytes]]) -> CycleFrames:
+    """Every cycle's frames in send order: robot A's setpoint, robot B's, the SYNC (counter
+    k mod 240 + 1), packed ahead a block at a time (link/outbox.py)."""
+    n = len(setpoints)
+    data = getattr(setpoints, "data", None)        # upload/setpoints.py's: one array, no copy
+    if isinstance(data, np.ndarray) and len(data) == n:
+        pairs = np.ascontiguousarray(data).view(np.uint8).reshape(n, 2, -1)
+    else:
+        pairs = np.frombuffer(b"".join(a + b for a, b in setpoints), dtype=np.uint8).reshape(n, 2, -1)
+    syncs = np.frombuffer(b"".join(_syncs(col.codec)), dtype=np.uint8).reshape(proto.SYNC_COUNTER_MAX, -1)
+    return CycleFrames([(proto.setpoint_cob_id(col.nodes[0]), pairs[:, 0]),
+                        (proto.setpoint_cob_id(col.nodes[1]), pairs[:, 1]),
+                        (proto.SYNC_COB_ID, syncs)], n)
+
+
+def _send(bus: HostBus, col: Collector, cycles: CycleFrames, k0: int, k1: int) -> None:
+    """Cycles k0 .. k1-1 out in one burst; col.sent counts those whose SYNC went out, even when
+    the send failed part way."""
+    try:
+        send_cycles(bus, cycles, k0, k1)
+    except BusError as err:
+        col.sent = k0 + getattr(err, "frames_sent", 0) // cycles.per_cycle
+        raise
+    col.sent = k1
 
 
 class Reader:
@@ -108,24 +138,21 @@ def stream_lockstep(bus: HostBus, col: Collector, setpoints: Sequence[tuple[byte
         raise ValueError(f"window {window}: 1 .. {WINDOW_MAX} cycles in flight")
     clock = clock or time.monotonic
     n = len(setpoints)
-    id_a, id_b = proto.setpoint_cob_id(col.nodes[0]), proto.setpoint_cob_id(col.nodes[1])
-    syncs = _syncs(col.codec)
+    cycles = cycle_frames(col, setpoints)
     col.streaming = True
     watch = NodeWatch(col.nodes, node_timeout_s, clock) if node_timeout_s else None
     reader = Reader(col, watch, channel, one_feedback_per_cycle=True)
-    send, recv_many, cycle_done = bus.send, bus.recv_many, col.cycle_done
+    recv_many, cycle_done, begin_cycle = bus.recv_many, col.cycle_done, col.begin_cycle
     sent = done = 0
     now = clock()
     deadline = now + timeout_s
     while done < n:
-        while sent < n and sent - done < window:
-            a, b = setpoints[sent]
-            col.begin_cycle(sent)
-            send(id_a, a)
-            send(id_b, b)
-            send(proto.SYNC_COB_ID, syncs[sent % proto.SYNC_COUNTER_MAX])
-            sent += 1
-            col.sent = sent
+        if sent < n and sent - done < window:           # as many cycles as the window takes, in one burst
+            end = min(n, done + window)
+            for k in range(sent, end):
+                begin_cycle(k)
+            _send(bus, col, cycles, sent, end)
+            sent = end
         wait = deadline - now
         if watch is not None:
             wait = min(wait, watch.wait_s(_waiting(col, done)))
@@ -196,12 +223,11 @@ def stream_realtime(bus: HostBus, col: Collector, setpoints: Sequence[tuple[byte
     a FAULT or boot-up of a node.
     """
     clock = clock or time.monotonic
-    id_a, id_b = proto.setpoint_cob_id(col.nodes[0]), proto.setpoint_cob_id(col.nodes[1])
-    syncs = _syncs(col.codec)
+    cycles = cycle_frames(col, setpoints)
     col.streaming = True
     watch = NodeWatch(col.nodes, node_timeout_s, clock) if node_timeout_s else None
     reader = Reader(col, watch, channel)
-    send, recv_many = bus.send, bus.recv_many
+    recv_many = bus.recv_many
     late = 0
 
     def idle(k: int) -> None:                      # the queue is empty: is a node silent?
@@ -210,7 +236,6 @@ def stream_realtime(bus: HostBus, col: Collector, setpoints: Sequence[tuple[byte
 
     t0 = clock()
     for k in range(len(setpoints)):
-        a, b = setpoints[k]
         deadline = t0 + k * ts_s
         while (remaining := deadline - clock()) > 0:
             batch = recv_many(remaining)
@@ -221,10 +246,7 @@ def stream_realtime(bus: HostBus, col: Collector, setpoints: Sequence[tuple[byte
         if clock() - deadline > ts_s:
             late += 1
         col.begin_cycle(k)
-        send(id_a, a)
-        send(id_b, b)
-        send(proto.SYNC_COB_ID, syncs[k % proto.SYNC_COUNTER_MAX])
-        col.sent = k + 1
+        _send(bus, col, cycles, k, k + 1)
         batch = recv_many(0.0)                     # keep up even when behind time
         if batch:
             reader.take(batch, k, clock())
