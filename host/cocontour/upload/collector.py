@@ -145,18 +145,20 @@ class Collector:
         self._finalise_to(self.sent)
 
     def _finalise_to(self, end: int) -> None:
+        have, sts, qs, sink, full = self._have, self._st, self._q, self.sink, self._full
         for k in range(self._final, end):
-            i = self._i(k)
-            if self._have[i] != self._full:
+            i = k if self.keep_all else k % self._size
+            h, st = have[i], sts[i]
+            if h != full:
                 self._lost_final += 1
-            if self._have[i]:
-                for slot, status in enumerate(self._st[i]):
+            if h and (st[0] > 0 or st[1] > 0):
+                for slot, status in enumerate(st):
                     if status > 0:
                         for bit in range(4):
                             if status >> bit & 1 and len(self.flagged[slot][bit]) < CYCLE_LIST_MAX:
                                 self.flagged[slot][bit].append(k)
-            if self.sink is not None:
-                self.sink(k, self._q[i], self._st[i])
+            if sink is not None:
+                sink(k, qs[i], st)
         self._final = max(self._final, end)
 
     def on_frame(self, cob_id: int, data: bytes) -> Any:
@@ -211,9 +213,34 @@ class Collector:
         if len(data) != FEEDBACK_LEN:
             self.malformed += 1
             return -1
-        status = data[6] >> 4
-        self._store(slot, int.from_bytes(data[0:3], "little", signed=True),
-                    int.from_bytes(data[3:6], "little", signed=True), data[6] & 0x0F, status)
+        # _store, inlined (this runs twice a cycle): both int24 from one read of bytes 0..5
+        last = data[6]
+        status = last >> 4
+        sent = self.sent
+        k = sent - 1 - (sent - (last & 0x0F)) % proto.CYCLE_MODULUS
+        if sent == 0 or k < 0:
+            self.strays += 1
+            return status
+        if k < self._final:
+            self.late += 1
+            return status
+        i = k if self.keep_all else k % self._size
+        have = self._have
+        if have[i] >> slot & 1:
+            self.duplicates[slot] += 1
+            return status
+        have[i] |= 1 << slot
+        v = int.from_bytes(data[0:6], "little")
+        j1, j2 = v & 0xFFFFFF, v >> 24
+        q = self._q[i]
+        q[2 * slot] = (j1 - ((j1 & 0x800000) << 1)) / proto.RAW_PER_RAD
+        q[2 * slot + 1] = (j2 - ((j2 & 0x800000) << 1)) / proto.RAW_PER_RAD
+        self._st[i][slot] = status
+        self.received[slot] += 1
+        if status:
+            for bit in range(4):
+                if status >> bit & 1:
+                    self.flag_counts[slot, bit] += 1
         return status
 
     def _store(self, slot: int, j1_raw: int, j2_raw: int, cycle: int, status: int) -> None:

@@ -121,13 +121,19 @@ class RunRows:
         self._k = np.empty(ROW_CHUNK, dtype=np.int64)
         self._q = np.empty((ROW_CHUNK, 4))
         self._st = np.empty((ROW_CHUNK, 2), dtype=np.int64)
+        # flat views of the same buffers: a store per value, no numpy conversion of a row's list
+        self._kv, self._qv, self._sv = (memoryview(a).cast("B").cast(a.dtype.char)
+                                        for a in (self._k, self._q, self._st))
         self._n = 0
         self.rows = 0
 
     def __call__(self, k: int, q: Any, st: Any) -> None:
         """One final cycle: its joints (4) and status nibbles (2), lists or arrays."""
         n = self._n
-        self._k[n], self._q[n], self._st[n] = k, q, st
+        qv, sv = self._qv, self._sv
+        self._kv[n] = k
+        qv[4 * n], qv[4 * n + 1], qv[4 * n + 2], qv[4 * n + 3] = q
+        sv[2 * n], sv[2 * n + 1] = st
         self._n = n + 1
         if self._n == ROW_CHUNK:
             self.flush()
