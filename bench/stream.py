@@ -99,13 +99,12 @@ def loopback_run(qs: np.ndarray, ts_s: float, realtime: bool, window: int = 1,
     node_end.close()
     b = CanBus.over_socket(host_end, "standin", log_path)
     sync_times: list[float] = []
-    send = b.send
+    send_cycles = b.send_cycles
 
-    def timed_send(cob_id: int, data: bytes) -> None:
-        if cob_id == proto.SYNC_COB_ID:
-            sync_times.append(time.perf_counter())
-        send(cob_id, data)
-    b.send = timed_send                                  # type: ignore[method-assign]
+    def timed_send(cycles, k0: int, k1: int) -> None:   # realtime: one cycle (its SYNC last) a call
+        sync_times.append(time.perf_counter())
+        send_cycles(cycles, k0, k1)
+    b.send_cycles = timed_send                           # type: ignore[method-assign]
     t0, c0 = time.perf_counter(), time.process_time()
     late = 0
     try:

@@ -1,6 +1,7 @@
-"""link/frames.py and CanBus's short paths, against python-can's own code as the oracle:
-struct can_frame packing (build_can_frame / dissect_can_frame), the ancillary data of
-recvmsg, and the candump -L line of CanutilsLogWriter."""
+"""link/frames.py, link/outbox.py and CanBus's short paths, against python-can's own code as
+the oracle: struct can_frame packing (build_can_frame / dissect_can_frame), the ancillary
+data of recvmsg, the candump -L line of CanutilsLogWriter; and a stream's bursts
+(CanBus.send_cycles) against frames.pack, frame by frame, over a socketpair."""
 
 from __future__ import annotations
 
@@ -9,11 +10,13 @@ import random
 import struct
 
 import can
+import numpy as np
 import pytest
 from can.interfaces.socketcan import socketcan as pcan
 
 from cocontour.link import bus as busmod
-from cocontour.link import frames, proto
+from cocontour.core.errors import BusError
+from cocontour.link import frames, outbox, proto
 
 RNG = random.Random(20261217)
 FRAMES = [(RNG.randrange(0x800), bytes(RNG.randrange(256) for _ in range(RNG.randrange(9))))
@@ -89,3 +92,88 @@ def test_the_host_listens_to_every_id_it_reads_and_not_to_a_flood_on_others():
     assert ids == needed
     assert 0x001 not in ids and 0x003 not in ids and 0x181 + 2 not in ids    # the issue's flood id: 0x001
     assert len(proto.host_receive_ids((5, 9))) == 3 + 16
+
+
+# --- link/outbox.py and CanBus.send_cycles: a stream's frames packed ahead, a burst a call ---------
+
+def plan_cycles(n=2100, block=1024):
+    # more cycles than a block, data lengths 8, 8 and 1 (setpoints and SYNC), a 240-row SYNC column
+    rng = np.random.default_rng(7)
+    a, b = rng.integers(0, 256, (n, 8), dtype=np.uint8), rng.integers(0, 256, (n, 8), dtype=np.uint8)
+    syncs = np.arange(1, 241, dtype=np.uint8).reshape(240, 1)
+    return outbox.CycleFrames([(0x201, a), (0x202, b), (0x080, syncs)], n, block), a, b
+
+
+def test_cycle_frames_are_packs_records_and_the_writers_lines():
+    cf, a, b = plan_cycles()
+    for k in (0, 1, 239, 240, 1023, 1024, 1025, 2099):
+        assert cf.frames(k) == [(0x201, a[k].tobytes()), (0x202, b[k].tobytes()), (0x080, bytes([k % 240 + 1]))]
+        base = cf.load(k)
+        f = cf.per_cycle
+        i = (k - base) * f
+        assert [bytes(cf.record(i + j)) for j in range(f)] == [frames.pack(*fr) for fr in cf.frames(k)]
+        ts = 1700000000.0 + k * 1e-3
+        want = "".join(writer_line(ts, cob, data, True) for cob, data in cf.frames(k))
+        assert cf.text(i, i + f, f"({ts:f}) vcan0 ") == want
+        assert cf.text(i + 1, i + 2, f"({ts:f}) vcan0 ") == writer_line(ts, *cf.frames(k)[1], True)
+
+
+@pytest.mark.parametrize("mmsg", [True, False], ids=["sendmmsg", "send"])
+def test_send_cycles_sends_every_frame_in_order_and_logs_them(tmp_path, monkeypatch, mmsg):
+    import socket
+
+    if not mmsg:
+        monkeypatch.setattr(outbox, "SENDMMSG", None)
+    elif outbox.SENDMMSG is None:
+        pytest.skip("no sendmmsg in this C library")
+    cf, _, _ = plan_cycles(n=1100, block=1024)
+    host, peer = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+    log = tmp_path / "run.log"
+    bus = busmod.CanBus.over_socket(host, "vcan0", log)
+    got = []
+    try:
+        bursts = [(0, 1), (1, 9)] + [(k, k + 10) for k in range(9, 1099, 10)] + [(1099, 1100)]   # 1019..1029 spans two blocks
+        for k0, k1 in bursts:
+            bus.send_cycles(cf, k0, k1)
+            while len(got) < 3 * k1:
+                got.append(peer.recv(frames.CANFD_MTU))
+    finally:
+        bus.close()
+        peer.close()
+    assert got == [frames.pack(*fr) for k in range(1100) for fr in cf.frames(k)]
+    lines = log.read_text().splitlines()
+    assert len(lines) == 3 * 1100
+    for k in (0, 5, 1023, 1024, 1099):
+        for j, (cob, data) in enumerate(cf.frames(k)):
+            ts = float(lines[3 * k + j].split()[0][1:-1])
+            assert lines[3 * k + j] + "\n" == writer_line(ts, cob, data, True)
+
+
+def test_send_cycles_says_how_many_frames_went_out_when_it_fails():
+    import socket
+
+    cf, _, _ = plan_cycles(n=10)
+    host, peer = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+    peer.close()
+    bus = busmod.CanBus.over_socket(host, "vcan0")
+    try:
+        with pytest.raises(BusError, match="cannot send frame 0x201 on vcan0") as err:
+            bus.send_cycles(cf, 2, 5)
+        assert err.value.frames_sent == 0
+    finally:
+        bus.close()
+
+
+def test_received_frames_logged_a_batch_at_a_time_are_the_writers_lines(tmp_path):
+    ours, theirs = tmp_path / "ours.log", tmp_path / "theirs.log"
+    log = busmod.CandumpLog(ours, "vcan0")
+    ref = can.CanutilsLogWriter(theirs, channel="vcan0")
+    batches = [[(10.0, 0x181, bytes(7)), (9.5, 0x182, b"\x01\x02")], [(10.25, 0x77F, b"\x05"), (10.2, 0x701, b"\x05")]]
+    for batch in batches:
+        log.write_frames(batch, 0x77F)
+        for ts, cob, data in batch:
+            ref.on_message_received(can.Message(timestamp=ts, arbitration_id=cob, data=data,
+                                                is_extended_id=False, is_rx=cob != 0x77F))
+    log.close()
+    ref.stop()
+    assert ours.read_text() == theirs.read_text()

@@ -148,8 +148,8 @@ class CandumpLog:
         """Log classical data frames read, (timestamp_s, cob_id, data) each, in one write; those on
         transmitted_id (the host heartbeat, sent by the kernel for the host) marked T."""
         ch = self.channel
-        self._clamped(received[0][0])
-        first = self._writer.last_timestamp      # the writer's rule: never before its first frame's time
+        first = self._clamped(received[0][0])
+        first = self._writer.last_timestamp or first    # the writer's rule: never before its first frame's time
         self._file.write("".join(
             f"({ts if ts > first else first:f}) {ch} {cob:03X}#{data.hex().upper()} {'T' if cob == transmitted_id else 'R'}\n"
             for ts, cob, data in received))

@@ -122,7 +122,7 @@ class RunRows:
         self._q = np.empty((ROW_CHUNK, 4))
         self._st = np.empty((ROW_CHUNK, 2), dtype=np.int64)
         # flat views of the same buffers: a store per value, no numpy conversion of a row's list
-        self._kv, self._qv, self._sv = (memoryview(a).cast("B").cast(a.dtype.char)
+        self._kv, self._qv, self._sv = (memoryview(a.data).cast("B").cast(a.dtype.char)  # type: ignore[arg-type]
                                         for a in (self._k, self._q, self._st))
         self._n = 0
         self.rows = 0
