@@ -338,7 +338,7 @@ class CanBus(_BusEnds):
         deadline = 0.0
         while True:
             if outbox.SENDMMSG is not None:
-                got = outbox.sendmmsg(self._sock.fileno(), cycles.mmsg(), i, end - i, socket.MSG_DONTWAIT)
+                got = outbox.sendmmsg(self._sock.fileno(), cycles.mmsg_address(), i, end - i, socket.MSG_DONTWAIT)
                 if got > 0:
                     return got
                 code = -got

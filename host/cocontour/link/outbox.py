@@ -8,7 +8,7 @@ and, for the log, into the tails of their candump -L lines (``201#81C4...99 T``,
 frames.candump_line's), so that sending cycles k0..k1 costs no per-frame
 Python: CanBus.send_cycles hands the block's records to sendmmsg at once and
 writes the burst's log lines with one timestamp (the time after the send).
-A bus without send_cycles gets the frames one by one (send_cycles() below).
+A bus without send_cycles gets the frames one by one (sender() below).
 
 sendmmsg is called through ctypes on python-can's own socket (its file
 descriptor); where the C library has none, the records go out by
@@ -20,7 +20,7 @@ from __future__ import annotations
 import ctypes
 import errno
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -84,6 +84,7 @@ class CycleFrames:
         self._widths = [len(_MARK) + 4 + 2 * d.shape[1] + 3 for d in self.data]   # _MARK + "201#" + hex + " T\n"
         self._starts = [sum(self._widths[:c]) for c in range(f + 1)]
         self._mmsg: np.ndarray | None = None  # struct mmsghdr of every record, built once
+        self._mmsg_address = 0
 
     def __len__(self) -> int:
         return self.n
@@ -119,7 +120,14 @@ class CycleFrames:
             mmsg["hdr"]["iov"] = iov.ctypes.data + iov.itemsize * np.arange(m, dtype=np.uint64)
             mmsg["hdr"]["iovlen"] = 1
             self._iov, self._mmsg = iov, mmsg       # both stay alive as long as self
+            self._mmsg_address = int(mmsg.ctypes.data)
         return self._mmsg
+
+    def mmsg_address(self) -> int:
+        """The address of mmsg()'s array (numpy's .ctypes costs microseconds a call)."""
+        if self._mmsg is None:
+            self.mmsg()
+        return self._mmsg_address
 
     def text(self, i0: int, i1: int, prefix: str) -> str:
         """The candump -L lines of records i0 .. i1-1 of the current block, each after prefix
@@ -146,26 +154,29 @@ class CycleFrames:
         return chars.tobytes().decode("ascii")
 
 
-def send_cycles(bus: Any, cycles: CycleFrames, k0: int, k1: int) -> None:
-    """Send cycles k0 .. k1-1: by bus.send_cycles (one system call a burst) where the bus
-    has it, else frame by frame through bus.send. A BusError on the way says in
-    frames_sent how many of these frames went out."""
+def sender(bus: Any) -> Callable[[CycleFrames, int, int], None]:
+    """send(cycles, k0, k1) for this bus: bus.send_cycles (one system call a burst) where it has
+    one, else frame by frame through bus.send. A BusError on the way says in frames_sent how
+    many of those frames went out."""
     fast = getattr(bus, "send_cycles", None)
     if fast is not None:
-        fast(cycles, k0, k1)
-        return
-    sent = 0
-    try:
-        for k in range(k0, k1):
-            for cob, data in cycles.frames(k):
-                bus.send(cob, data)
-                sent += 1
-    except Exception as err:
-        err.frames_sent = sent          # type: ignore[attr-defined]
-        raise
+        return fast
+
+    def send(cycles: CycleFrames, k0: int, k1: int) -> None:
+        sent = 0
+        try:
+            for k in range(k0, k1):
+                for cob, data in cycles.frames(k):
+                    bus.send(cob, data)
+                    sent += 1
+        except Exception as err:
+            err.frames_sent = sent          # type: ignore[attr-defined]
+            raise
+    return send
 
 
-def sendmmsg(fd: int, mmsg: np.ndarray, i0: int, count: int, flags: int) -> int:
-    """sendmmsg(2) of mmsg[i0 : i0 + count]; how many went out, or -errno."""
-    got = SENDMMSG(fd, mmsg.ctypes.data + i0 * _MMSG_SIZE, count, flags)
+def sendmmsg(fd: int, mmsg_address: int, i0: int, count: int, flags: int) -> int:
+    """sendmmsg(2) of the struct mmsghdr i0 .. i0+count-1 of the array at mmsg_address
+    (CycleFrames.mmsg_address()); how many went out, or -errno."""
+    got = SENDMMSG(fd, mmsg_address + i0 * _MMSG_SIZE, count, flags)
     return got if got >= 0 else -(ctypes.get_errno() or errno.EIO)

@@ -14,7 +14,7 @@ import numpy as np
 
 from ..core.errors import BusError
 from ..link import proto
-from ..link.outbox import CycleFrames, send_cycles
+from ..link.outbox import CycleFrames, sender
 from ..link.port import Clock, FrameLike, HostBus
 from .collector import Collector, check_frame, fault_error, node_label
 from .options import DEFAULT_NODE_TIMEOUT_S, DEFAULT_WINDOW
@@ -67,11 +67,12 @@ def cycle_frames(col: Collector, setpoints: Sequence[tuple[bytes, bytes]]) -> Cy
                         (proto.SYNC_COB_ID, syncs)], n)
 
 
-def _send(bus: HostBus, col: Collector, cycles: CycleFrames, k0: int, k1: int) -> None:
-    """Cycles k0 .. k1-1 out in one burst; col.sent counts those whose SYNC went out, even when
-    the send failed part way."""
+def _send(send: Callable[[CycleFrames, int, int], None], col: Collector, cycles: CycleFrames,
+          k0: int, k1: int) -> None:
+    """Cycles k0 .. k1-1 out in one burst (send: outbox.sender(bus)); col.sent counts those
+    whose SYNC went out, even when the send failed part way."""
     try:
-        send_cycles(bus, cycles, k0, k1)
+        send(cycles, k0, k1)
     except BusError as err:
         col.sent = k0 + getattr(err, "frames_sent", 0) // cycles.per_cycle
         raise
@@ -138,7 +139,7 @@ def stream_lockstep(bus: HostBus, col: Collector, setpoints: Sequence[tuple[byte
         raise ValueError(f"window {window}: 1 .. {WINDOW_MAX} cycles in flight")
     clock = clock or time.monotonic
     n = len(setpoints)
-    cycles = cycle_frames(col, setpoints)
+    cycles, send = cycle_frames(col, setpoints), sender(bus)
     col.streaming = True
     watch = NodeWatch(col.nodes, node_timeout_s, clock) if node_timeout_s else None
     reader = Reader(col, watch, channel, one_feedback_per_cycle=True)
@@ -151,7 +152,7 @@ def stream_lockstep(bus: HostBus, col: Collector, setpoints: Sequence[tuple[byte
             end = min(n, done + window)
             for k in range(sent, end):
                 begin_cycle(k)
-            _send(bus, col, cycles, sent, end)
+            _send(send, col, cycles, sent, end)
             sent = end
         wait = deadline - now
         if watch is not None:
@@ -223,7 +224,7 @@ def stream_realtime(bus: HostBus, col: Collector, setpoints: Sequence[tuple[byte
     a FAULT or boot-up of a node.
     """
     clock = clock or time.monotonic
-    cycles = cycle_frames(col, setpoints)
+    cycles, send = cycle_frames(col, setpoints), sender(bus)
     col.streaming = True
     watch = NodeWatch(col.nodes, node_timeout_s, clock) if node_timeout_s else None
     reader = Reader(col, watch, channel)
@@ -246,7 +247,7 @@ def stream_realtime(bus: HostBus, col: Collector, setpoints: Sequence[tuple[byte
         if clock() - deadline > ts_s:
             late += 1
         col.begin_cycle(k)
-        _send(bus, col, cycles, k, k + 1)
+        _send(send, col, cycles, k, k + 1)
         batch = recv_many(0.0)                     # keep up even when behind time
         if batch:
             reader.take(batch, k, clock())
