@@ -411,6 +411,9 @@ def test_a_rogue_nmt_start_and_a_far_setpoint_mid_upload_are_refused(cell, tmp_p
             # Node 2 paused: the host waits for its feedback, so no SYNC comes and the next
             # one's setpoint is not sent yet; the rogue's frames come first, for that SYNC.
             # (read_all returns at the first 50 ms without a frame: only once the bus is quiet.)
+            # The host is paused too while the rogue sends: it would otherwise read the NMT start
+            # and stop node 1 (NMT stop) before the far setpoint reached it, and the node's own
+            # refusal, which this test is about, would never be asked for.
             nodes.procs[2].send_signal(signal.SIGSTOP)
             try:
                 time.sleep(0.03)
@@ -419,9 +422,14 @@ def test_a_rogue_nmt_start_and_a_far_setpoint_mid_upload_are_refused(cell, tmp_p
                 assert sp is not None and c is not None
                 counter = c % proto.SYNC_COUNTER_MAX + 1
                 far = proto.Setpoint(1, sp.joint1_raw + 100_000, sp.joint2_raw, counter)
-                send_frame(s, *proto.encode(proto.Nmt(proto.NmtCommand.START, 1)))
-                send_frame(s, *proto.encode(far))
-                send_frame(s, *proto.encode(proto.Sync(counter)))
+                up.proc.send_signal(signal.SIGSTOP)
+                try:
+                    send_frame(s, *proto.encode(proto.Nmt(proto.NmtCommand.START, 1)))
+                    send_frame(s, *proto.encode(far))
+                    send_frame(s, *proto.encode(proto.Sync(counter)))
+                    time.sleep(0.05)                 # node 1 handles the three before the host wakes
+                finally:
+                    up.proc.send_signal(signal.SIGCONT)
                 time.sleep(0.01)
             finally:
                 nodes.procs[2].send_signal(signal.SIGCONT)
