@@ -56,6 +56,38 @@ def h_per_segment(qs: np.ndarray, ts_s: float, segment_factor: int) -> np.ndarra
     return h_objective(v[:, 0:2], v[:, 2:4])
 
 
+class SegmentH:
+    """H of eq. (9) per segment over a motion that comes in blocks (upload's and report's
+    streams): every segment_factor-th row from the motion's first is a knot, and the last
+    knot of a block is carried to the next, so the segments are h_per_segment's of the whole.
+    Segments touching a NaN row (a lost cycle) are left out."""
+
+    def __init__(self, segment_factor: int, ts_s: float) -> None:
+        self.sf, self.ts_s = int(segment_factor), float(ts_s)
+        self.rows = 0
+        self.max, self.sum, self.count = 0.0, 0.0, 0
+        self._knot: np.ndarray | None = None
+
+    def add(self, qs: np.ndarray) -> None:
+        knots = qs[(-self.rows) % self.sf :: self.sf]
+        if self._knot is not None:
+            knots = np.vstack([self._knot, knots])
+        if len(knots) >= 2:
+            hs = h_per_segment(knots, self.ts_s * self.sf, 1)
+            hs = hs[np.isfinite(hs)]
+            if hs.size:
+                self.max = max(self.max, float(hs.max()))
+                self.sum += float(hs.sum())
+                self.count += hs.size
+        if len(knots):
+            self._knot = knots[-1:]
+        self.rows += len(qs)
+
+    @property
+    def mean(self) -> float:
+        return self.sum / self.count if self.count else 0.0
+
+
 def contour_errors(cell: Cell, contour: Contour, qs: np.ndarray) -> np.ndarray:
     """(n,) normal distance (m) of the relative position (eq. 5) to the contour."""
     c0 = np.array(relative(cell, np.array(cell.start_q_rad)))

@@ -24,7 +24,7 @@ from ..core import collision
 from ..core.cell import Cell
 from ..core.contour import Contour
 from ..core.kinematics import relative
-from ..core.metrics import JOINTS, contour_errors, h_objective
+from ..core.metrics import JOINTS, SegmentH, contour_errors
 from .series import MAX_BINS, ByPosition, Diffs, Envelope
 
 
@@ -141,8 +141,7 @@ class MotionStream:
         self.along_s = ByPosition(contour.length, 5) if along and contour is not None else None
         self.n = self.finite = 0
         self.err_max, self.err_sq, self.err_n = 0.0, 0.0, 0
-        self.h_max, self.h_sum, self.h_n = 0.0, 0.0, 0
-        self._knot: np.ndarray | None = None
+        self.h = SegmentH(cell.segment_factor, cell.ts_s)
         self.clr_best = (np.inf, 0, 0)  # (value, sample, pair), the first of the smallest
         self.d_max = np.nan
         self._rel0 = start_rel(cell)
@@ -167,7 +166,7 @@ class MotionStream:
         n = len(qs)
         if n == 0:
             return
-        k0, cell, sf = self.n, self.cell, self.cell.segment_factor
+        k0, cell = self.n, self.cell
         ok = np.all(np.isfinite(qs), axis=1)
         self.finite += int(ok.sum())
         self._diffs(self._vel.feed(qs), "vel")
@@ -175,20 +174,7 @@ class MotionStream:
         if self._jerk is not None:
             self._diffs(self._jerk.feed(qs), "jerk")
         self.q.add(k0, qs)
-        # H (eq. 9, metrics.h_per_segment): the mean joint velocities between every sf-th sample
-        knots = qs[(-k0) % sf :: sf]
-        if self._knot is not None:
-            knots = np.vstack([self._knot, knots])
-        if len(knots) >= 2:
-            v = np.diff(knots, axis=0) / (sf * cell.ts_s)
-            hs = h_objective(v[:, 0:2], v[:, 2:4])
-            hs = hs[np.isfinite(hs)]
-            if hs.size:
-                self.h_max = max(self.h_max, float(hs.max()))
-                self.h_sum += float(hs.sum())
-                self.h_n += hs.size
-        if len(knots):
-            self._knot = knots[-1:]
+        self.h.add(qs)                    # H (eq. 9) of the segments, every segment_factor-th sample a knot
         # the contour error of the complete rows; NaN (a gap in the figure) elsewhere
         errs = np.full(n, np.nan)
         if self.contour is not None and ok.any():
@@ -233,8 +219,8 @@ class MotionStream:
             "peak_acc_rad_s2": dict(zip(JOINTS, map(float, self.peak_acc))),
             "peak_acc_over_limit": float(np.max(self.peak_acc / cell.accel_limits)),
             "accel_stride": self.stride,
-            "H_max_rad_s": self.h_max,
-            "H_mean_rad_s": self.h_sum / self.h_n if self.h_n else 0.0,
+            "H_max_rad_s": self.h.max,
+            "H_mean_rad_s": self.h.mean,
             "contour_error_max_m": self.err_max if self.err_n else float("nan"),
             "contour_error_rms_m": float(np.sqrt(self.err_sq / self.err_n)) if self.err_n else float("nan"),
         }

@@ -38,11 +38,10 @@ class AchievedMetrics:
         self.n = 0
         self.finite = 0
         self._tail = np.empty((0, 4))
-        self._knot: np.ndarray | None = None
         self.peak_vel = np.zeros(4)
         self.peak_acc = np.zeros(4)
         self.err_max, self.err_sq, self.err_n = 0.0, 0.0, 0
-        self.h_max, self.h_sum, self.h_n = 0.0, 0.0, 0
+        self.h: Any = None                             # core.metrics.SegmentH, made at the first rows
 
     def update(self, qs: np.ndarray) -> None:
         from ..core import metrics
@@ -67,19 +66,9 @@ class AchievedMetrics:
                 self.err_max = max(self.err_max, float(err.max()))
                 self.err_sq += float(np.sum(np.square(err)))
                 self.err_n += len(err)
-            first = (-self.n) % sf                    # index in this chunk of the first knot
-            knots = qs[first::sf]
-            if self._knot is not None:
-                knots = np.vstack([self._knot, knots])
-            if len(knots) >= 2:
-                hs = metrics.h_per_segment(knots, ts_s * sf, 1)
-                hs = hs[np.isfinite(hs)]
-                if hs.size:
-                    self.h_max = max(self.h_max, float(hs.max()))
-                    self.h_sum += float(hs.sum())
-                    self.h_n += hs.size
-            if len(knots):
-                self._knot = knots[-1:]
+            if self.h is None:
+                self.h = metrics.SegmentH(sf, ts_s)
+            self.h.add(qs)
             self._tail = ext[-max(2, 2 * self.stride):]
         self.n += len(qs)
 
@@ -97,8 +86,8 @@ class AchievedMetrics:
             "peak_acc_rad_s2": dict(zip(names, map(float, self.peak_acc))),
             "peak_acc_over_limit": float(np.max(self.peak_acc / self.cell.accel_limits)),
             "accel_stride": self.stride,
-            "H_max_rad_s": self.h_max,
-            "H_mean_rad_s": self.h_sum / self.h_n if self.h_n else 0.0,
+            "H_max_rad_s": self.h.max,
+            "H_mean_rad_s": self.h.mean,
             "contour_error_max_m": self.err_max,
             "contour_error_rms_m": math.sqrt(self.err_sq / self.err_n),
         }
