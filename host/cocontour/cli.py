@@ -199,6 +199,7 @@ FASTEST_METHODS = {
 
 def _plan_fastest(args: argparse.Namespace, cell, contour):
     """cocontour plan --fastest: the shortest traversal within every joint limit (FASTEST_METHODS)."""
+    from .core import collision
     from .plan import speed
     from .plan.fastest import cooperative_planner, fastest, mono_planner
     from .plan.topp import FastestOptions, plan_fastest
@@ -242,7 +243,9 @@ def _plan_fastest(args: argparse.Namespace, cell, contour):
 
     def planner(cell, contour, profile):  # a trapezoid the pair cannot follow costs no search
         speed.check(cell, contour, profile, mono=args.mono)
-        return search(cell, contour, profile)
+        plan = search(cell, contour, profile)
+        collision.check(cell, plan.qs, "the plan")   # CollisionError: an infeasible probe, the search goes on
+        return plan
 
     say(f"searching the trapezoid for the {'mono baseline' if args.mono else f'tree search (grid {grid})'}")
     def progress(trial, best) -> None:
