@@ -69,22 +69,30 @@ def test_window_collector_gives_the_same_rows_as_keeping_everything():
 
 def test_feedback_short_path_equals_decode_and_on_frame():
     # The stream loop's Collector.feedback() decodes TPDO1 itself: it must agree with the
-    # cantools decode of the DBC that on_frame() uses, on every field, for random frames.
+    # cantools decode of the DBC that on_frame() uses, on every field, for random frames,
+    # and store exactly the fields encoded.
     rng = np.random.default_rng(7)
     codec = proto.codec()
     a, b = Collector(16, (1, 2), codec), Collector(16, (1, 2), codec)
     a.sent = b.sent = 16
+    want_q, want_st, want_flags = np.empty((16, 4)), np.empty((16, 2), dtype=int), np.zeros((2, 4), dtype=int)
     for k in range(16):
         c = proto.feedback_cycle(proto.sync_counter(k))
         for node in (1, 2):
             j1, j2 = (int(v) for v in rng.integers(proto.RAW_MIN, proto.RAW_MAX + 1, 2))
             status = int(rng.integers(0, 16))
             cob, data = codec.encode(proto.Feedback(node, j1, j2, c, status))
-            a.on_frame(cob, data)
+            assert a.on_frame(cob, data) == proto.Feedback(node, j1, j2, c, status)   # the DBC's decode
             assert b.feedback(b.feedback_ids[cob], data) == status
+            want_q[k, 2 * node - 2: 2 * node] = j1 / proto.RAW_PER_RAD, j2 / proto.RAW_PER_RAD
+            want_st[k, node - 1] = status
+            want_flags[node - 1] += [status >> bit & 1 for bit in range(4)]
     np.testing.assert_array_equal(a.qs, b.qs)
     np.testing.assert_array_equal(a.statuses, b.statuses)
-    assert a.flag_counts.tolist() == b.flag_counts.tolist() and a.received == b.received == [16, 16]
+    np.testing.assert_array_equal(b.qs, want_q)
+    np.testing.assert_array_equal(b.statuses, want_st)
+    assert a.flag_counts.tolist() == b.flag_counts.tolist() == want_flags.tolist()
+    assert a.received == b.received == [16, 16]
     assert b.feedback(0, bytes(6)) == -1 and b.malformed == 1
 
 

@@ -181,7 +181,7 @@ class Collector:
             self.malformed += 1
             return None
         if isinstance(frame, proto.Feedback):
-            self._feedback(frame)
+            self.feedback(self._slot[frame.node], data)
             return frame
         if self.streaming:
             self.other_frames += 1
@@ -198,13 +198,11 @@ class Collector:
             self.emcys.append((self.sent, frame))
         return frame
 
-    def _feedback(self, fb: proto.Feedback) -> None:
-        self._store(self._slot[fb.node], fb.joint1_raw, fb.joint2_raw, fb.cycle, fb.status)
-
     def feedback(self, slot: int, data: bytes) -> int:
         """Sort one feedback frame of the node in this slot, decoded here (the streaming loop's
-        short path: equal to decode() + on_frame(), test_upload_collector checks it); its status
-        nibble, or -1 when data is not 7 bytes (counted as malformed).
+        short path; on_frame() comes here too after its decode, and test_upload_collector checks
+        the fields against that decode); its status nibble, or -1 when data is not 7 bytes
+        (counted as malformed).
 
         standard: slot 0..3 of feedback_ids (see the class docstring); the
         status nibble of a statusword TPDO, else 0 (-1 when malformed)."""
@@ -213,10 +211,11 @@ class Collector:
         if len(data) != FEEDBACK_LEN:
             self.malformed += 1
             return -1
-        # _store, inlined (this runs twice a cycle): both int24 from one read of bytes 0..5
+        # this runs twice a cycle: both int24 from one read of bytes 0..5
         last = data[6]
         status = last >> 4
         sent = self.sent
+        # cycle k carries nibble (k + 1) mod 16: the latest sent k with this nibble
         k = sent - 1 - (sent - (last & 0x0F)) % proto.CYCLE_MODULUS
         if sent == 0 or k < 0:
             self.strays += 1
@@ -242,34 +241,6 @@ class Collector:
                 if status >> bit & 1:
                     self.flag_counts[slot, bit] += 1
         return status
-
-    def _store(self, slot: int, j1_raw: int, j2_raw: int, cycle: int, status: int) -> None:
-        if self.sent == 0:
-            self.strays += 1
-            return
-        # Cycle k carries nibble (k + 1) mod 16: the latest sent k with this nibble.
-        last = self.sent - 1
-        k = last - (last + 1 - cycle) % proto.CYCLE_MODULUS
-        if k < 0:
-            self.strays += 1
-            return
-        if k < self._final:
-            self.late += 1
-            return
-        i = self._i(k)
-        if self._have[i] >> slot & 1:
-            self.duplicates[slot] += 1
-            return
-        self._have[i] |= 1 << slot
-        q = self._q[i]
-        q[2 * slot] = j1_raw / proto.RAW_PER_RAD      # proto.raw_to_rad, inlined
-        q[2 * slot + 1] = j2_raw / proto.RAW_PER_RAD
-        self._st[i][slot] = status
-        self.received[slot] += 1
-        if status:
-            for bit in range(4):
-                if status >> bit & 1:
-                    self.flag_counts[slot, bit] += 1
 
     def _standard(self, slot: int, data: bytes) -> int:
         positions = slot < 2
