@@ -41,7 +41,9 @@ class AchievedMetrics:
         self.peak_vel = np.zeros(4)
         self.peak_acc = np.zeros(4)
         self.err_max, self.err_sq, self.err_n = 0.0, 0.0, 0
-        self.h: Any = None                             # core.metrics.SegmentH, made at the first rows
+        from ..core.metrics import SegmentH
+
+        self.h = SegmentH(cell.segment_factor, cell.ts_s)   # H of eq. (9), block by block
 
     def update(self, qs: np.ndarray) -> None:
         from ..core import metrics
@@ -49,7 +51,6 @@ class AchievedMetrics:
         qs = np.asarray(qs, dtype=float)
         if len(qs) == 0:
             return
-        sf = self.cell.segment_factor
         ts_s = self.cell.ts_s
         ok = np.all(np.isfinite(qs), axis=1)
         self.finite += int(ok.sum())
@@ -66,8 +67,6 @@ class AchievedMetrics:
                 self.err_max = max(self.err_max, float(err.max()))
                 self.err_sq += float(np.sum(np.square(err)))
                 self.err_n += len(err)
-            if self.h is None:
-                self.h = metrics.SegmentH(sf, ts_s)
             self.h.add(qs)
             self._tail = ext[-max(2, 2 * self.stride):]
         self.n += len(qs)
