@@ -150,9 +150,9 @@ class CandumpLog:
         ch = self.channel
         first = self._clamped(received[0][0])
         first = self._writer.last_timestamp or first    # the writer's rule: never before its first frame's time
-        self._file.write("".join(
-            f"({ts if ts > first else first:f}) {ch} {cob:03X}#{data.hex().upper()} {'T' if cob == transmitted_id else 'R'}\n"
-            for ts, cob, data in received))
+        line = frames.candump_line
+        self._file.write("".join(line(ts if ts > first else first, ch, cob, data, cob == transmitted_id)
+                                 for ts, cob, data in received))
 
     def write_sent(self, timestamp_s: float, cycles: outbox.CycleFrames, i0: int, i1: int) -> None:
         """Log records i0 .. i1-1 of cycles' current block, sent at timestamp_s (T)."""
