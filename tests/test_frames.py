@@ -16,7 +16,7 @@ from can.interfaces.socketcan import socketcan as pcan
 
 from cocontour.link import bus as busmod
 from cocontour.core.errors import BusError
-from cocontour.link import frames, outbox, proto
+from cocontour.link import frames, mmsg, outbox, proto
 
 RNG = random.Random(20261217)
 FRAMES = [(RNG.randrange(0x800), bytes(RNG.randrange(256) for _ in range(RNG.randrange(9))))
@@ -118,13 +118,13 @@ def test_cycle_frames_are_packs_records_and_the_writers_lines():
         assert cf.text(i + 1, i + 2, f"({ts:f}) vcan0 ") == writer_line(ts, *cf.frames(k)[1], True)
 
 
-@pytest.mark.parametrize("mmsg", [True, False], ids=["sendmmsg", "send"])
-def test_send_cycles_sends_every_frame_in_order_and_logs_them(tmp_path, monkeypatch, mmsg):
+@pytest.mark.parametrize("batched", [True, False], ids=["sendmmsg", "send"])
+def test_send_cycles_sends_every_frame_in_order_and_logs_them(tmp_path, monkeypatch, batched):
     import socket
 
-    if not mmsg:
-        monkeypatch.setattr(outbox, "SENDMMSG", None)
-    elif outbox.SENDMMSG is None:
+    if not batched:
+        monkeypatch.setattr(mmsg, "SENDMMSG", None)
+    elif mmsg.SENDMMSG is None:
         pytest.skip("no sendmmsg in this C library")
     cf, _, _ = plan_cycles(n=1100, block=1024)
     host, peer = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
@@ -177,3 +177,71 @@ def test_received_frames_logged_a_batch_at_a_time_are_the_writers_lines(tmp_path
     log.close()
     ref.stop()
     assert ours.read_text() == theirs.read_text()
+
+
+# --- CanBus.recv_many: one recvmmsg a read (link/mmsg.Inbox), or recvmsg frame by frame -----------
+
+@pytest.mark.parametrize("batched", [True, False], ids=["recvmmsg", "recvmsg"])
+def test_recv_many_returns_every_classical_frame_in_order_with_its_kernel_time(tmp_path, monkeypatch, batched):
+    import socket
+    import time
+
+    if not batched:
+        monkeypatch.setattr(mmsg, "RECVMMSG", None)
+    elif mmsg.RECVMMSG is None:
+        pytest.skip("no recvmmsg in this C library")
+    host, peer = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+    log = tmp_path / "run.log"
+    bus = busmod.CanBus.over_socket(host, "vcan0", log)
+    odd = [struct.pack("=IBBxB8s", 0x123 | frames.CAN_RTR_FLAG, 0, 0, 0, bytes(8)),   # remote
+           struct.pack("=IBBxB8s", 0x004 | frames.CAN_ERR_FLAG, 8, 0, 8, bytes(8)),   # error frame
+           struct.pack("=IBBxx64s", 0x181, 7, 0, bytes(range(64))),                  # FD, 7 bytes
+           struct.pack("=IBBxB8s", 0x1ABCDE | frames.CAN_EFF_FLAG, 2, 0, 2, b"\x01\x02" + bytes(6))]
+    sent = FRAMES[:262]                       # more than one read takes (RECV_BATCH_MAX), less than the socket holds
+    got = []
+    try:
+        t0 = time.time()
+        for j, (cob, data) in enumerate(sent):
+            peer.send(frames.pack(cob, data))
+            if j % 67 == 5:                       # each odd frame once
+                peer.send(odd[j % len(odd)])
+        t1 = time.time()
+        time.sleep(0.05)                       # a time read at the read would be later than t1
+        first = bus.recv_many(0.0)
+        assert busmod.RECV_BATCH_MAX - len(odd) <= len(first) <= busmod.RECV_BATCH_MAX
+        got = first
+        while len(got) < len(sent) and (more := bus.recv_many(0.5)):
+            got += more
+        assert bus.recv_many(0.0) == []
+        peer.send(frames.pack(0x701, b"\x05"))     # a second read after the buffers were used
+        got += bus.recv_many(0.5)
+    finally:
+        bus.close()
+        peer.close()
+    assert [(r.cob_id, r.data) for r in got] == sent + [(0x701, b"\x05")]
+    assert all(t0 - 1e-3 <= r.timestamp_s <= t1 + 1e-3 for r in got[:-1])      # the kernel's time (SO_TIMESTAMPNS)
+    assert all(a.timestamp_s <= b.timestamp_s for a, b in zip(got, got[1:]))
+    assert (bus.error_frames, bus.other_frames) == (1, 3)
+    lines = log.read_text().splitlines()
+    assert len(lines) == len(sent) + 1 + 4
+    classical = [ln for ln in lines if "#R" not in ln and "##" not in ln and len(ln.split()[2].split("#")[0]) == 3]
+    assert [ln.split(maxsplit=1)[1] for ln in classical] == \
+        [writer_line(0.0, cob, data, False).split(maxsplit=1)[1].rstrip("\n") for cob, data in sent + [(0x701, b"\x05")]]
+
+
+def test_cmsgs_walks_the_control_messages_as_the_cmsg_macros_lay_them_out():
+    import socket
+
+    ts, drops = struct.pack("@ll", 1700000000, 5), struct.pack("=I", 42)
+
+    def cmsg(level, kind, data):          # CMSG_LEN's header, padded to CMSG_SPACE (Python's own macros)
+        head = struct.pack("@NiI", socket.CMSG_LEN(len(data)), level, kind)
+        return (head + data).ljust(socket.CMSG_SPACE(len(data)), b"\0")
+
+    buf = b"junk" + cmsg(frames.SOL_SOCKET, frames.SO_TIMESTAMPNS, ts) + cmsg(frames.SOL_SOCKET, frames.SO_RXQ_OVFL, drops)
+    items = mmsg.cmsgs(buf, 4, len(buf) - 4)
+    assert items == [(frames.SOL_SOCKET, frames.SO_TIMESTAMPNS, ts), (frames.SOL_SOCKET, frames.SO_RXQ_OVFL, drops)]
+    assert frames.ancillary(items) == (pytest.approx(1700000000.000000005), 42)
+    assert mmsg.cmsgs(buf, 4, socket.CMSG_SPACE(len(ts))) == items[:1]          # the length bounds the walk
+    bad = struct.pack("@NiI", 3, frames.SOL_SOCKET, frames.SO_RXQ_OVFL) + bytes(8)   # cmsg_len shorter than its header
+    assert mmsg.cmsgs(buf[4:4 + socket.CMSG_SPACE(len(ts))] + bad, 0, socket.CMSG_SPACE(len(ts)) + len(bad)) == items[:1]

@@ -19,9 +19,11 @@ What it relies on (python-can 4.6.1, interface "socketcan"):
 - bus.set_filters() sets the kernel's receive filter (CAN_RAW_FILTER):
   listen(ids) lets only the COB-IDs the host needs into the socket, so a
   flood on other ids neither wakes the host nor fills its receive queue.
-- bus.socket is the raw socket itself. send() and recv_many() use it
-  directly with struct can_frame records (frames.py): one system call a
-  frame, no python-can Message on the streaming path. SO_TIMESTAMPNS (set by
+- bus.socket is the raw socket itself. send(), send_cycles() and
+  recv_many() use it directly with struct can_frame records (frames.py), no
+  python-can Message on the streaming path: send_cycles() sends a burst in
+  one sendmmsg(2) and recv_many() reads what is queued in one recvmmsg(2)
+  (mmsg.py; frame by frame where the C library lacks them). SO_TIMESTAMPNS (set by
   python-can) gives each frame its kernel receive time; SO_RXQ_OVFL (set
   here) the count of frames the receive queue dropped, kept in `dropped`.
 - bus.send_periodic(msg, period) uses the kernel's broadcast manager (CAN_BCM)
@@ -43,17 +45,16 @@ import errno
 import os
 import select
 import socket
-import struct
 import time
 from collections import deque
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 from types import TracebackType
-from typing import Any, NamedTuple, Self
+from typing import Any, Self
 
 import can
 
-from . import frames, outbox, proto
+from . import frames, mmsg, outbox, proto
 from ..core.errors import BusError, InputError
 
 CREATE_VCAN = "sudo modprobe vcan; sudo ip link add dev {ch} type vcan; sudo ip link set up {ch}"
@@ -61,12 +62,7 @@ VCAN_RUN = ("run the command through tools/vcan-run -- <command>, which boots a 
             "with CAN (and vcan0) under QEMU")
 
 
-class Received(NamedTuple):
-    """One classical CAN data frame as read from the bus."""
-
-    timestamp_s: float   # kernel receive time, seconds since the epoch
-    cob_id: int
-    data: bytes
+Received = frames.Received   # one classical CAN data frame as read from the bus
 
 
 def open_error(channel: str, err: OSError) -> BusError:
@@ -144,7 +140,7 @@ class CandumpLog:
         """Log a classical data frame with an 11-bit id."""
         self._file.write(frames.candump_line(self._clamped(timestamp_s), self.channel, cob_id, data, transmitted))
 
-    def write_frames(self, received: list[tuple[float, int, bytes]], transmitted_id: int) -> None:
+    def write_frames(self, received: Sequence[tuple[float, int, bytes]], transmitted_id: int) -> None:
         """Log classical data frames read, (timestamp_s, cob_id, data) each, in one write; those on
         transmitted_id (the host heartbeat, sent by the kernel for the host) marked T."""
         ch = self.channel
@@ -171,9 +167,6 @@ class CandumpLog:
 RECV_BATCH_MAX = 256          # frames read by one recv_many() call at most
 RCVBUF_BYTES = 1 << 20        # asked for the receive queue (the kernel caps it at net.core.rmem_max)
 _ANC_SIZE = socket.CMSG_SPACE(16) + socket.CMSG_SPACE(4)   # timespec + u32 drop count
-_HEAD = struct.Struct("=IB")          # struct can_frame's can_id and len
-_TIMESPEC = struct.Struct("@ll")
-_U32 = struct.Struct("=I")
 
 
 class _BusEnds:
@@ -256,6 +249,10 @@ class CanBus(_BusEnds):
         socketpair): the benchmark's stand-in bus where the kernel has no CAN. No kernel
         filter or heartbeat there; send, recv, recv_many, drain and the log work as on CAN."""
         self = cls.__new__(cls)
+        try:
+            sock.setsockopt(socket.SOL_SOCKET, frames.SO_TIMESTAMPNS, 1)   # as python-can sets it on CAN
+        except OSError:
+            pass
         self._setup(None, sock, channel, log_path)
         return self
 
@@ -277,6 +274,7 @@ class CanBus(_BusEnds):
         except OSError:
             pass        # an old kernel or not a CAN socket: no drop count, the default queue
         self._rlist = [sock]
+        self._inbox = mmsg.Inbox(RECV_BATCH_MAX, _ANC_SIZE) if mmsg.RECVMMSG is not None else None
         if log_path is not None:
             self._log_file = CandumpLog(log_path, channel)
 
@@ -337,8 +335,8 @@ class CanBus(_BusEnds):
         """Send records i .. end-1 of the current block; how many went out (at least one)."""
         deadline = 0.0
         while True:
-            if outbox.SENDMMSG is not None:
-                got = outbox.sendmmsg(self._sock.fileno(), cycles.mmsg_address(), i, end - i, socket.MSG_DONTWAIT)
+            if mmsg.SENDMMSG is not None:
+                got = mmsg.sendmmsg(self._sock.fileno(), cycles.mmsg_address(), i, end - i, socket.MSG_DONTWAIT)
                 if got > 0:
                     return got
                 code = -got
@@ -422,43 +420,47 @@ class CanBus(_BusEnds):
                 return []
 
     def _read_queued(self) -> list[Received]:
-        # frames.unpack and frames.ancillary, inlined: this runs for every frame read
+        """Every frame queued now, at most RECV_BATCH_MAX: one recvmmsg(2) where the C library
+        has it (mmsg.Inbox), else recvmsg frame by frame. The frames that are not classical
+        data frames are counted and logged here, not returned."""
+        if self._inbox is None:
+            out, odd, dropped = self._read_one_by_one()
+        else:
+            got = self._inbox.read(self._sock.fileno(), socket.MSG_DONTWAIT)
+            if got <= 0:
+                if got == 0 or -got in (errno.EAGAIN, errno.EINTR):
+                    return []
+                raise self._recv_error(OSError(-got, os.strerror(-got)))
+            out, odd, dropped = self._inbox.frames()
+        for record, can_id, data, ts in odd:
+            self._odd_frame(record, can_id, data, ts)
+        if dropped is not None:
+            self.dropped = dropped
+        if out and self._log_file is not None:
+            self._log_file.write_frames(out, self._heartbeat_id)
+        return out
+
+    def _read_one_by_one(self) -> tuple[list[Received], list[tuple[bytes, int, bytes, float]], int | None]:
+        """mmsg.Inbox.frames()'s three, read by recvmsg a frame at a time."""
         out: list[Received] = []
-        recvmsg, log, hb = self._sock.recvmsg, self._log_file, self._heartbeat_id
-        head, timespec, new = _HEAD.unpack_from, _TIMESPEC.unpack_from, tuple.__new__
-        odd = frames.CAN_ERR_FLAG | frames.CAN_EFF_FLAG | frames.CAN_RTR_FLAG
-        overflow = None
-        lines: list[tuple[float, int, bytes]] = []
+        odd: list[tuple[bytes, int, bytes, float]] = []
+        dropped = None
         while len(out) < RECV_BATCH_MAX:
             try:
-                record, anc, _, _ = recvmsg(frames.CANFD_MTU, _ANC_SIZE, socket.MSG_DONTWAIT)
+                record, anc, _, _ = self._sock.recvmsg(frames.CANFD_MTU, _ANC_SIZE, socket.MSG_DONTWAIT)
             except (BlockingIOError, InterruptedError):
                 break
             except OSError as err:
                 raise self._recv_error(err) from err
-            can_id, length = head(record)
-            data = record[8:8 + length]
-            ts = None
-            for level, kind, item in anc:
-                if level == frames.SOL_SOCKET:
-                    if kind == frames.SO_TIMESTAMPNS and len(item) >= _TIMESPEC.size:
-                        sec, nsec = timespec(item)
-                        ts = sec + nsec * 1e-9
-                    elif kind == frames.SO_RXQ_OVFL and len(item) >= 4:
-                        overflow = item
-            if ts is None:
-                ts = time.time()
-            if can_id & odd or len(record) > frames.CAN_MTU:
-                self._odd_frame(record, can_id, data, ts)
-                continue
-            if log is not None:
-                lines.append((ts, can_id, data))
-            out.append(new(Received, (ts, can_id, data)))
-        if overflow is not None:
-            self.dropped = _U32.unpack_from(overflow)[0]
-        if lines and log is not None:
-            log.write_frames(lines, hb)
-        return out
+            can_id, data = frames.unpack(record)
+            ts, drops = frames.ancillary(anc)
+            ts = time.time() if ts is None else ts
+            dropped = dropped if drops is None else drops
+            if can_id & frames.ODD_FLAGS or len(record) > frames.CAN_MTU:
+                odd.append((record, can_id, data, ts))
+            else:
+                out.append(Received(ts, can_id, data))
+        return out, odd, dropped
 
     def _odd_frame(self, record: bytes, can_id: int, data: bytes, ts: float) -> None:
         """Count (and log through python-can's writer) an error, remote, extended or FD frame."""

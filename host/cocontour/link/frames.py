@@ -20,6 +20,7 @@ with no python-can import:
 from __future__ import annotations
 
 import struct
+from typing import NamedTuple
 
 CAN_EFF_FLAG = 0x80000000     # extended frame format (29-bit id)
 CAN_RTR_FLAG = 0x40000000     # remote transmission request
@@ -28,9 +29,21 @@ CAN_SFF_MASK = 0x000007FF
 CAN_MTU = 16                  # sizeof(struct can_frame)
 CANFD_MTU = 72                # sizeof(struct canfd_frame)
 
+ODD_FLAGS = CAN_ERR_FLAG | CAN_EFF_FLAG | CAN_RTR_FLAG   # not a classical data frame with an 11-bit id
+
 SOL_SOCKET = 1
 SO_TIMESTAMPNS = 35           # asm-generic/socket.h
 SO_RXQ_OVFL = 40
+
+
+
+class Received(NamedTuple):
+    """One classical CAN data frame as read from the bus."""
+
+    timestamp_s: float   # kernel receive time, seconds since the epoch
+    cob_id: int
+    data: bytes
+
 
 _FRAME = struct.Struct("=IBB1xB8s")     # can_id, len, flags, pad, len8_dlc, data: as python-can packs it
 _TIMESPEC = struct.Struct("@ll")

@@ -10,53 +10,23 @@ Python: CanBus.send_cycles hands the block's records to sendmmsg at once and
 writes the burst's log lines with one timestamp (the time after the send).
 A bus without send_cycles gets the frames one by one (sender() below).
 
-sendmmsg is called through ctypes on python-can's own socket (its file
-descriptor); where the C library has none, the records go out by
-socket.send, one a frame.
+sendmmsg (mmsg.py) is called on python-can's own socket; where the C
+library has none, the records go out by socket.send, one a frame.
 """
 
 from __future__ import annotations
 
-import ctypes
-import errno
 from collections.abc import Sequence
 from typing import Any, Callable
 
 import numpy as np
 
 from . import frames
+from .mmsg import IOVec, MMsgHdr
 
 BLOCK_CYCLES = 1024          # cycles packed at a time
 _HEX = np.frombuffer(b"0123456789ABCDEF", dtype=np.uint8)
 _MARK = "\0"                 # starts every line tail in a block's text: replaced by the line's prefix
-
-
-class _MsgHdr(ctypes.Structure):
-    _fields_ = [("name", ctypes.c_void_p), ("namelen", ctypes.c_uint32), ("iov", ctypes.c_void_p),
-                ("iovlen", ctypes.c_size_t), ("control", ctypes.c_void_p), ("controllen", ctypes.c_size_t),
-                ("flags", ctypes.c_int)]
-
-
-class _MMsgHdr(ctypes.Structure):        # struct mmsghdr (sys/socket.h)
-    _fields_ = [("hdr", _MsgHdr), ("len", ctypes.c_uint)]
-
-
-class _IOVec(ctypes.Structure):
-    _fields_ = [("base", ctypes.c_void_p), ("len", ctypes.c_size_t)]
-
-
-def _libc_sendmmsg() -> Any:
-    try:
-        fn = ctypes.CDLL(None, use_errno=True).sendmmsg
-    except (OSError, AttributeError):
-        return None
-    fn.argtypes = [ctypes.c_int, ctypes.c_void_p, ctypes.c_uint, ctypes.c_int]
-    fn.restype = ctypes.c_int
-    return fn
-
-
-SENDMMSG = _libc_sendmmsg()
-_MMSG_SIZE = ctypes.sizeof(_MMsgHdr)
 
 
 class CycleFrames:
@@ -113,10 +83,10 @@ class CycleFrames:
         """A struct mmsghdr per record of the block buffer, each with one iovec onto its record."""
         if self._mmsg is None:
             m = self.block_cycles * self.per_cycle
-            iov = np.zeros(m, dtype=np.dtype(_IOVec))
+            iov = np.zeros(m, dtype=np.dtype(IOVec))
             iov["base"] = self.records.ctypes.data + frames.CAN_MTU * np.arange(m, dtype=np.uint64)
             iov["len"] = frames.CAN_MTU
-            mmsg = np.zeros(m, dtype=np.dtype(_MMsgHdr))
+            mmsg = np.zeros(m, dtype=np.dtype(MMsgHdr))
             mmsg["hdr"]["iov"] = iov.ctypes.data + iov.itemsize * np.arange(m, dtype=np.uint64)
             mmsg["hdr"]["iovlen"] = 1
             self._iov, self._mmsg = iov, mmsg       # both stay alive as long as self
@@ -174,9 +144,3 @@ def sender(bus: Any) -> Callable[[CycleFrames, int, int], None]:
             raise
     return send
 
-
-def sendmmsg(fd: int, mmsg_address: int, i0: int, count: int, flags: int) -> int:
-    """sendmmsg(2) of the struct mmsghdr i0 .. i0+count-1 of the array at mmsg_address
-    (CycleFrames.mmsg_address()); how many went out, or -errno."""
-    got = SENDMMSG(fd, mmsg_address + i0 * _MMSG_SIZE, count, flags)
-    return got if got >= 0 else -(ctypes.get_errno() or errno.EIO)
