@@ -37,7 +37,7 @@ class Collector:
     sent is the number of cycles whose SYNC has gone out; a feedback frame is
     matched to the latest sent cycle whose SYNC counter has its nibble, so it
     can only land on one of the last WINDOW (16) cycles sent. The stream
-    calls begin_cycle(k) before it sends cycle k: cycle k - 16 is then final
+    calls begin_cycles(k0, k1) before it sends cycles k0 .. k1-1: cycle k - 16 is then final
     and goes to sink(k, joints [4], statuses [2]) (lists the Collector no
     longer changes), in cycle order; finish() makes the rest final.
 
@@ -130,15 +130,18 @@ class Collector:
     def cycle_done(self, k: int) -> bool:
         return self._have[self._i(k)] == self._full
 
-    def begin_cycle(self, k: int) -> None:
-        """Cycle k is about to be sent: cycle k - WINDOW becomes final, and its slot is cleared."""
-        if k >= WINDOW:
-            self._finalise_to(k - WINDOW + 1)
+    def begin_cycles(self, k0: int, k1: int) -> None:
+        """Cycles k0 .. k1-1 are about to be sent: every cycle k - WINDOW becomes final, and its
+        slot is cleared (a burst's cycles at once: the streaming loop's budget)."""
+        if k1 > WINDOW:
+            self._finalise_to(k1 - WINDOW)
         if not self.keep_all:
-            i = k % self._size
-            self._q[i] = [NAN] * 4           # new lists: the sink may still hold the old ones
-            self._st[i] = [-1, -1]
-            self._have[i] = 0
+            size, qs, sts, have = self._size, self._q, self._st, self._have
+            for k in range(k0, k1):
+                i = k % size
+                qs[i] = [NAN] * 4            # new lists: the sink may still hold the old ones
+                sts[i] = [-1, -1]
+                have[i] = 0
 
     def finish(self) -> None:
         """Make every cycle sent final (the run is over)."""

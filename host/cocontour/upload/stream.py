@@ -144,15 +144,14 @@ def stream_lockstep(bus: HostBus, col: Collector, setpoints: Sequence[tuple[byte
     col.streaming = True
     watch = NodeWatch(col.nodes, node_timeout_s, clock) if node_timeout_s else None
     reader = Reader(col, watch, channel, one_feedback_per_cycle=True)
-    recv_many, cycle_done, begin_cycle = bus.recv_many, col.cycle_done, col.begin_cycle
+    recv_many, cycle_done = bus.recv_many, col.cycle_done
     sent = done = 0
     now = clock()
     deadline = now + timeout_s
     while done < n:
         if sent < n and sent - done < window:           # as many cycles as the window takes, in one burst
             end = min(n, done + window)
-            for k in range(sent, end):
-                begin_cycle(k)
+            col.begin_cycles(sent, end)
             _send(send, col, cycles, sent, end)
             sent = end
         wait = deadline - now
@@ -247,7 +246,7 @@ def stream_realtime(bus: HostBus, col: Collector, setpoints: Sequence[tuple[byte
                 idle(max(k - 1, 0))
         if clock() - deadline > ts_s:
             late += 1
-        col.begin_cycle(k)
+        col.begin_cycles(k, k + 1)
         _send(send, col, cycles, k, k + 1)
         batch = recv_many(0.0)                     # keep up even when behind time
         if batch:
