@@ -179,3 +179,55 @@ def test_a_real_silence_is_still_a_feedback_timeout_after_a_stall():
         t0.append(fake.clock.now)
         streamed(fake, 40, timeout_s=1.0)
     assert fake.stalled
+
+
+@pytest.mark.parametrize("batched", [True, False], ids=["sendmmsg", "send"])
+def test_a_burst_that_fails_part_way_counts_exactly_the_cycles_whose_sync_went_out(monkeypatch, batched):
+    import socket
+
+    from cocontour.link import frames, mmsg
+    from cocontour.link.bus import CanBus
+
+    if not batched:
+        monkeypatch.setattr(mmsg, "SENDMMSG", None)
+
+    def pair():
+        host, peer = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+        host.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 1)    # the kernel's least: a few frames fit
+        host.setblocking(False)
+        return host, peer
+
+    host, peer = pair()                       # how many frames fit
+    fit = 0
+    try:
+        while fit < 1000:
+            host.send(frames.pack(0x7FF, b""))
+            fit += 1
+    except BlockingIOError:
+        pass
+    host.close()
+    peer.close()
+    host, peer = pair()
+    junk = 1 if (fit - 1) % 3 else 2          # queued first, so that the stream's burst stops mid-cycle
+    for _ in range(junk):
+        host.send(frames.pack(0x7FF, b""))
+    codec = proto.codec()
+    col = Collector(40, (1, 2), codec)
+    bus = CanBus.over_socket(host, "vcan0")
+    try:
+        with pytest.raises(BusError, match="transmit queue stayed full"):
+            stream_lockstep(bus, col, build_setpoints(codec, plan_raws(40), (1, 2)), 1.0, "vcan0",
+                            window=15, node_timeout_s=None)
+        peer.setblocking(False)
+        records = []
+        while True:
+            try:
+                records.append(peer.recv(frames.CANFD_MTU))
+            except BlockingIOError:
+                break
+    finally:
+        bus.close()
+        peer.close()
+    cobs = [frames.unpack(r)[0] for r in records[junk:]]
+    assert len(cobs) == fit - junk and 0 < len(cobs) < 3 * 15 and len(cobs) % 3 != 0     # it stopped mid-cycle
+    assert col.sent == cobs.count(proto.SYNC_COB_ID) == len(cobs) // 3
