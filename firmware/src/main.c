@@ -22,6 +22,7 @@
 
 _Static_assert(NODE_RX_FILTERS <= PORT_FILTER_MAX, "the port takes every filter of the node");
 #define PENDING_BATCH_MAX 64     /* frames read and handled before the timers run */
+_Static_assert(PENDING_BATCH_MAX <= PORT_RECV_BATCH_MAX, "a batch is read in one system call");
 #define RECV_TIMEOUT_MAX_MS 100  /* bounds the wait when a signal races the poll */
 
 static volatile sig_atomic_t g_stop = 0;
@@ -83,31 +84,29 @@ typedef struct {
     uint64_t read_us[PENDING_BATCH_MAX];
     size_t count;
     bool queue_empty;
+    uint64_t now_us;  /* the clock, read once after the batch was read */
 } batch_t;
 
 /*
- * Read what waits in the receive queue, up to PENDING_BATCH_MAX frames,
- * waiting up to timeout_ms for the first; the clock is read after each
- * frame. Returns 0, or -1 after printing the error.
+ * Read what waits in the receive queue, up to PENDING_BATCH_MAX frames, in
+ * one go, waiting up to timeout_ms only if none waits; then read the clock
+ * once, into now_us and every read_us[i]: each frame of the batch was read
+ * at or before that time. Returns 0, or -1 after printing the error.
  */
 static int read_batch(port_t *port, int timeout_ms, batch_t *b)
 {
     b->count = 0;
     b->queue_empty = false;
-    while (b->count < PENDING_BATCH_MAX) {
-        const int rc = port_recv(port, &b->frames[b->count], b->count == 0 ? timeout_ms : 0);
-        if (rc < 0) {
-            fprintf(stderr, PROG ": error: %s\n", port->error);
-            return -1;
-        }
-        if (rc == 0) {
-            b->queue_empty = true;
-            break;
-        }
-        if (monotonic_us(&b->read_us[b->count]) != 0) {
-            return -1;
-        }
-        b->count++;
+    if (port_recv_batch(port, b->frames, PENDING_BATCH_MAX, timeout_ms, &b->count) != 0) {
+        fprintf(stderr, PROG ": error: %s\n", port->error);
+        return -1;
+    }
+    b->queue_empty = b->count < PENDING_BATCH_MAX;
+    if (monotonic_us(&b->now_us) != 0) {
+        return -1;
+    }
+    for (size_t i = 0; i < b->count; i++) {
+        b->read_us[i] = b->now_us;
     }
     return 0;
 }
@@ -233,16 +232,16 @@ static int run(const cli_node_options_t *opt)
     static batch_t batch;
     int wait_ms = 0;
     while (status == 0 && !g_stop) {
-        /* Every frame waiting is read, with the clock after each, before the
-         * host timeout is judged: the host's heartbeat may wait behind the
-         * first ones after the node got no CPU for a while. At most a
-         * bounded batch, so that a flood of frames cannot starve the timers;
-         * the next batch is then read without waiting. */
-        uint64_t now_us = 0;
-        if (read_batch(&port, wait_ms, &batch) != 0 || monotonic_us(&now_us) != 0) {
+        /* Every frame waiting is read, then the clock, before the host
+         * timeout is judged: the host's heartbeat may wait behind the first
+         * ones after the node got no CPU for a while. At most a bounded
+         * batch, so that a flood of frames cannot starve the timers; the
+         * next batch is then read without waiting. */
+        if (read_batch(&port, wait_ms, &batch) != 0) {
             status = 1;
             break;
         }
+        const uint64_t now_us = batch.now_us;
         if (g_stop) {
             break;
         }

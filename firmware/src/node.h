@@ -5,8 +5,9 @@
  * Pure code (CANopenNode habit): no sockets, no clock reads, no printing.
  * The caller passes frames and the monotonic time in, then drains the
  * outgoing queue. Frames are read in batches: what waits in the receive
- * queue, up to a bound, with the clock read after each one and once more
- * after the last:
+ * queue, up to a bound, each with a clock reading taken at or after it was
+ * read, and one more after the last (main.c reads the whole batch in one go
+ * and the clock once after it, one reading for all):
  *
  *     node_init(&n, &config);                  // queues the boot-up heartbeat
  *     for (;;) {
@@ -357,7 +358,9 @@ COCO_NODISCARD int node_init(node_t *n, const node_config_t *config);
 
 /*
  * A batch of frames read from the receive queue in one go, in the order
- * read. read_us[i] is the clock read just after frames[i] was read.
+ * read. read_us[i] is a clock reading taken at or after frames[i] was read,
+ * not before read_us[i - 1] (main.c: the one reading after the batch, the
+ * same for every frame).
  * queue_empty: the reads went on until the queue was empty (false: the
  * caller's batch bound stopped them, more frames may wait).
  */

@@ -19,6 +19,17 @@
 #define PORT_IFNAME_MAX 16   /* IFNAMSIZ, with the terminating NUL */
 #define PORT_ERROR_MAX 384
 
+/* Received records (port_decode_frame()): a classical frame is
+ * PORT_CAN_MTU bytes, a CAN FD frame PORT_CANFD_MTU: the kernel's CAN_MTU
+ * and CANFD_MTU. Both begin with the 32-bit can_id (host byte order, with
+ * the EFF, RTR and ERR flags in its top bits), the length byte at offset 4
+ * and the payload at offset 8. */
+#define PORT_CAN_MTU 16u
+#define PORT_CANFD_MTU 72u
+
+/* The most frames port_recv_batch() reads in one system call. */
+#define PORT_RECV_BATCH_MAX 64u
+
 /* port_send() result when the kernel's transmit queue was full. */
 #define PORT_DROPPED 1
 
@@ -48,11 +59,26 @@ COCO_NODISCARD int port_open(port_t *p, const char *ifname);
 COCO_NODISCARD int port_set_filter(port_t *p, const node_rx_filter_t *filters, size_t count);
 
 /*
- * Wait up to timeout_ms (0 = do not wait) for one frame. Returns 1 with
- * *frame filled, 0 if none arrived (timeout, or a signal interrupted the
- * wait: the caller checks its flags and calls again), -1 on error.
+ * Read what waits in the receive queue, up to max frames (1 to
+ * PORT_RECV_BATCH_MAX), in one system call (recvmmsg), into frames[0 ..
+ * *count - 1] in the order received. Only when none waits and timeout_ms >
+ * 0, wait up to timeout_ms for the first (one poll), then read again.
+ * Returns 0, or -1 on error. *count < max means the queue was read empty
+ * (or the wait timed out, or a signal interrupted it: the caller checks its
+ * flags and calls again); *count == max, more frames may wait.
  */
-COCO_NODISCARD int port_recv(port_t *p, node_frame_t *frame, int timeout_ms);
+COCO_NODISCARD int port_recv_batch(port_t *p, node_frame_t *frames, size_t max, int timeout_ms,
+                                   size_t *count);
+
+/*
+ * One received record of nbytes bytes (PORT_CAN_MTU or PORT_CANFD_MTU) as a
+ * node frame: the FD, ERR, EFF and RTR flags, the id without them, the
+ * length byte as it came and at most 8 payload bytes. Returns 0, or -1 for a
+ * record of any other size (an incomplete frame). No system call: what
+ * port_recv_batch() does with each record.
+ */
+COCO_NODISCARD int port_decode_frame(port_t *p, const void *record, size_t nbytes,
+                                     node_frame_t *frame);
 
 /*
  * Send one classical frame (11-bit id, len <= 8). Returns 0 when sent,

@@ -1,9 +1,11 @@
 /*
  * port_socketcan.c - port.h on Linux SocketCAN (raw CAN socket), in the
- * manner of can-utils' candump/cansend: every syscall checked, read/write
- * lengths compared with the frame size, EINTR is "go on".
+ * manner of can-utils' candump/cansend: every syscall checked, received and
+ * written lengths compared with the frame size, EINTR is "go on". Frames are
+ * received in batches, one recvmmsg() for all that wait: a system call costs
+ * more than handling a frame where the node runs emulated.
  */
-#define _DEFAULT_SOURCE  /* if_nametoindex(), struct ifreq on glibc with -std=c11 */
+#define _GNU_SOURCE  /* recvmmsg(); if_nametoindex(), struct ifreq with -std=c11 */
 
 #include "port.h"
 
@@ -12,9 +14,11 @@
 #include <net/if.h>
 #include <poll.h>
 #include <stdarg.h>
+#include <stddef.h>
 #include <stdio.h>
 #include <string.h>
 #include <sys/socket.h>
+#include <sys/uio.h>
 #include <unistd.h>
 
 #include <linux/can.h>
@@ -23,6 +27,10 @@
 _Static_assert(PORT_IFNAME_MAX == IFNAMSIZ, "interface name buffer is IFNAMSIZ");
 _Static_assert(sizeof(((node_frame_t *)0)->data) == CAN_MAX_DLEN,
                "node frames carry a classical CAN payload");
+_Static_assert(PORT_CAN_MTU == CAN_MTU && PORT_CANFD_MTU == CANFD_MTU, "the kernel's record sizes");
+_Static_assert(offsetof(struct canfd_frame, len) == 4 && offsetof(struct canfd_frame, data) == 8 &&
+                   offsetof(struct can_frame, data) == 8,
+               "the record layout port.h describes");
 
 /* What to do when there is no CAN interface; takes the interface name twice. */
 #define HOW_TO_CREATE                                                                              \
@@ -153,50 +161,30 @@ int port_set_filter(port_t *p, const node_rx_filter_t *filters, size_t count)
     return 0;
 }
 
-int port_recv(port_t *p, node_frame_t *frame, int timeout_ms)
+/* "what(ifname): strerror", with what to do for an interface that is down. */
+static void set_io_error(port_t *p, const char *what, int err)
 {
-    struct pollfd pfd = {.fd = p->fd, .events = POLLIN, .revents = 0};
-    const int ready = poll(&pfd, 1, timeout_ms < 0 ? 0 : timeout_ms);
-    if (ready < 0) {
-        if (errno == EINTR) {
-            return 0;
-        }
-        set_errno_error(p, "poll", errno);
-        return -1;
+    if (err == ENETDOWN) {
+        set_error(p, "%s(%s): %s: bring it up: sudo ip link set up %s", what, p->ifname,
+                  strerror(err), p->ifname);
+    } else {
+        set_errno_error(p, what, err);
     }
-    if (ready == 0) {
-        return 0;
-    }
-    if (pfd.revents & (POLLERR | POLLNVAL)) {
-        set_error(p, "poll(%s): socket error (revents 0x%x)", p->ifname, (unsigned)pfd.revents);
-        return -1;
-    }
+}
 
-    /* Classical frames are CAN_MTU bytes and share their layout with the
-     * head of struct canfd_frame; FD frames are CANFD_MTU bytes. */
-    struct canfd_frame cf;
-    memset(&cf, 0, sizeof(cf));
-    const ssize_t nbytes = read(p->fd, &cf, sizeof(cf));
-    if (nbytes < 0) {
-        if (errno == EINTR || errno == EAGAIN || errno == EWOULDBLOCK) {
-            return 0;
-        }
-        if (errno == ENETDOWN) {
-            set_error(p, "read(%s): %s: bring it up: sudo ip link set up %s", p->ifname,
-                      strerror(errno), p->ifname);
-            return -1;
-        }
-        set_errno_error(p, "read", errno);
-        return -1;
-    }
-
+int port_decode_frame(port_t *p, const void *record, size_t nbytes, node_frame_t *frame)
+{
     memset(frame, 0, sizeof(*frame));
-    if ((size_t)nbytes == CANFD_MTU) {
+    if (nbytes == CANFD_MTU) {
         frame->flags |= NODE_FRAME_FD;
-    } else if ((size_t)nbytes != CAN_MTU) {
-        set_error(p, "read(%s): incomplete CAN frame (%zd bytes)", p->ifname, nbytes);
+    } else if (nbytes != CAN_MTU) {
+        set_error(p, "recvmmsg(%s): incomplete CAN frame (%zu bytes)", p->ifname, nbytes);
         return -1;
     }
+    /* Classical frames share their layout with the head of struct
+     * canfd_frame: the head holds all the node takes of either. */
+    struct canfd_frame cf;
+    memcpy(&cf, record, CAN_MTU);
     if (cf.can_id & CAN_ERR_FLAG) {
         frame->flags |= NODE_FRAME_ERR;
         frame->id = cf.can_id & CAN_ERR_MASK;
@@ -212,7 +200,63 @@ int port_recv(port_t *p, node_frame_t *frame, int timeout_ms)
     frame->len = cf.len;
     const size_t copy = cf.len < sizeof(frame->data) ? cf.len : sizeof(frame->data);
     memcpy(frame->data, cf.data, copy);
-    return 1;
+    return 0;
+}
+
+int port_recv_batch(port_t *p, node_frame_t *frames, size_t max, int timeout_ms, size_t *count)
+{
+    *count = 0;
+    if (max == 0 || max > PORT_RECV_BATCH_MAX) {
+        set_error(p, "receive on %s: a batch of %zu frames, must be 1 to %u", p->ifname, max,
+                  PORT_RECV_BATCH_MAX);
+        return -1;
+    }
+    struct canfd_frame cf[PORT_RECV_BATCH_MAX];
+    struct iovec iov[PORT_RECV_BATCH_MAX];
+    struct mmsghdr msgs[PORT_RECV_BATCH_MAX];
+    memset(msgs, 0, max * sizeof(msgs[0]));
+    for (size_t i = 0; i < max; i++) {
+        iov[i].iov_base = &cf[i];
+        iov[i].iov_len = sizeof(cf[i]);
+        msgs[i].msg_hdr.msg_iov = &iov[i];
+        msgs[i].msg_hdr.msg_iovlen = 1;
+    }
+
+    int n = recvmmsg(p->fd, msgs, (unsigned)max, MSG_DONTWAIT, NULL);
+    if (n < 0 && (errno == EAGAIN || errno == EWOULDBLOCK) && timeout_ms > 0) {
+        /* Nothing waits: wait for the first frame, then read what came. */
+        struct pollfd pfd = {.fd = p->fd, .events = POLLIN, .revents = 0};
+        const int ready = poll(&pfd, 1, timeout_ms);
+        if (ready < 0) {
+            if (errno == EINTR) {
+                return 0;
+            }
+            set_errno_error(p, "poll", errno);
+            return -1;
+        }
+        if (ready == 0) {
+            return 0;
+        }
+        if (pfd.revents & (POLLERR | POLLNVAL)) {
+            set_error(p, "poll(%s): socket error (revents 0x%x)", p->ifname, (unsigned)pfd.revents);
+            return -1;
+        }
+        n = recvmmsg(p->fd, msgs, (unsigned)max, MSG_DONTWAIT, NULL);
+    }
+    if (n < 0) {
+        if (errno == EINTR || errno == EAGAIN || errno == EWOULDBLOCK) {
+            return 0;
+        }
+        set_io_error(p, "recvmmsg", errno);
+        return -1;
+    }
+    for (size_t i = 0; i < (size_t)n; i++) {
+        if (port_decode_frame(p, &cf[i], msgs[i].msg_len, &frames[i]) != 0) {
+            return -1;
+        }
+    }
+    *count = (size_t)n;
+    return 0;
 }
 
 int port_send(port_t *p, const node_frame_t *frame)
@@ -244,12 +288,7 @@ int port_send(port_t *p, const node_frame_t *frame)
         if (errno == EAGAIN || errno == EWOULDBLOCK || errno == ENOBUFS) {
             return PORT_DROPPED;
         }
-        if (errno == ENETDOWN) {
-            set_error(p, "write(%s): %s: bring it up: sudo ip link set up %s", p->ifname,
-                      strerror(errno), p->ifname);
-            return -1;
-        }
-        set_errno_error(p, "write", errno);
+        set_io_error(p, "write", errno);
         return -1;
     }
 }

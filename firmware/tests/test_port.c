@@ -1,12 +1,209 @@
 /*
  * test_port.c - what the SocketCAN port can be tested for without a bus:
  * a clear, actionable error for a missing interface or a kernel without
- * AF_CAN, the receive filter's errors, and safe closing.
+ * AF_CAN, the receive filter's errors, and safe closing; each received
+ * record as a node frame, built here by the kernel's layout (struct
+ * can_frame, struct canfd_frame: can_id at 0, len at 4, data at 8; EFF,
+ * RTR and ERR the top three bits of can_id); and the batched receive on a
+ * record-preserving socket pair standing in for the CAN socket.
  */
+#define _POSIX_C_SOURCE 200809L /* socketpair() */
+
+#include <fcntl.h>
+#include <stdint.h>
 #include <string.h>
+#include <sys/socket.h>
+#include <unistd.h>
 
 #include "check.h"
 #include "port.h"
+
+/* the Linux ABI (linux/can.h), spelled out here */
+#define K_EFF 0x80000000u
+#define K_RTR 0x40000000u
+#define K_ERR 0x20000000u
+#define K_MTU 16u
+#define K_FD_MTU 72u
+
+/* A record of the kernel's layout in rec[0 .. K_FD_MTU - 1]. */
+static void make_record(uint8_t *rec, uint32_t can_id, uint8_t len, const uint8_t *data, size_t n)
+{
+    memset(rec, 0xA5, K_FD_MTU);  /* what the record leaves unset is not read */
+    memcpy(rec, &can_id, sizeof(can_id));
+    rec[4] = len;
+    rec[5] = rec[6] = rec[7] = 0;
+    memcpy(rec + 8, data, n);
+}
+
+static void test_decode(void)
+{
+    port_t p;
+    memset(&p, 0, sizeof(p));
+    memcpy(p.ifname, "vcan9", 6);
+    uint8_t rec[K_FD_MTU];
+    uint8_t payload[64];
+    for (size_t i = 0; i < sizeof(payload); i++) {
+        payload[i] = (uint8_t)(0x10u + i);
+    }
+    node_frame_t f;
+
+    /* classical */
+    make_record(rec, 0x181u, 8, payload, 8);
+    CHECK_EQ(port_decode_frame(&p, rec, K_MTU, &f), 0);
+    CHECK_EQ(f.id, 0x181u);
+    CHECK_EQ(f.flags, 0);
+    CHECK_EQ(f.len, 8);
+    CHECK(memcmp(f.data, payload, 8) == 0);
+    /* a shorter one: the rest of data is zero, not the record's bytes */
+    make_record(rec, 0x080u, 1, payload, 1);
+    CHECK_EQ(port_decode_frame(&p, rec, K_MTU, &f), 0);
+    CHECK_EQ(f.id, 0x080u);
+    CHECK_EQ(f.len, 1);
+    CHECK_EQ(f.data[0], 0x10u);
+    CHECK_EQ(f.data[1], 0);
+    CHECK_EQ(f.data[7], 0);
+    /* a classical record claiming more than 8 bytes: the length as it came
+     * (the node counts a bad length), 8 bytes of payload */
+    make_record(rec, 0x201u, 15, payload, 8);
+    CHECK_EQ(port_decode_frame(&p, rec, K_MTU, &f), 0);
+    CHECK_EQ(f.len, 15);
+    CHECK(memcmp(f.data, payload, 8) == 0);
+
+    /* CAN FD: the size tells it; its length, 8 bytes of its payload */
+    make_record(rec, 0x201u, 12, payload, 12);
+    CHECK_EQ(port_decode_frame(&p, rec, K_FD_MTU, &f), 0);
+    CHECK_EQ(f.flags, NODE_FRAME_FD);
+    CHECK_EQ(f.id, 0x201u);
+    CHECK_EQ(f.len, 12);
+    CHECK(memcmp(f.data, payload, 8) == 0);
+
+    /* error frame: the class bits as id, EFF ignored on it */
+    make_record(rec, K_ERR | 0x004u, 8, payload, 8);
+    CHECK_EQ(port_decode_frame(&p, rec, K_MTU, &f), 0);
+    CHECK_EQ(f.flags, NODE_FRAME_ERR);
+    CHECK_EQ(f.id, 0x004u);
+    make_record(rec, K_ERR | K_EFF | 0x040u, 8, payload, 8);
+    CHECK_EQ(port_decode_frame(&p, rec, K_MTU, &f), 0);
+    CHECK_EQ(f.flags, NODE_FRAME_ERR);
+    CHECK_EQ(f.id, 0x040u);
+
+    /* 29-bit id, RTR, both; an 11-bit id keeps 11 bits */
+    make_record(rec, K_EFF | 0x12345678u, 2, payload, 2);
+    CHECK_EQ(port_decode_frame(&p, rec, K_MTU, &f), 0);
+    CHECK_EQ(f.flags, NODE_FRAME_EFF);
+    CHECK_EQ(f.id, 0x12345678u);
+    make_record(rec, K_RTR | 0x181u, 0, payload, 0);
+    CHECK_EQ(port_decode_frame(&p, rec, K_MTU, &f), 0);
+    CHECK_EQ(f.flags, NODE_FRAME_RTR);
+    CHECK_EQ(f.id, 0x181u);
+    CHECK_EQ(f.len, 0);
+    make_record(rec, K_EFF | K_RTR | 0x1FFFFFFFu, 0, payload, 0);
+    CHECK_EQ(port_decode_frame(&p, rec, K_MTU, &f), 0);
+    CHECK_EQ(f.flags, NODE_FRAME_EFF | NODE_FRAME_RTR);
+    CHECK_EQ(f.id, 0x1FFFFFFFu);
+    make_record(rec, 0x981u, 0, payload, 0);
+    CHECK_EQ(port_decode_frame(&p, rec, K_MTU, &f), 0);
+    CHECK_EQ(f.id, 0x181u);
+
+    /* any other size is an incomplete frame, named so */
+    const size_t bad[] = {0, 8, K_MTU - 1, K_MTU + 1, K_FD_MTU - 1};
+    for (size_t i = 0; i < sizeof(bad) / sizeof(bad[0]); i++) {
+        p.error[0] = '\0';
+        CHECK_EQ(port_decode_frame(&p, rec, bad[i], &f), -1);
+        CHECK_MSG(strstr(p.error, "vcan9") != NULL &&
+                      strstr(p.error, "incomplete CAN frame") != NULL,
+                  "%s", p.error);
+    }
+    CHECK_MSG(strstr(p.error, "(71 bytes)") != NULL, "%s", p.error);
+}
+
+/* The port on one end of a SOCK_SEQPACKET pair (records kept whole, as on a
+ * raw CAN socket), non-blocking as port_open() makes it; peer the other end. */
+static int pair_port(port_t *p, int *peer)
+{
+    int sv[2];
+    if (socketpair(AF_UNIX, SOCK_SEQPACKET, 0, sv) != 0) {
+        return -1;
+    }
+    memset(p, 0, sizeof(*p));
+    memcpy(p->ifname, "pair0", 6);
+    p->fd = sv[0];
+    *peer = sv[1];
+    const int fl = fcntl(sv[0], F_GETFL);
+    const int peer_fl = fcntl(sv[1], F_GETFL);
+    if (fl < 0 || fcntl(sv[0], F_SETFL, fl | O_NONBLOCK) != 0 || peer_fl < 0 ||
+        fcntl(sv[1], F_SETFL, peer_fl | O_NONBLOCK) != 0) {
+        (void)close(sv[0]);
+        (void)close(sv[1]);
+        return -1;
+    }
+    return 0;
+}
+
+static void test_recv_batch(void)
+{
+    port_t p;
+    int peer = -1;
+    CHECK_EQ(pair_port(&p, &peer), 0);
+    node_frame_t frames[PORT_RECV_BATCH_MAX];
+    size_t count = 99;
+    uint8_t rec[K_FD_MTU];
+    const uint8_t data[8] = {1, 2, 3, 4, 5, 6, 7, 8};
+
+    /* nothing waits: no frame, at once or after the wait */
+    CHECK_EQ(port_recv_batch(&p, frames, 4, 0, &count), 0);
+    CHECK_EQ(count, 0);
+    count = 99;
+    CHECK_EQ(port_recv_batch(&p, frames, 4, 1, &count), 0);
+    CHECK_EQ(count, 0);
+
+    /* five waiting, read in batches of two: 2, 2, then 1 (the queue empty) */
+    for (uint32_t i = 0; i < 5; i++) {
+        make_record(rec, 0x180u + i, (uint8_t)i, data, i);
+        CHECK_EQ(write(peer, rec, i == 3 ? K_FD_MTU : K_MTU), (i == 3 ? K_FD_MTU : K_MTU));
+    }
+    const size_t expect[] = {2, 2, 1, 0};
+    uint32_t next_id = 0x180u;
+    for (size_t b = 0; b < sizeof(expect) / sizeof(expect[0]); b++) {
+        CHECK_EQ(port_recv_batch(&p, frames, 2, 0, &count), 0);
+        CHECK_EQ(count, expect[b]);
+        for (size_t i = 0; i < count && i < 2; i++, next_id++) {
+            CHECK_EQ(frames[i].id, next_id);
+            CHECK_EQ(frames[i].len, next_id - 0x180u);
+            CHECK_EQ(frames[i].flags, next_id == 0x183u ? NODE_FRAME_FD : 0);
+        }
+    }
+    CHECK_EQ(next_id, 0x185u);
+
+    /* one waiting among room for many; a wait that finds one */
+    make_record(rec, 0x77Fu, 1, data, 1);
+    CHECK_EQ(write(peer, rec, K_MTU), K_MTU);
+    CHECK_EQ(port_recv_batch(&p, frames, PORT_RECV_BATCH_MAX, 50, &count), 0);
+    CHECK_EQ(count, 1);
+    CHECK_EQ(frames[0].id, 0x77Fu);
+
+    /* a short record ends the batch with an error */
+    CHECK_EQ(write(peer, rec, K_MTU), K_MTU);
+    CHECK_EQ(write(peer, rec, 9), 9);
+    CHECK_EQ(port_recv_batch(&p, frames, 4, 0, &count), -1);
+    CHECK_MSG(strstr(p.error, "pair0") != NULL && strstr(p.error, "(9 bytes)") != NULL, "%s",
+              p.error);
+
+    /* batch bounds */
+    CHECK_EQ(port_recv_batch(&p, frames, 0, 0, &count), -1);
+    CHECK_EQ(port_recv_batch(&p, frames, PORT_RECV_BATCH_MAX + 1, 0, &count), -1);
+    CHECK_MSG(strstr(p.error, "must be 1 to 64") != NULL, "%s", p.error);
+
+    /* the peer gone: end of file is an incomplete frame, not a silent stop */
+    CHECK_EQ(close(peer), 0);
+    CHECK_EQ(port_recv_batch(&p, frames, 4, 0, &count), -1);
+    CHECK_MSG(strstr(p.error, "(0 bytes)") != NULL, "%s", p.error);
+    CHECK_EQ(port_close(&p), 0);
+    CHECK_EQ(p.fd, -1);
+    /* a closed port: the system call's error */
+    CHECK_EQ(port_recv_batch(&p, frames, 4, 0, &count), -1);
+    CHECK_MSG(strstr(p.error, "recvmmsg(pair0)") != NULL, "%s", p.error);
+}
 
 void test_port(void)
 {
@@ -35,4 +232,7 @@ void test_port(void)
     CHECK_MSG(strstr(p.error, "an-interface-name-too-long") != NULL, "%s", p.error);
     CHECK_EQ(port_open(&p, ""), -1);
     CHECK_EQ(port_close(&p), 0);
+
+    test_decode();
+    test_recv_batch();
 }
