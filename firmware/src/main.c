@@ -61,19 +61,25 @@ static int monotonic_us(uint64_t *now_us)
     return 0;
 }
 
-/* Send what the node queued, unless a signal asked to stop. */
+/* Send what the node queued, a batch per system call, unless a signal
+ * asked to stop. */
 static int drain(node_t *node, port_t *port, uint32_t *dropped)
 {
-    node_frame_t frame;
-    while (!g_stop && node_pop_tx(node, &frame)) {
-        const int rc = port_send(port, &frame);
-        if (rc < 0) {
+    node_frame_t frames[PORT_SEND_BATCH_MAX];
+    while (!g_stop) {
+        size_t count = 0;
+        while (count < PORT_SEND_BATCH_MAX && node_pop_tx(node, &frames[count])) {
+            count++;
+        }
+        if (count == 0) {
+            return 0;
+        }
+        size_t lost = 0;
+        if (port_send_batch(port, frames, count, &lost) != 0) {
             fprintf(stderr, PROG ": error: %s\n", port->error);
             return -1;
         }
-        if (rc == PORT_DROPPED && *dropped < UINT32_MAX) {
-            (*dropped)++;
-        }
+        *dropped = lost > UINT32_MAX - *dropped ? UINT32_MAX : *dropped + (uint32_t)lost;
     }
     return 0;
 }

@@ -27,11 +27,10 @@
 #define PORT_CAN_MTU 16u
 #define PORT_CANFD_MTU 72u
 
-/* The most frames port_recv_batch() reads in one system call. */
+/* The most frames port_recv_batch() reads, and port_send_batch() sends, in
+ * one system call. */
 #define PORT_RECV_BATCH_MAX 64u
-
-/* port_send() result when the kernel's transmit queue was full. */
-#define PORT_DROPPED 1
+#define PORT_SEND_BATCH_MAX NODE_TX_QUEUE_LEN
 
 typedef struct {
     int fd;                          /* -1 when closed */
@@ -81,11 +80,14 @@ COCO_NODISCARD int port_decode_frame(port_t *p, const void *record, size_t nbyte
                                      node_frame_t *frame);
 
 /*
- * Send one classical frame (11-bit id, len <= 8). Returns 0 when sent,
- * PORT_DROPPED if the transmit queue is full (the frame is lost), -1 on
- * error.
+ * Send classical frames (11-bit id, len <= 8) frames[0 .. count - 1], count
+ * 0 to PORT_SEND_BATCH_MAX, in order, in one system call (sendmmsg) unless
+ * the kernel's transmit queue is full: each frame it refuses then is lost,
+ * counted in *dropped, and the next ones are tried. Returns 0 (*dropped set),
+ * or -1 on error (an invalid frame: those before it are sent).
  */
-COCO_NODISCARD int port_send(port_t *p, const node_frame_t *frame);
+COCO_NODISCARD int port_send_batch(port_t *p, const node_frame_t *frames, size_t count,
+                                   size_t *dropped);
 
 /* Close the socket if open. Returns 0, or -1 if close() failed. */
 COCO_NODISCARD int port_close(port_t *p);

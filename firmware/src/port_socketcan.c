@@ -1,11 +1,11 @@
 /*
  * port_socketcan.c - port.h on Linux SocketCAN (raw CAN socket), in the
  * manner of can-utils' candump/cansend: every syscall checked, received and
- * written lengths compared with the frame size, EINTR is "go on". Frames are
- * received in batches, one recvmmsg() for all that wait: a system call costs
+ * sent lengths compared with the frame size, EINTR is "go on". Frames move in
+ * batches, one recvmmsg() or sendmmsg() for all of them: a system call costs
  * more than handling a frame where the node runs emulated.
  */
-#define _GNU_SOURCE  /* recvmmsg(); if_nametoindex(), struct ifreq with -std=c11 */
+#define _GNU_SOURCE  /* recvmmsg(), sendmmsg(); if_nametoindex(), struct ifreq with -std=c11 */
 
 #include "port.h"
 
@@ -259,38 +259,68 @@ int port_recv_batch(port_t *p, node_frame_t *frames, size_t max, int timeout_ms,
     return 0;
 }
 
-int port_send(port_t *p, const node_frame_t *frame)
+int port_send_batch(port_t *p, const node_frame_t *frames, size_t count, size_t *dropped)
 {
-    if (frame->len > CAN_MAX_DLEN || frame->id > CAN_SFF_MASK) {
-        set_error(p, "send(%s): frame 0x%x with length %u is not a classical 11-bit frame",
-                  p->ifname, (unsigned)frame->id, (unsigned)frame->len);
+    *dropped = 0;
+    if (count > PORT_SEND_BATCH_MAX) {
+        set_error(p, "send on %s: a batch of %zu frames, at most %u", p->ifname, count,
+                  PORT_SEND_BATCH_MAX);
         return -1;
     }
-    struct canfd_frame cf;
-    memset(&cf, 0, sizeof(cf));
-    cf.can_id = frame->id;
-    cf.len = frame->len;
-    memcpy(cf.data, frame->data, frame->len);
+    struct canfd_frame cf[PORT_SEND_BATCH_MAX];
+    struct iovec iov[PORT_SEND_BATCH_MAX];
+    struct mmsghdr msgs[PORT_SEND_BATCH_MAX];
+    /* the frames up to the first that is no classical 11-bit frame */
+    size_t valid = 0;
+    while (valid < count && frames[valid].len <= CAN_MAX_DLEN && frames[valid].id <= CAN_SFF_MASK) {
+        memset(&cf[valid], 0, sizeof(cf[valid]));
+        cf[valid].can_id = frames[valid].id;
+        cf[valid].len = frames[valid].len;
+        memcpy(cf[valid].data, frames[valid].data, frames[valid].len);
+        iov[valid].iov_base = &cf[valid];
+        iov[valid].iov_len = CAN_MTU;
+        memset(&msgs[valid], 0, sizeof(msgs[valid]));
+        msgs[valid].msg_hdr.msg_iov = &iov[valid];
+        msgs[valid].msg_hdr.msg_iovlen = 1;
+        valid++;
+    }
 
-    for (;;) {
-        const ssize_t nbytes = write(p->fd, &cf, CAN_MTU);
-        if (nbytes == (ssize_t)CAN_MTU) {
-            return 0;
+    size_t next = 0;
+    while (next < valid) {
+        const int n = sendmmsg(p->fd, &msgs[next], (unsigned)(valid - next), MSG_DONTWAIT);
+        if (n > 0) {
+            for (size_t i = next; i < next + (size_t)n; i++) {
+                if (msgs[i].msg_len != CAN_MTU) {
+                    set_error(p, "sendmmsg(%s): incomplete CAN frame (%u of %zu bytes)", p->ifname,
+                              msgs[i].msg_len, (size_t)CAN_MTU);
+                    return -1;
+                }
+            }
+            next += (size_t)n;
+            continue;
         }
-        if (nbytes >= 0) {
-            set_error(p, "write(%s): incomplete CAN frame (%zd of %zu bytes)", p->ifname, nbytes,
-                      (size_t)CAN_MTU);
+        if (n == 0) {
+            set_error(p, "sendmmsg(%s): no frame sent", p->ifname);
             return -1;
         }
+        /* An error on msgs[next]: the ones before were sent. */
         if (errno == EINTR) {
             continue;
         }
         if (errno == EAGAIN || errno == EWOULDBLOCK || errno == ENOBUFS) {
-            return PORT_DROPPED;
+            (*dropped)++;  /* the transmit queue is full: this frame is lost */
+            next++;
+            continue;
         }
-        set_io_error(p, "write", errno);
+        set_io_error(p, "sendmmsg", errno);
         return -1;
     }
+    if (valid < count) {
+        set_error(p, "send(%s): frame 0x%x with length %u is not a classical 11-bit frame",
+                  p->ifname, (unsigned)frames[valid].id, (unsigned)frames[valid].len);
+        return -1;
+    }
+    return 0;
 }
 
 int port_close(port_t *p)

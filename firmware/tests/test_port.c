@@ -4,8 +4,8 @@
  * AF_CAN, the receive filter's errors, and safe closing; each received
  * record as a node frame, built here by the kernel's layout (struct
  * can_frame, struct canfd_frame: can_id at 0, len at 4, data at 8; EFF,
- * RTR and ERR the top three bits of can_id); and the batched receive on a
- * record-preserving socket pair standing in for the CAN socket.
+ * RTR and ERR the top three bits of can_id); and the batched receive and
+ * send on a record-preserving socket pair standing in for the CAN socket.
  */
 #define _POSIX_C_SOURCE 200809L /* socketpair() */
 
@@ -205,6 +205,69 @@ static void test_recv_batch(void)
     CHECK_MSG(strstr(p.error, "recvmmsg(pair0)") != NULL, "%s", p.error);
 }
 
+static void test_send_batch(void)
+{
+    port_t p;
+    int peer = -1;
+    CHECK_EQ(pair_port(&p, &peer), 0);
+    node_frame_t frames[PORT_SEND_BATCH_MAX + 1];
+    memset(frames, 0, sizeof(frames));
+    for (size_t i = 0; i < PORT_SEND_BATCH_MAX + 1; i++) {
+        frames[i].id = (uint32_t)(0x181u + i);
+        frames[i].len = (uint8_t)(i % 9u);
+        for (size_t k = 0; k < frames[i].len; k++) {
+            frames[i].data[k] = (uint8_t)(i * 16u + k);
+        }
+    }
+    size_t dropped = 99;
+
+    /* all sent, in order, each a classical record of the kernel's layout */
+    CHECK_EQ(port_send_batch(&p, frames, PORT_SEND_BATCH_MAX, &dropped), 0);
+    CHECK_EQ(dropped, 0);
+    for (size_t i = 0; i < PORT_SEND_BATCH_MAX; i++) {
+        uint8_t rec[K_FD_MTU];
+        CHECK_EQ(read(peer, rec, sizeof(rec)), K_MTU);
+        uint32_t can_id;
+        memcpy(&can_id, rec, sizeof(can_id));
+        CHECK_EQ(can_id, frames[i].id);
+        CHECK_EQ(rec[4], frames[i].len);
+        CHECK(memcmp(rec + 8, frames[i].data, frames[i].len) == 0);
+    }
+    CHECK_EQ(port_send_batch(&p, frames, 0, &dropped), 0);
+    CHECK_EQ(port_send_batch(&p, frames, PORT_SEND_BATCH_MAX + 1, &dropped), -1);
+
+    /* a full transmit queue: every frame it refuses is counted, none sent */
+    size_t sent_before_full = 0;
+    for (;;) {  /* nobody reads the peer: its receive queue fills */
+        CHECK_EQ(port_send_batch(&p, frames, 1, &dropped), 0);
+        if (dropped != 0) {
+            break;
+        }
+        sent_before_full++;
+    }
+    CHECK(sent_before_full > 0);
+    CHECK_EQ(port_send_batch(&p, frames, 5, &dropped), 0);
+    CHECK_EQ(dropped, 5);
+
+    /* an invalid frame: those before it sent (here: dropped), then the error */
+    frames[2].len = 9;
+    CHECK_EQ(port_send_batch(&p, frames, 4, &dropped), -1);
+    CHECK_EQ(dropped, 2);
+    CHECK_MSG(strstr(p.error, "frame 0x183 with length 9 is not a classical 11-bit frame") != NULL,
+              "%s", p.error);
+    frames[2].len = 2;
+    frames[0].id = 0x800u;
+    CHECK_EQ(port_send_batch(&p, frames, 4, &dropped), -1);
+    CHECK_EQ(dropped, 0);
+    CHECK_MSG(strstr(p.error, "frame 0x800") != NULL, "%s", p.error);
+
+    CHECK_EQ(close(peer), 0);
+    CHECK_EQ(port_close(&p), 0);
+    frames[0].id = 0x181u;
+    CHECK_EQ(port_send_batch(&p, frames, 1, &dropped), -1);
+    CHECK_MSG(strstr(p.error, "sendmmsg(pair0)") != NULL, "%s", p.error);
+}
+
 void test_port(void)
 {
     port_t p;
@@ -235,4 +298,5 @@ void test_port(void)
 
     test_decode();
     test_recv_batch();
+    test_send_batch();
 }
