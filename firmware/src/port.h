@@ -19,8 +19,18 @@
 #define PORT_IFNAME_MAX 16   /* IFNAMSIZ, with the terminating NUL */
 #define PORT_ERROR_MAX 384
 
-/* port_send() result when the kernel's transmit queue was full. */
-#define PORT_DROPPED 1
+/* Received records (port_decode_frame()): a classical frame is
+ * PORT_CAN_MTU bytes, a CAN FD frame PORT_CANFD_MTU: the kernel's CAN_MTU
+ * and CANFD_MTU. Both begin with the 32-bit can_id (host byte order, with
+ * the EFF, RTR and ERR flags in its top bits), the length byte at offset 4
+ * and the payload at offset 8. */
+#define PORT_CAN_MTU 16u
+#define PORT_CANFD_MTU 72u
+
+/* The most frames port_recv_batch() reads, and port_send_batch() sends, in
+ * one system call. */
+#define PORT_RECV_BATCH_MAX 64u
+#define PORT_SEND_BATCH_MAX NODE_TX_QUEUE_LEN
 
 typedef struct {
     int fd;                          /* -1 when closed */
@@ -48,18 +58,36 @@ COCO_NODISCARD int port_open(port_t *p, const char *ifname);
 COCO_NODISCARD int port_set_filter(port_t *p, const node_rx_filter_t *filters, size_t count);
 
 /*
- * Wait up to timeout_ms (0 = do not wait) for one frame. Returns 1 with
- * *frame filled, 0 if none arrived (timeout, or a signal interrupted the
- * wait: the caller checks its flags and calls again), -1 on error.
+ * Read what waits in the receive queue, up to max frames (1 to
+ * PORT_RECV_BATCH_MAX), in one system call (recvmmsg), into frames[0 ..
+ * *count - 1] in the order received. Only when none waits and timeout_ms >
+ * 0, wait up to timeout_ms for the first (one poll), then read again.
+ * Returns 0, or -1 on error. *count < max means the queue was read empty
+ * (or the wait timed out, or a signal interrupted it: the caller checks its
+ * flags and calls again); *count == max, more frames may wait.
  */
-COCO_NODISCARD int port_recv(port_t *p, node_frame_t *frame, int timeout_ms);
+COCO_NODISCARD int port_recv_batch(port_t *p, node_frame_t *frames, size_t max, int timeout_ms,
+                                   size_t *count);
 
 /*
- * Send one classical frame (11-bit id, len <= 8). Returns 0 when sent,
- * PORT_DROPPED if the transmit queue is full (the frame is lost), -1 on
- * error.
+ * One received record of nbytes bytes (PORT_CAN_MTU or PORT_CANFD_MTU) as a
+ * node frame: the FD, ERR, EFF and RTR flags, the id without them, the
+ * length byte as it came and at most 8 payload bytes. Returns 0, or -1 for a
+ * record of any other size (an incomplete frame). No system call: what
+ * port_recv_batch() does with each record.
  */
-COCO_NODISCARD int port_send(port_t *p, const node_frame_t *frame);
+COCO_NODISCARD int port_decode_frame(port_t *p, const void *record, size_t nbytes,
+                                     node_frame_t *frame);
+
+/*
+ * Send classical frames (11-bit id, len <= 8) frames[0 .. count - 1], count
+ * 0 to PORT_SEND_BATCH_MAX, in order, in one system call (sendmmsg) unless
+ * the kernel's transmit queue is full: each frame it refuses then is lost,
+ * counted in *dropped, and the next ones are tried. Returns 0 (*dropped set),
+ * or -1 on error (an invalid frame: those before it are sent).
+ */
+COCO_NODISCARD int port_send_batch(port_t *p, const node_frame_t *frames, size_t count,
+                                   size_t *dropped);
 
 /* Close the socket if open. Returns 0, or -1 if close() failed. */
 COCO_NODISCARD int port_close(port_t *p);
