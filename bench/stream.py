@@ -42,6 +42,7 @@ from . import bus
 from .report import Section
 
 QUICK_CYCLES = 400
+LOOP_RUNS = 3               # the stand-in's figures: the median of this many runs
 WHERE_NOTE = "guest"
 
 
@@ -158,7 +159,11 @@ def host_part(quick: bool) -> Section:
                          ("lockstep_w8_log", {"window": 8, "log_path": Path(os.devnull)}),
                          ("realtime", {"realtime": True})):
             kw.setdefault("realtime", False)
-            runs[name] = loopback_run(qs, cell.ts_s, **kw)
+            # the median run of LOOP_RUNS (by host CPU; realtime by its p99 jitter): one run
+            # of this machine's is often off by a third
+            key = (lambda r: r["jitter_s"]["p99"]) if kw["realtime"] else (lambda r: r["cpu_us_per_cycle"])
+            tries = sorted((loopback_run(qs, cell.ts_s, **kw) for _ in range(LOOP_RUNS)), key=key)
+            runs[name] = dict(tries[len(tries) // 2], runs=LOOP_RUNS, all=[key(r) for r in tries])
     except Exception as err:  # noqa: BLE001 - cocontour.upload's internals move; the bus part does not use them
         sec.not_run.append(f"host loop alone: {type(err).__name__}: {err}")
         return sec
@@ -166,14 +171,14 @@ def host_part(quick: bool) -> Section:
     for name, what in (("lockstep", "strict lockstep"), ("lockstep_w8", "lockstep, window 8"),
                        ("lockstep_w8_log", "lockstep, window 8, --log")):
         r = runs[name]
-        sec.add(f"host loop alone: {what}, {r['cycles']} cycles: host CPU per cycle",
+        sec.add(f"host loop alone: {what}, {r['cycles']} cycles: host CPU per cycle (median of {LOOP_RUNS} runs)",
                 r["cpu_us_per_cycle"], "us", fmt="{:.1f}", where=where)
         sec.add(f"host loop alone: {what}: cycles per second",
                 f"{r['cycles_per_s']:.0f} cycles/s ({r['cycles_per_s'] * cell.ts_s:.2f} x real time)", where=where)
     rt = runs["realtime"]
     j = rt["jitter_s"]
     sec.add(f"host loop alone: realtime at 1 kHz, {rt['cycles']} cycles ({rt['cycles'] * cell.ts_s:.3g} s): "
-            "SYNC send-time jitter median / p99 / max",
+            f"SYNC send-time jitter median / p99 / max (the run of median p99 of {LOOP_RUNS})",
             f"{j['median'] * 1e6:.0f} / {j['p99'] * 1e6:.0f} / {j['max'] * 1e6:.0f} us, "
             f"{rt['late_syncs']} SYNCs > Ts late, {rt['lost']} lost", where=where)
     sec.details["host_loopback"] = runs
