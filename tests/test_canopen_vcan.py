@@ -564,8 +564,8 @@ def test_csp_by_an_independent_master(network, nodes):
                 assert len(set(targets)) >= 0.5 * len(set(plan)), where
                 assert targets[-1] == plan[-1], where
         old_timeout = node1.sdo.RESPONSE_TIMEOUT
-        for node in drives:   # the bus was busy: a slow guest answers late
-            node.sdo.RESPONSE_TIMEOUT = 2.0
+        for node in drives:   # a busy guest answers late: 2 s was once too short beside two CPU hogs
+            node.sdo.RESPONSE_TIMEOUT = 10.0
             status = (node.sdo[0x2020][3].raw, node.sdo[0x2020][4].raw, node.sdo[0x1001].raw)
             node.sdo.RESPONSE_TIMEOUT = old_timeout
             # missed SYNCs (status[1]) depend on how fast the guest runs the master's
