@@ -11,9 +11,11 @@ setpoint to last feedback), so nothing inside the upload is instrumented.
 from __future__ import annotations
 
 import json
+import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -102,12 +104,25 @@ class UploadRun:
 
 def upload_run(cell: Cell, plan: Path, realtime: bool, work: Path, candump: bool = True,
                env_extra: dict[str, str] | None = None, tag: str = "") -> UploadRun:
-    """Both real nodes, a candump observer and the real `cocontour upload` of plan, once."""
+    """Both real nodes, a candump observer and the real `cocontour upload` of plan, once.
+
+    The run's files (RUN.csv as it goes, the candump log) are written in a local
+    temporary folder and copied into work afterwards: in the guest, work is on the
+    folder shared with the host, where a write is a round trip to the host (the
+    lockstep stream went from 336 to 487 cycles/s with this)."""
     name = tag or ("realtime" if realtime else "lockstep")
-    log = work / f"{name}.candump.log"
-    out = work / f"{name}-run.csv"
-    for p in (out, out.with_suffix(".json")):
-        p.unlink(missing_ok=True)
+    with tempfile.TemporaryDirectory(prefix="cocontour-bench-") as local:
+        run = _upload_run(cell, plan, realtime, Path(local), name, candump, env_extra, work)
+        for path in Path(local).iterdir():
+            shutil.copy2(path, work / path.name)
+    run.candump = work / run.candump.name if run.candump else None
+    return run
+
+
+def _upload_run(cell: Cell, plan: Path, realtime: bool, local: Path, name: str, candump: bool,
+                env_extra: dict[str, str] | None, work: Path) -> UploadRun:
+    log = local / f"{name}.candump.log"
+    out = local / f"{name}-run.csv"
     cmd = cocontour_cmd() + ["upload", str(plan), "--channel", CHANNEL, "-o", str(out), *UPLOAD_EXTRA]
     if realtime:
         cmd.append("--realtime")
