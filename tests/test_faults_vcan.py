@@ -625,6 +625,17 @@ def vm_kb(pid: int) -> tuple[int, int] | None:
     return int(rss.group(1)), int(hwm.group(1))
 
 
+def backlog_drops() -> int | None:
+    """Frames the kernel's per-CPU input backlogs dropped so far (/proc/net/softnet_stat, the
+    second column, hex): every vcan frame is delivered through them, so a guest that
+    gets no CPU can lose frames there that no socket's drop count shows."""
+    try:
+        rows = Path("/proc/net/softnet_stat").read_text().split("\n")
+        return sum(int(row.split()[1], 16) for row in rows if row.strip())
+    except (OSError, ValueError, IndexError):
+        return None
+
+
 def long_run(cell, tmp_path: Path, n: int, report) -> dict:
     plan, run = tmp_path / "long.csv", tmp_path / "run.csv"
     synthetic_plan(plan, cell, n)
@@ -634,6 +645,7 @@ def long_run(cell, tmp_path: Path, n: int, report) -> dict:
     with Nodes(cell, "vcan0", DEFAULT_BINARY, log_dir=tmp_path, extra=["--host-timeout-ms", "3000"]) as nodes:
         up = Upload(plan, run, "--node-timeout", "2", "--host-timeout-ms", "3000")   # the nodes' 0x1016:1
         pids = {"host": up.proc.pid, "node 1": nodes.procs[1].pid, "node 2": nodes.procs[2].pid}
+        drops_before = backlog_drops()
         t0 = time.monotonic()
         while up.proc.poll() is None:
             got = {who: vm_kb(pid) for who, pid in pids.items()}
@@ -643,7 +655,11 @@ def long_run(cell, tmp_path: Path, n: int, report) -> dict:
         wall = time.monotonic() - t0
         code, out, err = up.finish()
         statuses = nodes.stop()
-    assert code == 0 and statuses == {1: 0, 2: 0}, err
+    drops = {"backlog_drops_before": drops_before, "backlog_drops_after": backlog_drops()}
+    # a failure says what the kernel and the nodes saw (their summaries count SYNC gaps)
+    seen = "\n".join([str(drops)] + [(tmp_path / f"node{i}.log").read_text()[-600:] for i in (1, 2)
+                                      if (tmp_path / f"node{i}.log").exists()])
+    assert code == 0 and statuses == {1: 0, 2: 0}, err + "\n" + seen
     cycles, _, st, meta = read_run(run)
     assert meta["complete"] is True and cycles == list(range(n)) and np.all(st == 0)   # nothing lost
     assert meta["summary"]["cycles_lost"] == 0
@@ -654,7 +670,7 @@ def long_run(cell, tmp_path: Path, n: int, report) -> dict:
         rss = [s[who][0] for s in quarter]
         growth[who] = {"rss_at_25%_kB": rss[0], "rss_max_after_kB": max(rss),
                        "hwm_growth_kB": quarter[-1][who][1] - quarter[0][who][1]}
-    report(f"long run of {n} cycles", wall_s=round(wall, 1), cycles_per_s=round(n / wall, 1), memory=growth)
+    report(f"long run of {n} cycles", wall_s=round(wall, 1), cycles_per_s=round(n / wall, 1), memory=growth, **drops)
     return growth
 
 
