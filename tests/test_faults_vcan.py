@@ -380,7 +380,7 @@ def test_a_rogue_nmt_start_and_a_far_setpoint_mid_upload_are_refused(cell, tmp_p
     only it may send, and stops the run naming another master. Node 2 is paused for 30 ms so that
     the host cannot send that SYNC's setpoint first. A short synthetic plan keeps the wall time down."""
     plan, run, dump_path = tmp_path / "plan.csv", tmp_path / "run.csv", tmp_path / "dump.log"
-    n = 4000
+    n = 20_000            # the run stops at the attack; a short plan could end before it
     synthetic_plan(plan, cell, n)
     with Nodes(cell, "vcan0", DEFAULT_BINARY, log_dir=tmp_path) as nodes:
         with dump_path.open("w") as dump_file:
@@ -407,6 +407,19 @@ def test_a_rogue_nmt_start_and_a_far_setpoint_mid_upload_are_refused(cell, tmp_p
                 except socket.timeout:
                     pass
 
+            # both on the bus since this socket opened, before node 2 stops: else its pause
+            # could catch a cycle sent just before, and the bus would be quiet from the start
+            deadline = time.monotonic() + 10.0
+            while (sp is None or c is None) and time.monotonic() < deadline:
+                try:
+                    can_id, length, data = CAN_FRAME.unpack(s.recv(CAN_FRAME.size))
+                except socket.timeout:
+                    continue
+                if can_id == proto.setpoint_cob_id(1):
+                    sp = proto.decode(can_id, data[:length])
+                elif can_id == proto.SYNC_COB_ID:
+                    c = data[0]
+            assert sp is not None and c is not None, f"no setpoint or SYNC on the bus at cycle {up.cycle} of {n}"
             t_attack, at_cycle = time.time(), up.cycle
             # Node 2 paused: the host waits for its feedback, so no SYNC comes and the next
             # one's setpoint is not sent yet; the rogue's frames come first, for that SYNC.
