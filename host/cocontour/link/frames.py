@@ -36,7 +36,6 @@ SO_TIMESTAMPNS = 35           # asm-generic/socket.h
 SO_RXQ_OVFL = 40
 
 
-
 class Received(NamedTuple):
     """One classical CAN data frame as read from the bus."""
 

@@ -73,6 +73,19 @@ def cmsgs(buf: bytes, offset: int, length: int) -> list[tuple[int, int, bytes]]:
     return out
 
 
+def headers(base: int, stride: int, count: int, length: int) -> tuple[np.ndarray, np.ndarray]:
+    """(iovecs, mmsghdrs) for count records of length bytes, the first at address base and
+    the next every stride bytes: one struct iovec onto each, one struct mmsghdr holding it.
+    The caller keeps both arrays (and the records) alive while the kernel may use them."""
+    iov = np.zeros(count, dtype=np.dtype(IOVec))
+    iov["base"] = base + stride * np.arange(count, dtype=np.uint64)
+    iov["len"] = length
+    mmsg = np.zeros(count, dtype=np.dtype(MMsgHdr))
+    mmsg["hdr"]["iov"] = iov.ctypes.data + iov.itemsize * np.arange(count, dtype=np.uint64)
+    mmsg["hdr"]["iovlen"] = 1
+    return iov, mmsg
+
+
 def sendmmsg(fd: int, mmsg_address: int, i0: int, count: int, flags: int) -> int:
     """sendmmsg(2) of the struct mmsghdr i0 .. i0+count-1 of the array at mmsg_address
     (outbox.CycleFrames.mmsg_address()); how many went out, or -errno."""
@@ -101,15 +114,9 @@ class Inbox:
         self.capacity, self.control_size = capacity, control_size
         self.slot_size = size = self.RECORD_SPACE + control_size
         self._slots = np.zeros((capacity, size), dtype=np.uint8)
-        base = self._slots.ctypes.data + size * np.arange(capacity, dtype=np.uint64)
-        self._iov = np.zeros(capacity, dtype=np.dtype(IOVec))
-        self._iov["base"] = base
-        self._iov["len"] = frames.CANFD_MTU
-        self._mmsg = np.zeros(capacity, dtype=np.dtype(MMsgHdr))
+        self._iov, self._mmsg = headers(self._slots.ctypes.data, size, capacity, frames.CANFD_MTU)
         hdr = self._mmsg["hdr"]
-        hdr["iov"] = self._iov.ctypes.data + self._iov.itemsize * np.arange(capacity, dtype=np.uint64)
-        hdr["iovlen"] = 1
-        hdr["control"] = base + self.RECORD_SPACE
+        hdr["control"] = self._iov["base"] + self.RECORD_SPACE
         hdr["controllen"] = control_size
         # what read() touches, as memoryviews (a numpy slice costs a microsecond): the bytes of
         # the slots, and each mmsghdr's msg_controllen (size_t) and msg_len (unsigned int)

@@ -22,7 +22,7 @@ from typing import Any, Callable
 import numpy as np
 
 from . import frames
-from .mmsg import IOVec, MMsgHdr
+from .mmsg import headers
 
 BLOCK_CYCLES = 1024          # cycles packed at a time
 _HEX = np.frombuffer(b"0123456789ABCDEF", dtype=np.uint8)
@@ -83,14 +83,9 @@ class CycleFrames:
         """A struct mmsghdr per record of the block buffer, each with one iovec onto its record."""
         if self._mmsg is None:
             m = self.block_cycles * self.per_cycle
-            iov = np.zeros(m, dtype=np.dtype(IOVec))
-            iov["base"] = self.records.ctypes.data + frames.CAN_MTU * np.arange(m, dtype=np.uint64)
-            iov["len"] = frames.CAN_MTU
-            mmsg = np.zeros(m, dtype=np.dtype(MMsgHdr))
-            mmsg["hdr"]["iov"] = iov.ctypes.data + iov.itemsize * np.arange(m, dtype=np.uint64)
-            mmsg["hdr"]["iovlen"] = 1
-            self._iov, self._mmsg = iov, mmsg       # both stay alive as long as self
-            self._mmsg_address = int(mmsg.ctypes.data)
+            # both stay alive as long as self
+            self._iov, self._mmsg = headers(self.records.ctypes.data, frames.CAN_MTU, m, frames.CAN_MTU)
+            self._mmsg_address = int(self._mmsg.ctypes.data)
         return self._mmsg
 
     def mmsg_address(self) -> int:
