@@ -203,6 +203,19 @@ int port_decode_frame(port_t *p, const void *record, size_t nbytes, node_frame_t
     return 0;
 }
 
+/* msgs[i] holding one iovec, iov[i], onto the first len bytes of cf[i], for i < count. */
+static void bind_msgs(struct mmsghdr *msgs, struct iovec *iov, struct canfd_frame *cf, size_t count,
+                      size_t len)
+{
+    memset(msgs, 0, count * sizeof(msgs[0]));
+    for (size_t i = 0; i < count; i++) {
+        iov[i].iov_base = &cf[i];
+        iov[i].iov_len = len;
+        msgs[i].msg_hdr.msg_iov = &iov[i];
+        msgs[i].msg_hdr.msg_iovlen = 1;
+    }
+}
+
 int port_recv_batch(port_t *p, node_frame_t *frames, size_t max, int timeout_ms, size_t *count)
 {
     *count = 0;
@@ -214,13 +227,7 @@ int port_recv_batch(port_t *p, node_frame_t *frames, size_t max, int timeout_ms,
     struct canfd_frame cf[PORT_RECV_BATCH_MAX];
     struct iovec iov[PORT_RECV_BATCH_MAX];
     struct mmsghdr msgs[PORT_RECV_BATCH_MAX];
-    memset(msgs, 0, max * sizeof(msgs[0]));
-    for (size_t i = 0; i < max; i++) {
-        iov[i].iov_base = &cf[i];
-        iov[i].iov_len = sizeof(cf[i]);
-        msgs[i].msg_hdr.msg_iov = &iov[i];
-        msgs[i].msg_hdr.msg_iovlen = 1;
-    }
+    bind_msgs(msgs, iov, cf, max, sizeof(cf[0]));
 
     int n = recvmmsg(p->fd, msgs, (unsigned)max, MSG_DONTWAIT, NULL);
     if (n < 0 && (errno == EAGAIN || errno == EWOULDBLOCK) && timeout_ms > 0) {
@@ -277,13 +284,9 @@ int port_send_batch(port_t *p, const node_frame_t *frames, size_t count, size_t 
         cf[valid].can_id = frames[valid].id;
         cf[valid].len = frames[valid].len;
         memcpy(cf[valid].data, frames[valid].data, frames[valid].len);
-        iov[valid].iov_base = &cf[valid];
-        iov[valid].iov_len = CAN_MTU;
-        memset(&msgs[valid], 0, sizeof(msgs[valid]));
-        msgs[valid].msg_hdr.msg_iov = &iov[valid];
-        msgs[valid].msg_hdr.msg_iovlen = 1;
         valid++;
     }
+    bind_msgs(msgs, iov, cf, valid, CAN_MTU);
 
     size_t next = 0;
     while (next < valid) {
