@@ -46,7 +46,9 @@ class FakeNodes:
     silent_from[node] make a live node lose feedback (its heartbeat goes
     on); dead_from[node] = k kills it at SYNC k (no feedback, no heartbeat);
     fault_from[node] = (k, code) puts it in quick stop at SYNC k (EMCY code
-    first, then FAULT in every feedback).
+    first, then FAULT in every feedback); stall[node] = (t0, t1) is a node
+    not scheduled from t0 to t1 of the fake clock: nothing of it goes out
+    then (no heartbeat), and what it answered meanwhile goes out at t1.
 
     Each node is also a two-axis CiA 402 drive, as the firmware is by
     default: an expedited SDO server for the controlwords 0x6040/0x6840
@@ -69,8 +71,9 @@ class FakeNodes:
     def __init__(self, clock: FakeClock | None = None, nodes=(1, 2), boot_states=(0, 127),
                  latency_s: float = 0.0, drop=lambda node, k: False, silent_from=None,
                  ts_s: float = 0.001, dead_from=None, fault_from=None, heartbeat_s: float | None = 0.1,
-                 refuse=None, ip_period=(1, -3)) -> None:
+                 refuse=None, ip_period=(1, -3), stall=None) -> None:
         self.clock = clock or FakeClock()
+        self.stall = stall or {}
         self.nodes = nodes
         self.latency_s = latency_s
         self.drop = drop
@@ -103,8 +106,15 @@ class FakeNodes:
             for state in boot_states:
                 self._push(0.0, *proto.encode(proto.Heartbeat(n, state)))
 
+    def _stalled(self, node: int, t: float) -> bool:
+        t0, t1 = self.stall.get(node, (0.0, 0.0))
+        return t0 <= t < t1
+
     def _push(self, delay: float, cob: int, data: bytes) -> None:
-        self.queue.append((self.clock.now + delay, cob, data))
+        due = self.clock.now + delay
+        if self._stalled(cob & 0x7F, due):
+            due = self.stall[cob & 0x7F][1]
+        self.queue.append((due, cob, data))
         self.queue.sort(key=lambda e: e[0])
 
     # the bus interface upload uses
@@ -265,7 +275,7 @@ class FakeNodes:
             self.queue = [e for e in self.queue if e[1] in self.listening]
         while self.heartbeat_s and self.next_heartbeat <= self.clock.now + max(timeout_s, 0.0):
             for n in self.nodes:
-                if n not in self.dead:
+                if n not in self.dead and not self._stalled(n, self.next_heartbeat):
                     # its state is read when it goes out (recv below), as a node's heartbeat carries it
                     self.queue.append((self.next_heartbeat, proto.heartbeat_cob_id(n), None))
             if self.heartbeat_started:       # the kernel's BCM heartbeat, read back like any frame
@@ -310,7 +320,7 @@ def plan_raws(n: int) -> np.ndarray:
 
 
 def streamed(fake: FakeNodes, n: int, realtime: bool = False, timeout_s: float = 1.0, ts_s: float = 0.001,
-             window: int = 1):
+             window: int = 1, node_timeout_s: float | None = 0.2):
     codec = proto.codec()
     raws = plan_raws(n)
     col = Collector(n, (1, 2), codec)
@@ -321,5 +331,6 @@ def streamed(fake: FakeNodes, n: int, realtime: bool = False, timeout_s: float =
     if realtime:
         late = stream_realtime(fake, col, sps, ts_s, timeout_s, clock=fake.clock)
     else:
-        stream_lockstep(fake, col, sps, timeout_s, "vcan0", clock=fake.clock, window=window)
+        stream_lockstep(fake, col, sps, timeout_s, "vcan0", clock=fake.clock, window=window,
+                        node_timeout_s=node_timeout_s)
     return col, raws, late

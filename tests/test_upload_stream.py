@@ -181,6 +181,52 @@ def test_a_real_silence_is_still_a_feedback_timeout_after_a_stall():
     assert fake.stalled
 
 
+@pytest.mark.parametrize("window", [1, 8])
+def test_a_node_that_was_not_scheduled_owes_no_feedback_until_it_runs_again(window):
+    # Node 2 gets no CPU for 1.5 s (a busy guest): no heartbeat, no feedback. That is
+    # longer than --timeout 1 s, shorter than --node-timeout 2 s: no verdict at all.
+    clock = FakeClock()
+    t0 = clock.now
+    fake = FakeNodes(clock, latency_s=0.001, stall={2: (t0 + 0.02, t0 + 1.52)})
+    fake.start_heartbeat()
+    col, raws, _ = streamed(fake, 300, timeout_s=1.0, window=window, node_timeout_s=2.0)
+    assert col.lost() == 0 and col.received == [300, 300]
+    assert clock.now - t0 > 1.52                   # the stall was in the run
+    np.testing.assert_array_equal(np.rint(col.qs / 5e-7).astype(int), raws)
+
+
+def test_a_node_back_from_a_stall_owes_its_feedback_a_timeout_after_it_came_back():
+    # Node 2 stalls 0.5 s at cycle ~50, then runs (heartbeats) but answers nothing more.
+    clock = FakeClock()
+    t0 = clock.now
+    fake = FakeNodes(clock, latency_s=0.001, stall={2: (t0 + 0.05, t0 + 0.55)}, silent_from={2: 60})
+    fake.start_heartbeat()
+    with pytest.raises(BusError, match=r"no feedback from node 2 \(robot B\) for cycle 60 "):
+        streamed(fake, 300, timeout_s=1.0, node_timeout_s=2.0)
+    assert 1.55 <= clock.now - t0 < 1.8            # 1 s of it running after it came back at 0.55
+
+
+def test_a_dead_node_is_still_named_when_no_host_heartbeat_lets_the_watch_judge():
+    # No host heartbeats (the watch never calls a node lost without them): the feedback
+    # timeout names the dead node once it was silent for the node timeout, with no hang.
+    clock = FakeClock()
+    t0 = clock.now
+    fake = FakeNodes(clock, latency_s=0.001, dead_from={1: 40})
+    with pytest.raises(BusError, match=r"no feedback from node 1 \(robot A\) for cycle 40 "):
+        streamed(fake, 300, timeout_s=1.0, node_timeout_s=2.0)
+    assert 2.0 <= clock.now - t0 < 2.3
+
+
+def test_a_dead_node_is_lost_by_the_node_timeout_not_the_feedback_timeout():
+    clock = FakeClock()
+    t0 = clock.now
+    fake = FakeNodes(clock, latency_s=0.001, dead_from={1: 40})
+    fake.start_heartbeat()
+    with pytest.raises(BusError, match=r"node 1 \(robot A\) lost: nothing of it .* for 2 s"):
+        streamed(fake, 300, timeout_s=1.0, node_timeout_s=2.0)
+    assert 2.0 <= clock.now - t0 < 2.3
+
+
 @pytest.mark.parametrize("batched", [True, False], ids=["sendmmsg", "send"])
 def test_a_burst_that_fails_part_way_counts_exactly_the_cycles_whose_sync_went_out(monkeypatch, batched):
     import socket

@@ -134,7 +134,9 @@ def stream_lockstep(bus: HostBus, col: Collector, setpoints: Sequence[tuple[byte
     not watch), when a live node's feedback does not come within timeout_s,
     or on a FAULT or boot-up of a node. A verdict is given only when a read
     found the receive queue empty, and a wait this process overslept (it was
-    not scheduled) does not count toward timeout_s.
+    not scheduled) does not count toward timeout_s; nor does a gap in a
+    node's heartbeats (it was not scheduled, or is dead: node_timeout_s
+    judges that), so timeout_s is time the node was seen running.
     """
     if not 1 <= window <= WINDOW_MAX:
         raise ValueError(f"window {window}: 1 .. {WINDOW_MAX} cycles in flight")
@@ -147,7 +149,8 @@ def stream_lockstep(bus: HostBus, col: Collector, setpoints: Sequence[tuple[byte
     recv_many, cycle_done = bus.recv_many, col.cycle_done
     sent = done = 0
     now = clock()
-    deadline = now + timeout_s
+    asked = now                 # when the oldest cycle in flight was asked for (moved on by oversleeps)
+    deadline = now + timeout_s  # when to judge its lateness next
     while done < n:
         if sent < n and sent - done < window:           # as many cycles as the window takes, in one burst
             end = min(n, done + window)
@@ -165,18 +168,23 @@ def stream_lockstep(bus: HostBus, col: Collector, setpoints: Sequence[tuple[byte
             if cycle_done(done):
                 while done < sent and cycle_done(done):
                     done += 1
-                deadline = now + timeout_s
+                asked, deadline = now, now + timeout_s
                 if progress is not None:
                     progress(done, col)
             continue
         overslept = now - before - wait          # not scheduled: that time is not the node's
         if overslept > STALL_S:
+            asked += overslept
             deadline += overslept
             continue
         if watch is not None and (silent := watch.silent(_waiting(col, done))):
             raise lost_error(col, watch, silent, done, channel)
         if now >= deadline:
-            raise _feedback_timeout(col, done, timeout_s, channel, bus.dropped_frames())
+            late = _waiting(col, done)
+            if watch is not None:                # a node that was not running owes nothing yet
+                late, deadline = watch.unanswered(late, asked, timeout_s)
+            if late:
+                raise _feedback_timeout(col, done, late, timeout_s, channel, bus.dropped_frames())
 
 
 def _duplicate_feedback(col: Collector, k: int, channel: str) -> DuplicateFeedback:
@@ -196,9 +204,9 @@ def _waiting(col: Collector, k: int) -> list[int]:
     return [node for i, node in enumerate(col.nodes) if not col.has_cycle(k, i)]
 
 
-def _feedback_timeout(col: Collector, k: int, timeout_s: float, channel: str, dropped: int) -> FeedbackTimeout:
+def _feedback_timeout(col: Collector, k: int, late: list[int], timeout_s: float, channel: str,
+                      dropped: int) -> FeedbackTimeout:
     c = proto.sync_counter(k)
-    late = _waiting(col, k)
     names = " and ".join(node_label(n, col.slot(n)) for n in late)
     if dropped:
         why = (f"the host's receive queue dropped {dropped} frames (SO_RXQ_OVFL), so the feedback "

@@ -39,14 +39,17 @@ class NodeWatch:
     MIN_HOST_BEATS = 2
     HEARTBEAT_EXCESS = 1.5
     HEARTBEAT_SLACK = 4
+    GAP_PERIODS = 2     # nothing of a node for longer than this many heartbeat periods: it was not running
 
     def __init__(self, nodes: tuple[int, int], timeout_s: float, clock: Clock,
                  heartbeat_s: float = NODE_HEARTBEAT_MS / 1000) -> None:
         self.timeout_s = timeout_s
         self.clock = clock
         self.heartbeat_s = heartbeat_s
+        self.gap_s = self.GAP_PERIODS * heartbeat_s
         self.t0 = now = clock()
         self.last = {n: now for n in nodes}
+        self.back = {n: now for n in nodes}    # when each was heard again after a gap longer than gap_s
         self.beats = 0
         self.beats_at = {n: 0 for n in nodes}
         self.node_beats = {n: 0 for n in nodes}
@@ -75,6 +78,8 @@ class NodeWatch:
 
     def heard(self, node: int, now: float) -> None:
         """Something of this node was read at now."""
+        if now - self.last[node] > self.gap_s:
+            self.back[node] = now
         self.last[node] = now
         self.beats_at[node] = self.beats
 
@@ -82,6 +87,28 @@ class NodeWatch:
         now = self.clock()
         return [n for n in (self.last if nodes is None else nodes)
                 if now - self.last[n] >= self.timeout_s and self.beats - self.beats_at[n] >= self.MIN_HOST_BEATS]
+
+    def unanswered(self, nodes: list[int], asked: float, timeout_s: float) -> tuple[list[int], float]:
+        """Of these nodes, asked for a feedback at `asked`, the ones that owe it: heard from
+        (a heartbeat at least every gap_s) for timeout_s since they were asked or came back
+        from their last gap, or silent for the longer of timeout_s and the node timeout (no
+        host heartbeats came, so the watch itself gave no verdict); and when to ask again.
+
+        A node with a gap now was not running (a busy machine did not schedule it) or is
+        dead: that is silent() to judge, not an answer it owes.
+        """
+        now = self.clock()
+        owe, again = [], math.inf
+        for n in nodes:
+            if now - self.last[n] > self.gap_s:
+                due = self.last[n] + max(self.timeout_s, timeout_s)
+            else:
+                due = max(asked, self.back[n]) + timeout_s
+            if now >= due:
+                owe.append(n)
+            else:
+                again = min(again, due)
+        return owe, again
 
     def wait_s(self, nodes: list[int]) -> float:
         """How long a recv() may block before these nodes must be checked again (inf: at the next frame)."""
