@@ -67,8 +67,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              f"(1 = strict lockstep; any W gives the same run; default: {DEFAULT_WINDOW}, "
                              "and 1, the only one allowed, with --pdo standard)")
     parser.add_argument("--timeout", type=float, default=DEFAULT_TIMEOUT_S, metavar="S",
-                        help="lockstep: seconds to wait for a cycle's feedback from a node that is still "
-                             "alive; realtime: for the last feedback after the last SYNC (default: 1)")
+                        help="lockstep: seconds a node that is heard running may take to send a cycle's feedback "
+                             "(a node not heard is --node-timeout's to judge); realtime: for the last feedback "
+                             "after the last SYNC (default: 1)")
     parser.add_argument("--node-timeout", type=float, default=DEFAULT_NODE_TIMEOUT_S, metavar="S",
                         help="a node of which nothing (heartbeat, feedback) was read for S seconds is lost "
                              f"and the run stops (default: {DEFAULT_NODE_TIMEOUT_S:g}, for 100 ms heartbeats)")
