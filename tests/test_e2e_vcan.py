@@ -202,6 +202,37 @@ def test_a_flood_on_other_ids_does_not_stop_a_lockstep_run(plans, tmp_path, repo
     report("flood", flood_frames_seen_by_candump=seen, cycles=meta["cycles"])
 
 
+def test_a_flood_before_listen_fills_no_queue(report):
+    # The host's socket takes nothing between opening and listen(): a flood then (here
+    # 0.2 s of it, far longer than upload leaves) neither drops a frame nor stands
+    # before the frames of the run's ids. Opened with python-can's default (receive
+    # all), the same sequence dropped 13,021 frames and lost heartbeats behind them.
+    from cocontour.link.bus import CanBus
+    flood = subprocess.Popen(["cangen", "vcan0", "-g", "0", "-i", "-I", "1", "-L", "8", "-D", "i"],
+                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    beats = subprocess.Popen(["cangen", "vcan0", "-g", "10", "-I", "701", "-L", "1", "-D", "05"],
+                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        time.sleep(0.3)
+        assert flood.poll() is None and beats.poll() is None
+        with CanBus("vcan0") as bus:
+            time.sleep(0.2)
+            bus.listen([0x701])
+            got, t0 = [], time.monotonic()
+            while time.monotonic() - t0 < 1.0:
+                got += bus.recv_many(0.05)
+            dropped = bus.dropped_frames()
+    finally:
+        for p in (flood, beats):
+            p.kill()
+            p.wait()
+    assert dropped == 0
+    assert got and {f.cob_id for f in got} == {0x701}
+    gaps = np.diff([f.timestamp_s for f in got])
+    assert len(got) >= 20 and gaps.max() < 0.5    # cangen's 10 ms heartbeats, none held behind a full queue
+    report("flood before listen", heartbeats_read=len(got), largest_gap_s=round(float(gaps.max()), 4))
+
+
 def test_can_utils_talk_to_the_running_nodes(tmp_path):
     cell = load_cell(None)
     # a long host-heartbeat timeout: no host heartbeat is sent in this test

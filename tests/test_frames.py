@@ -229,6 +229,42 @@ def test_recv_many_returns_every_classical_frame_in_order_with_its_kernel_time(t
         [writer_line(0.0, cob, data, False).split(maxsplit=1)[1].rstrip("\n") for cob, data in sent + [(0x701, b"\x05")]]
 
 
+def test_listen_drops_what_came_in_before_the_filter_and_keeps_the_ids_it_listens_to():
+    # Frames of any id can be queued in the moment between bind and python-can's first
+    # filter (CLOSED); listen() reads them out and keeps only the ids it was given, in order,
+    # as the kernel filter would have. A stand-in for python-can's set_filters here; the
+    # kernel side is the vcan test test_a_flood_before_listen_fills_no_queue.
+    import socket
+
+    class Filters:
+        def __init__(self):
+            self.set = []
+
+        def set_filters(self, f):
+            self.set.append(f)
+
+        def shutdown(self):
+            pass
+
+    host, peer = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+    bus = busmod.CanBus.over_socket(host, "vcan0")
+    bus._bus = stand_in = Filters()
+    queued = [(0x001, bytes([j])) for j in range(busmod.RECV_BATCH_MAX)] + [(0x701, b"\x05"), (0x001, b"\xff"), (0x181, b"\x01")]
+    try:
+        for cob, data in queued:
+            peer.send(frames.pack(cob, data))
+        bus.listen([0x181, 0x701, 0x181])
+        peer.send(frames.pack(0x182, b"\x02"))    # after listen: the kernel filter's, not listen's, to judge
+        got = bus.recv_many(0.5)
+        got += bus.recv_many(0.5)
+        assert bus.recv_many(0.0) == []
+    finally:
+        bus.close()
+        peer.close()
+    assert stand_in.set == [[{"can_id": i, "can_mask": frames.CAN_SFF_MASK, "extended": False} for i in (0x181, 0x701)]]
+    assert [(r.cob_id, r.data) for r in got] == [(0x701, b"\x05"), (0x181, b"\x01"), (0x182, b"\x02")]
+
+
 def test_cmsgs_walks_the_control_messages_as_the_cmsg_macros_lay_them_out():
     import socket
 

@@ -1,6 +1,7 @@
 """The one module that talks to python-can: a SocketCAN channel for the host.
 
     with CanBus("vcan0", log_path=Path("run.log")) as bus:
+        bus.listen([0x701, 0x181])                # the receive queue takes nothing until then
         bus.start_heartbeat()                     # 0x77F = 05 every 100 ms (kernel BCM)
         bus.send(0x000, b"\\x01\\x01")             # NMT start node 1
         frame = bus.recv(timeout_s=1.0)           # Received or None
@@ -19,6 +20,12 @@ What it relies on (python-can 4.6.1, interface "socketcan"):
 - bus.set_filters() sets the kernel's receive filter (CAN_RAW_FILTER):
   listen(ids) lets only the COB-IDs the host needs into the socket, so a
   flood on other ids neither wakes the host nor fills its receive queue.
+  Until then the socket takes nothing: it is opened with can_filters=CLOSED
+  (python-can sets it right after bind), since a queue filled by a flood in
+  the moment between opening and listen() drops the frames the run needs
+  later (a vcan test counted 93 such drops before this). The few frames
+  queued between bind and that first filter (two in a vcan test under a
+  flood) are read and dropped by listen() unless they have an id it lets in.
 - bus.socket is the raw socket itself. send(), send_cycles() and
   recv_many() use it directly with struct can_frame records (frames.py), no
   python-can Message on the streaming path: send_cycles() sends a burst in
@@ -165,6 +172,7 @@ class CandumpLog:
 
 
 RECV_BATCH_MAX = 256          # frames read by one recv_many() call at most
+CLOSED = [{"can_id": 0, "can_mask": frames.CAN_EFF_MASK, "extended": True}]   # extended id 0 only: no frame of ours
 RCVBUF_BYTES = 1 << 20        # asked for the receive queue (the kernel caps it at net.core.rmem_max)
 _ANC_SIZE = socket.CMSG_SPACE(16) + socket.CMSG_SPACE(4)   # timespec + u32 drop count
 
@@ -231,7 +239,8 @@ class CanBus(_BusEnds):
 
     def __init__(self, channel: str, log_path: Path | None = None) -> None:
         try:
-            bus = can.Bus(interface="socketcan", channel=channel, receive_own_messages=False)
+            bus = can.Bus(interface="socketcan", channel=channel, receive_own_messages=False,
+                          can_filters=CLOSED)
         except OSError as err:
             raise open_error(channel, err) from err
         except can.CanError as err:
@@ -283,11 +292,18 @@ class CanBus(_BusEnds):
         return self.dropped
 
     def listen(self, cob_ids: Iterable[int]) -> None:
-        """Let only these 11-bit data-frame COB-IDs (and error frames) into the receive queue."""
+        """Let only these 11-bit data-frame COB-IDs (and error frames) into the receive queue.
+        What came in before the filter (the moment between bind and CLOSED) and has another
+        id is read and dropped here, so the host only ever reads the ids it listens to."""
         if self._bus is None:
             return                       # over_socket: no kernel filter
+        ids = set(cob_ids)
         self._bus.set_filters([{"can_id": i, "can_mask": frames.CAN_SFF_MASK, "extended": False}
-                               for i in sorted(set(cob_ids))])
+                               for i in sorted(ids)])
+        while got := self._read_queued():
+            self._queue.extend(f for f in got if f.cob_id in ids)
+            if len(got) < RECV_BATCH_MAX:
+                break
 
     # --- sending ---------------------------------------------------------------
 

@@ -26,6 +26,7 @@ CAN_EFF_FLAG = 0x80000000     # extended frame format (29-bit id)
 CAN_RTR_FLAG = 0x40000000     # remote transmission request
 CAN_ERR_FLAG = 0x20000000     # error frame
 CAN_SFF_MASK = 0x000007FF
+CAN_EFF_MASK = 0x1FFFFFFF
 CAN_MTU = 16                  # sizeof(struct can_frame)
 CANFD_MTU = 72                # sizeof(struct canfd_frame)
 
