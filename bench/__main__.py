@@ -122,11 +122,12 @@ def _run_guest(names: list[str], quick: bool) -> tuple[dict | None, float, str]:
            sys.executable, "-m", "bench", "--bus-only", "--json", str(path)] + (["--quick"] if quick else []) + names
     print(f"bench: booting the QEMU guest for {', '.join(names)}: {' '.join(cmd)}", flush=True)
     t = time.perf_counter()
-    # One vCPU unless the caller chose: under TCG a wake-up across vCPUs waits
-    # for a timer tick (SYNC -> feedback ~5 ms with 2 vCPUs, ~0.6 ms with 1),
-    # which would measure the emulator rather than the code.
-    env = os.environ | {"COCONTOUR_BENCH_IN_GUEST": "1",
-                        "COCONTOUR_VM_CPUS": os.environ.get("COCONTOUR_VM_CPUS", "1")}
+    # The guest's vCPUs are tools/vcan-run's (2) unless the caller chose: with
+    # windowed lockstep the host and the two nodes overlap, and 2 vCPUs stream
+    # faster than 1 (lockstep 1,334 / 1,398 cycles/s against 535 / 488; realtime
+    # SYNC period median 1.1 ms against 2.5), where strict lockstep paid a
+    # cross-vCPU wake-up per cycle and 1 vCPU was faster.
+    env = os.environ | {"COCONTOUR_BENCH_IN_GUEST": "1"}
     r = subprocess.run(cmd, cwd=ROOT, env=env)
     wall = time.perf_counter() - t
     if not path.exists():

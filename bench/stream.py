@@ -221,6 +221,8 @@ def bus_part(sec: Section, quick: bool, work: Path, where: str) -> None:
     sec.add("realtime: cycles lost (a node's feedback never came) / SYNCs sent > Ts late (RUN.json)",
             f"{rt.run.get('cycles_lost')} / {rt.run.get('late_syncs')} of {rt.cycles}", where=where)
     sec.add("realtime: feedbacks flagged MISSED", missed or "n/a", where=where)
+    sec.add("realtime: the run accepted (exit 0) or not (exit 3: its contour error beyond the band)",
+            "accepted" if rt.upload_exit == 0 else "not accepted (realtime-upload.log says why)", where=where)
     sec.add("realtime: frames per cycle (candump)", tr["frames_per_cycle"], fmt="{:.3f}", where=where)
     sec.add("realtime: bus load at 1 Mbit/s, Ts = 1 ms (worst-case stuffing, counted frames)",
             100 * tr["bus_load_1mbit"], "%", fmt="{:.1f}", where=where)
