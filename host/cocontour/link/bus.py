@@ -20,12 +20,9 @@ What it relies on (python-can 4.6.1, interface "socketcan"):
 - bus.set_filters() sets the kernel's receive filter (CAN_RAW_FILTER):
   listen(ids) lets only the COB-IDs the host needs into the socket, so a
   flood on other ids neither wakes the host nor fills its receive queue.
-  Until then the socket takes nothing: it is opened with can_filters=CLOSED
-  (python-can sets it right after bind), since a queue filled by a flood in
-  the moment between opening and listen() drops the frames the run needs
-  later (a vcan test counted 93 such drops before this). The few frames
-  queued between bind and that first filter (two in a vcan test under a
-  flood) are read and dropped by listen() unless they have an id it lets in.
+  Until then the socket takes nothing (opened with can_filters=CLOSED, set
+  by python-can right after bind: a flood before listen() once dropped 93 of
+  a run's frames), and listen() drops what other ids slipped in before it.
 - bus.socket is the raw socket itself. send(), send_cycles() and
   recv_many() use it directly with struct can_frame records (frames.py), no
   python-can Message on the streaming path: send_cycles() sends a burst in
@@ -292,18 +289,14 @@ class CanBus(_BusEnds):
         return self.dropped
 
     def listen(self, cob_ids: Iterable[int]) -> None:
-        """Let only these 11-bit data-frame COB-IDs (and error frames) into the receive queue.
-        What came in before the filter (the moment between bind and CLOSED) and has another
-        id is read and dropped here, so the host only ever reads the ids it listens to."""
+        """Let only these 11-bit data-frame COB-IDs (and error frames) in, from now and before."""
         if self._bus is None:
             return                       # over_socket: no kernel filter
         ids = set(cob_ids)
         self._bus.set_filters([{"can_id": i, "can_mask": frames.CAN_SFF_MASK, "extended": False}
                                for i in sorted(ids)])
-        while got := self._read_queued():
+        while got := self._read_queued():     # queued before CLOSED was set (module docstring)
             self._queue.extend(f for f in got if f.cob_id in ids)
-            if len(got) < RECV_BATCH_MAX:
-                break
 
     # --- sending ---------------------------------------------------------------
 
