@@ -88,7 +88,7 @@ def upload(plan: Path, tmp: Path, binary: Path, name: str, *extra: str):
     with Nodes(cell, "vcan0", binary) as nodes:
         code = main(["upload", str(plan), "--channel", "vcan0", "-o", str(run), "--log", str(log), *extra])
         statuses = nodes.stop()
-    assert code == 0
+    assert code == 0, nodes.stderr                 # the nodes' summaries count SYNC gaps and stale SYNCs
     assert statuses == {1: 0, 2: 0}, nodes.stderr  # both nodes shut down cleanly on SIGTERM
     return run, log
 

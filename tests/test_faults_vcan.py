@@ -674,7 +674,9 @@ def long_run(cell, tmp_path: Path, n: int, report) -> dict:
                                       if (tmp_path / f"node{i}.log").exists()])
     assert code == 0 and statuses == {1: 0, 2: 0}, err + "\n" + seen
     cycles, _, st, meta = read_run(run)
-    assert meta["complete"] is True and cycles == list(range(n)) and np.all(st == 0)   # nothing lost
+    flagged = {int(c): tuple(int(v) for v in s) for c, s in zip(cycles, st) if np.any(s != 0)}
+    assert meta["complete"] is True and cycles == list(range(n)) and not flagged, \
+        f"cycles with a status flag (cycle: node 1, node 2) {dict(list(flagged.items())[:8])}\n{seen}"  # nothing lost
     assert meta["summary"]["cycles_lost"] == 0
     quarter = [s for c, s in samples if c >= n // 4]
     assert len(quarter) >= 4, "too few memory samples after 25 % of the run"
