@@ -235,18 +235,22 @@ def test_a_flood_before_listen_fills_no_queue(report):
 
 def test_can_utils_talk_to_the_running_nodes(tmp_path):
     cell = load_cell(None)
+
+    def heartbeats(n: int) -> list[str]:
+        """The NMT states in node 1's next n heartbeats (100 ms apart), by candump."""
+        try:
+            out = subprocess.run(["candump", "-L", "-n", str(n), "vcan0,701:7FF"], capture_output=True,
+                                 text=True, timeout=20).stdout
+        except subprocess.TimeoutExpired as err:
+            out = err.stdout.decode() if isinstance(err.stdout, bytes) else (err.stdout or "")
+        return [line.split("#")[1].strip()[:2] for line in out.splitlines() if "#" in line]
+
     # a long host-heartbeat timeout: no host heartbeat is sent in this test
     with Nodes(cell, "vcan0", DEFAULT_BINARY, extra=["--host-timeout-ms", "60000"]):
-        time.sleep(0.3)
-        # 10 heartbeats (1 s): the NMT start 0.3 s in falls inside them, however slow the guest
-        dump = subprocess.Popen(["candump", "-L", "-n", "10", "vcan0,701:7FF"], stdout=subprocess.PIPE, text=True)
-        time.sleep(0.3)
+        before = heartbeats(2)
         subprocess.run(["cansend", "vcan0", "000#0101"], check=True)  # NMT start, node 1
-        try:
-            out, _ = dump.communicate(timeout=20)
-        except subprocess.TimeoutExpired:
-            dump.kill()
-            out, _ = dump.communicate()
-    states = [line.split("#")[1].strip()[:2] for line in out.splitlines() if "#" in line]
-    assert "7F" in states  # pre-operational before the NMT start
-    assert states[-1] == "05"  # operational after it
+        # After cansend returned, not during a fixed window: a loaded guest once took more
+        # than the 1 s of 10 heartbeats to start cansend, and every one read 7F.
+        after = heartbeats(3)
+    assert before == ["7F", "7F"]  # pre-operational before the NMT start
+    assert after and after[-1] == "05", after  # operational after it
