@@ -55,10 +55,18 @@ def test_standard_pdo_upload_reproduces_the_reference_servo_model(plan, tmp_path
     n = len(p.qs)
     r = read_run(run)
     meta = json.loads(run.with_suffix(".json").read_text())
-    assert meta["complete"] is True and meta["pdo"] == "standard" and meta["summary"]["cycles_lost"] == 0
-    assert list(r.cycles) == list(range(n)) and np.all(r.statuses == 0)   # every statusword: following
+    summary = meta["summary"]
+    assert meta["complete"] is True and meta["pdo"] == "standard"
+    # Lockstep waits for every feedback. --realtime's deadlines are real: a guest that
+    # cannot hold 1 kHz (nearly every SYNC late) once answered a cycle after the host
+    # had made it final, 16 cycles on; such a cycle is lost only if its TPDOs came, late.
+    lost = summary["cycles_lost"]
+    assert lost == 0 if not mode else lost <= summary["late_feedback"], summary
+    came = ~np.isnan(r.qs).any(axis=1)
+    assert int(came.sum()) == n - lost
+    assert list(r.cycles) == list(range(n)) and np.all(r.statuses[came] == 0)   # every statusword: following
     ref = simulate(p.qs, p.cell.kp_1_s, p.cell.kv_1_s, p.cell.ts_s)
-    err = np.max(np.abs(r.qs - ref))
+    err = np.max(np.abs(r.qs[came] - ref[came]))
     assert err <= QUANTUM_RAD, err
 
     frames = [(cob, d) for _, cob, d in proto.read_candump_log(log)]
@@ -81,7 +89,7 @@ def test_standard_pdo_upload_reproduces_the_reference_servo_model(plan, tmp_path
         assert len(tpdo) == n and all(len(d) == 8 for d in tpdo)
         got = np.array([[int.from_bytes(d[0:4], "little", signed=True),
                          int.from_bytes(d[4:8], "little", signed=True)] for d in tpdo]) / proto.RAW_PER_RAD
-        assert np.array_equal(got, r.qs[:, 2 * slot: 2 * slot + 2])
+        assert np.array_equal(got[came], r.qs[came, 2 * slot: 2 * slot + 2])   # the i-th TPDO answers SYNC i
         sws = {d for cob, d in frames if cob == 0x280 + node}
         assert sws == {bytes.fromhex("37123712")}       # operation enabled, target followed, both axes
     report("standard pdo " + ("realtime" if mode else "lockstep"), cycles=n, max_error_rad=float(err),
