@@ -252,5 +252,6 @@ def test_can_utils_talk_to_the_running_nodes(tmp_path):
         # After cansend returned, not during a fixed window: a loaded guest once took more
         # than the 1 s of 10 heartbeats to start cansend, and every one read 7F.
         after = heartbeats(3)
-    assert before == ["7F", "7F"]  # pre-operational before the NMT start
+    # pre-operational before the NMT start (its boot-up, 00, may be the first frame read)
+    assert set(before) <= {"00", "7F"} and before[-1] == "7F", before
     assert after and after[-1] == "05", after  # operational after it
