@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from cocontour.link import proto
+from cocontour.core.acceptance import EXIT_NOT_ACCEPTED
 from cocontour.core.cell import Cell
 from cocontour.upload.nodes import Nodes
 
@@ -138,7 +139,7 @@ def _upload_run(cell: Cell, plan: Path, realtime: bool, local: Path, name: str, 
                 dump.__exit__(None, None, None)
         codes = procs.stop(timeout_s=20.0)
     meta = json.loads(out.with_suffix(".json").read_text()) if out.with_suffix(".json").exists() else {}
-    if code not in (0, 3):          # 3: the run completed and was judged, not accepted (a figure, not a failure)
+    if code not in (0, EXIT_NOT_ACCEPTED):    # completed and judged, not accepted: a figure, not a failure
         tail = (work / f"{name}-upload.log").read_text().strip().splitlines()[-3:]
         raise RuntimeError(f"cocontour upload exited {code}: {' '.join(tail)}")
     return UploadRun(
