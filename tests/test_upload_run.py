@@ -353,3 +353,28 @@ def test_another_sender_on_the_hosts_ids_stops_the_run_with_its_own_reason(tmp_p
     meta = json.loads(out.with_suffix(".json").read_text())
     assert meta["complete"] is False and meta["accepted"] is False and meta["reason"] == reason, name
     assert meta["cycles"] < 300
+
+
+@pytest.mark.parametrize("mode", [{}, {"realtime": True}], ids=["lockstep", "realtime"])
+def test_the_stream_is_sent_from_one_cpu_and_the_cpu_set_restored(tmp_path, plan_file, mode):
+    """Every setpoint and SYNC goes out while the thread may run on one CPU only (on vcan,
+    frames sent from two CPUs can overtake each other: link/one_cpu.py); the SDO set-up
+    before and the NMT stop after are sent with the thread's own CPU set."""
+    import os
+
+    before = os.sched_getaffinity(0)
+    fake = FakeNodes()
+    sets: list[tuple[str, frozenset]] = []
+    send = fake.send
+
+    def watched(cob_id: int, data: bytes) -> None:
+        kind = "sync" if cob_id == proto.SYNC_COB_ID else "setpoint" if 0x200 < cob_id < 0x280 else "other"
+        sets.append((kind, frozenset(os.sched_getaffinity(0))))
+        send(cob_id, data)
+    fake.send = watched
+    assert upload_run.run(upload_args(plan_file, tmp_path / "run.csv", **mode), **on_fake(fake)) == 0
+    stream = {s for kind, s in sets if kind in ("sync", "setpoint")}
+    assert len(stream) == 1 and len(next(iter(stream))) == 1 and next(iter(stream)) <= before
+    assert sum(kind == "sync" for kind, _ in sets) == 300
+    assert sets[0] == ("other", frozenset(before)) and sets[-1] == ("other", frozenset(before))
+    assert os.sched_getaffinity(0) == before

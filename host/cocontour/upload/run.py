@@ -24,7 +24,8 @@ Sequence (proto/README.md):
      0x07, 0x0F, each checked on the statusword; cia402.py);
   4. for every cycle k = 0 .. N-1: setpoint of node A, setpoint of node B
      (counter c_k = (k mod 240) + 1, CRC; --pdo standard: the targets
-     0x607A/0x687A only), then SYNC c_k;
+     0x607A/0x687A only), then SYNC c_k, all sent from one CPU (link/one_cpu.py:
+     on vcan, frames sent from two CPUs can overtake each other);
        lockstep (default): cycle k goes out only when the feedback of both
          nodes for cycle k - W (cycle nibble c mod 16) has come, W = --window
          cycles in flight (default 8; 1 = strict lockstep; any W gives the
@@ -80,6 +81,7 @@ from ..files.outputs import check_distinct
 from ..files.planio import meta_path
 from ..link import cia402
 from ..link import proto
+from ..link.one_cpu import one_cpu
 from ..link.port import Clock, HostBus, OpenBus
 from .collector import Collector
 from .plan_raws import read_raw_plan
@@ -209,12 +211,14 @@ def run(args: argparse.Namespace, open_bus: OpenBus | None = None, clock: Clock 
             rows = RunRows(writer, plan.times, metrics, acceptance)
             col.sink = rows
             progress = Progress(n_cycles, clock=clock)
-            if args.realtime:
-                late = stream_realtime(bus, col, setpoints, ts_s, args.timeout, clock=clock, progress=progress,
-                                       node_timeout_s=args.node_timeout, channel=args.channel)
-            else:
-                stream_lockstep(bus, col, setpoints, args.timeout, args.channel, clock=clock, progress=progress,
-                                node_timeout_s=args.node_timeout, window=window)
+            with one_cpu():     # the stream's frames through one CPU's queue: in order on vcan
+                if args.realtime:
+                    late = stream_realtime(bus, col, setpoints, ts_s, args.timeout, clock=clock,
+                                           progress=progress, node_timeout_s=args.node_timeout,
+                                           channel=args.channel)
+                else:
+                    stream_lockstep(bus, col, setpoints, args.timeout, args.channel, clock=clock,
+                                    progress=progress, node_timeout_s=args.node_timeout, window=window)
         except (CocontourError, KeyboardInterrupt) as err:
             failure = err
         finally:
