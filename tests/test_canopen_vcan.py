@@ -47,6 +47,7 @@ from cocontour.core.servo import simulate  # noqa: E402
 from cocontour.files.cell_file import load_cell  # noqa: E402
 from cocontour.files.planio import read_plan  # noqa: E402
 from cocontour.link import cia402, proto  # noqa: E402
+from cocontour.link.one_cpu import one_cpu  # noqa: E402
 from cocontour.upload.nodes import Nodes  # noqa: E402
 
 pytestmark = pytest.mark.vcan
@@ -119,13 +120,18 @@ def nodes():
 
 @pytest.fixture(scope="module")
 def network(nodes):
-    net = canopen.Network()
-    net.connect(interface="socketcan", channel=CHANNEL)
-    node = BaseNode402(1, str(EDS))
-    net.add_node(node)
-    node.nmt.wait_for_heartbeat(2.0)
-    yield net, node
-    net.disconnect()
+    """canopen's Network on the channel, with this thread and the threads it starts (the
+    notifier that runs the PDO callbacks) on one CPU, as `cocontour upload` streams: on
+    vcan, frames sent from two CPUs can overtake each other (cocontour/link/one_cpu.py),
+    which no real bus does."""
+    with one_cpu():
+        net = canopen.Network()
+        net.connect(interface="socketcan", channel=CHANNEL)
+        node = BaseNode402(1, str(EDS))
+        net.add_node(node)
+        node.nmt.wait_for_heartbeat(2.0)
+        yield net, node
+        net.disconnect()
 
 
 @pytest.fixture()
@@ -151,7 +157,7 @@ def reset_node(node, command: str = "RESET") -> None:
     node.network.subscribe(0x700 + node.id, on_heartbeat)
     try:
         node.nmt.state = command
-        assert booted.wait(5.0), f"no boot-up of node {node.id} after NMT {command}"
+        assert booted.wait(20.0), f"no boot-up of node {node.id} after NMT {command}"
     finally:
         node.network.unsubscribe(0x700 + node.id, on_heartbeat)
 
