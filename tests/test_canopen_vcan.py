@@ -540,7 +540,14 @@ def test_csp_by_an_independent_master(network, nodes):
             send(node, 0)
         net.sync.start(SYNC_PERIOD_S)
         syncing = True
-        assert done.wait(CSP_SAMPLES * SYNC_PERIOD_S * 4 + 10), {k: len(v) for k, v in seen.items()}
+        if not done.wait(CSP_SAMPLES * SYNC_PERIOD_S * 4 + 10):
+            # what each axis last reported (y, applied target) against the plan's last target,
+            # and the nodes' EMCYs: a refusal by the limit rule (0xFF01) or a fault says why
+            last = {k: (len(v), _decode(by_id[k[0]].tpdo[1 + k[1]], v[-1]) if v else None,
+                        plans[k[0]][-1][k[1]]) for k, v in seen.items()}
+            emcys = {n.id: [hex(e.code) for e in n.emcy.log] for n in drives}
+            pytest.fail(f"the last target was not applied on every axis: (TPDOs, last (y, u), plan's "
+                        f"last u) {last}; EMCY {emcys}")
         net.sync.stop()
         syncing = False
         time.sleep(0.1)
@@ -691,7 +698,8 @@ def test_paper_plan_by_an_independent_lockstep_master(network, nodes, paper_raws
         finished = done.wait(samples * 0.2 + 30)
         elapsed = time.monotonic() - t0
         cpu = time.process_time() - cpu0[0], {i: _cpu_s(p.pid) - cpu0[1][i] for i, p in nodes.procs.items()}
-        assert finished, ("the master stalled", cycle[0], {k: len(v) for k, v in got.items()})
+        assert finished, ("the master stalled", cycle[0], {k: len(v) for k, v in got.items()},
+                          "EMCY", {n.id: [hex(e.code) for e in n.emcy.log] for n in drives})
         time.sleep(0.1)                          # any TPDO without a SYNC would come now
         for node in drives:
             for j in (0, 1):
