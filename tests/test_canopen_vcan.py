@@ -545,9 +545,8 @@ def test_csp_by_an_independent_master(network, nodes):
             # and the nodes' EMCYs: a refusal by the limit rule (0xFF01) or a fault says why
             last = {k: (len(v), _decode(by_id[k[0]].tpdo[1 + k[1]], v[-1]) if v else None,
                         plans[k[0]][-1][k[1]]) for k, v in seen.items()}
-            emcys = {n.id: [hex(e.code) for e in n.emcy.log] for n in drives}
             pytest.fail(f"the last target was not applied on every axis: (TPDOs, last (y, u), plan's "
-                        f"last u) {last}; EMCY {emcys}")
+                        f"last u) {last}; EMCY {_emcy_codes(drives)}")
         net.sync.stop()
         syncing = False
         time.sleep(0.1)
@@ -613,6 +612,11 @@ def _cpu_s(pid: int) -> float:
     """User + system CPU seconds of a process so far (/proc/PID/stat, fields 14 and 15)."""
     fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _emcy_codes(drives) -> dict[int, list[str]]:
+    """Each drive's EMCY codes so far (canopen's log), for a failure message."""
+    return {n.id: [hex(e.code) for e in n.emcy.log] for n in drives}
 
 
 def _decode(pdo, data: bytes) -> tuple[int, ...]:
@@ -699,7 +703,7 @@ def test_paper_plan_by_an_independent_lockstep_master(network, nodes, paper_raws
         elapsed = time.monotonic() - t0
         cpu = time.process_time() - cpu0[0], {i: _cpu_s(p.pid) - cpu0[1][i] for i, p in nodes.procs.items()}
         assert finished, ("the master stalled", cycle[0], {k: len(v) for k, v in got.items()},
-                          "EMCY", {n.id: [hex(e.code) for e in n.emcy.log] for n in drives})
+                          "EMCY", _emcy_codes(drives))
         time.sleep(0.1)                          # any TPDO without a SYNC would come now
         for node in drives:
             for j in (0, 1):

@@ -9,7 +9,6 @@ from cocontour.link import one_cpu as mod
 from cocontour.link.one_cpu import one_cpu
 
 
-
 def test_pins_to_one_allowed_cpu_and_restores_the_set():
     before = os.sched_getaffinity(0)
     with one_cpu() as cpu:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -360,8 +361,6 @@ def test_the_stream_is_sent_from_one_cpu_and_the_cpu_set_restored(tmp_path, plan
     """Every setpoint and SYNC goes out while the thread may run on one CPU only (on vcan,
     frames sent from two CPUs can overtake each other: link/one_cpu.py); the SDO set-up
     before and the NMT stop after are sent with the thread's own CPU set."""
-    import os
-
     before = os.sched_getaffinity(0)
     fake = FakeNodes()
     sets: list[tuple[str, frozenset]] = []

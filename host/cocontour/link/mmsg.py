@@ -8,6 +8,7 @@ Python. Where the C library lacks one, SENDMMSG or RECVMMSG is None and
 bus.CanBus goes frame by frame with socket.send or socket.recvmsg.
 
 - outbox.CycleFrames builds the sending side's arrays over its records.
+- libc_function loads a C library function (one_cpu.py's sched_getcpu too).
 - Inbox below is the receiving side: `capacity` records of CANFD_MTU bytes,
   each followed by room for its ancillary data (SO_TIMESTAMPNS, SO_RXQ_OVFL),
   read by one recvmmsg and handed back as one bytes.
@@ -41,7 +42,8 @@ class IOVec(ctypes.Structure):           # struct iovec (sys/uio.h)
     _fields_ = [("base", ctypes.c_void_p), ("len", ctypes.c_size_t)]
 
 
-def _libc(name: str, argtypes: list[Any] | None) -> Any:
+def libc_function(name: str, argtypes: list[Any] | None) -> Any:
+    """The C library's function `name`, returning int, or None where it has none."""
     try:
         fn = getattr(ctypes.CDLL(None, use_errno=True), name)
     except (OSError, AttributeError):
@@ -51,8 +53,8 @@ def _libc(name: str, argtypes: list[Any] | None) -> Any:
     return fn
 
 
-SENDMMSG = _libc("sendmmsg", [ctypes.c_int, ctypes.c_void_p, ctypes.c_uint, ctypes.c_int])
-RECVMMSG = _libc("recvmmsg", None)      # no argtypes: ints and a c_void_p go as they are, faster
+SENDMMSG = libc_function("sendmmsg", [ctypes.c_int, ctypes.c_void_p, ctypes.c_uint, ctypes.c_int])
+RECVMMSG = libc_function("recvmmsg", None)      # no argtypes: ints and a c_void_p go as they are, faster
 MMSG_SIZE = ctypes.sizeof(MMsgHdr)
 
 _CMSG_HEAD = struct.Struct("@NiI")       # struct cmsghdr: size_t len, int level, int type

@@ -26,20 +26,18 @@ sched_setaffinity), the thread runs as it was.
 
 from __future__ import annotations
 
-import ctypes
 import os
 from collections.abc import Iterator
 from contextlib import contextmanager
 
+from .mmsg import libc_function
+
+_SCHED_GETCPU = libc_function("sched_getcpu", [])
+
 
 def _current_cpu() -> int | None:
     """The CPU this thread runs on now (sched_getcpu(3)), None if the C library has none."""
-    try:
-        fn = ctypes.CDLL(None).sched_getcpu
-    except (OSError, AttributeError):
-        return None
-    fn.restype = ctypes.c_int
-    cpu = fn()
+    cpu = _SCHED_GETCPU() if _SCHED_GETCPU is not None else -1
     return cpu if cpu >= 0 else None
 
 
