@@ -87,6 +87,41 @@ def plan_qs(path: Path) -> np.ndarray:
 
 read_log = proto.read_candump_log
 
+# The fault tests' bus record: candump -L of vcan0 into a file. Two things make it an oracle:
+# - Its socket queue is forced past the kernel's default (CAP_NET_ADMIN, the guest's root), and
+#   -d puts any drop into the log. With the default 208 KiB, candump in the guest dropped 18,631
+#   of an upload's 22,000 frames (its log on the shared folder). 32 MiB holds a whole upload of
+#   the paper's plan unread.
+# - Its log lags the bus: stopped 0.5 s after an upload, with that queue, it held 1,211 of the
+#   upload's 4,348 SYNCs and no drop. So the log is read only once a marker frame, sent last,
+#   is in it (log_through).
+CANDUMP_RCVBUF = 32 << 20
+MARK_COB_ID = 0x6F0          # no node's and not the host's: nodes count it as foreign
+
+
+def candump_to(path: Path) -> subprocess.Popen:
+    """candump -L of vcan0 into path, line-buffered (stdbuf) so that it can be read mid-run."""
+    with path.open("w") as f:
+        return subprocess.Popen(["stdbuf", "-oL", "candump", "-d", "-r", str(CANDUMP_RCVBUF), "-L", "vcan0"],
+                                stdout=f, stderr=subprocess.STDOUT)
+
+
+def log_through(path: Path, timeout_s: float = 120.0) -> list[tuple[float, int, bytes]]:
+    """The frames of candump's log at path, once it holds every frame on the bus before this
+    call: a marker frame is sent and waited for (candump writes in order). Fails if candump
+    reported a drop or could not size its queue: a log with holes is no oracle."""
+    mark = os.urandom(8)
+    with raw_socket("vcan0") as s:
+        send_frame(s, MARK_COB_ID, mark)
+    needle = f"{MARK_COB_ID:03X}#{mark.hex().upper()}"
+    end = time.monotonic() + timeout_s
+    while needle not in (text := path.read_text()):
+        assert time.monotonic() < end, f"candump's log {path} lacks the marker frame after {timeout_s} s"
+        time.sleep(0.05)
+    bad = [line for line in text.splitlines() if "DROPCOUNT" in line or "failed" in line]
+    assert not bad, f"candump's log {path} has holes, so it cannot be checked against: {bad[:3]}"
+    return read_log(path)
+
 
 class Upload:
     """`cocontour upload` as a child process; its stderr progress lines read as they come."""
@@ -313,10 +348,7 @@ def test_a_killed_node_is_found_within_three_heartbeats_and_the_run_kept(plan, c
 def test_a_killed_host_leaves_both_nodes_holding_and_a_new_upload_recovers(plan, cell, tmp_path, report):
     run1, run2, dump_path = tmp_path / "run1.csv", tmp_path / "run2.csv", tmp_path / "dump.log"
     with Nodes(cell, "vcan0", DEFAULT_BINARY, log_dir=tmp_path) as nodes:
-        with dump_path.open("w") as dump_file:
-            # stdbuf: candump's stdout is a file, line-buffered so that it can be read mid-run
-            dump = subprocess.Popen(["stdbuf", "-oL", "candump", "-L", "vcan0"], stdout=dump_file,
-                                    stderr=subprocess.DEVNULL)
+        dump = candump_to(dump_path)
         try:
             time.sleep(0.3)
             up = Upload(plan, run1)
@@ -327,7 +359,7 @@ def test_a_killed_host_leaves_both_nodes_holding_and_a_new_upload_recovers(plan,
             time.sleep(HOST_TIMEOUT_S + 0.7)
             # Both nodes are in FAULT now. Hold: node 1 ignores a setpoint 0.5 rad away.
             time.sleep(0.2)
-            frames = read_log(dump_path)
+            frames = log_through(dump_path)     # its last SYNC is the last the nodes saw
             syncs = [d[0] for _, cob, d in frames if cob == proto.SYNC_COB_ID]
             last_sp = [proto.decode(cob, d) for _, cob, d in frames if cob == proto.setpoint_cob_id(1)][-1]
             s = raw_socket("vcan0")
@@ -341,13 +373,14 @@ def test_a_killed_host_leaves_both_nodes_holding_and_a_new_upload_recovers(plan,
                 fbs.append(proto.decode(proto.feedback_cob_id(1), next_frame(s, proto.feedback_cob_id(1), 2.0)))
             s.close()
             assert main(["upload", str(plan), "-o", str(run2)]) == 0        # a new host: the whole plan
+            log_through(dump_path)
         finally:
             dump.send_signal(signal.SIGINT)
             dump.wait(timeout=10)
         statuses = nodes.stop()
     assert code == -signal.SIGKILL and statuses == {1: 0, 2: 0}
     assert not run1.exists()                      # nothing renamed into place by a killed upload
-    frames = read_log(dump_path)
+    frames = read_log(dump_path)                  # complete: its last host heartbeat is the bus's
     hb = [t for t, cob, _ in frames if cob == proto.HOST_HEARTBEAT_COB_ID and t < t_kill + 1.0]
     t_hb = max(t for t in hb if t <= t_kill + 0.05)
     emcy = {}
@@ -383,9 +416,7 @@ def test_a_rogue_nmt_start_and_a_far_setpoint_mid_upload_are_refused(cell, tmp_p
     n = 20_000            # the run stops at the attack; a short plan could end before it
     synthetic_plan(plan, cell, n)
     with Nodes(cell, "vcan0", DEFAULT_BINARY, log_dir=tmp_path) as nodes:
-        with dump_path.open("w") as dump_file:
-            dump = subprocess.Popen(["stdbuf", "-oL", "candump", "-L", "vcan0"], stdout=dump_file,
-                                    stderr=subprocess.DEVNULL)
+        dump = candump_to(dump_path)
         try:
             time.sleep(0.3)
             # strict lockstep: nothing in flight after a SYNC; node 2's pause (tens of ms, more
@@ -448,8 +479,9 @@ def test_a_rogue_nmt_start_and_a_far_setpoint_mid_upload_are_refused(cell, tmp_p
                 nodes.procs[2].send_signal(signal.SIGCONT)
             s.close()
             code, out, err = up.finish()
-        finally:
             time.sleep(0.2)
+            log_through(dump_path)                # complete: consecutive feedback
+        finally:
             dump.send_signal(signal.SIGINT)
             dump.wait(timeout=10)
         statuses = nodes.stop()
