@@ -506,6 +506,33 @@ def test_a_rogue_nmt_start_and_a_far_setpoint_mid_upload_are_refused(cell, tmp_p
     assert d2.max() <= 10 * QUANTUM_RAD                                 # 5 rad/s^2 at Ts, not 89
 
 
+def test_a_node_says_how_many_frames_its_full_receive_queue_dropped(cell, tmp_path, report):
+    """A stopped node's socket queue overflows under a burst of SYNCs; running again, its summary
+    counts the kernel's drops (SO_RXQ_OVFL). Oracle: node 1's kernel filter passes only frames
+    this test sends (node 2's are not for it, and no host runs), so every one sent is either
+    counted as received (rx) or dropped, exactly."""
+    sent = 5_000
+    with Nodes(cell, "vcan0", DEFAULT_BINARY, log_dir=tmp_path) as nodes:
+        time.sleep(0.3)
+        nodes.procs[1].send_signal(signal.SIGSTOP)
+        try:
+            with raw_socket("vcan0") as s:
+                for k in range(sent - 1):
+                    send_frame(s, *proto.encode(proto.Sync(k % proto.SYNC_COUNTER_MAX + 1)))
+        finally:
+            nodes.procs[1].send_signal(signal.SIGCONT)
+        time.sleep(0.5)
+        with raw_socket("vcan0") as s:            # the kernel reports drops with the next frame queued
+            send_frame(s, *proto.encode(proto.Sync(1)))
+        time.sleep(0.5)
+        statuses = nodes.stop()
+    assert statuses == {1: 0, 2: 0}, nodes.stderr
+    summary = nodes.stderr[1]
+    rx, drops = (int(re.search(pattern, summary).group(1)) for pattern in (r" rx (\d+):", r"rx queue drops (\d+)"))
+    report("full receive queue", sent=sent, received=rx, dropped=drops)
+    assert drops > 0 and rx + drops == sent, summary
+
+
 def test_a_second_device_with_node_2s_id_stops_the_upload_naming_it(cell, tmp_path, report):
     """Issue 15: mid-upload another device with node id 2 starts sending only heartbeats
     (0x702#05, operational, every 100 ms, as a drive that is not in this run would): no frame

@@ -154,11 +154,15 @@ static void describe_fault(const node_t *node, char *buf, size_t size)
                    host && setpoint ? ", " : "", setpoint ? "setpoint timeout" : "");
 }
 
-static void print_summary(const node_t *node, const char *channel, uint32_t tx_dropped)
+static void print_summary(const node_t *node, const port_t *port, uint32_t tx_dropped)
 {
     const node_counters_t *c = &node->counters;
     char fault[96];
     describe_fault(node, fault, sizeof(fault));
+    char rx_drops[32] = "not reported by this kernel";
+    if (port->rx_drops_known) {
+        (void)snprintf(rx_drops, sizeof(rx_drops), "%u", (unsigned)port->rx_drops);
+    }
     /* one line of the summary per line here (clang-format would pack PROG onto the
      * previous literal) */
     /* clang-format off */
@@ -173,8 +177,9 @@ static void print_summary(const node_t *node, const char *channel, uint32_t tx_d
             PROG ":   nmt %u, host heartbeats %u, host timeouts %u, own stalls %u, emcy %u, "
             "sync gaps %u, sync stale %u, feedback saturated %u, tx %u, tx queue overflow %u, tx dropped %u\n"
             PROG ":   sdo %u (aborted %u), controlwords %u, following errors %u, "
-            "ignored while disabled %u\n",
-            (unsigned)node->config.node_id, channel, state_name(node_nmt_state(node)), fault,
+            "ignored while disabled %u\n"
+            PROG ":   rx queue drops %s\n",
+            (unsigned)node->config.node_id, port->ifname, state_name(node_nmt_state(node)), fault,
             (unsigned)c->syncs, (unsigned)c->missed, (unsigned)c->rejected,
             (unsigned)c->setpoint_timeouts, (unsigned)c->setpoint_accepted,
             (unsigned)c->setpoint_crc, (unsigned)c->setpoint_stale, (unsigned)c->setpoint_repeat,
@@ -190,7 +195,7 @@ static void print_summary(const node_t *node, const char *channel, uint32_t tx_d
             (unsigned)c->feedback_saturated, (unsigned)c->tx_frames, (unsigned)c->tx_overflow,
             (unsigned)tx_dropped,
             (unsigned)c->sdo_requests, (unsigned)c->sdo_aborts, (unsigned)c->controlwords,
-            (unsigned)c->following_errors, (unsigned)c->rx_ignored_disabled);
+            (unsigned)c->following_errors, (unsigned)c->rx_ignored_disabled, rx_drops);
     /* clang-format on */
 }
 
@@ -283,7 +288,7 @@ static int run(const cli_node_options_t *opt)
         wait_ms = batch.queue_empty ? recv_timeout_ms(&node, now_us) : 0;
     }
 
-    print_summary(&node, port.ifname, tx_dropped);
+    print_summary(&node, &port, tx_dropped);
     if (port_close(&port) != 0) {
         fprintf(stderr, PROG ": error: %s\n", port.error);
         status = 1;

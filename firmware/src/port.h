@@ -12,6 +12,7 @@
 
 #include <stdbool.h>
 #include <stddef.h>
+#include <stdint.h>
 
 #include "compiler.h"
 #include "node.h"
@@ -35,13 +36,16 @@
 typedef struct {
     int fd;                          /* -1 when closed */
     bool fd_frames;                  /* CAN FD frames are received (and counted) */
+    bool rx_drops_known;             /* the kernel reports rx_drops (SO_RXQ_OVFL) */
+    uint32_t rx_drops;               /* frames the full receive queue dropped, to the last read */
     char ifname[PORT_IFNAME_MAX];
     char error[PORT_ERROR_MAX];      /* last failure, "" if none */
 } port_t;
 
 /*
  * Open a raw CAN socket bound to ifname, with error frames and (where the
- * kernel allows) CAN FD frames delivered, non-blocking. Returns 0 or -1.
+ * kernel allows) CAN FD frames and the receive queue's drop count
+ * delivered, non-blocking. Returns 0 or -1.
  * p is always initialised, so port_close() is safe after a failure.
  */
 COCO_NODISCARD int port_open(port_t *p, const char *ifname);
@@ -64,7 +68,8 @@ COCO_NODISCARD int port_set_filter(port_t *p, const node_rx_filter_t *filters, s
  * 0, wait up to timeout_ms for the first (one poll), then read again.
  * Returns 0, or -1 on error. *count < max means the queue was read empty
  * (or the wait timed out, or a signal interrupted it: the caller checks its
- * flags and calls again); *count == max, more frames may wait.
+ * flags and calls again); *count == max, more frames may wait. p->rx_drops
+ * is updated from the frames read (port_rx_drops_of()).
  */
 COCO_NODISCARD int port_recv_batch(port_t *p, node_frame_t *frames, size_t max, int timeout_ms,
                                    size_t *count);
@@ -78,6 +83,15 @@ COCO_NODISCARD int port_recv_batch(port_t *p, node_frame_t *frames, size_t max, 
  */
 COCO_NODISCARD int port_decode_frame(port_t *p, const void *record, size_t nbytes,
                                      node_frame_t *frame);
+
+/*
+ * The kernel's count of frames its receive queue dropped (SO_RXQ_OVFL), from
+ * one received record's control data (control[0 .. controllen - 1], a
+ * struct msghdr's msg_control). Returns true and sets *drops if the record
+ * carries it; the kernel attaches it only once the count is not 0. No
+ * system call: what port_recv_batch() does with each record.
+ */
+COCO_NODISCARD bool port_rx_drops_of(const void *control, size_t controllen, uint32_t *drops);
 
 /*
  * Send classical frames (11-bit id, len <= 8) frames[0 .. count - 1], count

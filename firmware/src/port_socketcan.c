@@ -15,6 +15,7 @@
 #include <poll.h>
 #include <stdarg.h>
 #include <stddef.h>
+#include <stdint.h>
 #include <stdio.h>
 #include <string.h>
 #include <sys/socket.h>
@@ -103,6 +104,14 @@ int port_open(port_t *p, const char *ifname)
         p->fd_frames = true;
     } else if (errno != ENOPROTOOPT) {
         set_errno_error(p, "setsockopt CAN_RAW_FD_FRAMES", errno);
+        goto fail;
+    }
+    /* The receive queue's drops, so that a flood the node could not keep up
+     * with shows in its summary (an emulated node can lag the bus). */
+    if (setsockopt(fd, SOL_SOCKET, SO_RXQ_OVFL, &enable, sizeof(enable)) == 0) {
+        p->rx_drops_known = true;
+    } else if (errno != ENOPROTOOPT) {
+        set_errno_error(p, "setsockopt SO_RXQ_OVFL", errno);
         goto fail;
     }
 
@@ -216,6 +225,36 @@ static void bind_msgs(struct mmsghdr *msgs, struct iovec *iov, struct canfd_fram
     }
 }
 
+bool port_rx_drops_of(const void *control, size_t controllen, uint32_t *drops)
+{
+    struct msghdr msg;
+    memset(&msg, 0, sizeof(msg));
+    msg.msg_control = (void *)(uintptr_t)control;  /* only read: CMSG_* take no const */
+    msg.msg_controllen = controllen;
+    for (struct cmsghdr *c = CMSG_FIRSTHDR(&msg); c != NULL; c = CMSG_NXTHDR(&msg, c)) {
+        if (c->cmsg_level == SOL_SOCKET && c->cmsg_type == SO_RXQ_OVFL &&
+            c->cmsg_len >= CMSG_LEN(sizeof(uint32_t))) {
+            memcpy(drops, CMSG_DATA(c), sizeof(uint32_t));
+            return true;
+        }
+    }
+    return false;
+}
+
+/* Room for one record's control data: the drop count (SO_RXQ_OVFL). */
+typedef struct {
+    _Alignas(struct cmsghdr) char buf[CMSG_SPACE(sizeof(uint32_t))];
+} rx_control_t;
+
+/* msgs[i] with rx_control[i] as its (empty) control buffer, for i < count. */
+static void bind_control(struct mmsghdr *msgs, rx_control_t *control, size_t count)
+{
+    for (size_t i = 0; i < count; i++) {
+        msgs[i].msg_hdr.msg_control = control[i].buf;
+        msgs[i].msg_hdr.msg_controllen = sizeof(control[i].buf);
+    }
+}
+
 int port_recv_batch(port_t *p, node_frame_t *frames, size_t max, int timeout_ms, size_t *count)
 {
     *count = 0;
@@ -227,7 +266,9 @@ int port_recv_batch(port_t *p, node_frame_t *frames, size_t max, int timeout_ms,
     struct canfd_frame cf[PORT_RECV_BATCH_MAX];
     struct iovec iov[PORT_RECV_BATCH_MAX];
     struct mmsghdr msgs[PORT_RECV_BATCH_MAX];
+    rx_control_t control[PORT_RECV_BATCH_MAX];
     bind_msgs(msgs, iov, cf, max, sizeof(cf[0]));
+    bind_control(msgs, control, max);
 
     int n = recvmmsg(p->fd, msgs, (unsigned)max, MSG_DONTWAIT, NULL);
     if (n < 0 && (errno == EAGAIN || errno == EWOULDBLOCK) && timeout_ms > 0) {
@@ -248,6 +289,7 @@ int port_recv_batch(port_t *p, node_frame_t *frames, size_t max, int timeout_ms,
             set_error(p, "poll(%s): socket error (revents 0x%x)", p->ifname, (unsigned)pfd.revents);
             return -1;
         }
+        bind_control(msgs, control, max);  /* the first call may have set the lengths */
         n = recvmmsg(p->fd, msgs, (unsigned)max, MSG_DONTWAIT, NULL);
     }
     if (n < 0) {
@@ -260,6 +302,10 @@ int port_recv_batch(port_t *p, node_frame_t *frames, size_t max, int timeout_ms,
     for (size_t i = 0; i < (size_t)n; i++) {
         if (port_decode_frame(p, &cf[i], msgs[i].msg_len, &frames[i]) != 0) {
             return -1;
+        }
+        uint32_t drops = 0;
+        if (port_rx_drops_of(msgs[i].msg_hdr.msg_control, msgs[i].msg_hdr.msg_controllen, &drops)) {
+            p->rx_drops = drops;
         }
     }
     *count = (size_t)n;

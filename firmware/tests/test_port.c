@@ -7,9 +7,11 @@
  * RTR and ERR the top three bits of can_id); and the batched receive and
  * send on a record-preserving socket pair standing in for the CAN socket.
  */
-#define _POSIX_C_SOURCE 200809L /* socketpair() */
+#define _GNU_SOURCE /* socketpair(); SO_RXQ_OVFL, SO_TIMESTAMP */
 
+#include <arpa/inet.h>
 #include <fcntl.h>
+#include <netinet/in.h>
 #include <stdint.h>
 #include <string.h>
 #include <sys/socket.h>
@@ -138,6 +140,108 @@ static int pair_port(port_t *p, int *peer)
         return -1;
     }
     return 0;
+}
+
+/* One control message (level, type, len bytes of data) at buf, 8-byte aligned; its space. */
+static size_t put_cmsg(unsigned char *buf, int level, int type, const void *data, size_t len,
+                       size_t cmsg_len)
+{
+    struct cmsghdr h;
+    memset(&h, 0, sizeof(h));
+    h.cmsg_level = level;
+    h.cmsg_type = type;
+    h.cmsg_len = cmsg_len;
+    memcpy(buf, &h, sizeof(h));
+    memcpy(buf + CMSG_LEN(0), data, len);
+    return CMSG_SPACE(len);
+}
+
+static void test_rx_drops_of(void)
+{
+    _Alignas(struct cmsghdr) unsigned char buf[256];
+    memset(buf, 0, sizeof(buf));
+    uint32_t drops = 99;
+    const uint32_t count = 1234;
+    const uint64_t stamp[2] = {7, 8};  /* a struct timeval's size */
+
+    /* none: not reported, *drops untouched */
+    CHECK(!port_rx_drops_of(buf, 0, &drops));
+    CHECK_EQ(drops, 99);
+    /* the count alone */
+    size_t n =
+        put_cmsg(buf, SOL_SOCKET, SO_RXQ_OVFL, &count, sizeof(count), CMSG_LEN(sizeof(count)));
+    CHECK(port_rx_drops_of(buf, n, &drops));
+    CHECK_EQ(drops, 1234);
+    /* after a timestamp */
+    drops = 99;
+    n = put_cmsg(buf, SOL_SOCKET, SO_TIMESTAMP, stamp, sizeof(stamp), CMSG_LEN(sizeof(stamp)));
+    n += put_cmsg(buf + n, SOL_SOCKET, SO_RXQ_OVFL, &count, sizeof(count), CMSG_LEN(sizeof(count)));
+    CHECK(port_rx_drops_of(buf, n, &drops));
+    CHECK_EQ(drops, 1234);
+    /* too short to hold the count, or another level's option of that number: not it */
+    drops = 99;
+    n = put_cmsg(buf, SOL_SOCKET, SO_RXQ_OVFL, &count, sizeof(count), CMSG_LEN(2));
+    CHECK(!port_rx_drops_of(buf, n, &drops));
+    n = put_cmsg(buf, SOL_SOCKET + 1, SO_RXQ_OVFL, &count, sizeof(count), CMSG_LEN(sizeof(count)));
+    CHECK(!port_rx_drops_of(buf, n, &drops));
+    CHECK_EQ(drops, 99);
+}
+
+/* The drop count through port_recv_batch() from a real kernel queue: a UDP
+ * socket on loopback (its records are whole datagrams, here CAN-record
+ * sized) with SO_RXQ_OVFL and a small queue, sent more than it holds before
+ * it is read. Every datagram is either read or counted as dropped (the CAN
+ * raw socket counts its drops by the same sock_queue_rcv_skb path). */
+static void test_recv_batch_counts_drops(void)
+{
+    const int rx = socket(AF_INET, SOCK_DGRAM, 0);
+    const int tx = socket(AF_INET, SOCK_DGRAM, 0);
+    CHECK(rx >= 0 && tx >= 0);
+    struct sockaddr_in addr;
+    memset(&addr, 0, sizeof(addr));
+    addr.sin_family = AF_INET;
+    addr.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+    socklen_t alen = sizeof(addr);
+    const int on = 1, small = 4096;
+    CHECK_EQ(bind(rx, (struct sockaddr *)&addr, sizeof(addr)), 0);
+    CHECK_EQ(getsockname(rx, (struct sockaddr *)&addr, &alen), 0);
+    CHECK_EQ(setsockopt(rx, SOL_SOCKET, SO_RXQ_OVFL, &on, sizeof(on)), 0);
+    CHECK_EQ(setsockopt(rx, SOL_SOCKET, SO_RCVBUF, &small, sizeof(small)), 0);
+    const int fl = fcntl(rx, F_GETFL);
+    CHECK(fl >= 0 && fcntl(rx, F_SETFL, fl | O_NONBLOCK) == 0);
+
+    uint8_t rec[K_FD_MTU];
+    const uint8_t data[8] = {1, 2, 3, 4, 5, 6, 7, 8};
+    enum { SENT = 200 };
+    for (unsigned i = 0; i < SENT; i++) {
+        make_record(rec, 0x100u + i, 8, data, 8);
+        CHECK_EQ(sendto(tx, rec, K_MTU, 0, (struct sockaddr *)&addr, sizeof(addr)), (ssize_t)K_MTU);
+    }
+    port_t p;
+    memset(&p, 0, sizeof(p));
+    memcpy(p.ifname, "udp0", 5);
+    p.fd = rx;
+    node_frame_t frames[PORT_RECV_BATCH_MAX];
+    size_t count = 0, read = 0;
+    unsigned last_id = 0;
+    do {
+        CHECK_EQ(port_recv_batch(&p, frames, PORT_RECV_BATCH_MAX, 0, &count), 0);
+        for (size_t i = 0; i < count; i++) {
+            CHECK(frames[i].id > last_id || read + i == 0);  /* in order, some skipped */
+            last_id = frames[i].id;
+        }
+        read += count;
+    } while (count > 0);
+    CHECK(read > 0 && read < SENT);  /* the queue held some, not all */
+    /* The kernel stamps each frame it queues with the drops so far: those
+     * after the last queued one show with the next frame that gets in. */
+    make_record(rec, 0x7FFu, 8, data, 8);
+    CHECK_EQ(sendto(tx, rec, K_MTU, 0, (struct sockaddr *)&addr, sizeof(addr)), (ssize_t)K_MTU);
+    CHECK_EQ(port_recv_batch(&p, frames, PORT_RECV_BATCH_MAX, 100, &count), 0);
+    CHECK_EQ(count, 1);
+    CHECK_EQ(read + p.rx_drops, SENT);
+    CHECK_EQ(port_close(&p), 0);
+    CHECK_EQ(close(tx), 0);
 }
 
 static void test_recv_batch(void)
@@ -297,6 +401,8 @@ void test_port(void)
     CHECK_EQ(port_close(&p), 0);
 
     test_decode();
+    test_rx_drops_of();
+    test_recv_batch_counts_drops();
     test_recv_batch();
     test_send_batch();
 }
