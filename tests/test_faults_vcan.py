@@ -91,12 +91,12 @@ read_log = proto.read_candump_log
 # - Its socket queue is forced past the kernel's default (CAP_NET_ADMIN, the guest's root), and
 #   -d puts any drop into the log. With the default 208 KiB, candump in the guest dropped 18,631
 #   of an upload's 22,000 frames (its log on the shared folder). 32 MiB holds a whole upload of
-#   the paper's plan unread.
+#   the paper's plan unread; a smaller queue (no CAP_NET_ADMIN) would show as drops.
 # - Its log lags the bus: stopped 0.5 s after an upload, with that queue, it held 1,211 of the
-#   upload's 4,348 SYNCs and no drop. So the log is read only once a marker frame, sent last,
-#   is in it (log_through).
+#   upload's 4,348 SYNCs and no drop. So the log is read up to a marker frame, once that is in
+#   it (log_through).
 CANDUMP_RCVBUF = 32 << 20
-MARK_COB_ID = 0x6F0          # no node's and not the host's: nodes count it as foreign
+MARK_COB_ID = 0x6F0          # no node's and not the host's: the nodes' kernel filters drop it
 
 
 def candump_to(path: Path) -> subprocess.Popen:
@@ -106,21 +106,23 @@ def candump_to(path: Path) -> subprocess.Popen:
                                 stdout=f, stderr=subprocess.STDOUT)
 
 
-def log_through(path: Path, timeout_s: float = 120.0) -> list[tuple[float, int, bytes]]:
-    """The frames of candump's log at path, once it holds every frame on the bus before this
-    call: a marker frame is sent and waited for (candump writes in order). Fails if candump
-    reported a drop or could not size its queue: a log with holes is no oracle."""
+def log_through(dump: subprocess.Popen, path: Path, timeout_s: float = 120.0) -> list[tuple[float, int, bytes]]:
+    """The frames of candump's log at path up to a marker frame sent now, once candump (dump)
+    has written it: candump writes in order, so these are all the frames on the bus before
+    this call. Fails if candump reported a drop, a log with holes being no oracle, or exited."""
     mark = os.urandom(8)
     with raw_socket("vcan0") as s:
         send_frame(s, MARK_COB_ID, mark)
-    needle = f"{MARK_COB_ID:03X}#{mark.hex().upper()}"
+    needle = f"{MARK_COB_ID:03X}#{mark.hex().upper()}\n"
     end = time.monotonic() + timeout_s
     while needle not in (text := path.read_text()):
-        assert time.monotonic() < end, f"candump's log {path} lacks the marker frame after {timeout_s} s"
+        assert dump.poll() is None, f"candump exited (status {dump.returncode}): {text[-500:]}"
+        assert time.monotonic() < end, f"candump's log {path} lacks the marker frame sent {timeout_s} s ago"
         time.sleep(0.05)
-    bad = [line for line in text.splitlines() if "DROPCOUNT" in line or "failed" in line]
-    assert not bad, f"candump's log {path} has holes, so it cannot be checked against: {bad[:3]}"
-    return read_log(path)
+    text = text[:text.index(needle) + len(needle)]
+    drops = [line for line in text.splitlines() if "DROPCOUNT" in line]
+    assert not drops, f"candump's log {path} has holes, so it cannot be checked against: {drops[:3]}"
+    return proto.parse_candump_log(text)
 
 
 class Upload:
@@ -359,7 +361,7 @@ def test_a_killed_host_leaves_both_nodes_holding_and_a_new_upload_recovers(plan,
             time.sleep(HOST_TIMEOUT_S + 0.7)
             # Both nodes are in FAULT now. Hold: node 1 ignores a setpoint 0.5 rad away.
             time.sleep(0.2)
-            frames = log_through(dump_path)     # its last SYNC is the last the nodes saw
+            frames = log_through(dump, dump_path)   # its last SYNC is the last the nodes saw
             syncs = [d[0] for _, cob, d in frames if cob == proto.SYNC_COB_ID]
             last_sp = [proto.decode(cob, d) for _, cob, d in frames if cob == proto.setpoint_cob_id(1)][-1]
             s = raw_socket("vcan0")
@@ -373,14 +375,13 @@ def test_a_killed_host_leaves_both_nodes_holding_and_a_new_upload_recovers(plan,
                 fbs.append(proto.decode(proto.feedback_cob_id(1), next_frame(s, proto.feedback_cob_id(1), 2.0)))
             s.close()
             assert main(["upload", str(plan), "-o", str(run2)]) == 0        # a new host: the whole plan
-            log_through(dump_path)
+            frames = log_through(dump, dump_path)   # all: its last host heartbeat is the bus's
         finally:
             dump.send_signal(signal.SIGINT)
             dump.wait(timeout=10)
         statuses = nodes.stop()
     assert code == -signal.SIGKILL and statuses == {1: 0, 2: 0}
     assert not run1.exists()                      # nothing renamed into place by a killed upload
-    frames = read_log(dump_path)                  # complete: its last host heartbeat is the bus's
     hb = [t for t, cob, _ in frames if cob == proto.HOST_HEARTBEAT_COB_ID and t < t_kill + 1.0]
     t_hb = max(t for t in hb if t <= t_kill + 0.05)
     emcy = {}
@@ -479,8 +480,7 @@ def test_a_rogue_nmt_start_and_a_far_setpoint_mid_upload_are_refused(cell, tmp_p
                 nodes.procs[2].send_signal(signal.SIGCONT)
             s.close()
             code, out, err = up.finish()
-            time.sleep(0.2)
-            log_through(dump_path)                # complete: consecutive feedback
+            whole = log_through(dump, dump_path)  # all: consecutive feedback
         finally:
             dump.send_signal(signal.SIGINT)
             dump.wait(timeout=10)
@@ -489,9 +489,9 @@ def test_a_rogue_nmt_start_and_a_far_setpoint_mid_upload_are_refused(cell, tmp_p
     assert "another master is on vcan0: it sent NMT (0x000#0101)" in err, (err[-1000:], out[-2000:])
     _, _, _, meta = read_run(run)
     assert meta["complete"] is False and meta["accepted"] is False and meta["reason"] == "foreign_nmt"
-    frames = [(t, cob, d) for t, cob, d in read_log(dump_path) if t >= t_attack - 0.05]
+    frames = [(t, cob, d) for t, cob, d in whole if t >= t_attack - 0.05]
     emcy = [proto.decode(cob, d) for t, cob, d in frames if cob == proto.emcy_cob_id(1)]
-    fbs = [proto.decode(cob, d) for t, cob, d in read_log(dump_path) if cob == proto.feedback_cob_id(1)]
+    fbs = [proto.decode(cob, d) for t, cob, d in whole if cob == proto.feedback_cob_id(1)]
     answer = [fb for fb in fbs if fb.cycle == proto.feedback_cycle(counter)]
     # the joint's motion: second differences of node 1's feedback over the whole run (the
     # synthetic plan's are 2e-8 rad, the feedback quantum's up to 1e-6 rad; the step 9e-5 rad)
@@ -508,29 +508,44 @@ def test_a_rogue_nmt_start_and_a_far_setpoint_mid_upload_are_refused(cell, tmp_p
 
 def test_a_node_says_how_many_frames_its_full_receive_queue_dropped(cell, tmp_path, report):
     """A stopped node's socket queue overflows under a burst of SYNCs; running again, its summary
-    counts the kernel's drops (SO_RXQ_OVFL). Oracle: node 1's kernel filter passes only frames
-    this test sends (node 2's are not for it, and no host runs), so every one sent is either
-    counted as received (rx) or dropped, exactly."""
+    counts the kernel's drops (SO_RXQ_OVFL). Oracle: once node 1's kernel filter is set (its
+    start line), it passes only frames this test sends (no host runs, node 2's frames are not
+    for it), so every one sent is received (rx) or dropped, exactly. Frames of node 2 that came
+    before the filter are in rx as foreign; a frame the guest's input backlog dropped reaches
+    no socket, so at most those go uncounted."""
     sent = 5_000
     with Nodes(cell, "vcan0", DEFAULT_BINARY, log_dir=tmp_path) as nodes:
-        time.sleep(0.3)
+        deadline = time.monotonic() + 30
+        while "node 1 on vcan0:" not in nodes.log_path(1).read_text():
+            assert time.monotonic() < deadline, "node 1 printed no start line within 30 s"
+            time.sleep(0.05)
+        backlog0 = backlog_drops()
         nodes.procs[1].send_signal(signal.SIGSTOP)
         try:
             with raw_socket("vcan0") as s:
                 for k in range(sent - 1):
                     send_frame(s, *proto.encode(proto.Sync(k % proto.SYNC_COUNTER_MAX + 1)))
+                    if k % 100 == 99:
+                        time.sleep(0.002)         # paced: the input backlog holds 1,000
         finally:
             nodes.procs[1].send_signal(signal.SIGCONT)
         time.sleep(0.5)
         with raw_socket("vcan0") as s:            # the kernel reports drops with the next frame queued
             send_frame(s, *proto.encode(proto.Sync(1)))
         time.sleep(0.5)
+        backlog1 = backlog_drops()
         statuses = nodes.stop()
     assert statuses == {1: 0, 2: 0}, nodes.stderr
     summary = nodes.stderr[1]
-    rx, drops = (int(re.search(pattern, summary).group(1)) for pattern in (r" rx (\d+):", r"rx queue drops (\d+)"))
-    report("full receive queue", sent=sent, received=rx, dropped=drops)
-    assert drops > 0 and rx + drops == sent, summary
+    counts = {}
+    for name, pattern in (("rx", r" rx (\d+):"), ("foreign", r"foreign (\d+)"), ("drops", r"rx queue drops (\d+)")):
+        m = re.search(pattern, summary)
+        assert m, f"no '{pattern}' in node 1's summary: {summary}"
+        counts[name] = int(m.group(1))
+    lost = backlog1 - backlog0 if backlog0 is not None and backlog1 is not None else 0
+    report("full receive queue", sent=sent, backlog_drops=lost, **counts)
+    assert counts["drops"] > 0, summary
+    assert sent - lost <= counts["rx"] - counts["foreign"] + counts["drops"] <= sent, summary
 
 
 def test_a_second_device_with_node_2s_id_stops_the_upload_naming_it(cell, tmp_path, report):

@@ -232,6 +232,10 @@ bool port_rx_drops_of(const void *control, size_t controllen, uint32_t *drops)
     msg.msg_control = (void *)(uintptr_t)control;  /* only read: CMSG_* take no const */
     msg.msg_controllen = controllen;
     for (struct cmsghdr *c = CMSG_FIRSTHDR(&msg); c != NULL; c = CMSG_NXTHDR(&msg, c)) {
+        const size_t at = (size_t)((const char *)c - (const char *)control);
+        if (c->cmsg_len > controllen - at) {
+            return false;  /* a header claiming more than the buffer holds */
+        }
         if (c->cmsg_level == SOL_SOCKET && c->cmsg_type == SO_RXQ_OVFL &&
             c->cmsg_len >= CMSG_LEN(sizeof(uint32_t))) {
             memcpy(drops, CMSG_DATA(c), sizeof(uint32_t));
@@ -304,7 +308,10 @@ int port_recv_batch(port_t *p, node_frame_t *frames, size_t max, int timeout_ms,
             return -1;
         }
         uint32_t drops = 0;
-        if (port_rx_drops_of(msgs[i].msg_hdr.msg_control, msgs[i].msg_hdr.msg_controllen, &drops)) {
+        if (msgs[i].msg_hdr.msg_flags & MSG_CTRUNC) {
+            p->rx_drops_known = false;  /* the count did not fit: no longer known */
+        } else if (port_rx_drops_of(msgs[i].msg_hdr.msg_control, msgs[i].msg_hdr.msg_controllen,
+                                    &drops)) {
             p->rx_drops = drops;
         }
     }

@@ -190,8 +190,9 @@ static void test_rx_drops_of(void)
 /* The drop count through port_recv_batch() from a real kernel queue: a UDP
  * socket on loopback (its records are whole datagrams, here CAN-record
  * sized) with SO_RXQ_OVFL and a small queue, sent more than it holds before
- * it is read. Every datagram is either read or counted as dropped (the CAN
- * raw socket counts its drops by the same sock_queue_rcv_skb path). */
+ * it is read. Every datagram is either read or counted as dropped (UDP and
+ * the CAN raw socket share the kernel's count, sk_drops, its stamp on each
+ * queued record, and the control message that reports it). */
 static void test_recv_batch_counts_drops(void)
 {
     const int rx = socket(AF_INET, SOCK_DGRAM, 0);
@@ -224,22 +225,31 @@ static void test_recv_batch_counts_drops(void)
     node_frame_t frames[PORT_RECV_BATCH_MAX];
     size_t count = 0, read = 0;
     unsigned last_id = 0;
-    do {
-        CHECK_EQ(port_recv_batch(&p, frames, PORT_RECV_BATCH_MAX, 0, &count), 0);
+    /* What the queue held, until 50 ms bring nothing more (delivery may lag
+     * the send); then one more record, read until it is in: the kernel
+     * stamps each record it queues with the drops so far, so those after
+     * the last one queued show with the next that gets in. */
+    for (bool sent_last = false; last_id != 0x7FFu;) {
+        CHECK_EQ(port_recv_batch(&p, frames, PORT_RECV_BATCH_MAX, sent_last ? 5000 : 50, &count),
+                 0);
         for (size_t i = 0; i < count; i++) {
-            CHECK(frames[i].id > last_id || read + i == 0);  /* in order, some skipped */
+            CHECK(frames[i].id > last_id);  /* in order, some skipped */
             last_id = frames[i].id;
         }
         read += count;
-    } while (count > 0);
-    CHECK(read > 0 && read < SENT);  /* the queue held some, not all */
-    /* The kernel stamps each frame it queues with the drops so far: those
-     * after the last queued one show with the next frame that gets in. */
-    make_record(rec, 0x7FFu, 8, data, 8);
-    CHECK_EQ(sendto(tx, rec, K_MTU, 0, (struct sockaddr *)&addr, sizeof(addr)), (ssize_t)K_MTU);
-    CHECK_EQ(port_recv_batch(&p, frames, PORT_RECV_BATCH_MAX, 100, &count), 0);
-    CHECK_EQ(count, 1);
-    CHECK_EQ(read + p.rx_drops, SENT);
+        if (count == 0) {
+            CHECK(!sent_last);  /* it came within 5 s */
+            if (sent_last) {
+                break;
+            }
+            CHECK(read > 0 && read < SENT);  /* the queue held some, not all */
+            make_record(rec, 0x7FFu, 8, data, 8);
+            CHECK_EQ(sendto(tx, rec, K_MTU, 0, (struct sockaddr *)&addr, sizeof(addr)),
+                     (ssize_t)K_MTU);
+            sent_last = true;
+        }
+    }
+    CHECK_EQ(read + p.rx_drops, SENT + 1);
     CHECK_EQ(port_close(&p), 0);
     CHECK_EQ(close(tx), 0);
 }

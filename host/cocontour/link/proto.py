@@ -36,8 +36,13 @@ _CANDUMP_LINE = re.compile(r"^\((\d+\.\d+)\)\s+\S+\s+([0-9A-Fa-f]{3,8})#([0-9A-F
 def read_candump_log(path: str | Path) -> list[tuple[float, int, bytes]]:
     """(timestamp s, COB-ID, data) of every data frame of a candump -L log (candump's, or
     the host's --log), in order; other lines are skipped."""
+    return parse_candump_log(Path(path).read_text())
+
+
+def parse_candump_log(text: str) -> list[tuple[float, int, bytes]]:
+    """read_candump_log of a log's text."""
     out = []
-    for line in Path(path).read_text().splitlines():
+    for line in text.splitlines():
         m = _CANDUMP_LINE.match(line)
         if m:
             out.append((float(m.group(1)), int(m.group(2), 16), bytes.fromhex(m.group(3))))
