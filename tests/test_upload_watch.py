@@ -88,6 +88,23 @@ def test_a_live_node_without_feedback_is_a_feedback_timeout_not_a_lost_node():
     assert fake.clock.now - sync_time(fake, 50) == pytest.approx(1.0, abs=0.01)
 
 
+def test_a_feedback_lost_while_the_node_answers_later_cycles_is_named_lost_on_the_bus():
+    # window 8: node 1's feedback of cycle 50 is lost, those of 51.. come; the node is alive
+    fake = FakeNodes(drop=lambda node, k: node == 1 and k == 50)
+    with pytest.raises(FeedbackTimeout, match=r"no feedback from node 1 \(robot A\) for cycle 50") as info:
+        streamed_watched(fake, 200, window=8)
+    msg = str(info.value)
+    assert "node 1 (robot A) answered later cycles" in msg and "lost on the bus: the node is alive" in msg
+    assert "check the node is alive" not in msg
+
+
+def test_a_silent_node_is_not_said_to_have_answered_later_cycles():
+    fake = FakeNodes(silent_from={1: 50})
+    with pytest.raises(FeedbackTimeout) as info:
+        streamed_watched(fake, 200, window=8)
+    assert "answered later cycles" not in str(info.value) and "check the node is alive" in str(info.value)
+
+
 def test_a_paused_host_is_not_taken_for_a_dead_node():
     # The whole machine stops for 2 s (a guest not scheduled): no frame of anyone, and
     # afterwards the host must wait for its own heartbeats before it calls a node lost.

@@ -13,7 +13,7 @@ from typing import Callable
 import numpy as np
 
 from ..core.errors import BusError
-from ..link import proto
+from ..link import ifstats, proto
 from ..link.outbox import CycleFrames, sender
 from ..link.port import Clock, FrameLike, HostBus
 from .collector import Collector, check_frame, duplicate_node_error, fault_error, node_label
@@ -147,6 +147,7 @@ def stream_lockstep(bus: HostBus, col: Collector, setpoints: Sequence[tuple[byte
     watch = NodeWatch(col.nodes, node_timeout_s, clock) if node_timeout_s else None
     reader = Reader(col, watch, channel, one_feedback_per_cycle=True)
     recv_many, cycle_done = bus.recv_many, col.cycle_done
+    if_dropped0 = ifstats.rx_dropped(channel)
     sent = done = 0
     now = clock()
     asked = now                 # when the oldest cycle in flight was asked for (moved on by oversleeps)
@@ -184,7 +185,9 @@ def stream_lockstep(bus: HostBus, col: Collector, setpoints: Sequence[tuple[byte
             if watch is not None:                # a node that was not running owes nothing yet
                 late, deadline = watch.unanswered(late, asked, timeout_s)
             if late:
-                raise _feedback_timeout(col, done, late, timeout_s, channel, bus.dropped_frames())
+                if_dropped = ifstats.rx_dropped(channel)
+                lost = if_dropped - if_dropped0 if if_dropped is not None and if_dropped0 is not None else 0
+                raise _feedback_timeout(col, done, late, timeout_s, channel, bus.dropped_frames(), lost)
 
 
 def _duplicate_feedback(col: Collector, k: int, channel: str) -> DuplicateFeedback:
@@ -205,15 +208,26 @@ def _waiting(col: Collector, k: int) -> list[int]:
 
 
 def _feedback_timeout(col: Collector, k: int, late: list[int], timeout_s: float, channel: str,
-                      dropped: int) -> FeedbackTimeout:
+                      dropped: int, if_dropped: int = 0) -> FeedbackTimeout:
+    """dropped: the host's socket queue's drops; if_dropped: the interface's, since the
+    stream began (ifstats). A late node that answered a later cycle is alive: a frame of
+    cycle k was lost on the way, and lockstep cannot go past a cycle without its feedback."""
     c = proto.sync_counter(k)
     names = " and ".join(node_label(n, col.slot(n)) for n in late)
-    if dropped:
+    answered = [n for n in late if any(col.has_cycle(j, col.slot(n)) for j in range(k + 1, col.sent))]
+    kernel = (f"; {channel}'s kernel dropped {if_dropped} received frames since the stream began "
+              "(rx_dropped: a flood, or this machine too busy to take them)" if if_dropped else "")
+    if answered:
+        who = " and ".join(node_label(n, col.slot(n)) for n in answered)
+        why = (f"{who} answered later cycles, so a frame of this cycle (its SYNC, a setpoint or the "
+               f"feedback) was lost on the bus: the node is alive{kernel}. Lockstep does not go past a "
+               "cycle without its feedback: upload again, and find the flooding sender (candump) if any")
+    elif dropped:
         why = (f"the host's receive queue dropped {dropped} frames (SO_RXQ_OVFL), so the feedback "
                "may have come and been lost on this side: the bus is flooded or this machine too "
-               "busy; find the sender (candump) or raise --timeout")
+               f"busy; find the sender (candump) or raise --timeout{kernel}")
     else:
-        why = "check the node is alive (candump the channel for its heartbeat) or raise --timeout"
+        why = f"check the node is alive (candump the channel for its heartbeat) or raise --timeout{kernel}"
     return FeedbackTimeout(
         f"no feedback from {names} for cycle {k} (SYNC counter {c}, cycle nibble "
         f"{proto.feedback_cycle(c)}) within {timeout_s:g} s on {channel}: the run stopped there. {why}",
