@@ -7,6 +7,7 @@ or UDP buses: these tests open vcan0 through the socketcan interface or fail.
 
 import csv
 import json
+import os
 import re
 import subprocess
 import sys
@@ -18,6 +19,7 @@ import numpy as np
 import pytest
 
 import e2e_plans
+from guest_kernel import backlog_drops
 from cocontour.cli import main
 from cocontour.upload.nodes import DEFAULT_BINARY, Nodes
 from cocontour.files.cell_file import load_cell
@@ -181,25 +183,43 @@ def test_every_window_gives_the_run_of_strict_lockstep_bit_for_bit(plans, tmp_pa
 def test_a_flood_on_other_ids_does_not_stop_a_lockstep_run(plans, tmp_path, report):
     # cangen floods id 0x001 as fast as it can (the id is no node's): the host's and the
     # nodes' kernel filters keep it out of their queues, and the run is the one without it.
+    # The flood runs on another CPU than the run: on vcan every frame passes the sending
+    # CPU's input backlog (1,000 frames) before any socket, and a flood sharing it with the
+    # run overflowed it in a busy guest (1,120 frames dropped there, one of them a cycle's:
+    # a lost frame, which upload names as lost on the bus). That is the kernel's receive
+    # path, not the filters this test is about; the backlog's drops are reported.
+    cpus = sorted(os.sched_getaffinity(0))
+    run_cpus, flood_cpus = ({cpus[0]}, set(cpus[1:])) if len(cpus) > 1 else (set(cpus), set(cpus))
     ref, _ = upload(plans / "coop.csv", tmp_path, DEFAULT_BINARY, "quiet")
     flood = subprocess.Popen(["cangen", "vcan0", "-g", "0", "-i", "-I", "1", "-L", "8", "-D", "i"],
                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    os.sched_setaffinity(flood.pid, flood_cpus)
     dump = subprocess.Popen(["candump", "-n", "20000", "vcan0,001:7FF"], stdout=subprocess.PIPE,
                             stderr=subprocess.DEVNULL, text=True)
+    os.sched_setaffinity(dump.pid, flood_cpus)
+    backlog0 = backlog_drops()
     try:
         time.sleep(0.5)
         assert flood.poll() is None, flood.stderr.read() if flood.stderr else ""
-        run, _ = upload(plans / "coop.csv", tmp_path, DEFAULT_BINARY, "flooded")
+        os.sched_setaffinity(0, run_cpus)     # the host, and the nodes it starts
+        try:
+            run, _ = upload(plans / "coop.csv", tmp_path, DEFAULT_BINARY, "flooded")
+        finally:
+            os.sched_setaffinity(0, cpus)
     finally:
         flood.kill()
         flood.wait()
         dump.kill()
         seen = dump.communicate()[0].count("\n")
+    backlog1 = backlog_drops()
     meta = json.loads(run.with_suffix(".json").read_text())
+    report("flood", flood_frames_seen_by_candump=seen, cycles=meta["cycles"], run_cpus=sorted(run_cpus),
+           flood_cpus=sorted(flood_cpus),
+           input_backlog_drops=None if backlog0 is None or backlog1 is None else backlog1 - backlog0)
     assert meta["complete"] is True and meta["summary"]["rx_dropped"] == 0
     assert run.read_bytes() == ref.read_bytes()
     assert seen > 1000                        # the flood did run while the plan streamed
-    report("flood", flood_frames_seen_by_candump=seen, cycles=meta["cycles"])
+
 
 
 def test_a_flood_before_listen_fills_no_queue(report):

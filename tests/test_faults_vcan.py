@@ -40,6 +40,7 @@ import pytest
 from cocontour.link import proto
 from cocontour.files.cell_file import load_cell
 import e2e_plans
+from guest_kernel import backlog_drops
 from cocontour.cli import main
 from cocontour.upload.nodes import DEFAULT_BINARY, Nodes
 from cocontour.upload.options import DEFAULT_WINDOW
@@ -710,17 +711,6 @@ def vm_kb(pid: int) -> tuple[int, int] | None:
     if rss is None or hwm is None:
         return None                 # a zombie: exited, not yet reaped
     return int(rss.group(1)), int(hwm.group(1))
-
-
-def backlog_drops() -> int | None:
-    """Frames the kernel's per-CPU input backlogs dropped so far (/proc/net/softnet_stat, the
-    second column, hex): every vcan frame is delivered through them, so a guest that
-    gets no CPU can lose frames there that no socket's drop count shows."""
-    try:
-        rows = Path("/proc/net/softnet_stat").read_text().split("\n")
-        return sum(int(row.split()[1], 16) for row in rows if row.strip())
-    except (OSError, ValueError, IndexError):
-        return None
 
 
 def long_run(cell, tmp_path: Path, n: int, report) -> dict:
