@@ -293,7 +293,6 @@ int port_recv_batch(port_t *p, node_frame_t *frames, size_t max, int timeout_ms,
             set_error(p, "poll(%s): socket error (revents 0x%x)", p->ifname, (unsigned)pfd.revents);
             return -1;
         }
-        bind_control(msgs, control, max);  /* the first call may have set the lengths */
         n = recvmmsg(p->fd, msgs, (unsigned)max, MSG_DONTWAIT, NULL);
     }
     if (n < 0) {
