@@ -20,6 +20,7 @@ import pytest
 
 import e2e_plans
 from guest_kernel import backlog_drops
+from log_order import in_cycle_order
 from cocontour.cli import main
 from cocontour.upload.nodes import DEFAULT_BINARY, Nodes
 from cocontour.files.cell_file import load_cell
@@ -59,10 +60,10 @@ def read_rows(path):
 
 
 def decode_log(log: Path, cli: bool) -> dict[int, list[tuple[float, float]]]:
-    """Feedback positions per node, in log order, decoded with proto's DBC by cantools:
-    by its CLI (`cantools decode`, about 50 s for the paper's run in the guest) or by its
-    log reader and database in this process."""
-    fb: dict[int, list[tuple[float, float]]] = {1: [], 2: []}
+    """Feedback positions per node, decoded with proto's DBC by cantools: by its CLI
+    (`cantools decode`, about 50 s for the paper's run in the guest) or by its log reader and
+    database in this process; each node's feedback in cycle order (in_cycle_order())."""
+    fb: dict[int, list[tuple[int, float, float]]] = {1: [], 2: []}
     if not cli:
         db = cantools.database.load_file(str(DBC))
         node_of = {db.get_message_by_name(f"FEEDBACK_{n}").frame_id: n for n in fb}
@@ -70,18 +71,20 @@ def decode_log(log: Path, cli: bool) -> dict[int, list[tuple[float, float]]]:
             for _, frame in cantools.logreader.Parser(f).iterlines(keep_unknowns=False):
                 if frame is not None and frame.frame_id in node_of:
                     msg = db.decode_message(frame.frame_id, frame.data)
-                    fb[node_of[frame.frame_id]].append((msg["Joint1ActualPosition"], msg["Joint2ActualPosition"]))
-        return fb
-    out = subprocess.run(
-        [sys.executable, "-m", "cantools", "decode", "--single-line", str(DBC)],
-        stdin=log.open(), capture_output=True, text=True, check=True,
-    ).stdout
-    pat = re.compile(r"FEEDBACK_(\d)\(Joint1ActualPosition: ([-0-9.e]+) rad, Joint2ActualPosition: ([-0-9.e]+) rad")
-    for line in out.splitlines():
-        m = pat.search(line)
-        if m:
-            fb[int(m.group(1))].append((float(m.group(2)), float(m.group(3))))
-    return fb
+                    fb[node_of[frame.frame_id]].append(
+                        (msg["Cycle"], msg["Joint1ActualPosition"], msg["Joint2ActualPosition"]))
+    else:
+        out = subprocess.run(
+            [sys.executable, "-m", "cantools", "decode", "--single-line", str(DBC)],
+            stdin=log.open(), capture_output=True, text=True, check=True,
+        ).stdout
+        pat = re.compile(r"FEEDBACK_(\d)\(Joint1ActualPosition: ([-0-9.e]+) rad, "
+                         r"Joint2ActualPosition: ([-0-9.e]+) rad, Cycle: (\d+)")
+        for line in out.splitlines():
+            m = pat.search(line)
+            if m:
+                fb[int(m.group(1))].append((int(m.group(4)), float(m.group(2)), float(m.group(3))))
+    return {node: in_cycle_order(rows, node) for node, rows in fb.items()}
 
 
 def upload(plan: Path, tmp: Path, binary: Path, name: str, *extra: str):

@@ -14,7 +14,7 @@ const char cli_node_usage[] =
     "usage: cocontour-node [--node-id N] [--channel IFACE] [--kp KP] [--kv KV]\n"
     "                      [--ts-us TS] [--accel-limit A1,A2] [--vel-limit V1,V2]\n"
     "                      [--heartbeat-ms MS] [--host-timeout-ms MS] [--max-missed N]\n"
-    "                      [--no-cia402]\n"
+    "                      [--no-cia402] [--pin-cpu]\n"
     "\n"
     "One robot's servo node on SocketCAN: NMT slave, SYNC-driven discrete servo\n"
     "of both joints, feedback per SYNC (proto/README.md).\n"
@@ -39,6 +39,9 @@ const char cli_node_usage[] =
     "                        0x6040/0x6840 by SDO or RPDO2; following error fault,\n"
     "                        EMCY 0x8611), as cocontour upload drives them\n"
     "  --cia402              the default, accepted for older scripts\n"
+    "  --pin-cpu             stay on the CPU the node starts on, so that on vcan its\n"
+    "                        frames reach the bus in the order sent (slower under\n"
+    "                        emulation); by default the kernel may move it\n"
     "  -h, --help            show this help\n";
 
 const char cli_replay_usage[] =
@@ -268,6 +271,16 @@ static int node_cia402(void *o, const char *name, const char *value, char *err, 
     return 0;
 }
 
+static int node_pin_cpu(void *o, const char *name, const char *value, char *err, size_t n)
+{
+    (void)name;
+    (void)value;
+    (void)err;
+    (void)n;
+    ((cli_node_options_t *)o)->pin_cpu = true;
+    return 0;
+}
+
 /* The gains and Ts together (servo.h): one line saying which bound and how to meet it. */
 static int check_gains(const node_config_t *c, char *err, size_t err_size)
 {
@@ -331,6 +344,7 @@ int cli_parse_node(cli_node_options_t *opt, int argc, const char *const argv[], 
         {"--max-missed", true, node_max_missed},
         {"--cia402", false, node_cia402},
         {"--no-cia402", false, node_cia402},
+        {"--pin-cpu", false, node_pin_cpu},
     };
     memset(opt, 0, sizeof(*opt));
     node_config_default(&opt->node);

@@ -24,6 +24,7 @@ typedef struct {
     node_config_t node;
     const char *channel;     /* points into argv (or the default "vcan0") */
     bool help;               /* -h / --help given: print usage, exit 0 */
+    bool pin_cpu;            /* --pin-cpu: stay on the starting CPU (port_pin_cpu()) */
 } cli_node_options_t;
 
 typedef struct {

@@ -209,6 +209,14 @@ static int run(const cli_node_options_t *opt)
     if (install_signals() != 0) {
         return 1;
     }
+    /* Before the first frame: its frames then reach the bus in order (port.h). */
+    const int cpu = opt->pin_cpu ? port_pin_cpu() : -1;
+    char pinned[48];
+    if (cpu >= 0) {
+        (void)snprintf(pinned, sizeof(pinned), "on CPU %d", cpu);
+    } else {
+        (void)snprintf(pinned, sizeof(pinned), opt->pin_cpu ? "not pinned (refused)" : "any CPU");
+    }
     port_t port;
     if (port_open(&port, opt->channel) != 0) {
         fprintf(stderr, PROG ": error: %s\n", port.error);
@@ -227,11 +235,11 @@ static int run(const cli_node_options_t *opt)
     fprintf(stderr,
             PROG ": node %u on %s: Kp %g 1/s, Kv %g 1/s, Ts %u us, accel limits %g,%g rad/s^2, "
             "vel limits %g,%g rad/s (0 = none), heartbeat %u ms, host timeout %u ms, "
-            "max missed %u, CiA 402 %s%s\n",
+            "max missed %u, CiA 402 %s, %s%s\n",
             (unsigned)c->node_id, port.ifname, c->kp_per_s, c->kv_per_s, (unsigned)c->ts_us,
             c->accel_limit_rad_s2[0], c->accel_limit_rad_s2[1], c->vel_limit_rad_s[0],
             c->vel_limit_rad_s[1], (unsigned)c->heartbeat_period_ms, (unsigned)c->host_timeout_ms,
-            (unsigned)c->max_missed, c->cia402 ? "on" : "off",
+            (unsigned)c->max_missed, c->cia402 ? "on" : "off", pinned,
             port.fd_frames ? "" : " (no CAN FD reception)");
     /* clang-format on */
 

@@ -103,6 +103,18 @@ COCO_NODISCARD bool port_rx_drops_of(const void *control, size_t controllen, uin
 COCO_NODISCARD int port_send_batch(port_t *p, const node_frame_t *frames, size_t count,
                                    size_t *dropped);
 
+/*
+ * Keep the calling thread on the CPU it runs on now (sched_getcpu(),
+ * sched_setaffinity()), so that every frame it sends enters the receive
+ * path of a virtual CAN channel through one CPU's queue, in the order sent:
+ * vcan hands a frame to the sending CPU's backlog, and two CPUs' backlogs
+ * are not ordered against each other. A real controller's transmit queue is
+ * one FIFO whatever the CPU, so there it changes nothing. Returns that CPU,
+ * or -1 when the kernel refused (the thread then runs as it was; not an
+ * error).
+ */
+COCO_NODISCARD int port_pin_cpu(void);
+
 /* Close the socket if open. Returns 0, or -1 if close() failed. */
 COCO_NODISCARD int port_close(port_t *p);
 

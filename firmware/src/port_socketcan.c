@@ -5,7 +5,7 @@
  * batches, one recvmmsg() or sendmmsg() for all of them: a system call costs
  * more than handling a frame where the node runs emulated.
  */
-#define _GNU_SOURCE  /* recvmmsg(), sendmmsg(); if_nametoindex(), struct ifreq with -std=c11 */
+#define _GNU_SOURCE  /* recvmmsg(), sendmmsg(), sched_getcpu(); if_nametoindex(), struct ifreq */
 
 #include "port.h"
 
@@ -13,6 +13,7 @@
 #include <fcntl.h>
 #include <net/if.h>
 #include <poll.h>
+#include <sched.h>
 #include <stdarg.h>
 #include <stddef.h>
 #include <stdint.h>
@@ -376,6 +377,18 @@ int port_send_batch(port_t *p, const node_frame_t *frames, size_t count, size_t 
         return -1;
     }
     return 0;
+}
+
+int port_pin_cpu(void)
+{
+    const int cpu = sched_getcpu();
+    if (cpu < 0 || cpu >= CPU_SETSIZE) {
+        return -1;
+    }
+    cpu_set_t one;
+    CPU_ZERO(&one);
+    CPU_SET((size_t)cpu, &one);
+    return sched_setaffinity(0, sizeof(one), &one) == 0 ? cpu : -1;
 }
 
 int port_close(port_t *p)

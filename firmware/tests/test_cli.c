@@ -75,6 +75,11 @@ static void test_node_options(void)
     const char *off_on[] = {"cocontour-node", "--no-cia402", "--cia402"};
     CHECK_EQ(parse_node(&opt_off, ARGC(off_on), off_on), 0);
     CHECK(opt_off.node.cia402);  /* the last one wins */
+    CHECK(!opt_off.pin_cpu);     /* by default the kernel may move the node */
+    const char *pin[] = {"cocontour-node", "--pin-cpu"};
+    cli_node_options_t opt_pin;
+    CHECK_EQ(parse_node(&opt_pin, ARGC(pin), pin), 0);
+    CHECK(opt_pin.pin_cpu);
     CHECK_EQ(opt.node.node_id, 2);
     CHECK(strcmp(opt.channel, "can1") == 0);
     CHECK(opt.node.kp_per_s == 30.5 && opt.node.kv_per_s == 120.0);
@@ -163,6 +168,8 @@ static void test_node_errors(void)
     check_node_error(ARGC(a_cia402), a_cia402, "--cia402: takes no value");
     const char *a_no_cia402[] = {"x", "--no-cia402=1"};
     check_node_error(ARGC(a_no_cia402), a_no_cia402, "--no-cia402: takes no value");
+    const char *a_pin[] = {"x", "--pin-cpu=0"};
+    check_node_error(ARGC(a_pin), a_pin, "--pin-cpu: takes no value");
     const char *a17[] = {"x", "--kp", " 25"};
     check_node_error(ARGC(a17), a17, "--kp");
     const char *a18[] = {"x", "--kp", "1e999"};

@@ -5,13 +5,15 @@
  * record as a node frame, built here by the kernel's layout (struct
  * can_frame, struct canfd_frame: can_id at 0, len at 4, data at 8; EFF,
  * RTR and ERR the top three bits of can_id); and the batched receive and
- * send on a record-preserving socket pair standing in for the CAN socket.
+ * send on a record-preserving socket pair standing in for the CAN socket;
+ * and the pinning of the sending thread to its CPU.
  */
 #define _GNU_SOURCE /* socketpair(); SO_RXQ_OVFL, SO_TIMESTAMP */
 
 #include <arpa/inet.h>
 #include <fcntl.h>
 #include <netinet/in.h>
+#include <sched.h>
 #include <stdint.h>
 #include <string.h>
 #include <sys/socket.h>
@@ -382,6 +384,26 @@ static void test_send_batch(void)
     CHECK_MSG(strstr(p.error, "sendmmsg(pair0)") != NULL, "%s", p.error);
 }
 
+/* The thread ends on exactly the CPU it was on, and runs there; its CPU set
+ * is given back after, for the tests that follow. */
+static void test_pin_cpu(void)
+{
+    cpu_set_t before;
+    CHECK_EQ(sched_getaffinity(0, sizeof(before), &before), 0);
+    const int cpu = port_pin_cpu();
+    CHECK_MSG(cpu >= 0, "port_pin_cpu() refused on a kernel that has sched_setaffinity");
+    if (cpu < 0) {
+        return;
+    }
+    CHECK(CPU_ISSET((size_t)cpu, &before));
+    cpu_set_t after;
+    CHECK_EQ(sched_getaffinity(0, sizeof(after), &after), 0);
+    CHECK_EQ(CPU_COUNT(&after), 1);
+    CHECK(CPU_ISSET((size_t)cpu, &after));
+    CHECK_EQ(sched_getcpu(), cpu);
+    CHECK_EQ(sched_setaffinity(0, sizeof(before), &before), 0);
+}
+
 void test_port(void)
 {
     port_t p;
@@ -415,4 +437,5 @@ void test_port(void)
     test_recv_batch_counts_drops();
     test_recv_batch();
     test_send_batch();
+    test_pin_cpu();
 }
