@@ -549,41 +549,27 @@ def test_a_node_says_how_many_frames_its_full_receive_queue_dropped(cell, tmp_pa
     assert sent - lost <= counts["rx"] - counts["foreign"] + counts["drops"] <= sent, summary
 
 
-def start_line_and_cpus(nodes: Nodes, node_id: int) -> tuple[str, str]:
-    """A node's start line (waited for) and its CPU set as the kernel keeps it (/proc/PID/status)."""
+def start_line_and_cpus(nodes: Nodes, node_id: int) -> tuple[str, set[int]]:
+    """A node's start line (waited for, whole) and the CPUs the kernel lets it run on."""
     deadline = time.monotonic() + 30
-    while not (m := re.search(rf"^cocontour-node: node {node_id} on vcan0: .*$", nodes.log_path(node_id).read_text(),
+    while not (m := re.search(rf"^cocontour-node: node {node_id} on vcan0: .*\n", nodes.log_path(node_id).read_text(),
                               re.M)):
         assert time.monotonic() < deadline, f"node {node_id} printed no start line within 30 s"
         time.sleep(0.05)
-    status = Path(f"/proc/{nodes.procs[node_id].pid}/status").read_text()
-    kernel_says = re.search(r"^Cpus_allowed_list:\s*(\S+)$", status, re.M)
-    assert kernel_says, status
-    return m.group(0), kernel_says.group(1)
-
-
-def cpu_list(cpus: set[int]) -> str:
-    """A CPU set as the kernel's list format writes it ("0-1", "0,2", "3")."""
-    runs: list[list[int]] = []
-    for c in sorted(cpus):
-        if runs and c == runs[-1][-1] + 1:
-            runs[-1].append(c)
-        else:
-            runs.append([c])
-    return ",".join(f"{r[0]}-{r[-1]}" if len(r) > 1 else str(r[0]) for r in runs)
+    return m.group(0).rstrip("\n"), os.sched_getaffinity(nodes.procs[node_id].pid)
 
 
 def test_a_node_keeps_to_one_cpu_only_with_pin_cpu(cell, tmp_path, report):
     """With --pin-cpu a node sends every frame from one CPU, so that on vcan (which queues a
     frame on the sending CPU) its frames reach the bus in the order sent (port.h,
     port_pin_cpu()); without it the kernel may move it. Oracle: the kernel's own record of
-    each node's CPU set, /proc/PID/status, against the CPU its start line names."""
+    each node's CPU set (sched_getaffinity of its pid) against the CPU its start line names."""
     allowed = os.sched_getaffinity(0)
     with Nodes(cell, "vcan0", DEFAULT_BINARY, log_dir=tmp_path / "free") as nodes:
         for node_id in (1, 2):
             line, kernel_says = start_line_and_cpus(nodes, node_id)
             assert line.endswith(", any CPU") or line.endswith(", any CPU (no CAN FD reception)"), line
-            assert kernel_says == cpu_list(allowed), (node_id, kernel_says, allowed)
+            assert kernel_says == allowed, (node_id, kernel_says, allowed)
         assert nodes.stop() == {1: 0, 2: 0}, nodes.stderr
     cpus: dict[int, int] = {}
     with Nodes(cell, "vcan0", DEFAULT_BINARY, extra=["--pin-cpu"], log_dir=tmp_path / "pinned") as nodes:
@@ -592,7 +578,7 @@ def test_a_node_keeps_to_one_cpu_only_with_pin_cpu(cell, tmp_path, report):
             m = re.search(r", on CPU (\d+)", line)
             assert m, line
             cpus[node_id] = int(m.group(1))
-            assert kernel_says == str(cpus[node_id]) and cpus[node_id] in allowed, (line, kernel_says, allowed)
+            assert kernel_says == {cpus[node_id]} and cpus[node_id] in allowed, (line, kernel_says, allowed)
         assert nodes.stop() == {1: 0, 2: 0}, nodes.stderr
     report("node cpus", pinned=cpus, allowed=sorted(allowed))
 

@@ -45,3 +45,8 @@ def test_a_cycle_twice_or_missing_is_refused():
         in_cycle_order(rows_of([0, 1, 2, 3, 4, 5, 5, 6]), 1)
     with pytest.raises(AssertionError, match="missing"):
         in_cycle_order(rows_of([0, 1, 2, 4, 5, 6]), 1)
+
+
+def test_a_window_the_nibble_cannot_place_is_refused():
+    with pytest.raises(AssertionError, match="needs more than the nibble"):
+        in_cycle_order(rows_of(list(range(20))), 1, window=9)

@@ -40,7 +40,9 @@ def plan(tmp_path_factory) -> Path:
 def upload(plan: Path, tmp: Path, *extra: str, node_extra: list[str] | None = None,
            name: str = "run") -> tuple[int, Path, Path]:
     run, log = tmp / f"{name}.csv", tmp / f"{name}.log"
-    with Nodes(load_cell(None), "vcan0", DEFAULT_BINARY, extra=node_extra) as nodes:
+    # Pinned: a standard TPDO carries no cycle, the i-th answers SYNC i, and in --realtime on
+    # vcan a node the kernel moved could have one overtaken by the next (README, choice 17).
+    with Nodes(load_cell(None), "vcan0", DEFAULT_BINARY, extra=["--pin-cpu", *(node_extra or [])]) as nodes:
         code = main(["upload", str(plan), "--channel", "vcan0", "-o", str(run), "--log", str(log), *extra])
         statuses = nodes.stop()
     assert statuses == {1: 0, 2: 0}, nodes.stderr

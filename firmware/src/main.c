@@ -210,12 +210,16 @@ static int run(const cli_node_options_t *opt)
         return 1;
     }
     /* Before the first frame: its frames then reach the bus in order (port.h). */
+    errno = 0;
     const int cpu = opt->pin_cpu ? port_pin_cpu() : -1;
-    char pinned[48];
+    char pinned[96];
     if (cpu >= 0) {
         (void)snprintf(pinned, sizeof(pinned), "on CPU %d", cpu);
+    } else if (opt->pin_cpu) {
+        (void)snprintf(pinned, sizeof(pinned), "not pinned (%s)",
+                       errno != 0 ? strerror(errno) : "no CPU number from sched_getcpu");
     } else {
-        (void)snprintf(pinned, sizeof(pinned), opt->pin_cpu ? "not pinned (refused)" : "any CPU");
+        (void)snprintf(pinned, sizeof(pinned), "any CPU");
     }
     port_t port;
     if (port_open(&port, opt->channel) != 0) {

@@ -110,8 +110,8 @@ COCO_NODISCARD int port_send_batch(port_t *p, const node_frame_t *frames, size_t
  * vcan hands a frame to the sending CPU's backlog, and two CPUs' backlogs
  * are not ordered against each other. A real controller's transmit queue is
  * one FIFO whatever the CPU, so there it changes nothing. Returns that CPU,
- * or -1 when the kernel refused (the thread then runs as it was; not an
- * error).
+ * or -1 with errno set when the kernel refused (the thread then runs as it
+ * was; not an error).
  */
 COCO_NODISCARD int port_pin_cpu(void);
 

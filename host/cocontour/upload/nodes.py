@@ -126,6 +126,9 @@ def main(argv: list[str] | None = None) -> int:
     src.add_argument("--cell", type=Path, help="cell TOML (default: the paper's cell)")
     ap.add_argument("--channel", default="vcan0")
     ap.add_argument("--binary", type=Path, default=DEFAULT_BINARY)
+    ap.add_argument("--pin-cpu", action="store_true",
+                    help="keep each node on the CPU it starts on (the firmware's --pin-cpu): on vcan its "
+                         "frames then reach the bus in the order sent, as `--pdo standard --realtime` needs")
     ap.add_argument("command", nargs=argparse.REMAINDER, help="-- COMMAND ... (default: wait for Ctrl-C)")
     args = ap.parse_args(argv)
     cmd = args.command[1:] if args.command[:1] == ["--"] else args.command
@@ -136,7 +139,7 @@ def main(argv: list[str] | None = None) -> int:
             cell = read_plan(args.plan).cell
         else:
             cell = load_cell(args.cell)
-        nodes = Nodes(cell, args.channel, args.binary)
+        nodes = Nodes(cell, args.channel, args.binary, extra=["--pin-cpu"] if args.pin_cpu else None)
         with nodes:
             a, b = cell.node_ids
             print(f"nodes: robot A (node {a}) and robot B (node {b}) running on {args.channel}", file=sys.stderr)
