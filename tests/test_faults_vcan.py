@@ -40,7 +40,7 @@ import pytest
 from cocontour.link import proto
 from cocontour.files.cell_file import load_cell
 import e2e_plans
-from guest_kernel import backlog_drops
+from guest_kernel import backlog_drops, timer_stall_s
 from cocontour.cli import main
 from cocontour.upload.nodes import DEFAULT_BINARY, Nodes
 from cocontour.upload.options import DEFAULT_WINDOW
@@ -327,9 +327,14 @@ def test_a_killed_node_is_found_within_three_heartbeats_and_the_run_kept(plan, c
     assert len(stop_1) == 1
     after_last_frame = stop_1[0] - node_2[-1]
     after_kill = stop_1[0] - t_kill
+    # Within three heartbeat periods of the machine's running time: a guest that did not run
+    # (its own timer's host heartbeats came late, as the host's socket timestamped them) gives
+    # the watch that much more, as the watch itself does (upload/watch.py, MIN_HOST_BEATS).
+    beats = [t for t, cob, _ in frames if cob == proto.HOST_HEARTBEAT_COB_ID]
+    stalled = timer_stall_s(beats, min(node_2[-1], t_kill), stop_1[0], proto.HOST_HEARTBEAT_PERIOD_S)
     report("node kill", cycles_before_kill=at, detection_after_kill_s=round(after_kill, 3),
-           detection_after_last_frame_of_node_s=round(after_last_frame, 3))
-    assert after_kill <= 3 * HEARTBEAT_PERIOD_S and after_last_frame <= 3 * HEARTBEAT_PERIOD_S
+           detection_after_last_frame_of_node_s=round(after_last_frame, 3), guest_timer_stalled_s=round(stalled, 3))
+    assert after_kill <= 3 * HEARTBEAT_PERIOD_S + stalled and after_last_frame <= 3 * HEARTBEAT_PERIOD_S + stalled
 
     cycles, qs, st, meta = read_run(run)
     assert meta["complete"] is False and meta["reason"] == "node_lost"
