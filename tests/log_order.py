@@ -18,10 +18,12 @@ def in_cycle_order(rows: list[tuple[int, float, float]], node: int, window: int 
     most window - 1 places late there; with a window up to 8, the n-th feedback of the log
     belongs to the one cycle k from n - 7 to n + 8 whose nibble (proto/README.md: SYNC
     counter k mod 240 + 1, mod 16) it carries. Every cycle must then have exactly one."""
-    assert 1 <= window <= proto.CYCLE_MODULUS // 2, f"a window of {window} cycles needs more than the nibble"
+    half = proto.CYCLE_MODULUS // 2      # n - 7 .. n + 8: one cycle of each nibble
+    assert 1 <= window <= half, f"a window of {window} cycles needs more than the nibble"
     placed: dict[int, tuple[float, float]] = {}
     for n, (nibble, j1, j2) in enumerate(rows):
-        ks = [k for k in range(max(0, n - 7), n + 9) if proto.feedback_cycle(proto.sync_counter(k)) == nibble]
+        ks = [k for k in range(max(0, n - half + 1), n + half + 1)
+              if proto.feedback_cycle(proto.sync_counter(k)) == nibble]
         assert len(ks) == 1, f"node {node}: feedback {n} of the log (nibble {nibble}) fits no one cycle near it: {ks}"
         assert ks[0] not in placed, f"node {node}: two feedbacks of cycle {ks[0]} in the log"
         placed[ks[0]] = (j1, j2)

@@ -512,6 +512,16 @@ def test_a_rogue_nmt_start_and_a_far_setpoint_mid_upload_are_refused(cell, tmp_p
     assert d2.max() <= 10 * QUANTUM_RAD                                 # 5 rad/s^2 at Ts, not 89
 
 
+def start_line(nodes: Nodes, node_id: int, timeout_s: float = 30.0) -> str:
+    """A node's start line, waited for until it is whole: its kernel filter is set by then."""
+    deadline = time.monotonic() + timeout_s
+    while not (m := re.search(rf"^cocontour-node: node {node_id} on vcan0: .*\n", nodes.log_path(node_id).read_text(),
+                              re.M)):
+        assert time.monotonic() < deadline, f"node {node_id} printed no start line within {timeout_s:g} s"
+        time.sleep(0.05)
+    return m.group(0).rstrip("\n")
+
+
 def test_a_node_says_how_many_frames_its_full_receive_queue_dropped(cell, tmp_path, report):
     """A stopped node's socket queue overflows under a burst of SYNCs; running again, its summary
     counts the kernel's drops (SO_RXQ_OVFL). Oracle: once node 1's kernel filter is set (its
@@ -521,10 +531,7 @@ def test_a_node_says_how_many_frames_its_full_receive_queue_dropped(cell, tmp_pa
     no socket, so at most those go uncounted."""
     sent = 5_000
     with Nodes(cell, "vcan0", DEFAULT_BINARY, log_dir=tmp_path) as nodes:
-        deadline = time.monotonic() + 30
-        while "node 1 on vcan0:" not in nodes.log_path(1).read_text():
-            assert time.monotonic() < deadline, "node 1 printed no start line within 30 s"
-            time.sleep(0.05)
+        start_line(nodes, 1)
         backlog0 = backlog_drops()
         nodes.procs[1].send_signal(signal.SIGSTOP)
         try:
@@ -556,12 +563,7 @@ def test_a_node_says_how_many_frames_its_full_receive_queue_dropped(cell, tmp_pa
 
 def start_line_and_cpus(nodes: Nodes, node_id: int) -> tuple[str, set[int]]:
     """A node's start line (waited for, whole) and the CPUs the kernel lets it run on."""
-    deadline = time.monotonic() + 30
-    while not (m := re.search(rf"^cocontour-node: node {node_id} on vcan0: .*\n", nodes.log_path(node_id).read_text(),
-                              re.M)):
-        assert time.monotonic() < deadline, f"node {node_id} printed no start line within 30 s"
-        time.sleep(0.05)
-    return m.group(0).rstrip("\n"), os.sched_getaffinity(nodes.procs[node_id].pid)
+    return start_line(nodes, node_id), os.sched_getaffinity(nodes.procs[node_id].pid)
 
 
 def test_a_node_keeps_to_one_cpu_only_with_pin_cpu(cell, tmp_path, report):
