@@ -43,10 +43,11 @@ from canopen.profiles.p402 import BaseNode402  # noqa: E402
 from canopen.sdo import SdoAbortedError, SdoCommunicationError  # noqa: E402
 
 import e2e_plans  # noqa: E402
+from guest_kernel import backlog_drops  # noqa: E402
 from cocontour.core.servo import simulate  # noqa: E402
 from cocontour.files.cell_file import load_cell  # noqa: E402
 from cocontour.files.planio import read_plan  # noqa: E402
-from cocontour.link import cia402, proto  # noqa: E402
+from cocontour.link import cia402, ifstats, proto  # noqa: E402
 from cocontour.link.one_cpu import one_cpu  # noqa: E402
 from cocontour.upload.nodes import Nodes  # noqa: E402
 
@@ -56,6 +57,38 @@ ROOT = Path(__file__).resolve().parents[1]
 EDS = ROOT / "proto" / "cocontour.eds"
 CHANNEL = "vcan0"
 SIZES = {0x02: 1, 0x03: 2, 0x04: 4, 0x05: 1, 0x06: 2, 0x07: 4, 0x08: 4, 0x10: 3, 0x16: 3}
+
+
+def read_after_stream(node, objects: list[tuple[int, int]], report) -> tuple[int, ...]:
+    """These objects (index, subindex; 0 for a variable) of a node, read by SDO after a
+    stream on a guest that may be busy: an answer may take seconds (10 s allowed; 2 s was
+    once too short beside two CPU hogs). An SDO left unanswered is retried once, as a
+    master retries a timed-out SDO, but only if the kernel dropped received frames
+    meanwhile, before any socket (the channel's rx_dropped or the input backlogs' count:
+    the request or the answer lost there). A silence without such a drop fails."""
+    old = node.sdo.RESPONSE_TIMEOUT
+    node.sdo.RESPONSE_TIMEOUT = 10.0
+    try:
+        values = []
+        for index, sub in objects:
+            var = node.sdo[index][sub] if sub else node.sdo[index]
+            dropped = ifstats.rx_dropped(CHANNEL), backlog_drops()
+            try:
+                values.append(var.raw)
+                continue
+            except SdoCommunicationError:
+                now = ifstats.rx_dropped(CHANNEL), backlog_drops()
+            grew = [b - a for a, b in zip(dropped, now) if a is not None and b is not None]
+            assert any(g > 0 for g in grew), (
+                f"node {node.id} did not answer an SDO read of {index:#06x}:{sub} within 10 s, and the "
+                f"kernel dropped no received frame meanwhile ({CHANNEL} rx_dropped, input backlog "
+                f"drops: {dropped} -> {now})")
+            values.append(var.raw)
+            report("SDO retried after frames the kernel dropped", node=node.id,
+                   object=f"{index:#06x}:{sub}", rx_dropped_and_backlog_drops=(dropped, now))
+        return tuple(values)
+    finally:
+        node.sdo.RESPONSE_TIMEOUT = old
 
 
 class SecondAxis402(BaseNode402):
@@ -469,7 +502,7 @@ def _payloads(pdo, samples) -> list[bytes]:
     return out
 
 
-def test_csp_by_an_independent_master(network, nodes):
+def test_csp_by_an_independent_master(network, nodes, report):
     """canopen alone streams a smooth joint trajectory to both axes of both nodes in CSP,
     with its periodic SYNC producer, `sync.start(0.02)`.
 
@@ -575,11 +608,8 @@ def test_csp_by_an_independent_master(network, nodes):
                 # sent the next target depends on the guest's speed (89-100 % seen here)
                 assert len(set(targets)) >= 0.5 * len(set(plan)), where
                 assert targets[-1] == plan[-1], where
-        old_timeout = node1.sdo.RESPONSE_TIMEOUT
-        for node in drives:   # a busy guest answers late: 2 s was once too short beside two CPU hogs
-            node.sdo.RESPONSE_TIMEOUT = 10.0
-            status = (node.sdo[0x2020][3].raw, node.sdo[0x2020][4].raw, node.sdo[0x1001].raw)
-            node.sdo.RESPONSE_TIMEOUT = old_timeout
+        for node in drives:
+            status = read_after_stream(node, [(0x2020, 3), (0x2020, 4), (0x1001, 0)], report)
             # missed SYNCs (status[1]) depend on how fast the guest runs the master's
             # callback thread: the 90 % of samples applied above is the test of that
             assert status[2] == 0, status   # no LIMIT, no FAULT (error register)
@@ -722,14 +752,9 @@ def test_paper_plan_by_an_independent_lockstep_master(network, nodes, paper_raws
                                  [(k, achieved[k], round(ref[k] / QUANTUM_RAD)) for k in bad[:3]])
         for node in drives:
             assert node.emcy.log == [], (node.id, [(hex(e.code), e.register) for e in node.emcy.log])
-            old = node.sdo.RESPONSE_TIMEOUT
-            node.sdo.RESPONSE_TIMEOUT = 2.0          # the bus was busy: a slow guest answers late
-            try:
-                after = (node.sdo[0x2020][3].raw, node.sdo[0x2020][4].raw)
-                register = node.sdo[0x1001].raw
-                status = (node.sdo[0x6041].raw, node.sdo[0x6841].raw)
-            finally:
-                node.sdo.RESPONSE_TIMEOUT = old
+            values = read_after_stream(
+                node, [(0x2020, 3), (0x2020, 4), (0x1001, 0), (0x6041, 0), (0x6841, 0)], report)
+            after, register, status = values[:2], values[2], values[3:]
             assert after == before[node.id], (node.id, "rejected, missed", before[node.id], after)
             assert register == 0, (node.id, hex(register))     # no LIMIT, no FAULT
             assert status == (0x1237, 0x1237), (node.id, [hex(s) for s in status])
