@@ -66,26 +66,27 @@ def read_after_stream(node, objects: list[tuple[int, int]], report) -> tuple[int
     master retries a timed-out SDO, but only if the kernel dropped received frames
     meanwhile, before any socket (the channel's rx_dropped or the input backlogs' count:
     the request or the answer lost there). A silence without such a drop fails."""
+    def kernel_drops() -> tuple[int | None, int | None]:
+        return ifstats.rx_dropped(CHANNEL), backlog_drops()
+
     old = node.sdo.RESPONSE_TIMEOUT
     node.sdo.RESPONSE_TIMEOUT = 10.0
     try:
         values = []
         for index, sub in objects:
             var = node.sdo[index][sub] if sub else node.sdo[index]
-            dropped = ifstats.rx_dropped(CHANNEL), backlog_drops()
+            dropped = kernel_drops()
             try:
                 values.append(var.raw)
-                continue
             except SdoCommunicationError:
-                now = ifstats.rx_dropped(CHANNEL), backlog_drops()
-            grew = [b - a for a, b in zip(dropped, now) if a is not None and b is not None]
-            assert any(g > 0 for g in grew), (
-                f"node {node.id} did not answer an SDO read of {index:#06x}:{sub} within 10 s, and the "
-                f"kernel dropped no received frame meanwhile ({CHANNEL} rx_dropped, input backlog "
-                f"drops: {dropped} -> {now})")
-            values.append(var.raw)
-            report("SDO retried after frames the kernel dropped", node=node.id,
-                   object=f"{index:#06x}:{sub}", rx_dropped_and_backlog_drops=(dropped, now))
+                now = kernel_drops()
+                assert any(a is not None and b is not None and b > a for a, b in zip(dropped, now)), (
+                    f"node {node.id} did not answer an SDO read of {index:#06x}:{sub} within 10 s, and the "
+                    f"kernel dropped no received frame meanwhile ({CHANNEL} rx_dropped, input backlog "
+                    f"drops: {dropped} -> {now})")
+                values.append(var.raw)
+                report("SDO retried after frames the kernel dropped", node=node.id,
+                       object=f"{index:#06x}:{sub}", rx_dropped_and_backlog_drops=(dropped, now))
         return tuple(values)
     finally:
         node.sdo.RESPONSE_TIMEOUT = old
