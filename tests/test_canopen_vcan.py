@@ -62,34 +62,54 @@ SIZES = {0x02: 1, 0x03: 2, 0x04: 4, 0x05: 1, 0x06: 2, 0x07: 4, 0x08: 4, 0x10: 3,
 def read_after_stream(node, objects: list[tuple[int, int]], report) -> tuple[int, ...]:
     """These objects (index, subindex; 0 for a variable) of a node, read by SDO after a
     stream on a guest that may be busy: an answer may take seconds (10 s allowed; 2 s was
-    once too short beside two CPU hogs). An SDO left unanswered is retried once, as a
-    master retries a timed-out SDO, but only if the kernel dropped received frames
-    meanwhile, before any socket (the channel's rx_dropped or the input backlogs' count:
-    the request or the answer lost there). A silence without such a drop fails."""
+    once too short beside two CPU hogs).
+
+    A second socket on the channel (the witness) sees the requests and the answers on the
+    bus. An SDO left unanswered is retried once, as a master retries a timed-out SDO, but
+    only if the silence was not the node's: the kernel dropped received frames meanwhile
+    before any socket (the channel's rx_dropped or the input backlogs' count), or the
+    witness saw no request or saw the node's answer, which the master then did not get.
+    A node that let a request on the bus go unanswered fails the test, with what the
+    witness saw and both counts."""
     def kernel_drops() -> tuple[int | None, int | None]:
         return ifstats.rx_dropped(CHANNEL), backlog_drops()
 
+    request_id, answer_id = 0x600 + node.id, 0x580 + node.id
+    witness = can.Bus(interface="socketcan", channel=CHANNEL,
+                      can_filters=[{"can_id": i, "can_mask": 0x7FF} for i in (request_id, answer_id)])
+    witness.socket.setsockopt(socket.SOL_SOCKET, getattr(socket, "SO_RCVBUFFORCE", 33), 1 << 20)
     old = node.sdo.RESPONSE_TIMEOUT
     node.sdo.RESPONSE_TIMEOUT = 10.0
     try:
         values = []
         for index, sub in objects:
             var = node.sdo[index][sub] if sub else node.sdo[index]
+            while witness.recv(0) is not None:  # what the last read left
+                pass
             dropped = kernel_drops()
             try:
                 values.append(var.raw)
             except SdoCommunicationError:
                 now = kernel_drops()
-                assert any(a is not None and b is not None and b > a for a, b in zip(dropped, now)), (
-                    f"node {node.id} did not answer an SDO read of {index:#06x}:{sub} within 10 s, and the "
-                    f"kernel dropped no received frame meanwhile ({CHANNEL} rx_dropped, input backlog "
-                    f"drops: {dropped} -> {now})")
+                frames = []   # (COB-ID, command specifier); the master's abort (0x80) is no request
+                while (m := witness.recv(0.2)) is not None:
+                    frames.append((m.arbitration_id, m.data[0] if m.data else None))
+                requests = sum(1 for i, cs in frames if i == request_id and cs != 0x80)
+                answers = sum(1 for i, _ in frames if i == answer_id)
+                kernel = any(a is not None and b is not None and b > a for a, b in zip(dropped, now))
+                assert kernel or requests == 0 or answers > 0, (
+                    f"node {node.id} did not answer an SDO read of {index:#06x}:{sub} within 10 s: "
+                    f"a second socket on {CHANNEL} saw {requests} request(s) to the node's SDO server and no "
+                    f"answer, and the kernel dropped no "
+                    f"received frame meanwhile ({CHANNEL} rx_dropped, input backlog drops: {dropped} -> {now})")
                 values.append(var.raw)
-                report("SDO retried after frames the kernel dropped", node=node.id,
-                       object=f"{index:#06x}:{sub}", rx_dropped_and_backlog_drops=(dropped, now))
+                report("SDO retried after a silence that was not the node's", node=node.id,
+                       object=f"{index:#06x}:{sub}", witness_requests_and_answers=(requests, answers),
+                       rx_dropped_and_backlog_drops=(dropped, now))
         return tuple(values)
     finally:
         node.sdo.RESPONSE_TIMEOUT = old
+        witness.shutdown()
 
 
 class SecondAxis402(BaseNode402):
