@@ -59,6 +59,11 @@ CHANNEL = "vcan0"
 SIZES = {0x02: 1, 0x03: 2, 0x04: 4, 0x05: 1, 0x06: 2, 0x07: 4, 0x08: 4, 0x10: 3, 0x16: 3}
 
 
+def force_receive_queue(bus, size_bytes: int) -> None:
+    """A python-can bus's receive queue of size_bytes, beyond net.core.rmem_max (SO_RCVBUFFORCE)."""
+    bus.socket.setsockopt(socket.SOL_SOCKET, getattr(socket, "SO_RCVBUFFORCE", 33), size_bytes)
+
+
 def read_after_stream(node, objects: list[tuple[int, int]], report) -> tuple[int, ...]:
     """These objects (index, subindex; 0 for a variable) of a node, read by SDO after a
     stream on a guest that may be busy: an answer may take seconds (10 s allowed; 2 s was
@@ -77,7 +82,7 @@ def read_after_stream(node, objects: list[tuple[int, int]], report) -> tuple[int
     request_id, answer_id = 0x600 + node.id, 0x580 + node.id
     witness = can.Bus(interface="socketcan", channel=CHANNEL,
                       can_filters=[{"can_id": i, "can_mask": 0x7FF} for i in (request_id, answer_id)])
-    witness.socket.setsockopt(socket.SOL_SOCKET, getattr(socket, "SO_RCVBUFFORCE", 33), 1 << 20)
+    force_receive_queue(witness, 1 << 20)
     old = node.sdo.RESPONSE_TIMEOUT
     node.sdo.RESPONSE_TIMEOUT = 10.0
     try:
@@ -100,8 +105,8 @@ def read_after_stream(node, objects: list[tuple[int, int]], report) -> tuple[int
                 assert kernel or requests == 0 or answers > 0, (
                     f"node {node.id} did not answer an SDO read of {index:#06x}:{sub} within 10 s: "
                     f"a second socket on {CHANNEL} saw {requests} request(s) to the node's SDO server and no "
-                    f"answer, and the kernel dropped no "
-                    f"received frame meanwhile ({CHANNEL} rx_dropped, input backlog drops: {dropped} -> {now})")
+                    f"answer, and the kernel dropped no received frame meanwhile ({CHANNEL} rx_dropped, "
+                    f"input backlog drops: {dropped} -> {now})")
                 values.append(var.raw)
                 report("SDO retried after a silence that was not the node's", node=node.id,
                        object=f"{index:#06x}:{sub}", witness_requests_and_answers=(requests, answers),
@@ -546,7 +551,7 @@ def test_csp_by_an_independent_master(network, nodes, report):
     # not lose one: a queue deep enough for seconds of a stalled guest (the default,
     # about 200 frames, overflowed once in CI). SYNC's arrival numbers each TPDO, to
     # name any that went missing all the same.
-    net.bus.socket.setsockopt(socket.SOL_SOCKET, getattr(socket, "SO_RCVBUFFORCE", 33), 1 << 23)
+    force_receive_queue(net.bus, 1 << 23)
     syncs = [0]
 
     def on_sync(*_) -> None:
@@ -702,7 +707,7 @@ def test_paper_plan_by_an_independent_lockstep_master(network, nodes, paper_raws
     """
     net, node1 = network
     # a queue deep enough for seconds of a stalled guest (as the periodic test)
-    net.bus.socket.setsockopt(socket.SOL_SOCKET, getattr(socket, "SO_RCVBUFFORCE", 33), 1 << 23)
+    force_receive_queue(net.bus, 1 << 23)
     node2 = BaseNode402(2, str(EDS))
     net.add_node(node2)
     drives = (node1, node2)
